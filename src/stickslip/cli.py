@@ -1,0 +1,163 @@
+"""Command-line interface: a thin layer over the Python API.
+
+Bad input gives one line on stderr and exit status 2; an interrupt exits 130.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from . import __version__
+from . import validation as v
+
+UNITS = "Units: top-drive speed in RPM, weight-on-bit in kN, time in s."
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2 (argparse prints usage otherwise)
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(type(x).__name__)
+
+
+def _clean(obj):
+    """NaN/inf -> None so the output is strict JSON."""
+    if isinstance(obj, dict):
+        return {k: _clean(x) for k, x in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(x) for x in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    return obj
+
+
+def print_json(obj):
+    print(json.dumps(_clean(obj), default=_json_default, allow_nan=False))
+
+
+def parse_gains(text: str | None) -> dict:
+    """``kP=1e4,kD=100`` -> {"kP": 1e4, "kD": 100.0}."""
+    if text is None:
+        return {}
+    gains = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        name, sep, val = item.partition("=")
+        if not sep:
+            raise v.InputError(f"--gains must be NAME=VALUE[,NAME=VALUE...], got {item!r}")
+        try:
+            gains[name.strip()] = float(val)
+        except ValueError:
+            raise v.InputError(f"--gains: {name.strip()} must be a number, got {val!r}") from None
+    return gains
+
+
+def load_params(path):
+    from .parameters import Parameters
+    return Parameters() if path is None else Parameters.from_toml(path)
+
+
+def control_from_args(strategy: str, gains_text: str | None):
+    """The control law for ``--strategy``/``--gains`` (None for the imposed-speed model)."""
+    from .controllers import STRATEGIES, get_strategy
+    v.choice("--strategy", strategy, ("imposed", *STRATEGIES))
+    gains = parse_gains(gains_text)
+    if strategy == "imposed":
+        if gains:
+            raise v.InputError("--gains is not allowed with --strategy imposed (it has no controller)")
+        return None
+    if not gains:
+        s = get_strategy(strategy)
+        raise v.InputError(f"--strategy {strategy} needs --gains {','.join(g + '=...' for g in s.gains)}")
+    return get_strategy(strategy).law(gains)
+
+
+def cmd_simulate(a) -> int:
+    from .files import check_writable
+    from .simulation import SimSettings, simulate_batch
+
+    params = load_params(a.config)
+    control = control_from_args(a.strategy, a.gains)
+    for path, name in ((a.plot, "--plot"), (a.csv, "--csv")):
+        if path:
+            check_writable(path, name)
+    settings = SimSettings(duration=a.duration, window_start=a.window_start)
+    rpms = a.rpm or [100.0]
+    batch = simulate_batch(rpms, [a.wob] * len(rpms), control=control, params=params,
+                           init=a.init, settings=settings, record=bool(a.plot or a.csv),
+                           workers=a.workers)
+    runs = list(batch)
+    if a.json:
+        objs = [r.to_dict() for r in runs]
+        print_json(objs[0] if len(objs) == 1 else objs)
+    else:
+        print(f"{'RPM':>7} {'WOB kN':>7} {'SSS':>8} {'status':>9} {'stick':>6} "
+              f"{'period s':>9} {'bit RPM min':>11} {'bit RPM max':>11}")
+        for r in runs:
+            d = r.to_dict()
+            per = "-" if d["period_s"] is None else f"{d['period_s']:.2f}"
+            stick = "-" if d["stick_fraction"] is None else f"{d['stick_fraction']:.2f}"
+            f = lambda x: "-" if x is None else f"{x:.1f}"  # noqa: E731
+            sss = "-" if d["sss"] is None else f"{d['sss']:.4f}"
+            print(f"{r.rpm:7.1f} {r.wob:7.1f} {sss:>8} {d['status']:>9} {stick:>6} {per:>9} "
+                  f"{f(d['bit_rpm_min']):>11} {f(d['bit_rpm_max']):>11}")
+    if a.csv:
+        from .results import runs_to_csv
+        runs_to_csv(runs, a.csv)
+    if a.plot:
+        from .plotting import plot_runs
+        plot_runs(runs, path=a.plot)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="stickslip", description="Torsional stick-slip of drill-strings. " + UNITS)
+    p.add_argument("--version", action="version", version=f"stickslip {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    s = sub.add_parser("simulate", help="simulate operating points and report stick-slip severity",
+                       description="Simulate the drill-string at one or more top-drive speeds. " + UNITS)
+    s.add_argument("--rpm", type=float, action="append",
+                   help="top-drive speed [RPM], > 0; repeat for several runs (default 100)")
+    s.add_argument("--wob", type=float, default=245.0, help="weight-on-bit [kN], >= 0 (default 245)")
+    s.add_argument("--init", default="rest", help="initial state: rest (default) or steady")
+    s.add_argument("--duration", type=float, default=200.0, help="simulated horizon [s] (default 200)")
+    s.add_argument("--window-start", type=float, default=None,
+                   help="start of the steady-state window for SSS [s] (default: half the horizon)")
+    s.add_argument("--strategy", default="imposed",
+                   help="imposed (default: top-drive speed held exactly) or s1, s2, s3, s4")
+    s.add_argument("--gains", default=None,
+                   help="controller gains, e.g. kP=1e4,kD=100,kW=10 (kP N·m/rad, kD N·m·s/rad, kW kN·s/rad)")
+    s.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
+    s.add_argument("--json", action="store_true", help="print JSON (one object per run, a list for several)")
+    s.add_argument("--plot", default=None, metavar="FILE.png", help="write a plot of bit speed [RPM] vs time [s]")
+    s.add_argument("--csv", default=None, metavar="FILE.csv", help="write the time series (units in column names)")
+    s.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
+    s.set_defaults(func=cmd_simulate)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    try:
+        return a.func(a)
+    except v.InputError as e:
+        sys.stderr.write(f"stickslip {a.command}: error: {e}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write(f"stickslip {a.command}: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

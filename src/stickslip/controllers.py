@@ -1,0 +1,112 @@
+"""Top-drive control laws (spec §7).
+
+One general law covers every strategy:
+
+    T_top = kP1 (w_ref t - th0) + kP2 (w_ref t - thb) + kD1 (w_ref - th0') + kD2 (w_ref - thb')
+    W     = sat( W_ref + kW (w_src - w_ref) ),   sat to [(1-f) W_ref, (1+f) W_ref]
+
+with ``w_src`` the top-drive or the bit speed. A :class:`Strategy` names the free gains of
+S1–S4, maps them onto the general law, and says which tuning cost it uses (spec §8).
+Units: kP in N·m/rad, kD in N·m·s/rad, kW in kN·s/rad, speeds in rad/s.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from . import validation as v
+
+WOB_SOURCES = ("none", "top", "bit")
+
+#: Gain bounds of spec §7, by gain-name prefix: (low, high, unit)
+GAIN_BOUNDS = {"kP": (0.0, 1e5, "N·m/rad"), "kD": (0.0, 1e3, "N·m·s/rad"),
+               "kW": (0.0, 1e3, "kN·s/rad")}
+
+
+def gain_bounds(name: str) -> tuple[float, float, str]:
+    return GAIN_BOUNDS[name[:2]]
+
+
+@dataclass(frozen=True)
+class ControlLaw:
+    """The general law above. All gains default to zero (no feedback)."""
+
+    kP1: float = 0.0
+    kP2: float = 0.0
+    kD1: float = 0.0
+    kD2: float = 0.0
+    kW: float = 0.0
+    wob_source: str = "none"
+    wob_limit: float = 0.2   # f: the commanded weight-on-bit stays within ±f·W_ref
+
+    def __post_init__(self):
+        for name in ("kP1", "kP2", "kD1", "kD2", "kW"):
+            lo, hi, unit = gain_bounds(name)
+            object.__setattr__(self, name, v.in_range(name, getattr(self, name), lo, hi, unit=unit))
+        v.choice("wob_source", self.wob_source, WOB_SOURCES)
+        object.__setattr__(self, "wob_limit", v.fraction("wob_limit", self.wob_limit))
+        if self.kW > 0 and self.wob_source == "none":
+            raise v.InputError("kW > 0 needs wob_source 'top' or 'bit'")
+
+    @property
+    def proportional(self) -> float:
+        """kP1 + kP2: zero means no equilibrium at w_ref exists (spec §6)."""
+        return self.kP1 + self.kP2
+
+    def to_dict(self) -> dict:
+        return {"kP1": self.kP1, "kP2": self.kP2, "kD1": self.kD1, "kD2": self.kD2,
+                "kW": self.kW, "wob_source": self.wob_source, "wob_limit": self.wob_limit}
+
+
+@dataclass(frozen=True)
+class Strategy:
+    """A named special case of :class:`ControlLaw` with its free gains and tuning cost."""
+
+    name: str
+    gains: tuple[str, ...]
+    wob_source: str
+    cost: str                  # "top_rms" or "top_rms_bit_range" (spec §8)
+    description: str = ""
+
+    def bounds(self) -> list[tuple[float, float]]:
+        return [gain_bounds(g)[:2] for g in self.gains]
+
+    def check_gains(self, gains: dict) -> dict[str, float]:
+        """Validate a {name: value} mapping: every free gain given, none unknown, all in bounds."""
+        if not isinstance(gains, dict):
+            raise v.InputError(f"gains must be a mapping of {', '.join(self.gains)}")
+        unknown = set(gains) - set(self.gains)
+        if unknown:
+            raise v.InputError(f"unknown gain {sorted(unknown)[0]!r} for {self.name}; "
+                               f"allowed: {', '.join(self.gains)}")
+        missing = [g for g in self.gains if g not in gains]
+        if missing:
+            raise v.InputError(f"missing gain {missing[0]!r} for {self.name}; "
+                               f"give all of: {', '.join(self.gains)}")
+        out = {}
+        for g in self.gains:
+            lo, hi, unit = gain_bounds(g)
+            out[g] = v.in_range(g, gains[g], lo, hi, unit=unit)
+        return out
+
+    def law(self, gains: dict, wob_limit: float = 0.2) -> ControlLaw:
+        g = self.check_gains(gains)
+        if self.name == "s4":
+            return ControlLaw(kP1=g["kP1"], kP2=g["kP2"], kD1=g["kD1"], kD2=g["kD2"],
+                              kW=g["kW"], wob_source=self.wob_source, wob_limit=wob_limit)
+        return ControlLaw(kP1=g["kP"], kD1=g["kD"], kW=g.get("kW", 0.0),
+                          wob_source=self.wob_source, wob_limit=wob_limit)
+
+
+STRATEGIES: dict[str, Strategy] = {s.name: s for s in (
+    Strategy("s1", ("kP", "kD"), "none", "top_rms", "PD on the top-drive speed"),
+    Strategy("s2", ("kP", "kD", "kW"), "top", "top_rms",
+             "S1 + weight-on-bit from the top-drive speed"),
+    Strategy("s3", ("kP", "kD", "kW"), "bit", "top_rms_bit_range",
+             "S1 + weight-on-bit from the bit speed"),
+    Strategy("s4", ("kP1", "kP2", "kD1", "kD2", "kW"), "bit", "top_rms_bit_range",
+             "PD on top-drive and bit + weight-on-bit from the bit speed"),
+)}
+
+
+def get_strategy(name: str) -> Strategy:
+    return STRATEGIES[v.choice("strategy", name, STRATEGIES)]

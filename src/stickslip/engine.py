@@ -1,0 +1,356 @@
+"""The compiled batch engine: many small drill-string ODEs, integrated in parallel.
+
+The kernel integrates each case in deviation coordinates ``z = (th0 - w_ref t,
+thb - w_ref t, th0', thb')``, which make the closed loop autonomous, with the classical
+fourth-order Runge-Kutta method at a fixed step chosen per case from the system's own time
+scales (see :func:`stable_step`). Per case it accumulates the steady-state window's bit-speed
+extremes, stick time, the top-drive speed error's integral of squares and the period; it can
+record a time series; and it ends a case early once it has provably settled:
+
+* ``settled``: within ``settle_tol`` of a linearly stable equilibrium for ``settle_hold``
+  seconds. The rest of the run would stay there, so the window extremes are bounded by the
+  current deviation.
+* ``periodic``: two successive returns to the Poincaré section ``thb' = w_ref`` (upward) agree
+  with the previous one to ``cycle_tol`` in state and period. Whole periods are then skipped
+  by advancing the clock, adding each skipped cycle's accumulated quantities, and the run
+  continues to the exact end of the horizon; nothing is extrapolated beyond whole cycles.
+* ``diverged``: the state became non-finite or absurdly large; the batch goes on.
+
+Everything here is SI: rad, rad/s, N·m, N, kg·m².
+"""
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import Executor
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from .bitrock import N_COEF, compiled_torque
+
+# --- layout of the per-case parameter rows ------------------------------------------------
+F_I, F_I0, F_K, F_C, F_WREF, F_WOB, F_KP1, F_KP2, F_KD1, F_KD2, F_KW, F_WLIM = range(12)
+F_DT, F_T, F_TWIN, F_STICK, F_WN = range(12, 17)
+F_COEF = 17
+F_ZEQ = F_COEF + N_COEF
+NF = F_ZEQ + 4
+
+I_MODEL, I_WSRC, I_LAW, I_SETTLE, I_EXIT, I_REC = range(6)
+NI = 6
+
+MODEL_IMPOSED, MODEL_TWO_DOF = 0, 1
+EXIT_SETTLE, EXIT_CYCLE = 1, 2
+
+# --- outputs ---------------------------------------------------------------------------------
+O_WMIN, O_WMAX, O_STICK, O_WINDOW, O_E2, O_PERIOD, O_TSTOP, O_STEPS, O_BITRANGE_T = range(9)
+NO = 9
+ST_OK, ST_SETTLED, ST_PERIODIC, ST_DIVERGED = 0, 1, 2, 3
+STATUS_NAMES = ("ok", "settled", "periodic", "diverged")
+
+#: recorded channels: top-drive speed, bit speed [rad/s], twist th0 - thb [rad],
+#: top-drive torque [N·m], weight-on-bit [N], bit torque [N·m]
+CHANNELS = ("top_speed", "bit_speed", "twist", "top_torque", "wob", "bit_torque")
+NCH = len(CHANNELS)
+
+
+@njit(cache=True, inline="always")
+def _rhs(fp, ip, coef, z0, z1, z2, z3):
+    """Derivatives of the deviation state plus (T_top, W, T_bit)."""
+    wr = fp[F_WREF]
+    imposed = ip[I_MODEL] == MODEL_IMPOSED
+    if imposed:
+        phi0 = 0.0
+        w0 = wr
+    else:
+        phi0 = z0
+        w0 = z2
+    spring = fp[F_K] * (phi0 - z1) + fp[F_C] * (w0 - z3)
+    wob = fp[F_WOB]
+    src = ip[I_WSRC]
+    if src == 1:
+        wob = wob + fp[F_KW] * (w0 - wr)
+    elif src == 2:
+        wob = wob + fp[F_KW] * (z3 - wr)
+    lo = (1.0 - fp[F_WLIM]) * fp[F_WOB]
+    hi = (1.0 + fp[F_WLIM]) * fp[F_WOB]
+    wob = min(max(wob, lo), hi)  # actuator saturation (spec §7)
+    tb = compiled_torque(ip[I_LAW], coef, z3, wob)
+    if imposed:
+        ttop = spring  # the torque the motor must give to hold w_ref exactly
+        return 0.0, z3 - wr, 0.0, (spring + tb) / fp[F_I], ttop, wob, tb
+    ttop = (-fp[F_KP1] * phi0 - fp[F_KP2] * z1 + fp[F_KD1] * (wr - w0) + fp[F_KD2] * (wr - z3))
+    return (w0 - wr, z3 - wr, (ttop - spring) / fp[F_I0], (spring + tb) / fp[F_I], ttop, wob, tb)
+
+
+@njit(cache=True)
+def rhs_point(fp, ip, z):
+    """The right-hand side at one state (for tests and linear analysis from Python)."""
+    coef = fp[F_COEF:F_COEF + N_COEF]
+    d0, d1, d2, d3, ttop, wob, tb = _rhs(fp, ip, coef, z[0], z[1], z[2], z[3])
+    return np.array([d0, d1, d2, d3, ttop, wob, tb])
+
+
+@njit(cache=True, inline="always")
+def _hermite(y0, f0, y1, f1, h, s):
+    s2 = s * s
+    s3 = s2 * s
+    return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * f0
+            + (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * h * f1)
+
+
+@njit(cache=True)
+def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
+    coef = fp[F_COEF:F_COEF + N_COEF]
+    wr = fp[F_WREF]
+    dt = fp[F_DT]
+    t_end = fp[F_T]
+    t_win = fp[F_TWIN]
+    thr = fp[F_STICK]
+    wn = fp[F_WN]
+    two_dof = ip[I_MODEL] == MODEL_TWO_DOF
+    can_settle = ip[I_SETTLE] == 1 and (ip[I_EXIT] & EXIT_SETTLE) != 0
+    can_cycle = (ip[I_EXIT] & EXIT_CYCLE) != 0
+    rec_every = ip[I_REC]
+
+    z0, z1, z2, z3 = z_init[0], z_init[1], z_init[2], z_init[3]
+    if not two_dof:
+        z0, z2 = 0.0, wr
+    zq0, zq1 = fp[F_ZEQ], fp[F_ZEQ + 1]
+    wmin, wmax = np.inf, -np.inf
+    stick = 0.0
+    window = 0.0
+    e2 = 0.0
+    status = ST_OK
+    # Poincaré section bookkeeping
+    n_cross_win = 0
+    t_first_win = 0.0
+    t_last_win = 0.0
+    have_prev = False
+    pc0, pc1, pc2, pc3, p_prev_period, t_prev_cross = 0.0, 0.0, 0.0, 0.0, -1.0, -1.0
+    n_agree = 0
+    cyc_e2, cyc_stick, cyc_t = 0.0, 0.0, 0.0
+    last_cyc_e2, last_cyc_stick, last_cyc_t = 0.0, 0.0, 0.0
+    t_settled = -1.0
+
+    t = 0.0
+    step = 0
+    d0, d1, d2, d3, ttop, wob, tb = _rhs(fp, ip, coef, z0, z1, z2, z3)
+    if rec_every > 0:
+        rec[0, 0] = z2
+        rec[0, 1] = z3
+        rec[0, 2] = z0 - z1
+        rec[0, 3] = ttop
+        rec[0, 4] = wob
+        rec[0, 5] = tb
+    if t >= t_win:
+        wmin = min(wmin, z3)
+        wmax = max(wmax, z3)
+    while t < t_end - 1e-9 * dt:
+        h = min(dt, t_end - t)
+        # classical RK4; d* already holds the first stage f(z)
+        k10, k11, k12, k13 = d0, d1, d2, d3
+        e1 = wr - z2
+        a0, a1, a2, a3, _, _, _ = _rhs(fp, ip, coef, z0 + 0.5 * h * k10, z1 + 0.5 * h * k11,
+                                       z2 + 0.5 * h * k12, z3 + 0.5 * h * k13)
+        e2s = wr - (z2 + 0.5 * h * k12)
+        b0, b1, b2, b3, _, _, _ = _rhs(fp, ip, coef, z0 + 0.5 * h * a0, z1 + 0.5 * h * a1,
+                                       z2 + 0.5 * h * a2, z3 + 0.5 * h * a3)
+        e3s = wr - (z2 + 0.5 * h * a2)
+        c0, c1, c2, c3, _, _, _ = _rhs(fp, ip, coef, z0 + h * b0, z1 + h * b1,
+                                       z2 + h * b2, z3 + h * b3)
+        e4s = wr - (z2 + h * b2)
+        y0 = z0 + h / 6.0 * (k10 + 2 * a0 + 2 * b0 + c0)
+        y1 = z1 + h / 6.0 * (k11 + 2 * a1 + 2 * b1 + c1)
+        y2 = z2 + h / 6.0 * (k12 + 2 * a2 + 2 * b2 + c2)
+        y3 = z3 + h / 6.0 * (k13 + 2 * a3 + 2 * b3 + c3)
+        # the RMS integrand uses the same stages: a fourth-order quadrature for free
+        de2 = h / 6.0 * (e1 * e1 + 2 * e2s * e2s + 2 * e3s * e3s + e4s * e4s)
+        if not (math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2)
+                and math.isfinite(y3)) or abs(y3) > 1e9 or abs(y2) > 1e9:
+            status = ST_DIVERGED
+            break
+        t_new = t + h
+        step += 1
+        e2 += de2
+        nd0, nd1, nd2, nd3, ttop, wob, tb = _rhs(fp, ip, coef, y0, y1, y2, y3)
+
+        in_win = t_new >= t_win - 1e-9 * dt
+        stuck = abs(y3) < thr
+        if in_win:
+            if y3 < wmin:
+                wmin = y3
+            if y3 > wmax:
+                wmax = y3
+            window += h
+            if stuck:
+                stick += h
+        cyc_e2 += de2
+        cyc_t += h
+        if stuck:
+            cyc_stick += h
+
+        # upward crossing of the bit speed through w_ref: the Poincaré section
+        if z3 < wr <= y3:
+            # locate it on the cubic Hermite interpolant of the bit speed (Newton)
+            s = (wr - z3) / (y3 - z3)
+            for _ in range(4):
+                p = _hermite(z3, k13, y3, nd3, h, s) - wr
+                dp = ((6 * s * s - 6 * s) * z3 + (3 * s * s - 4 * s + 1) * h * k13
+                      + (-6 * s * s + 6 * s) * y3 + (3 * s * s - 2 * s) * h * nd3)
+                if dp == 0.0:
+                    break
+                s_new = s - p / dp
+                s = min(max(s_new, 0.0), 1.0)
+            tc = t + s * h
+            q0 = _hermite(z0, k10, y0, nd0, h, s)
+            q1 = _hermite(z1, k11, y1, nd1, h, s)
+            q2 = _hermite(z2, k12, y2, nd2, h, s)
+            if tc >= t_win:
+                if n_cross_win == 0:
+                    t_first_win = tc
+                t_last_win = tc
+                n_cross_win += 1
+            if have_prev:
+                period = tc - t_prev_cross
+                scale = wr
+                diff = max(abs(q0 - pc0) * wn, abs(q1 - pc1) * wn, abs(q2 - pc2)) / scale
+                same_period = p_prev_period > 0 and abs(period - p_prev_period) <= cycle_tol * period
+                if diff <= cycle_tol and same_period:
+                    n_agree += 1
+                else:
+                    n_agree = 0
+                if can_cycle and n_agree >= 1 and rec_every == 0 and last_cyc_t > 0:
+                    # the last cycle repeats: skip whole periods by advancing the clock
+                    rate_e2 = cyc_e2 / cyc_t
+                    rate_stick = cyc_stick / cyc_t
+                    if t_prev_cross >= t_win:
+                        n_skip = math.floor((t_end - t_new) / period)
+                        if n_skip > 0:
+                            jump = n_skip * period
+                            e2 += rate_e2 * jump
+                            window += jump
+                            stick += rate_stick * jump
+                            # the skipped upward crossings, for the mean period
+                            t_last_win += jump
+                            n_cross_win += n_skip
+                            t_new += jump
+                            status = ST_PERIODIC
+                    else:
+                        n_skip = math.floor((t_win - t_new) / period)
+                        if n_skip > 0:
+                            jump = n_skip * period
+                            e2 += rate_e2 * jump
+                            t_new += jump
+                            status = ST_PERIODIC
+                p_prev_period = period
+            last_cyc_e2, last_cyc_stick, last_cyc_t = cyc_e2, cyc_stick, cyc_t
+            cyc_e2, cyc_stick, cyc_t = 0.0, 0.0, 0.0
+            pc0, pc1, pc2, pc3 = q0, q1, q2, wr
+            t_prev_cross = tc
+            have_prev = True
+
+        z0, z1, z2, z3 = y0, y1, y2, y3
+        d0, d1, d2, d3 = nd0, nd1, nd2, nd3
+        t = t_new
+        if rec_every > 0 and step % rec_every == 0:
+            j = step // rec_every
+            if j < rec.shape[0]:
+                rec[j, 0] = z2
+                rec[j, 1] = z3
+                rec[j, 2] = z0 - z1
+                rec[j, 3] = ttop
+                rec[j, 4] = wob
+                rec[j, 5] = tb
+
+        if can_settle and rec_every == 0:
+            dev = max(abs(z3 - wr), abs(z2 - wr), abs(z1 - zq1) * wn, abs(z0 - zq0) * wn) / wr
+            if dev <= settle_tol:
+                if t_settled < 0:
+                    t_settled = t
+                elif t - t_settled >= settle_hold:
+                    # the remaining run stays within dev of the equilibrium
+                    if t < t_win or wmin > wmax:
+                        wmin = min(wmin, wr - dev * wr)
+                        wmax = max(wmax, wr + dev * wr)
+                    window = max(t_end - t_win, 0.0)
+                    status = ST_SETTLED
+                    break
+            else:
+                t_settled = -1.0
+
+    out[O_WMIN] = wmin
+    out[O_WMAX] = wmax
+    out[O_STICK] = stick
+    out[O_WINDOW] = window
+    out[O_E2] = e2
+    out[O_PERIOD] = (t_last_win - t_first_win) / (n_cross_win - 1) if n_cross_win >= 2 else np.nan
+    out[O_TSTOP] = t
+    out[O_STEPS] = step
+    out[O_BITRANGE_T] = t_end - t_win
+    return status
+
+
+@njit(cache=True, parallel=True)
+def _run_batch(fpar, ipar, z0, settle_tol, settle_hold, cycle_tol, out, status, rec):
+    n = fpar.shape[0]
+    for i in prange(n):
+        status[i] = _run_case(fpar[i], ipar[i], z0[i], settle_tol, settle_hold, cycle_tol,
+                              out[i], rec[i])
+
+
+def stable_step(jacobian_radius: float, dt_max: float, courant: float) -> float:
+    """Fixed RK4 step from the fastest time scale: ``min(dt_max, courant / rho)``.
+
+    ``rho`` bounds the spectral radius of the Jacobian over every state the run can visit
+    (steepest bit-rock slope, controller gains); RK4 is stable for |lambda h| up to ~2.8,
+    and ``courant = 1.5`` keeps the stiff, strongly damped stick phase accurate too.
+    """
+    if not np.isfinite(jacobian_radius) or jacobian_radius <= 0:
+        return dt_max
+    return min(dt_max, courant / jacobian_radius)
+
+
+def _resolve_workers(workers):
+    if workers is None or workers == -1:
+        return numba.config.NUMBA_NUM_THREADS
+    return max(1, min(int(workers), numba.config.NUMBA_NUM_THREADS))
+
+
+def run_arrays(fpar, ipar, z0, *, settle_tol=1e-6, settle_hold=10.0, cycle_tol=1e-5,
+               n_record=0, workers=None, executor: Executor | None = None, chunk=None):
+    """Run a prepared batch. Returns ``(out[n, NO], status[n], rec[n, n_record, NCH])``.
+
+    ``workers`` threads share the batch inside this process (all cores by default); an
+    ``executor`` (``concurrent.futures.Executor`` or anything with ``submit``, e.g. a dask
+    client) receives chunks of the batch instead. The result is the same either way: each
+    case is integrated independently and deterministically.
+    """
+    n = fpar.shape[0]
+    if executor is not None:
+        size = chunk or max(1, math.ceil(n / (4 * (os.cpu_count() or 1))))
+        futs = [executor.submit(run_arrays, fpar[i:i + size], ipar[i:i + size], z0[i:i + size],
+                                settle_tol=settle_tol, settle_hold=settle_hold,
+                                cycle_tol=cycle_tol, n_record=n_record, workers=1)
+                for i in range(0, n, size)]
+        parts = [f.result() for f in futs]
+        return tuple(np.concatenate([p[k] for p in parts]) for k in range(3))
+    out = np.full((n, NO), np.nan)
+    status = np.zeros(n, dtype=np.int64)
+    rec = np.full((n, max(n_record, 1), NCH), np.nan)  # one unused slot per case if not recording
+    if n == 0:
+        return out, status, rec[:0]
+    nthreads = _resolve_workers(workers)
+    old = numba.get_num_threads()
+    numba.set_num_threads(nthreads)
+    try:
+        # cases end early at different times: hand them out one by one
+        with numba.parallel_chunksize(1):
+            _run_batch(np.ascontiguousarray(fpar, dtype=np.float64),
+                       np.ascontiguousarray(ipar, dtype=np.int64),
+                       np.ascontiguousarray(z0, dtype=np.float64),
+                       settle_tol, settle_hold, cycle_tol, out, status, rec)
+    finally:
+        numba.set_num_threads(old)
+    return out, status, (rec if n_record else rec[:0])

@@ -1,0 +1,81 @@
+"""Linear analysis about the steady rotation at ``w_ref`` (spec §6).
+
+The Jacobian is analytic, in the engine's deviation coordinates: ``(thb - w_ref t, thb')`` for
+the imposed-speed model and ``(th0 - w_ref t, thb - w_ref t, th0', thb')`` for the 2-DOF
+closed loop. The bit torque enters through its tangent ``dT_bit/dw`` at ``w_ref`` and, with
+weight-on-bit feedback, through ``dT_bit/dW`` times the feedback gain (the saturation is
+inactive at the equilibrium unless its band is zero). Tests check it against finite
+differences of the engine's own right-hand side.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .parameters import Parameters
+
+
+def jacobian_rows(params: Parameters, control, w_ref, wob, slope=None) -> np.ndarray:
+    """Jacobian(s) for arrays of ``w_ref`` [rad/s] and ``wob`` [kN]; shape (..., n, n).
+
+    ``control`` is ``None`` for the imposed-speed model or a ControlLaw. ``slope`` overrides
+    dT_bit/dw (used to bound the spectral radius over all bit speeds).
+    """
+    s = params.string
+    law = params.bit_rock
+    w_ref = np.asarray(w_ref, dtype=float)
+    wob = np.asarray(wob, dtype=float)
+    w_ref, wob = np.broadcast_arrays(w_ref, wob)
+    sl = law.slope(w_ref, wob) if slope is None else np.broadcast_to(slope, w_ref.shape)
+    i, k, c = s.inertia_bit, s.stiffness, s.damping
+    if control is None:
+        J = np.zeros(w_ref.shape + (2, 2))
+        J[..., 0, 1] = 1.0
+        J[..., 1, 0] = -k / i
+        J[..., 1, 1] = (-c + sl) / i
+        return J
+    i0 = s.inertia_top
+    kw = control.kW if control.wob_limit > 0 else 0.0
+    dtw = law.dtorque_dwob(w_ref, wob) * kw  # N·m per rad/s of feedback speed
+    J = np.zeros(w_ref.shape + (4, 4))
+    J[..., 0, 2] = 1.0
+    J[..., 1, 3] = 1.0
+    J[..., 2, 0] = (-control.kP1 - k) / i0
+    J[..., 2, 1] = (-control.kP2 + k) / i0
+    J[..., 2, 2] = (-control.kD1 - c) / i0
+    J[..., 2, 3] = (-control.kD2 + c) / i0
+    J[..., 3, 0] = k / i
+    J[..., 3, 1] = -k / i
+    J[..., 3, 2] = (c + (dtw if control.wob_source == "top" else 0.0)) / i
+    J[..., 3, 3] = (-c + sl + (dtw if control.wob_source == "bit" else 0.0)) / i
+    return J
+
+
+def max_real_eigenvalue(params: Parameters, control, w_ref, wob) -> np.ndarray:
+    """Largest real part of the eigenvalues [1/s]; positive: the steady rotation is unstable."""
+    J = jacobian_rows(params, control, w_ref, wob)
+    return np.linalg.eigvals(J).real.max(axis=-1)
+
+
+def spectral_radius_bound(params: Parameters, control, w_ref, wob) -> np.ndarray:
+    """Largest |eigenvalue| [1/s] over the bit speeds a run can visit (step-size choice).
+
+    The bit-rock slope is steepest at w = 0 for the laws here (``max_abs_slope``); with
+    weight-on-bit feedback, its loop adds at most ``kW * max|dT/dW|``. The radius is taken
+    at that worst slope, at zero slope and at the tangent at w_ref.
+    """
+    law = params.bit_rock
+    w_ref = np.asarray(w_ref, dtype=float)
+    wob = np.asarray(wob, dtype=float)
+    w_ref, wob = np.broadcast_arrays(w_ref, wob)
+    wob_hi = wob * (1.0 + (control.wob_limit if control is not None else 0.0))
+    worst = -law.max_abs_slope(wob_hi)
+    if control is not None and control.kW > 0:
+        tmax = law.max_abs_torque(1.0)
+        if not np.isfinite(tmax):
+            tmax = np.abs(law.torque(3.0 * w_ref, 1.0))
+        worst = worst - control.kW * tmax
+    rho = np.zeros(w_ref.shape)
+    for sl in (worst, 0.0, None):
+        J = jacobian_rows(params, control, w_ref, wob, slope=sl)
+        rho = np.maximum(rho, np.abs(np.linalg.eigvals(J)).max(axis=-1))
+    return rho

@@ -1,0 +1,69 @@
+"""Severity metrics (spec §6).
+
+``SSS = (w_max - w_min) / (2 w_ref)`` over the steady-state window; the stick fraction is
+the share of the window with ``|thb'| < stick_threshold * w_ref``; the period is the mean
+interval between upward crossings of ``w_ref`` by the bit speed in the window, reported only
+for a limit cycle (SSS at or above the stability tolerance).
+
+The engine computes these on the fly; the functions below compute them from a recorded time
+series, for users' own data and as an independent check of the engine.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import engine as E
+
+
+def sss(t, w, w_ref, window_start):
+    """Stick-slip severity of bit speeds ``w`` [rad/s] at times ``t`` [s]."""
+    t = np.asarray(t)
+    m = t >= window_start
+    if not m.any():
+        raise ValueError("window_start is after the last sample")
+    ww = np.asarray(w)[m]
+    return (ww.max() - ww.min()) / (2.0 * w_ref)
+
+
+def stick_fraction(t, w, threshold, window_start):
+    """Share of the window (by time) with |w| below ``threshold`` [rad/s]."""
+    t = np.asarray(t)
+    m = t >= window_start
+    tt, ww = t[m], np.asarray(w)[m]
+    stuck = (np.abs(ww[1:]) < threshold).astype(float)
+    return float(np.sum(stuck * np.diff(tt)) / (tt[-1] - tt[0]))
+
+
+def upward_crossings(t, w, level):
+    """Times where ``w`` crosses ``level`` upwards (linear interpolation)."""
+    t, w = np.asarray(t), np.asarray(w)
+    i = np.nonzero((w[:-1] < level) & (w[1:] >= level))[0]
+    return t[i] + (level - w[i]) / (w[i + 1] - w[i]) * (t[i + 1] - t[i])
+
+
+def oscillation_period(t, w, w_ref, window_start):
+    tc = upward_crossings(t, w, w_ref)
+    tc = tc[tc >= window_start]
+    return float(np.mean(np.diff(tc))) if tc.size >= 2 else float("nan")
+
+
+def summarize(fp, out, status, stable_tol):
+    """Per-case metrics from the engine's outputs (arrays, SI except where named)."""
+    w_ref = fp[:, E.F_WREF]
+    wmin, wmax = out[:, E.O_WMIN], out[:, E.O_WMAX]
+    ok = status != E.ST_DIVERGED
+    s = np.where(ok, (wmax - wmin) / (2.0 * w_ref), np.nan)
+    window = out[:, E.O_WINDOW]
+    stick = np.where(ok & (window > 0), out[:, E.O_STICK] / np.where(window > 0, window, 1), np.nan)
+    period = np.where(ok & (s >= stable_tol), out[:, E.O_PERIOD], np.nan)
+    rms = np.where(ok, np.sqrt(out[:, E.O_E2] / fp[:, E.F_T]), np.nan)
+    return {
+        "sss": s,
+        "stick_fraction": stick,
+        "period_s": period,
+        "bit_rpm_min": np.where(ok, wmin / E.np.pi * 30.0, np.nan),
+        "bit_rpm_max": np.where(ok, wmax / E.np.pi * 30.0, np.nan),
+        "rms_top_error": rms,            # rad/s, RMS of (w_ref - th0') over the horizon
+        "bit_range": np.where(ok, wmax - wmin, np.nan),  # rad/s, over the window
+        "status": np.array([E.STATUS_NAMES[k] for k in status]),
+    }

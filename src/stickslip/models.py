@@ -1,0 +1,124 @@
+"""The two models of the study and their initial states (spec §2, §5, §6).
+
+* :class:`ImposedSpeed` — the top-drive holds ``w_ref`` exactly (1-DOF, "strategy 0").
+* :class:`TwoDOF` — top-drive and bit inertias; the top-drive torque and the weight-on-bit
+  come from a :class:`~stickslip.controllers.ControlLaw`.
+
+A model knows its equilibrium (steady rotation at ``w_ref``), its initial states and how to
+fill the engine's parameter rows; the engine itself is model-agnostic.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import engine as E
+from . import validation as v
+from .controllers import ControlLaw
+from .linear import max_real_eigenvalue, spectral_radius_bound
+from .parameters import Parameters
+
+INITS = ("rest", "steady")
+RPM = np.pi / 30.0  # rad/s per RPM
+
+
+@dataclass(frozen=True)
+class ImposedSpeed:
+    """Top-drive speed imposed exactly: ``th0 = w_ref t``."""
+
+    name = "imposed"
+    control = None
+
+    def equilibrium(self, params: Parameters, w_ref, wob):
+        """Deviation state of the steady rotation; the pipe twisted to balance T_bit(w_ref)."""
+        w_ref, wob = np.broadcast_arrays(np.asarray(w_ref, float), np.asarray(wob, float))
+        tb = params.bit_rock.torque(w_ref, wob)
+        z = np.zeros(w_ref.shape + (4,))
+        z[..., 1] = tb / params.string.stiffness
+        z[..., 2] = w_ref
+        z[..., 3] = w_ref
+        return z
+
+
+@dataclass(frozen=True)
+class TwoDOF:
+    """Top-drive and bit on the spring-damper, driven by a control law."""
+
+    control: ControlLaw = field(default_factory=ControlLaw)
+    name = "two_dof"
+
+    def __post_init__(self):
+        if not isinstance(self.control, ControlLaw):
+            raise v.InputError(f"control must be a ControlLaw, got {type(self.control).__name__}")
+
+    def equilibrium(self, params: Parameters, w_ref, wob):
+        """Both bodies at ``w_ref``; the proportional gains hold the top-drive's lag that
+        delivers the torque balancing the bit. Raises if ``kP1 + kP2 == 0`` (none exists)."""
+        law = self.control
+        if law.proportional <= 0:
+            raise v.NoEquilibriumError(
+                "init=steady needs a proportional gain (kP, or kP1 + kP2 > 0): without one there "
+                "is no steady rotation at w_ref")
+        w_ref, wob = np.broadcast_arrays(np.asarray(w_ref, float), np.asarray(wob, float))
+        k = params.string.stiffness
+        tau = -params.bit_rock.torque(w_ref, wob)
+        phi0 = -tau * (1.0 - law.kP2 / k) / law.proportional
+        z = np.zeros(w_ref.shape + (4,))
+        z[..., 0] = phi0
+        z[..., 1] = phi0 - tau / k
+        z[..., 2] = w_ref
+        z[..., 3] = w_ref
+        return z
+
+
+def initial_state(model, params: Parameters, w_ref, wob, init: str = "rest",
+                  perturbation: float = 0.05) -> np.ndarray:
+    """``rest``: all angles and speeds zero (the imposed top-drive turns at w_ref from t=0).
+    ``steady``: the equilibrium with the bit speed raised by ``perturbation * w_ref``."""
+    v.choice("init", init, INITS)
+    w_ref, wob = np.broadcast_arrays(np.asarray(w_ref, float), np.asarray(wob, float))
+    if init == "rest":
+        z = np.zeros(w_ref.shape + (4,))
+        if model.control is None:
+            z[..., 2] = w_ref
+        return z
+    z = model.equilibrium(params, w_ref, wob)
+    z[..., 3] *= 1.0 + perturbation
+    return z
+
+
+def fill_rows(model, params: Parameters, w_ref, wob, settings):
+    """Engine rows (fpar, ipar) for cases at ``w_ref`` [rad/s] and ``wob`` [kN]."""
+    w_ref = np.atleast_1d(np.asarray(w_ref, float))
+    wob = np.atleast_1d(np.asarray(wob, float))
+    w_ref, wob = np.broadcast_arrays(w_ref, wob)
+    n = w_ref.size
+    s = params.string
+    law = params.bit_rock
+    c = model.control or ControlLaw()
+    fp = np.zeros((n, E.NF))
+    ip = np.zeros((n, E.NI), dtype=np.int64)
+    fp[:, E.F_I], fp[:, E.F_I0], fp[:, E.F_K], fp[:, E.F_C] = (
+        s.inertia_bit, s.inertia_top, s.stiffness, s.damping)
+    fp[:, E.F_WREF] = w_ref
+    fp[:, E.F_WOB] = wob * 1e3
+    fp[:, E.F_KP1], fp[:, E.F_KP2], fp[:, E.F_KD1], fp[:, E.F_KD2] = c.kP1, c.kP2, c.kD1, c.kD2
+    fp[:, E.F_KW] = c.kW * 1e3
+    fp[:, E.F_WLIM] = c.wob_limit
+    fp[:, E.F_COEF:E.F_COEF + len(law.coefficients())] = law.coefficients()
+    fp[:, E.F_WN] = s.natural_frequency
+    ip[:, E.I_MODEL] = E.MODEL_IMPOSED if model.control is None else E.MODEL_TWO_DOF
+    ip[:, E.I_WSRC] = ("none", "top", "bit").index(c.wob_source)
+    ip[:, E.I_LAW] = law.law_id
+
+    settings.fill(fp, ip, w_ref)
+    rho = spectral_radius_bound(params, model.control, w_ref, wob)
+    fp[:, E.F_DT] = [E.stable_step(r, settings.dt_max, settings.courant) for r in rho]
+
+    has_eq = model.control is None or c.proportional > 0
+    if has_eq:
+        fp[:, E.F_ZEQ:E.F_ZEQ + 4] = model.equilibrium(params, w_ref, wob)
+        stable = max_real_eigenvalue(params, model.control, w_ref, wob) < 0
+        ip[:, E.I_SETTLE] = stable.astype(np.int64)
+    return fp, ip

@@ -1,0 +1,154 @@
+"""Physical parameters of the drill-string and its bit-rock law (spec §3–4).
+
+Immutable and validated on construction. ``k`` and ``c`` are derived from
+``(I, wn, xi)`` as ``k = I wn²`` and ``c = 2 xi wn I`` unless given directly.
+A TOML file with sections ``[string]`` and ``[bit_rock]`` (see README) loads the same object;
+unknown sections and keys are rejected by name.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from . import validation as v
+from .bitrock import LAWS, BitRockLaw, TanhRationalLaw
+from .validation import ConfigError
+
+
+@dataclass(frozen=True)
+class DrillString:
+    """Two inertias on a torsional spring-damper. SI units throughout."""
+
+    inertia_bit: float = 383.0     # I, kg·m²
+    inertia_top: float = 9.58      # I0, kg·m²
+    stiffness: float = 383.0 * 0.85 ** 2          # k, N·m/rad
+    damping: float = 2 * 0.25 * 0.85 * 383.0      # c, N·m·s/rad
+
+    def __post_init__(self):
+        object.__setattr__(self, "inertia_bit", v.positive("inertia_bit", self.inertia_bit, unit="kg·m²"))
+        object.__setattr__(self, "inertia_top", v.positive("inertia_top", self.inertia_top, unit="kg·m²"))
+        object.__setattr__(self, "stiffness", v.positive("stiffness", self.stiffness, unit="N·m/rad"))
+        object.__setattr__(self, "damping", v.positive("damping", self.damping, unit="N·m·s/rad",
+                                                       allow_zero=True))
+
+    @classmethod
+    def from_modal(cls, inertia_bit=383.0, inertia_top=9.58, natural_frequency=0.85,
+                   damping_ratio=0.25) -> "DrillString":
+        """Derive ``k = I wn²`` and ``c = 2 xi wn I`` (spec §4)."""
+        i = v.positive("inertia_bit", inertia_bit, unit="kg·m²")
+        wn = v.positive("natural_frequency", natural_frequency, unit="rad/s")
+        xi = v.positive("damping_ratio", damping_ratio, allow_zero=True)
+        return cls(inertia_bit=i, inertia_top=inertia_top, stiffness=i * wn ** 2,
+                   damping=2.0 * xi * wn * i)
+
+    @property
+    def natural_frequency(self) -> float:
+        return math.sqrt(self.stiffness / self.inertia_bit)
+
+    @property
+    def damping_ratio(self) -> float:
+        return self.damping / (2.0 * self.natural_frequency * self.inertia_bit)
+
+
+@dataclass(frozen=True)
+class Parameters:
+    """The string and the bit-rock law. ``Parameters()`` is the study's calibration."""
+
+    string: DrillString = field(default_factory=DrillString)
+    bit_rock: BitRockLaw = field(default_factory=TanhRationalLaw)
+
+    def __post_init__(self):
+        if not isinstance(self.string, DrillString):
+            raise v.InputError(f"string must be a DrillString, got {type(self.string).__name__}")
+        if not isinstance(self.bit_rock, BitRockLaw):
+            raise v.InputError(f"bit_rock must be a BitRockLaw, got {type(self.bit_rock).__name__}")
+
+    def with_string(self, **changes) -> "Parameters":
+        return replace(self, string=replace(self.string, **changes))
+
+    def to_dict(self) -> dict:
+        s = self.string
+        return {"string": {"inertia_bit": s.inertia_bit, "inertia_top": s.inertia_top,
+                           "stiffness": s.stiffness, "damping": s.damping},
+                "bit_rock": self.bit_rock.to_dict()}
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "config") -> "Parameters":
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: expected a table with [string] and [bit_rock]")
+        unknown = set(data) - {"string", "bit_rock"}
+        if unknown:
+            raise ConfigError(f"{source}: unknown section [{sorted(unknown)[0]}]; allowed: [string], [bit_rock]")
+        try:
+            return cls(string=_string_from(data.get("string", {}), source),
+                       bit_rock=_law_from(data.get("bit_rock", {}), source))
+        except ConfigError:
+            raise
+        except v.InputError as e:
+            raise ConfigError(f"{source}: {e}") from None
+
+    @classmethod
+    def from_toml(cls, path) -> "Parameters":
+        p = Path(path)
+        try:
+            text = p.read_bytes().decode("utf-8")
+        except FileNotFoundError:
+            raise ConfigError(f"config: file not found: {p}") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise ConfigError(f"config: cannot read {p}: {e.__class__.__name__}") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"config: {p} is not valid TOML: {e}") from None
+        return cls.from_dict(data, source=f"config {p.name}")
+
+
+_STRING_KEYS = {"inertia_bit", "inertia_top", "natural_frequency", "stiffness",
+                "damping_ratio", "damping"}
+
+
+def _check_table(table, section: str, allowed: set[str], source: str) -> dict:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: [{section}] must be a table")
+    unknown = set(table) - allowed
+    if unknown:
+        raise ConfigError(f"{source}: unknown key {sorted(unknown)[0]!r} in [{section}]; "
+                          f"allowed: {', '.join(sorted(allowed))}")
+    return table
+
+
+def _string_from(table, source) -> DrillString:
+    t = _check_table(table, "string", _STRING_KEYS, source)
+    if "natural_frequency" in t and "stiffness" in t:
+        raise ConfigError(f"{source}: give natural_frequency or stiffness in [string], not both")
+    if "damping_ratio" in t and "damping" in t:
+        raise ConfigError(f"{source}: give damping_ratio or damping in [string], not both")
+    d = DrillString()
+    i = v.positive("string.inertia_bit", t.get("inertia_bit", d.inertia_bit), unit="kg·m²")
+    i0 = v.positive("string.inertia_top", t.get("inertia_top", d.inertia_top), unit="kg·m²")
+    wn = v.positive("string.natural_frequency", t.get("natural_frequency", 0.85), unit="rad/s")
+    k = (v.positive("string.stiffness", t["stiffness"], unit="N·m/rad")
+         if "stiffness" in t else i * wn ** 2)
+    if "damping" in t:
+        c = v.positive("string.damping", t["damping"], unit="N·m·s/rad", allow_zero=True)
+    else:
+        xi = v.positive("string.damping_ratio", t.get("damping_ratio", 0.25), allow_zero=True)
+        c = 2.0 * xi * math.sqrt(k / i) * i
+    return DrillString(inertia_bit=i, inertia_top=i0, stiffness=k, damping=c)
+
+
+def _law_from(table, source) -> BitRockLaw:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: [bit_rock] must be a table")
+    name = table.get("law", TanhRationalLaw.name)
+    if name not in LAWS:
+        raise ConfigError(f"{source}: bit_rock.law must be one of {', '.join(LAWS)}; got {name!r}")
+    cls = LAWS[name]
+    keys = {f for f in cls.__dataclass_fields__}
+    t = _check_table(table, "bit_rock", keys | {"law"}, source)
+    kwargs = {key: val for key, val in t.items() if key != "law"}
+    for key, val in kwargs.items():
+        v.number(f"bit_rock.{key}", val)
+    return cls(**kwargs)

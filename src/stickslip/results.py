@@ -1,0 +1,127 @@
+"""Result objects of simulations (and, in later modules, of maps and tuning).
+
+Results hold plain arrays with units in their names or docs; ``.plot()`` delegates to
+:mod:`stickslip.plotting` so computation never imports matplotlib.
+"""
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import engine as E
+from .metrics import summarize
+from .models import RPM
+
+SCALAR_KEYS = ("sss", "status", "stick_fraction", "period_s", "bit_rpm_min", "bit_rpm_max",
+               "rms_top_error", "bit_range")
+
+
+@dataclass
+class SimulationResult:
+    """One run: metrics and, if recorded, the time series.
+
+    ``series`` maps channel name to array (SI: rad/s, rad, N·m; ``wob`` in kN).
+    """
+
+    rpm: float
+    wob: float
+    metrics: dict
+    t: np.ndarray | None = None
+    series: dict | None = None
+    init: str = "rest"
+    control: object = None
+    steps: int = 0
+    simulated_time: float = 0.0
+
+    def __getattr__(self, name):
+        m = self.__dict__.get("metrics", {})
+        if name in m:
+            return m[name]
+        raise AttributeError(name)
+
+    def to_dict(self) -> dict:
+        d = {"rpm": self.rpm, "wob_kN": self.wob, "init": self.init}
+        for k in SCALAR_KEYS:
+            x = self.metrics[k]
+            d[k] = x if isinstance(x, str) else (None if not np.isfinite(x) else float(x))
+        if self.control is not None:
+            d["control"] = self.control.to_dict()
+        return d
+
+    def plot(self, path=None, **kw):
+        from . import plotting
+        return plotting.plot_runs([self], path=path, **kw)
+
+
+@dataclass
+class BatchResult:
+    """A batch of runs; index it for :class:`SimulationResult` objects."""
+
+    rpm: np.ndarray
+    wob: np.ndarray
+    metrics: dict
+    t: np.ndarray | None
+    rec: np.ndarray | None
+    params: object = None
+    settings: object = None
+    init: str = "rest"
+    controls: list = field(default_factory=list)
+    steps: np.ndarray | None = None
+    simulated_time: np.ndarray | None = None
+
+    @classmethod
+    def from_engine(cls, fp, out, status, rec, t, *, params, settings, init, controls, control):
+        n = fp.shape[0]
+        metrics = summarize(fp, out, status, settings.stable_tol)
+        ctl = list(controls) if controls is not None else [control] * n
+        return cls(rpm=fp[:, E.F_WREF] / RPM, wob=fp[:, E.F_WOB] / 1e3, metrics=metrics, t=t,
+                   rec=rec if t is not None else None, params=params, settings=settings,
+                   init=init, controls=ctl, steps=out[:, E.O_STEPS].astype(int),
+                   simulated_time=out[:, E.O_TSTOP])
+
+    def __len__(self):
+        return self.rpm.size
+
+    def __getitem__(self, i) -> SimulationResult:
+        if not -len(self) <= i < len(self):
+            raise IndexError(i)
+        series = None
+        if self.rec is not None:
+            r = self.rec[i]
+            series = {name: r[:, j] for j, name in enumerate(E.CHANNELS)}
+            series["wob"] = series["wob"] / 1e3
+        return SimulationResult(rpm=float(self.rpm[i]), wob=float(self.wob[i]),
+                                metrics={k: a[i] for k, a in self.metrics.items()},
+                                t=self.t, series=series, init=self.init,
+                                control=self.controls[i], steps=int(self.steps[i]),
+                                simulated_time=float(self.simulated_time[i]))
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+
+CSV_COLUMNS = (("t_s", None), ("rpm_ref", None), ("wob_ref_kN", None),
+               ("top_speed_rpm", "top_speed"), ("bit_speed_rpm", "bit_speed"),
+               ("twist_rad", "twist"), ("top_torque_Nm", "top_torque"),
+               ("wob_kN", "wob"), ("bit_torque_Nm", "bit_torque"))
+
+
+def runs_to_csv(runs, path):
+    """Write recorded runs as one long table; units in the column names."""
+    from .files import atomic_write_text
+
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow([c for c, _ in CSV_COLUMNS])
+    for r in runs:
+        s = r.series
+        cols = [r.t, np.full(r.t.size, r.rpm), np.full(r.t.size, r.wob)]
+        for name, key in CSV_COLUMNS[3:]:
+            x = s[key]
+            cols.append(x / RPM if name.endswith("_rpm") else x)
+        for row in zip(*cols):
+            w.writerow([f"{x:.9g}" for x in row])
+    atomic_write_text(path, buf.getvalue())

@@ -1,0 +1,164 @@
+"""Simulating operating points: the Python API over the compiled engine.
+
+``simulate(rpm, wob, ...)`` runs one case, ``simulate_batch(rpm=[...], wob=[...], ...)`` a
+batch (all cores), both returning result objects from :mod:`stickslip.results`.
+Interface units: top-drive speed in RPM, weight-on-bit in kN, time in s.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from . import engine as E
+from . import validation as v
+from .models import RPM, ImposedSpeed, TwoDOF, fill_rows, initial_state
+from .parameters import Parameters
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """How a run is integrated and measured (spec §6).
+
+    duration        simulated horizon [s] (default 200)
+    window_start    start of the steady-state window [s]; ``None`` = duration / 2
+    stable_tol      SSS below this counts as stable (default 0.1)
+    stick_threshold the bit counts as stuck while |thb'| < stick_threshold * w_ref. The
+                    regularised bit-rock law never stops the bit exactly (it creeps at
+                    ~0.1-0.25 rad/s while stuck), so "nearly stopped" is relative: 5 %.
+    perturbation    bit-speed kick of the ``steady`` initial state, as a fraction of w_ref
+    dt_max, courant the RK4 step is min(dt_max, courant / spectral radius) [s]
+    early_exit      end cases that have provably settled or become periodic (see engine)
+    settle_tol, settle_hold, cycle_tol  the early-exit criteria (relative; s; relative)
+    """
+
+    duration: float = 200.0
+    window_start: float | None = None
+    stable_tol: float = 0.1
+    stick_threshold: float = 0.05
+    perturbation: float = 0.05
+    dt_max: float = 0.02
+    courant: float = 1.5
+    early_exit: bool = True
+    settle_tol: float = 1e-6
+    settle_hold: float = 10.0
+    cycle_tol: float = 1e-5
+
+    def __post_init__(self):
+        d = v.positive("duration", self.duration, unit="s")
+        if self.window_start is not None:
+            ws = v.positive("window_start", self.window_start, unit="s", allow_zero=True)
+            if ws >= d:
+                raise v.InputError(f"window_start must be < duration ({d:g} s), got {ws:g} s")
+        v.positive("stable_tol", self.stable_tol)
+        v.fraction("stick_threshold", self.stick_threshold, open_low=True, open_high=True)
+        v.positive("perturbation", self.perturbation, allow_zero=True)
+        v.positive("dt_max", self.dt_max, unit="s")
+        v.in_range("courant", self.courant, 1e-3, 2.5)
+        if not isinstance(self.early_exit, bool):
+            raise v.InputError(f"early_exit must be true or false, got {self.early_exit!r}")
+        v.positive("settle_tol", self.settle_tol)
+        v.positive("settle_hold", self.settle_hold, unit="s", allow_zero=True)
+        v.positive("cycle_tol", self.cycle_tol)
+
+    @property
+    def window(self) -> float:
+        return self.duration / 2.0 if self.window_start is None else float(self.window_start)
+
+    def fill(self, fp, ip, w_ref):
+        fp[:, E.F_T] = self.duration
+        fp[:, E.F_TWIN] = self.window
+        fp[:, E.F_STICK] = self.stick_threshold * w_ref
+        ip[:, E.I_EXIT] = (E.EXIT_SETTLE | E.EXIT_CYCLE) if self.early_exit else 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def make_model(control=None):
+    """``None`` -> the imposed-speed model; a ControlLaw -> the 2-DOF closed loop."""
+    if control is None:
+        return ImposedSpeed()
+    if isinstance(control, (ImposedSpeed, TwoDOF)):
+        return control
+    return TwoDOF(control)
+
+
+def _check_points(rpm, wob):
+    rpm = np.atleast_1d(np.asarray(rpm, dtype=object))
+    wob = np.atleast_1d(np.asarray(wob, dtype=object))
+    r = np.array([v.positive("rpm", x, unit="RPM") for x in rpm.ravel()]).reshape(rpm.shape)
+    w = np.array([v.positive("wob", x, unit="kN", allow_zero=True) for x in wob.ravel()]).reshape(wob.shape)
+    try:
+        r, w = np.broadcast_arrays(r, w)
+    except ValueError:
+        raise v.InputError(f"rpm and wob must have matching lengths, got {r.size} and {w.size}") from None
+    return r.ravel().astype(float), w.ravel().astype(float)
+
+
+def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",
+            settings: SimSettings | None = None, controls=None):
+    """Validated engine input for a batch: ``(fpar, ipar, z0)``.
+
+    ``controls`` (a sequence of ControlLaw, one per case) overrides ``control`` for batches
+    whose cases differ in gains, as in tuning.
+    """
+    params = params or Parameters()
+    settings = settings or SimSettings()
+    v.choice("init", init, ("rest", "steady"))
+    r, w = _check_points(rpm, wob)
+    w_ref = r * RPM
+    if controls is None:
+        model = make_model(control)
+        fp, ip = fill_rows(model, params, w_ref, w, settings)
+        z0 = initial_state(model, params, w_ref, w, init, settings.perturbation)
+        return fp, ip, z0
+    if len(controls) != r.size:
+        raise v.InputError(f"controls must have one law per case ({r.size}), got {len(controls)}")
+    rows = [prepare(r[i], w[i], control=c, params=params, init=init, settings=settings)
+            for i, c in enumerate(controls)]
+    return tuple(np.concatenate([row[k] for row in rows]) for k in range(3))
+
+
+def record_layout(settings: SimSettings, fp, sample_interval: float):
+    """Adjust steps so samples fall on a common grid: returns (t, n_record)."""
+    ns = int(np.ceil(settings.duration / sample_interval - 1e-9))
+    dt_sample = settings.duration / ns
+    m = np.maximum(1, np.ceil(dt_sample / fp[:, E.F_DT] - 1e-9)).astype(np.int64)
+    fp[:, E.F_DT] = dt_sample / m
+    return np.linspace(0.0, settings.duration, ns + 1), m
+
+
+def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters | None = None,
+                   init="rest", settings: SimSettings | None = None, record=False,
+                   sample_interval=0.01, workers=None, executor=None):
+    """Simulate every (rpm, wob) pair (broadcast) in one batch; see :class:`BatchResult`."""
+    from .results import BatchResult
+
+    params = params or Parameters()
+    settings = settings or SimSettings()
+    fp, ip, z0 = prepare(rpm, wob, control=control, controls=controls, params=params,
+                         init=init, settings=settings)
+    t = None
+    n_record = 0
+    if record:
+        v.positive("sample_interval", sample_interval, unit="s")
+        t, m = record_layout(settings, fp, sample_interval)
+        ip[:, E.I_REC] = m
+        n_record = t.size
+    out, status, rec = E.run_arrays(fp, ip, z0, settle_tol=settings.settle_tol,
+                                    settle_hold=settings.settle_hold,
+                                    cycle_tol=settings.cycle_tol, n_record=n_record,
+                                    workers=workers, executor=executor)
+    return BatchResult.from_engine(fp, out, status, rec, t, params=params, settings=settings,
+                                   init=init, controls=controls, control=control)
+
+
+def simulate(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",
+             settings: SimSettings | None = None, record=True, sample_interval=0.01):
+    """One run at ``rpm`` [RPM] and ``wob`` [kN]; returns a :class:`SimulationResult`."""
+    for name, x in (("rpm", rpm), ("wob", wob)):
+        if np.ndim(x) != 0:
+            raise v.InputError(f"{name} must be a single number for simulate(); use simulate_batch")
+    return simulate_batch(rpm, wob, control=control, params=params, init=init,
+                          settings=settings, record=record, sample_interval=sample_interval)[0]

@@ -1,0 +1,133 @@
+"""One validation layer for the API and the CLI.
+
+Every user-facing value passes through these helpers at the boundary. They raise
+:class:`InputError` (a ``ValueError``) with a one-line message that names the parameter
+and says what is allowed; the CLI turns that into one line on stderr and exit status 2.
+Nothing here clamps or repairs a value silently.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Iterable
+
+import numpy as np
+
+
+class InputError(ValueError):
+    """A user-supplied value is not allowed. The message names the parameter."""
+
+
+class ConfigError(InputError):
+    """A configuration file is unreadable, malformed or has unknown keys."""
+
+
+class NoEquilibriumError(InputError):
+    """The requested steady initial state does not exist for this case."""
+
+
+class CheckpointError(InputError):
+    """A checkpoint file is corrupt or belongs to a different run."""
+
+
+def number(name: str, value, *, unit: str = "") -> float:
+    """A finite real number (bool and strings rejected)."""
+    u = f" {unit}" if unit else ""
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
+        raise InputError(f"{name} must be a finite number{u}, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputError(f"{name} must be a finite number{u}, got {value!r}")
+    return v
+
+
+def positive(name: str, value, *, unit: str = "", allow_zero: bool = False) -> float:
+    v = number(name, value, unit=unit)
+    u = f" {unit}" if unit else ""
+    if allow_zero and v < 0:
+        raise InputError(f"{name} must be >= 0{u}, got {value!r}")
+    if not allow_zero and v <= 0:
+        raise InputError(f"{name} must be > 0{u}, got {value!r}")
+    return v
+
+
+def in_range(name: str, value, lo: float, hi: float, *, unit: str = "") -> float:
+    v = number(name, value, unit=unit)
+    u = f" {unit}" if unit else ""
+    if not lo <= v <= hi:
+        raise InputError(f"{name} must be in [{lo:g}, {hi:g}]{u}, got {value!r}")
+    return v
+
+
+def fraction(name: str, value, *, open_low: bool = False, open_high: bool = False) -> float:
+    v = number(name, value)
+    lo_ok = v > 0 if open_low else v >= 0
+    hi_ok = v < 1 if open_high else v <= 1
+    if not (lo_ok and hi_ok):
+        lo = "(0" if open_low else "[0"
+        hi = "1)" if open_high else "1]"
+        raise InputError(f"{name} must be in {lo}, {hi}, got {value!r}")
+    return v
+
+
+def integer(name: str, value, *, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (numbers.Integral, np.integer)):
+        raise InputError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if value < minimum:
+        raise InputError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def choice(name: str, value, allowed: Iterable[str]) -> str:
+    allowed = list(allowed)
+    if not isinstance(value, str) or value not in allowed:
+        raise InputError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
+    return value
+
+
+def grid_range(name: str, text: str, *, unit: str, minimum: float | None = None,
+               strictly_positive: bool = False) -> np.ndarray:
+    """Parse ``START:STOP:N`` (inclusive, N evenly spaced points) into an array.
+
+    ``N = 1`` needs ``START == STOP``; otherwise ``START < STOP`` is required.
+    """
+    parts = str(text).split(":")
+    if len(parts) != 3:
+        raise InputError(f"{name} must be START:STOP:N ({unit}), got {text!r}")
+    try:
+        start, stop = float(parts[0]), float(parts[1])
+        n = int(parts[2])
+    except ValueError:
+        raise InputError(f"{name} must be START:STOP:N with numbers ({unit}), got {text!r}") from None
+    if not (math.isfinite(start) and math.isfinite(stop)):
+        raise InputError(f"{name} bounds must be finite ({unit}), got {text!r}")
+    if n < 1:
+        raise InputError(f"{name}: N must be >= 1, got {text!r}")
+    if n == 1 and start != stop:
+        raise InputError(f"{name}: N = 1 needs START == STOP, got {text!r}")
+    if n > 1 and not start < stop:
+        raise InputError(f"{name}: START must be < STOP (range is inclusive), got {text!r}")
+    if strictly_positive and start <= 0:
+        raise InputError(f"{name} must be > 0 {unit}, got {text!r}")
+    if minimum is not None and start < minimum:
+        raise InputError(f"{name} must be >= {minimum:g} {unit}, got {text!r}")
+    return np.linspace(start, stop, n)
+
+
+def axis_values(name: str, values, *, unit: str, strictly_positive: bool = False) -> np.ndarray:
+    """A 1-D, finite, strictly increasing array of grid values."""
+    try:
+        arr = np.asarray(values, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be numbers ({unit}), got {values!r}") from None
+    if arr.size < 1:
+        raise InputError(f"{name} must hold at least one value ({unit})")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name} must be finite ({unit})")
+    if strictly_positive and np.any(arr <= 0):
+        raise InputError(f"{name} must be > 0 {unit}")
+    if not strictly_positive and np.any(arr < 0):
+        raise InputError(f"{name} must be >= 0 {unit}")
+    if arr.size > 1 and np.any(np.diff(arr) <= 0):
+        raise InputError(f"{name} must be strictly increasing ({unit})")
+    return arr
