@@ -123,6 +123,10 @@ class NoTorqueLaw(BitRockLaw):
     law_id: ClassVar[int] = 1
     name: ClassVar[str] = "none"
 
+    def __post_init__(self):
+        object.__setattr__(self, "wob_calibration",
+                           v.positive("bit_rock.wob_calibration", self.wob_calibration, unit="kN"))
+
     def coefficients(self):
         c = np.zeros(N_COEF)
         c[4] = self.wob_calibration * 1e3

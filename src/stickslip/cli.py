@@ -16,9 +16,13 @@ from . import validation as v
 UNITS = "Units: top-drive speed in RPM, weight-on-bit in kN, time in s."
 
 
+def _one_line(text) -> str:
+    return " ".join(str(text).split())
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2 (argparse prints usage otherwise)
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.stderr.write(f"{self.prog}: error: {_one_line(message)}\n")
         raise SystemExit(2)
 
 
@@ -54,6 +58,8 @@ def parse_gains(text: str | None) -> dict:
         name, sep, val = item.partition("=")
         if not sep:
             raise v.InputError(f"--gains must be NAME=VALUE[,NAME=VALUE...], got {item!r}")
+        if name.strip() in gains:
+            raise v.InputError(f"--gains: {name.strip()} is given twice")
         try:
             gains[name.strip()] = float(val)
         except ValueError:
@@ -81,15 +87,28 @@ def control_from_args(strategy: str, gains_text: str | None):
     return get_strategy(strategy).law(gains)
 
 
-def cmd_simulate(a) -> int:
+def check_outputs(*pairs):
+    """Check every (path, option) output before a run starts: writable, and no two the same."""
+    import os
+
     from .files import check_writable
+    seen = {}
+    for path, name in pairs:
+        if path is None:
+            continue
+        check_writable(path, name)
+        key = os.path.realpath(path)
+        if key in seen:
+            raise v.InputError(f"{name} and {seen[key]} must be different files, both are {path}")
+        seen[key] = name
+
+
+def cmd_simulate(a) -> int:
     from .simulation import SimSettings, simulate_batch
 
     params = load_params(a.config)
     control = control_from_args(a.strategy, a.gains)
-    for path, name in ((a.plot, "--plot"), (a.csv, "--csv")):
-        if path:
-            check_writable(path, name)
+    check_outputs((a.plot, "--plot"), (a.csv, "--csv"))
     settings = SimSettings(duration=a.duration, window_start=a.window_start)
     rpms = a.rpm or [100.0]
     batch = simulate_batch(rpms, [a.wob] * len(rpms), control=control, params=params,
@@ -141,7 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print JSON (one object per run, a list for several)")
     s.add_argument("--plot", default=None, metavar="FILE.png", help="write a plot of bit speed [RPM] vs time [s]")
     s.add_argument("--csv", default=None, metavar="FILE.csv", help="write the time series (units in column names)")
-    s.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
+    s.add_argument("--workers", type=int, default=None,
+                   help="threads, 1 to the number of cores (default: all cores)")
     s.set_defaults(func=cmd_simulate)
     return p
 
@@ -152,8 +172,16 @@ def main(argv=None) -> int:
     try:
         return a.func(a)
     except v.InputError as e:
-        sys.stderr.write(f"stickslip {a.command}: error: {e}\n")
+        sys.stderr.write(f"stickslip {a.command}: error: {_one_line(e)}\n")
         return 2
+    except OSError as e:  # e.g. the disk filled up or the folder vanished while running
+        where = f" {e.filename}" if getattr(e, "filename", None) else ""
+        sys.stderr.write(f"stickslip {a.command}: error: {e.strerror or _one_line(e)}{where}\n")
+        return 1
+    except MemoryError:
+        sys.stderr.write(f"stickslip {a.command}: error: out of memory; use a smaller grid, "
+                         "horizon or batch\n")
+        return 1
     except KeyboardInterrupt:
         sys.stderr.write(f"stickslip {a.command}: interrupted\n")
         return 130

@@ -76,7 +76,7 @@ class Strategy:
             raise v.InputError(f"gains must be a mapping of {', '.join(self.gains)}")
         unknown = set(gains) - set(self.gains)
         if unknown:
-            raise v.InputError(f"unknown gain {sorted(unknown)[0]!r} for {self.name}; "
+            raise v.InputError(f"unknown gain {sorted(unknown, key=str)[0]!r} for {self.name}; "
                                f"allowed: {', '.join(self.gains)}")
         missing = [g for g in self.gains if g not in gains]
         if missing:

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, replace
+import os
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 from . import validation as v
@@ -66,6 +67,10 @@ class Parameters:
             raise v.InputError(f"bit_rock must be a BitRockLaw, got {type(self.bit_rock).__name__}")
 
     def with_string(self, **changes) -> "Parameters":
+        allowed = [f.name for f in fields(DrillString)]
+        unknown = sorted(set(changes) - set(allowed))
+        if unknown:
+            raise v.InputError(f"unknown string parameter {unknown[0]!r}; allowed: {', '.join(allowed)}")
         return replace(self, string=replace(self.string, **changes))
 
     def to_dict(self) -> dict:
@@ -80,7 +85,8 @@ class Parameters:
             raise ConfigError(f"{source}: expected a table with [string] and [bit_rock]")
         unknown = set(data) - {"string", "bit_rock"}
         if unknown:
-            raise ConfigError(f"{source}: unknown section [{sorted(unknown)[0]}]; allowed: [string], [bit_rock]")
+            raise ConfigError(f"{source}: unknown section [{sorted(unknown, key=str)[0]}]; "
+                              "allowed: [string], [bit_rock]")
         try:
             return cls(string=_string_from(data.get("string", {}), source),
                        bit_rock=_law_from(data.get("bit_rock", {}), source))
@@ -91,13 +97,18 @@ class Parameters:
 
     @classmethod
     def from_toml(cls, path) -> "Parameters":
+        """Load a TOML file (parsed as data only, with :mod:`tomllib`)."""
+        if not isinstance(path, (str, os.PathLike)):
+            raise ConfigError(f"config must be a file path, got {path!r}")
         p = Path(path)
         try:
             text = p.read_bytes().decode("utf-8")
         except FileNotFoundError:
             raise ConfigError(f"config: file not found: {p}") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise ConfigError(f"config: cannot read {p}: {e.__class__.__name__}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"config: {p} is not UTF-8 text") from None
+        except OSError as e:
+            raise ConfigError(f"config: cannot read {p}: {e.strerror or e.__class__.__name__}") from None
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
@@ -114,7 +125,7 @@ def _check_table(table, section: str, allowed: set[str], source: str) -> dict:
         raise ConfigError(f"{source}: [{section}] must be a table")
     unknown = set(table) - allowed
     if unknown:
-        raise ConfigError(f"{source}: unknown key {sorted(unknown)[0]!r} in [{section}]; "
+        raise ConfigError(f"{source}: unknown key {sorted(unknown, key=str)[0]!r} in [{section}]; "
                           f"allowed: {', '.join(sorted(allowed))}")
     return table
 
@@ -143,12 +154,13 @@ def _law_from(table, source) -> BitRockLaw:
     if not isinstance(table, dict):
         raise ConfigError(f"{source}: [bit_rock] must be a table")
     name = table.get("law", TanhRationalLaw.name)
-    if name not in LAWS:
+    if not isinstance(name, str) or name not in LAWS:
         raise ConfigError(f"{source}: bit_rock.law must be one of {', '.join(LAWS)}; got {name!r}")
     cls = LAWS[name]
-    keys = {f for f in cls.__dataclass_fields__}
+    keys = {f.name for f in fields(cls)}  # not __dataclass_fields__: it lists ClassVars too
     t = _check_table(table, "bit_rock", keys | {"law"}, source)
     kwargs = {key: val for key, val in t.items() if key != "law"}
-    for key, val in kwargs.items():
+    law = cls(**kwargs)  # the law checks its own fields (with units) ...
+    for key, val in kwargs.items():  # ... and any law's coefficients must be finite numbers
         v.number(f"bit_rock.{key}", val)
-    return cls(**kwargs)
+    return law

@@ -53,6 +53,7 @@ class SimulationResult:
 
     def plot(self, path=None, **kw):
         from . import plotting
+        _check_recorded([self], "plot()")
         return plotting.plot_runs([self], path=path, **kw)
 
 
@@ -109,10 +110,19 @@ CSV_COLUMNS = (("t_s", None), ("rpm_ref", None), ("wob_ref_kN", None),
                ("wob_kN", "wob"), ("bit_torque_Nm", "bit_torque"))
 
 
+def _check_recorded(runs, what):
+    from .validation import InputError
+    if any(getattr(r, "series", None) is None for r in runs):
+        raise InputError(f"{what} needs recorded time series: simulate with record=True")
+
+
 def runs_to_csv(runs, path):
     """Write recorded runs as one long table; units in the column names."""
-    from .files import atomic_write_text
+    from .files import atomic_write_text, check_writable
 
+    runs = list(runs)
+    _check_recorded(runs, "runs_to_csv")
+    check_writable(path, "csv")
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow([c for c, _ in CSV_COLUMNS])

@@ -30,6 +30,10 @@ class SimSettings:
     dt_max, courant the RK4 step is min(dt_max, courant / spectral radius) [s]
     early_exit      end cases that have provably settled or become periodic (see engine)
     settle_tol, settle_hold, cycle_tol  the early-exit criteria (relative; s; relative)
+
+    A case whose stable step would need more than ``MAX_STEPS`` steps over the horizon (an
+    extreme weight-on-bit, inertia or gain) is refused with an error rather than left to run
+    for hours; so is a recording larger than ``MAX_RECORD_BYTES``.
     """
 
     duration: float = 200.0
@@ -75,6 +79,10 @@ class SimSettings:
         return asdict(self)
 
 
+MAX_STEPS = 10 ** 8            # RK4 steps per case (~25 s of one core at ~0.25 µs a step)
+MAX_RECORD_BYTES = 2 * 10 ** 9  # recorded time series of one batch
+
+
 def make_model(control=None):
     """``None`` -> the imposed-speed model; a ControlLaw -> the 2-DOF closed loop."""
     if control is None:
@@ -103,8 +111,8 @@ def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="r
     ``controls`` (a sequence of ControlLaw, one per case) overrides ``control`` for batches
     whose cases differ in gains, as in tuning.
     """
-    params = params or Parameters()
-    settings = settings or SimSettings()
+    params = _check_type("params", Parameters() if params is None else params, Parameters)
+    settings = _check_type("settings", SimSettings() if settings is None else settings, SimSettings)
     v.choice("init", init, ("rest", "steady"))
     r, w = _check_points(rpm, wob)
     w_ref = r * RPM
@@ -112,12 +120,37 @@ def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="r
         model = make_model(control)
         fp, ip = fill_rows(model, params, w_ref, w, settings)
         z0 = initial_state(model, params, w_ref, w, init, settings.perturbation)
+        _check_steps(fp, settings)
         return fp, ip, z0
+    if control is not None:
+        raise v.InputError("give control or controls, not both")
+    if isinstance(controls, (str, bytes)) or not hasattr(controls, "__len__"):
+        raise v.InputError(f"controls must be a sequence of ControlLaw, got {type(controls).__name__}")
     if len(controls) != r.size:
         raise v.InputError(f"controls must have one law per case ({r.size}), got {len(controls)}")
     rows = [prepare(r[i], w[i], control=c, params=params, init=init, settings=settings)
             for i, c in enumerate(controls)]
     return tuple(np.concatenate([row[k] for row in rows]) for k in range(3))
+
+
+def _check_type(name, value, cls):
+    if not isinstance(value, cls):
+        raise v.InputError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
+    return value
+
+
+def _check_steps(fp, settings):
+    """Refuse cases whose stable step is so small that the run would take hours (or never
+    end: a step below the clock's round-off does not advance time)."""
+    steps = settings.duration / fp[:, E.F_DT]
+    bad = np.nonzero(~(steps <= MAX_STEPS))[0]
+    if bad.size:
+        i = bad[0]
+        raise v.InputError(
+            f"case rpm={fp[i, E.F_WREF] / RPM:g}, wob={fp[i, E.F_WOB] / 1e3:g} kN: the stable "
+            f"step {fp[i, E.F_DT]:.3g} s needs {steps[i]:.3g} steps over duration "
+            f"{settings.duration:g} s (at most {MAX_STEPS:.0e}); shorten duration or check the "
+            "weight-on-bit, inertias and gains")
 
 
 def record_layout(settings: SimSettings, fp, sample_interval: float):
@@ -135,14 +168,25 @@ def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters 
     """Simulate every (rpm, wob) pair (broadcast) in one batch; see :class:`BatchResult`."""
     from .results import BatchResult
 
-    params = params or Parameters()
-    settings = settings or SimSettings()
+    import numba
+
+    params = Parameters() if params is None else params
+    settings = SimSettings() if settings is None else settings
+    workers = v.workers(workers, numba.config.NUMBA_NUM_THREADS)
+    if not isinstance(record, (bool, np.bool_)):
+        raise v.InputError(f"record must be True or False, got {record!r}")
     fp, ip, z0 = prepare(rpm, wob, control=control, controls=controls, params=params,
                          init=init, settings=settings)
     t = None
     n_record = 0
     if record:
-        v.positive("sample_interval", sample_interval, unit="s")
+        si = v.positive("sample_interval", sample_interval, unit="s")
+        samples = np.ceil(settings.duration / si) + 1
+        if samples * fp.shape[0] * E.NCH * 8 > MAX_RECORD_BYTES:
+            raise v.InputError(
+                f"sample_interval: recording {fp.shape[0]} run(s) of {samples:.3g} samples needs "
+                f"more than {MAX_RECORD_BYTES / 1e9:g} GB; use a larger sample_interval, a shorter "
+                "duration or fewer runs")
         t, m = record_layout(settings, fp, sample_interval)
         ip[:, E.I_REC] = m
         n_record = t.size

@@ -14,6 +14,12 @@ from collections.abc import Iterable
 import numpy as np
 
 
+def _show(value, limit: int = 60) -> str:
+    """repr() for messages, cut short so a message stays one readable line."""
+    r = " ".join(repr(value).split())
+    return r if len(r) <= limit else r[:limit - 3] + "..."
+
+
 class InputError(ValueError):
     """A user-supplied value is not allowed. The message names the parameter."""
 
@@ -34,10 +40,13 @@ def number(name: str, value, *, unit: str = "") -> float:
     """A finite real number (bool and strings rejected)."""
     u = f" {unit}" if unit else ""
     if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
-        raise InputError(f"{name} must be a finite number{u}, got {value!r}")
-    v = float(value)
+        raise InputError(f"{name} must be a finite number{u}, got {_show(value)}")
+    try:
+        v = float(value)
+    except OverflowError:  # an int beyond the float range
+        v = math.inf
     if not math.isfinite(v):
-        raise InputError(f"{name} must be a finite number{u}, got {value!r}")
+        raise InputError(f"{name} must be a finite number{u}, got {_show(value)}")
     return v
 
 
@@ -45,9 +54,9 @@ def positive(name: str, value, *, unit: str = "", allow_zero: bool = False) -> f
     v = number(name, value, unit=unit)
     u = f" {unit}" if unit else ""
     if allow_zero and v < 0:
-        raise InputError(f"{name} must be >= 0{u}, got {value!r}")
+        raise InputError(f"{name} must be >= 0{u}, got {_show(value)}")
     if not allow_zero and v <= 0:
-        raise InputError(f"{name} must be > 0{u}, got {value!r}")
+        raise InputError(f"{name} must be > 0{u}, got {_show(value)}")
     return v
 
 
@@ -55,7 +64,7 @@ def in_range(name: str, value, lo: float, hi: float, *, unit: str = "") -> float
     v = number(name, value, unit=unit)
     u = f" {unit}" if unit else ""
     if not lo <= v <= hi:
-        raise InputError(f"{name} must be in [{lo:g}, {hi:g}]{u}, got {value!r}")
+        raise InputError(f"{name} must be in [{lo:g}, {hi:g}]{u}, got {_show(value)}")
     return v
 
 
@@ -66,52 +75,72 @@ def fraction(name: str, value, *, open_low: bool = False, open_high: bool = Fals
     if not (lo_ok and hi_ok):
         lo = "(0" if open_low else "[0"
         hi = "1)" if open_high else "1]"
-        raise InputError(f"{name} must be in {lo}, {hi}, got {value!r}")
+        raise InputError(f"{name} must be in {lo}, {hi}, got {_show(value)}")
     return v
 
 
-def integer(name: str, value, *, minimum: int = 1) -> int:
+def integer(name: str, value, *, minimum: int = 1, maximum: int | None = None) -> int:
+    allowed = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
     if isinstance(value, bool) or not isinstance(value, (numbers.Integral, np.integer)):
-        raise InputError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    if value < minimum:
-        raise InputError(f"{name} must be an integer >= {minimum}, got {value!r}")
+        raise InputError(f"{name} must be an integer {allowed}, got {_show(value)}")
+    if value < minimum or (maximum is not None and value > maximum):
+        raise InputError(f"{name} must be an integer {allowed}, got {_show(value)}")
+    return int(value)
+
+
+def workers(value, available: int) -> int | None:
+    """Threads for a batch: ``None`` (or -1) means all ``available``; else 1..available."""
+    if value is None or (isinstance(value, (numbers.Integral, np.integer))
+                         and not isinstance(value, bool) and value == -1):
+        return None
+    if (isinstance(value, bool) or not isinstance(value, (numbers.Integral, np.integer))
+            or not 1 <= value <= available):
+        raise InputError(f"workers must be an integer in [1, {available}] (the threads available) "
+                         f"or None/-1 for all, got {_show(value)}")
     return int(value)
 
 
 def choice(name: str, value, allowed: Iterable[str]) -> str:
     allowed = list(allowed)
     if not isinstance(value, str) or value not in allowed:
-        raise InputError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
+        raise InputError(f"{name} must be one of {', '.join(allowed)}; got {_show(value)}")
     return value
+
+
+MAX_AXIS_POINTS = 10_000  # per grid axis; a 10k x 10k map is already 1e8 simulations
 
 
 def grid_range(name: str, text: str, *, unit: str, minimum: float | None = None,
                strictly_positive: bool = False) -> np.ndarray:
     """Parse ``START:STOP:N`` (inclusive, N evenly spaced points) into an array.
 
-    ``N = 1`` needs ``START == STOP``; otherwise ``START < STOP`` is required.
+    ``N = 1`` needs ``START == STOP``; otherwise ``START < STOP`` is required, and the points
+    must be distinct in floating point. ``N`` is at most ``MAX_AXIS_POINTS``.
     """
     parts = str(text).split(":")
     if len(parts) != 3:
-        raise InputError(f"{name} must be START:STOP:N ({unit}), got {text!r}")
+        raise InputError(f"{name} must be START:STOP:N ({unit}), got {_show(text)}")
     try:
         start, stop = float(parts[0]), float(parts[1])
         n = int(parts[2])
     except ValueError:
-        raise InputError(f"{name} must be START:STOP:N with numbers ({unit}), got {text!r}") from None
+        raise InputError(f"{name} must be START:STOP:N with numbers START, STOP ({unit}) and an integer N, got {_show(text)}") from None
     if not (math.isfinite(start) and math.isfinite(stop)):
-        raise InputError(f"{name} bounds must be finite ({unit}), got {text!r}")
-    if n < 1:
-        raise InputError(f"{name}: N must be >= 1, got {text!r}")
+        raise InputError(f"{name} bounds must be finite ({unit}), got {_show(text)}")
+    if not 1 <= n <= MAX_AXIS_POINTS:
+        raise InputError(f"{name}: N must be in [1, {MAX_AXIS_POINTS}], got {_show(text)}")
     if n == 1 and start != stop:
-        raise InputError(f"{name}: N = 1 needs START == STOP, got {text!r}")
+        raise InputError(f"{name}: N = 1 needs START == STOP, got {_show(text)}")
     if n > 1 and not start < stop:
-        raise InputError(f"{name}: START must be < STOP (range is inclusive), got {text!r}")
+        raise InputError(f"{name}: START must be < STOP (range is inclusive), got {_show(text)}")
     if strictly_positive and start <= 0:
-        raise InputError(f"{name} must be > 0 {unit}, got {text!r}")
+        raise InputError(f"{name} must be > 0 {unit}, got {_show(text)}")
     if minimum is not None and start < minimum:
-        raise InputError(f"{name} must be >= {minimum:g} {unit}, got {text!r}")
-    return np.linspace(start, stop, n)
+        raise InputError(f"{name} must be >= {minimum:g} {unit}, got {_show(text)}")
+    values = np.linspace(start, stop, n)
+    if n > 1 and not np.all(np.diff(values) > 0):
+        raise InputError(f"{name}: START:STOP too narrow for {n} distinct points, got {_show(text)}")
+    return values
 
 
 def axis_values(name: str, values, *, unit: str, strictly_positive: bool = False) -> np.ndarray:
@@ -119,7 +148,7 @@ def axis_values(name: str, values, *, unit: str, strictly_positive: bool = False
     try:
         arr = np.asarray(values, dtype=float).ravel()
     except (TypeError, ValueError):
-        raise InputError(f"{name} must be numbers ({unit}), got {values!r}") from None
+        raise InputError(f"{name} must be numbers ({unit}), got {_show(values)}") from None
     if arr.size < 1:
         raise InputError(f"{name} must hold at least one value ({unit})")
     if not np.all(np.isfinite(arr)):
