@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from . import validation as v
 
 WOB_SOURCES = ("none", "top", "bit")
@@ -57,6 +59,74 @@ class ControlLaw:
                 "kW": self.kW, "wob_source": self.wob_source, "wob_limit": self.wob_limit}
 
 
+LAW_GAINS = ("kP1", "kP2", "kD1", "kD2", "kW")
+
+
+@dataclass(frozen=True, eq=False)
+class LawBatch:
+    """Many gain sets of the general law sharing one ``wob_source`` and ``wob_limit``.
+
+    The gains are 1-D arrays of one length (units as in :class:`ControlLaw`). Tuning builds
+    hundreds of candidate laws per engine call; this keeps them as arrays so the engine rows
+    are filled in one vectorised pass instead of one Python object per case.
+    """
+
+    kP1: np.ndarray
+    kP2: np.ndarray
+    kD1: np.ndarray
+    kD2: np.ndarray
+    kW: np.ndarray
+    wob_source: str = "none"
+    wob_limit: float = 0.2
+
+    def __post_init__(self):
+        arrays = [np.atleast_1d(np.asarray(getattr(self, g), dtype=float)) for g in LAW_GAINS]
+        try:
+            arrays = np.broadcast_arrays(*arrays)
+        except ValueError:
+            raise v.InputError("LawBatch gains must have matching lengths") from None
+        for name, a in zip(LAW_GAINS, arrays):
+            lo, hi, unit = gain_bounds(name)
+            if a.ndim != 1:
+                raise v.InputError(f"{name} must be a 1-D array of gains [{unit}]")
+            if not np.all((a >= lo) & (a <= hi)):  # also rejects NaN
+                bad = a[~((a >= lo) & (a <= hi))][0]
+                raise v.InputError(f"{name} must be in [{lo:g}, {hi:g}] {unit}, got {bad!r}")
+            a = a.copy()
+            a.flags.writeable = False
+            object.__setattr__(self, name, a)
+        v.choice("wob_source", self.wob_source, WOB_SOURCES)
+        object.__setattr__(self, "wob_limit", v.fraction("wob_limit", self.wob_limit))
+        if self.wob_source == "none" and np.any(self.kW > 0):
+            raise v.InputError("kW > 0 needs wob_source 'top' or 'bit'")
+
+    @classmethod
+    def from_laws(cls, laws) -> "LawBatch":
+        laws = list(laws)
+        if not laws or not all(isinstance(c, ControlLaw) for c in laws):
+            raise v.InputError("from_laws needs a non-empty sequence of ControlLaw")
+        keys = {(c.wob_source, c.wob_limit) for c in laws}
+        if len(keys) != 1:
+            raise v.InputError("a LawBatch needs one wob_source and wob_limit for all its laws")
+        src, lim = keys.pop()
+        cols = {g: np.array([getattr(c, g) for c in laws]) for g in LAW_GAINS}
+        return cls(**cols, wob_source=src, wob_limit=lim)
+
+    @property
+    def proportional(self) -> np.ndarray:
+        return self.kP1 + self.kP2
+
+    def __len__(self):
+        return self.kP1.size
+
+    def __getitem__(self, i) -> ControlLaw:
+        return ControlLaw(**{g: float(getattr(self, g)[i]) for g in LAW_GAINS},
+                          wob_source=self.wob_source, wob_limit=self.wob_limit)
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+
 @dataclass(frozen=True)
 class Strategy:
     """A named special case of :class:`ControlLaw` with its free gains and tuning cost."""
@@ -95,6 +165,23 @@ class Strategy:
                               kW=g["kW"], wob_source=self.wob_source, wob_limit=wob_limit)
         return ControlLaw(kP1=g["kP"], kD1=g["kD"], kW=g.get("kW", 0.0),
                           wob_source=self.wob_source, wob_limit=wob_limit)
+
+    def law_columns(self) -> tuple[str | None, ...]:
+        """For each general-law gain (kP1, kP2, kD1, kD2, kW), the free gain feeding it."""
+        if self.name == "s4":
+            return LAW_GAINS
+        return ("kP", None, "kD", None, "kW" if "kW" in self.gains else None)
+
+    def law_batch(self, gains: np.ndarray, wob_limit: float = 0.2) -> LawBatch:
+        """A :class:`LawBatch` from an (m, len(gains)) array, columns in ``self.gains`` order."""
+        g = np.asarray(gains, dtype=float)
+        if g.ndim != 2 or g.shape[1] != len(self.gains):
+            raise v.InputError(f"gains for {self.name} must be an (m, {len(self.gains)}) array "
+                               f"of {', '.join(self.gains)}")
+        zero = np.zeros(g.shape[0])
+        cols = {law_g: (g[:, self.gains.index(free)] if free else zero)
+                for law_g, free in zip(LAW_GAINS, self.law_columns())}
+        return LawBatch(**cols, wob_source=self.wob_source, wob_limit=wob_limit)
 
 
 STRATEGIES: dict[str, Strategy] = {s.name: s for s in (

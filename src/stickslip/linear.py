@@ -69,7 +69,7 @@ def spectral_radius_bound(params: Parameters, control, w_ref, wob) -> np.ndarray
     w_ref, wob = np.broadcast_arrays(w_ref, wob)
     wob_hi = wob * (1.0 + (control.wob_limit if control is not None else 0.0))
     worst = -law.max_abs_slope(wob_hi)
-    if control is not None and control.kW > 0:
+    if control is not None and np.any(np.asarray(control.kW) > 0):  # a ControlLaw or LawBatch
         tmax = law.max_abs_torque(1.0)
         if not np.isfinite(tmax):
             tmax = np.abs(law.torque(3.0 * w_ref, 1.0))

@@ -15,7 +15,7 @@ import numpy as np
 
 from . import engine as E
 from . import validation as v
-from .controllers import ControlLaw
+from .controllers import ControlLaw, LawBatch
 from .linear import max_real_eigenvalue, spectral_radius_bound
 from .parameters import Parameters
 
@@ -60,16 +60,25 @@ class TwoDOF:
             raise v.NoEquilibriumError(
                 "init=steady needs a proportional gain (kP, or kP1 + kP2 > 0): without one there "
                 "is no steady rotation at w_ref")
-        w_ref, wob = np.broadcast_arrays(np.asarray(w_ref, float), np.asarray(wob, float))
-        k = params.string.stiffness
-        tau = -params.bit_rock.torque(w_ref, wob)
-        phi0 = -tau * (1.0 - law.kP2 / k) / law.proportional
-        z = np.zeros(w_ref.shape + (4,))
-        z[..., 0] = phi0
-        z[..., 1] = phi0 - tau / k
-        z[..., 2] = w_ref
-        z[..., 3] = w_ref
-        return z
+        return two_dof_equilibrium(params, law, w_ref, wob)
+
+
+def two_dof_equilibrium(params: Parameters, law, w_ref, wob) -> np.ndarray:
+    """The closed loop's equilibrium for a ControlLaw or a LawBatch (one row per gain set,
+    broadcast with ``w_ref``, ``wob``); NaN rows where ``kP1 + kP2 == 0`` (none exists)."""
+    w_ref, wob, kp2, prop = np.broadcast_arrays(np.asarray(w_ref, float), np.asarray(wob, float),
+                                                np.asarray(law.kP2, float),
+                                                np.asarray(law.proportional, float))
+    k = params.string.stiffness
+    tau = -params.bit_rock.torque(w_ref, wob)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        phi0 = np.where(prop > 0, -tau * (1.0 - kp2 / k) / prop, np.nan)
+    z = np.zeros(w_ref.shape + (4,))
+    z[..., 0] = phi0
+    z[..., 1] = phi0 - tau / k
+    z[..., 2] = w_ref
+    z[..., 3] = w_ref
+    return z
 
 
 def initial_state(model, params: Parameters, w_ref, wob, init: str = "rest",
@@ -88,15 +97,47 @@ def initial_state(model, params: Parameters, w_ref, wob, init: str = "rest",
     return z
 
 
+def initial_state_batch(params: Parameters, laws: LawBatch, w_ref, wob, init: str = "rest",
+                        perturbation: float = 0.05) -> np.ndarray:
+    """:func:`initial_state` of the 2-DOF loop for every gain set of a LawBatch."""
+    v.choice("init", init, INITS)
+    n = len(laws)
+    w_ref = np.broadcast_to(np.asarray(w_ref, float), (n,))
+    if init == "rest":
+        return np.zeros((n, 4))
+    z = two_dof_equilibrium(params, laws, w_ref, wob)
+    if np.isnan(z[:, 0]).any():
+        raise v.NoEquilibriumError(
+            "init=steady needs a proportional gain (kP, or kP1 + kP2 > 0) in every case: "
+            "without one there is no steady rotation at w_ref")
+    z[:, 3] *= 1.0 + perturbation
+    return z
+
+
 def fill_rows(model, params: Parameters, w_ref, wob, settings):
     """Engine rows (fpar, ipar) for cases at ``w_ref`` [rad/s] and ``wob`` [kN]."""
+    return _rows(model.control, params, w_ref, wob, settings)
+
+
+def fill_rows_batch(params: Parameters, laws: LawBatch, w_ref, wob, settings):
+    """Engine rows for a LawBatch: one case per gain set at ``w_ref`` [rad/s], ``wob`` [kN]
+    (scalars or arrays of the batch's length). Vectorised: the rows equal those of
+    :func:`fill_rows` case by case."""
+    n = len(laws)
+    w_ref = np.broadcast_to(np.asarray(w_ref, float), (n,))
+    wob = np.broadcast_to(np.asarray(wob, float), (n,))
+    return _rows(laws, params, w_ref, wob, settings)
+
+
+def _rows(control, params: Parameters, w_ref, wob, settings):
+    """Rows for ``control`` None (imposed speed), a ControlLaw or a LawBatch."""
     w_ref = np.atleast_1d(np.asarray(w_ref, float))
     wob = np.atleast_1d(np.asarray(wob, float))
     w_ref, wob = np.broadcast_arrays(w_ref, wob)
     n = w_ref.size
     s = params.string
     law = params.bit_rock
-    c = model.control or ControlLaw()
+    c = ControlLaw() if control is None else control
     fp = np.zeros((n, E.NF))
     ip = np.zeros((n, E.NI), dtype=np.int64)
     fp[:, E.F_I], fp[:, E.F_I0], fp[:, E.F_K], fp[:, E.F_C] = (
@@ -108,17 +149,23 @@ def fill_rows(model, params: Parameters, w_ref, wob, settings):
     fp[:, E.F_WLIM] = c.wob_limit
     fp[:, E.F_COEF:E.F_COEF + len(law.coefficients())] = law.coefficients()
     fp[:, E.F_WN] = s.natural_frequency
-    ip[:, E.I_MODEL] = E.MODEL_IMPOSED if model.control is None else E.MODEL_TWO_DOF
+    ip[:, E.I_MODEL] = E.MODEL_IMPOSED if control is None else E.MODEL_TWO_DOF
     ip[:, E.I_WSRC] = ("none", "top", "bit").index(c.wob_source)
     ip[:, E.I_LAW] = law.law_id
 
     settings.fill(fp, ip, w_ref)
-    rho = spectral_radius_bound(params, model.control, w_ref, wob)
+    rho = spectral_radius_bound(params, control, w_ref, wob)
     fp[:, E.F_DT] = [E.stable_step(r, settings.dt_max, settings.courant) for r in rho]
 
-    has_eq = model.control is None or c.proportional > 0
-    if has_eq:
-        fp[:, E.F_ZEQ:E.F_ZEQ + 4] = model.equilibrium(params, w_ref, wob)
-        stable = max_real_eigenvalue(params, model.control, w_ref, wob) < 0
-        ip[:, E.I_SETTLE] = stable.astype(np.int64)
+    if control is None:
+        has_eq = np.ones(n, dtype=bool)
+        zeq = ImposedSpeed().equilibrium(params, w_ref, wob)
+    else:
+        has_eq = np.broadcast_to(np.asarray(c.proportional) > 0, (n,))
+        if not has_eq.any():
+            return fp, ip
+        zeq = two_dof_equilibrium(params, c, w_ref, wob)
+    fp[has_eq, E.F_ZEQ:E.F_ZEQ + 4] = zeq[has_eq]
+    stable = max_real_eigenvalue(params, control, w_ref, wob) < 0
+    ip[:, E.I_SETTLE] = (stable & has_eq).astype(np.int64)
     return fp, ip

@@ -12,7 +12,9 @@ import numpy as np
 
 from . import engine as E
 from . import validation as v
-from .models import RPM, ImposedSpeed, TwoDOF, fill_rows, initial_state
+from .controllers import LawBatch
+from .models import (RPM, ImposedSpeed, TwoDOF, fill_rows, fill_rows_batch, initial_state,
+                     initial_state_batch)
 from .parameters import Parameters
 
 
@@ -108,8 +110,8 @@ def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="r
             settings: SimSettings | None = None, controls=None):
     """Validated engine input for a batch: ``(fpar, ipar, z0)``.
 
-    ``controls`` (a sequence of ControlLaw, one per case) overrides ``control`` for batches
-    whose cases differ in gains, as in tuning.
+    ``controls`` (a sequence of ControlLaw, one per case, or a LawBatch) overrides ``control``
+    for batches whose cases differ in gains, as in tuning.
     """
     params = _check_type("params", Parameters() if params is None else params, Parameters)
     settings = _check_type("settings", SimSettings() if settings is None else settings, SimSettings)
@@ -128,9 +130,34 @@ def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="r
         raise v.InputError(f"controls must be a sequence of ControlLaw, got {type(controls).__name__}")
     if len(controls) != r.size:
         raise v.InputError(f"controls must have one law per case ({r.size}), got {len(controls)}")
-    rows = [prepare(r[i], w[i], control=c, params=params, init=init, settings=settings)
-            for i, c in enumerate(controls)]
-    return tuple(np.concatenate([row[k] for row in rows]) for k in range(3))
+    fp = np.zeros((r.size, E.NF))
+    ip = np.zeros((r.size, E.NI), dtype=np.int64)
+    z0 = np.zeros((r.size, 4))
+    # cases sharing a law family are filled in one vectorised pass (tuning builds hundreds)
+    for idx, laws in _law_groups(controls):
+        if laws is None:
+            model = ImposedSpeed()
+            fp[idx], ip[idx] = fill_rows(model, params, w_ref[idx], w[idx], settings)
+            z0[idx] = initial_state(model, params, w_ref[idx], w[idx], init, settings.perturbation)
+        else:
+            fp[idx], ip[idx] = fill_rows_batch(params, laws, w_ref[idx], w[idx], settings)
+            z0[idx] = initial_state_batch(params, laws, w_ref[idx], w[idx], init,
+                                          settings.perturbation)
+    _check_steps(fp, settings)
+    return fp, ip, z0
+
+
+def _law_groups(controls):
+    """``[(case indices, LawBatch or None for imposed speed), ...]`` of a controls sequence."""
+    if isinstance(controls, LawBatch):
+        return [(np.arange(len(controls)), controls)]
+    laws = [make_model(c).control for c in controls]
+    groups: dict = {}
+    for i, c in enumerate(laws):
+        key = None if c is None else (c.wob_source, c.wob_limit)
+        groups.setdefault(key, []).append(i)
+    return [(np.array(idx), None if key is None else LawBatch.from_laws([laws[i] for i in idx]))
+            for key, idx in groups.items()]
 
 
 def _check_type(name, value, cls):

@@ -1,0 +1,485 @@
+"""Gain tuning by optimisation (spec §8).
+
+For an operating point ``(w_ref, W_ref)`` the free gains of a strategy minimise
+
+* S1, S2:  ``J = RMS(w_ref - th0')`` over the whole horizon,
+* S3, S4:  ``J = RMS(w_ref - th0') + (w_bit_max - w_bit_min)`` over the steady-state window,
+
+every term in rad/s, within the gain bounds of spec §7. The engine measures both terms on
+the fly (``rms_top_error`` and ``bit_range`` of :func:`stickslip.metrics.summarize`). A run
+that diverges costs :data:`PENALTY`, a finite number above any cost a finite run can have;
+with ``init="steady"`` so does a candidate without a proportional gain (no equilibrium).
+
+Method: batched lockstep multi-start pattern search
+---------------------------------------------------
+The gains are scaled to the unit cube (linearly between the spec's bounds). Each start runs a
+compass search: poll ``x ± h e_i`` (clipped to the cube, so faces and corners, where the
+optimum often lies, are reached exactly), move to the best poll if it lowers the cost (and
+double ``h``), else halve ``h``; stop when ``h < xtol``. All starts of all points being tuned
+advance in lockstep, so each round is ONE engine call holding every start's polls (the engine
+runs them in parallel and ends settled or periodic runs early). Evaluations are cached, so
+polls that land on visited points (after a move, or clipped onto a face) are free. Starts:
+the spec's guess ``(kP, kD) = (1e4, 100)`` with the other gains zero (for S4 ``kP1, kD1``),
+a warm-start or user ``x0`` if given, and Latin-hypercube points drawn from ``seed``; every
+few rounds the worse half of a point's starts is dropped (successive halving) and starts
+that have met are merged. Deterministic: the same seed gives the same result for any worker
+count or executor, and a point tuned inside :func:`tune_grid` gets exactly the result of
+:func:`tune`.
+
+Why this method (``benchmarks/bench_tuning.py``, 2 cores, median of 3; the table below is
+filled from its output). The cost is nonsmooth (stick-slip switches on and off, the early
+exits add small steps) and has plateaus (S3/S4 cost ~ 25 rad/s wherever stick-slip
+persists) and several basins, which rules out gradient methods with finite differences;
+DIRECT and sequential Nelder-Mead evaluate one case per engine call and leave a core idle;
+differential evolution batches well but needs many generations to converge.
+
+BENCHMARK_TABLE
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import engine as E
+from . import validation as v
+from .controllers import Strategy, get_strategy
+from .metrics import summarize
+from .models import RPM
+from .parameters import Parameters
+from .simulation import SimSettings, prepare
+
+#: cost of a diverged run [rad/s]. A run that has not diverged keeps every speed below the
+#: engine's divergence limit (1e9 rad/s), so its RMS and bit range are below 2e9 + w_ref.
+PENALTY = 1e10
+
+#: the spec's initial guess (kP, kD) = (1e4, 100); S4's torque gains kP1, kD1 take it
+INITIAL_GUESS = {"kP": 1e4, "kD": 100.0, "kP1": 1e4, "kD1": 100.0}
+
+DEFAULT_OPTIONS = {
+    "step": 0.25,        # initial poll step of a cold start (unit-cube coordinates)
+    "warm_step": 0.0625,  # initial step of a warm start / user x0 (expected near an optimum)
+    "xtol": 1.0 / 512,   # stop a start when its step is below this (~0.2 % of each range)
+    "expand": 2.0,       # step factor after a successful poll
+    "prune_every": 3,    # rounds between successive halvings of a point's starts
+    "max_evals": 2000,   # simulations per point (a guard; the searches stop on xtol first)
+}
+
+
+@dataclass
+class TuneResult:
+    """The outcome of tuning one operating point (rpm [RPM], wob [kN])."""
+
+    strategy: str
+    rpm: float
+    wob: float
+    gains: dict
+    cost: float           # J [rad/s] (PENALTY for a diverged run)
+    sss: float
+    status: str           # engine status of the best run: ok, settled, periodic, diverged
+    evaluations: int      # simulations run (cache hits not counted)
+    stick_fraction: float = float("nan")
+    period_s: float = float("nan")
+    rms_top_error: float = float("nan")  # rad/s
+    bit_range: float = float("nan")      # rad/s, over the steady-state window
+    init: str = "rest"
+    seed: int = 0
+    starts: int = 0
+    history: list = field(default_factory=list, repr=False)  # best cost after each round
+
+    def to_dict(self) -> dict:
+        f = lambda x: None if not np.isfinite(x) else float(x)  # noqa: E731
+        return {"strategy": self.strategy, "rpm": self.rpm, "wob_kN": self.wob,
+                "gains": {k: float(x) for k, x in self.gains.items()},
+                "cost": f(self.cost), "sss": f(self.sss), "status": self.status,
+                "evaluations": int(self.evaluations),
+                "stick_fraction": f(self.stick_fraction), "period_s": f(self.period_s),
+                "rms_top_error": f(self.rms_top_error), "bit_range": f(self.bit_range),
+                "init": self.init, "seed": self.seed, "starts": self.starts}
+
+
+# --- the cost --------------------------------------------------------------------------------
+
+_RECORD = ("cost", "sss", "stick_fraction", "period_s", "rms_top_error", "bit_range")
+
+
+class CostFunction:
+    """The tuning cost of one strategy at a set of operating points, evaluated in batches.
+
+    ``cost(points, U)`` takes point indices (m,) and unit-cube gains U (m, n) and runs all
+    uncached cases in one engine call. Every evaluation is cached with its metrics.
+    """
+
+    def __init__(self, strategy: Strategy, rpm, wob, *, params: Parameters, settings: SimSettings,
+                 init: str, workers=None, executor=None):
+        self.strategy = strategy
+        self.rpm = np.atleast_1d(np.asarray(rpm, float))
+        self.wob = np.atleast_1d(np.asarray(wob, float))
+        self.params, self.settings, self.init = params, settings, init
+        self.workers, self.executor = workers, executor
+        b = np.array(strategy.bounds(), dtype=float)
+        self.lo, self.span = b[:, 0], b[:, 1] - b[:, 0]
+        self.with_bit = strategy.cost == "top_rms_bit_range"
+        self.cache: dict = {}
+        self.evaluations = np.zeros(self.rpm.size, dtype=np.int64)
+        self.calls = 0
+
+    def gains(self, U) -> np.ndarray:
+        """Physical gains (m, n) of unit-cube points; exactly the bounds at 0 and 1."""
+        U = np.clip(np.asarray(U, float), 0.0, 1.0)
+        return np.where(U >= 1.0, self.lo + self.span, self.lo + U * self.span)
+
+    def unit(self, gains) -> np.ndarray:
+        return (np.asarray(gains, float) - self.lo) / self.span
+
+    def __call__(self, points, U) -> np.ndarray:
+        points = np.asarray(points, dtype=np.int64)
+        U = np.clip(np.asarray(U, float), 0.0, 1.0)
+        keys = [(int(p), u.tobytes()) for p, u in zip(points, U)]
+        todo, seen = [], set()
+        for i, k in enumerate(keys):
+            if k not in self.cache and k not in seen:
+                seen.add(k)
+                todo.append(i)
+        if todo:
+            self._run(points[todo], U[todo], [keys[i] for i in todo])
+        return np.array([self.cache[k]["cost"] for k in keys])
+
+    def record(self, point, u) -> dict:
+        return self.cache[(int(point), np.clip(np.asarray(u, float), 0.0, 1.0).tobytes())]
+
+    def _run(self, points, U, keys):
+        G = self.gains(U)
+        laws = self.strategy.law_batch(G)
+        m = len(keys)
+        rec = {k: np.full(m, np.nan) for k in _RECORD}
+        rec["cost"][:] = PENALTY
+        status = np.array(["no_equilibrium"] * m, dtype=object)
+        ok = np.ones(m, dtype=bool)
+        if self.init == "steady":
+            ok = laws.proportional > 0  # no steady state to start from: infeasible
+        idx = np.nonzero(ok)[0]
+        if idx.size:
+            sub = laws if idx.size == m else _subset(laws, idx)
+            fp, ip, z0 = prepare(self.rpm[points[idx]], self.wob[points[idx]], controls=sub,
+                                 params=self.params, init=self.init, settings=self.settings)
+            out, st, _ = E.run_arrays(fp, ip, z0, settle_tol=self.settings.settle_tol,
+                                      settle_hold=self.settings.settle_hold,
+                                      cycle_tol=self.settings.cycle_tol,
+                                      workers=self.workers, executor=self.executor)
+            s = summarize(fp, out, st, self.settings.stable_tol)
+            j = s["rms_top_error"] + (s["bit_range"] if self.with_bit else 0.0)
+            j = np.where(np.isfinite(j), j, PENALTY)
+            rec["cost"][idx] = j
+            for k in _RECORD[1:]:
+                rec[k][idx] = s[k]
+            status[idx] = s["status"]
+            self.calls += 1
+        np.add.at(self.evaluations, points, 1)
+        for i, k in enumerate(keys):
+            r = {name: float(rec[name][i]) for name in _RECORD}
+            r["status"] = str(status[i])
+            self.cache[k] = r
+
+
+def _subset(laws, idx):
+    from .controllers import LAW_GAINS, LawBatch
+    return LawBatch(**{g: getattr(laws, g)[idx] for g in LAW_GAINS},
+                    wob_source=laws.wob_source, wob_limit=laws.wob_limit)
+
+
+# --- starts --------------------------------------------------------------------------------
+
+def initial_guess(strategy: Strategy) -> dict:
+    """The spec's guess (kP, kD) = (1e4, 100), every other gain zero."""
+    return {g: INITIAL_GUESS.get(g, 0.0) for g in strategy.gains}
+
+
+def seeded_starts(n_dim: int, count: int, seed: int) -> np.ndarray:
+    """``count`` Latin-hypercube points of the unit cube, reproducible from ``seed``."""
+    if count <= 0:
+        return np.zeros((0, n_dim))
+    from scipy.stats import qmc
+    return qmc.LatinHypercube(d=n_dim, seed=np.random.default_rng(seed)).random(count)
+
+
+def start_points(cost: CostFunction, starts: int, seed: int, x0=None):
+    """Unit-cube starts (K, n) and their initial steps (K,): x0 (if given), the spec's guess,
+    then seeded points up to ``starts`` in all."""
+    s = cost.strategy
+    X = []
+    warm = []
+    if x0 is not None:
+        X.append(cost.unit([x0[g] for g in s.gains]))
+        warm.append(True)
+    X.append(cost.unit([initial_guess(s)[g] for g in s.gains]))
+    warm.append(False)
+    extra = max(starts - len(X), 0)
+    X.extend(seeded_starts(len(s.gains), extra, seed))
+    warm.extend([False] * extra)
+    return np.array(X, dtype=float), np.array(warm)
+
+
+# --- the search ----------------------------------------------------------------------------
+
+def _check_options(options) -> dict:
+    opts = dict(DEFAULT_OPTIONS)
+    if options is None:
+        return opts
+    if not isinstance(options, dict):
+        raise v.InputError(f"options must be a mapping, got {type(options).__name__}")
+    unknown = set(options) - set(DEFAULT_OPTIONS)
+    if unknown:
+        raise v.InputError(f"unknown tuning option {sorted(unknown, key=str)[0]!r}; allowed: "
+                           f"{', '.join(DEFAULT_OPTIONS)}")
+    for k, x in options.items():
+        if k in ("prune_every", "max_evals"):
+            opts[k] = v.integer(k, x, minimum=1)
+        elif k == "expand":
+            opts[k] = v.in_range(k, x, 1.0, 4.0)
+        else:
+            opts[k] = v.in_range(k, x, 1e-9, 1.0)
+    return opts
+
+
+class _Search:
+    """One compass search (a start) of one point."""
+
+    __slots__ = ("point", "x", "f", "h", "active")
+
+    def __init__(self, point, x, f, h):
+        self.point, self.x, self.f, self.h, self.active = point, x, f, h, True
+
+
+def _pattern_search(cost: CostFunction, groups, opts, on_done=None):
+    """Lockstep compass searches. ``groups``: {point: (X0 (K, n), h0 (K,))}.
+
+    Returns {point: (best u, best cost, history)}; calls ``on_done(point, best)`` as each
+    point's searches have all stopped.
+    """
+    n = cost.span.size
+    # evaluate every start in one call
+    pts = np.concatenate([np.full(len(X), p) for p, (X, _) in groups.items()])
+    allX = np.concatenate([X for X, _ in groups.values()])
+    f0 = cost(pts, allX)
+    searches: dict[int, list[_Search]] = {}
+    i = 0
+    for p, (X, h0) in groups.items():
+        searches[p] = [_Search(p, X[k].copy(), f0[i + k], h0[k]) for k in range(len(X))]
+        i += len(X)
+    history = {p: [min(s.f for s in ss)] for p, ss in searches.items()}
+    done = set()
+    rounds = 0
+
+    out = {}
+
+    def finish(p):
+        done.add(p)
+        for s in searches[p]:
+            s.active = False
+        s = min(searches[p], key=lambda s: s.f)  # first of equals: deterministic
+        out[p] = (s.x, s.f, history[p])
+        if on_done is not None:
+            on_done(p, out[p])
+
+    for p in list(searches):
+        if not any(s.active for s in searches[p]):
+            finish(p)
+    while len(done) < len(searches):
+        rounds += 1
+        polls_p, polls_u, owners = [], [], []
+        for p, ss in searches.items():
+            if p in done:
+                continue
+            for s in ss:
+                if not s.active:
+                    continue
+                for d in range(n):
+                    for sign in (1.0, -1.0):
+                        y = s.x.copy()
+                        y[d] = min(max(y[d] + sign * s.h, 0.0), 1.0)
+                        if y[d] != s.x[d]:
+                            polls_p.append(p)
+                            polls_u.append(y)
+                            owners.append(s)
+        fy = cost(np.array(polls_p), np.array(polls_u)) if polls_u else np.zeros(0)
+        best: dict[int, tuple] = {}
+        for s, y, f in zip(owners, polls_u, fy):
+            b = best.get(id(s))
+            if b is None or f < b[1]:
+                best[id(s)] = (y, f)
+        for p, ss in searches.items():
+            if p in done:
+                continue
+            for s in ss:
+                if not s.active:
+                    continue
+                b = best.get(id(s))
+                if b is not None and b[1] < s.f:
+                    s.x, s.f = b[0], b[1]
+                    s.h = min(s.h * opts["expand"], 0.5)
+                else:
+                    s.h *= 0.5
+                if s.h < opts["xtol"]:
+                    s.active = False
+            _merge(ss)
+            if rounds % opts["prune_every"] == 0:
+                _halve(ss)
+            history[p].append(min(s.f for s in ss))
+            if not any(s.active for s in ss) or cost.evaluations[p] >= opts["max_evals"]:
+                finish(p)
+    return out
+
+
+def _merge(ss):
+    """Stop a start that has met a better (or earlier equal) one within its poll step."""
+    act = [s for s in ss if s.active]
+    for i, a in enumerate(act):
+        for b in act[:i]:
+            if b.active and np.max(np.abs(a.x - b.x)) <= max(a.h, b.h) and a.f >= b.f:
+                a.active = False
+                break
+
+
+def _halve(ss):
+    """Successive halving: keep the better half (rounded up) of a point's running starts.
+    Stopped starts keep their results; only running ones are pruned."""
+    act = sorted((s for s in ss if s.active), key=lambda s: s.f)
+    for s in act[(len(act) + 1) // 2:]:
+        s.active = False
+
+
+# --- public API ----------------------------------------------------------------------------
+
+def _common(strategy, params, settings, init, starts, seed, workers):
+    s = get_strategy(strategy) if not isinstance(strategy, Strategy) else strategy
+    params = Parameters() if params is None else params
+    settings = SimSettings() if settings is None else settings
+    if not isinstance(params, Parameters):
+        raise v.InputError(f"params must be a Parameters, got {type(params).__name__}")
+    if not isinstance(settings, SimSettings):
+        raise v.InputError(f"settings must be a SimSettings, got {type(settings).__name__}")
+    v.choice("init", init, ("rest", "steady"))
+    starts = v.integer("starts", starts, minimum=1)
+    seed = v.integer("seed", seed, minimum=0)
+    if workers is not None:
+        workers = v.integer("workers", workers, minimum=1)
+    return s, params, settings, starts, seed, workers
+
+
+def _result(cost: CostFunction, point, u, f, hist, *, init, seed, starts) -> TuneResult:
+    r = cost.record(point, u)
+    g = cost.gains(u[None])[0]
+    return TuneResult(strategy=cost.strategy.name, rpm=float(cost.rpm[point]),
+                      wob=float(cost.wob[point]),
+                      gains={k: float(x) for k, x in zip(cost.strategy.gains, g)},
+                      cost=float(f), sss=r["sss"], status=r["status"],
+                      evaluations=int(cost.evaluations[point]),
+                      stick_fraction=r["stick_fraction"], period_s=r["period_s"],
+                      rms_top_error=r["rms_top_error"], bit_range=r["bit_range"],
+                      init=init, seed=seed, starts=starts, history=list(hist))
+
+
+def _groups_for(cost, points, starts, seed, opts, x0s):
+    groups = {}
+    for p in points:
+        X, warm = start_points(cost, starts, seed, x0s.get(p))
+        groups[p] = (X, np.where(warm, opts["warm_step"], opts["step"]))
+    return groups
+
+
+def tune(strategy, rpm, wob, *, params: Parameters | None = None,
+         settings: SimSettings | None = None, init: str = "rest", starts: int = 8,
+         seed: int = 0, options: dict | None = None, x0: dict | None = None, workers=None,
+         executor=None) -> TuneResult:
+    """Tune ``strategy`` (s1..s4) at ``rpm`` [RPM], ``wob`` [kN]; see the module docstring.
+
+    ``starts``: starting points in all (x0 if given, the spec's guess, seeded others);
+    ``x0``: extra start {gain: value}; ``options``: see :data:`DEFAULT_OPTIONS`.
+    """
+    s, params, settings, starts, seed, workers = _common(strategy, params, settings, init,
+                                                         starts, seed, workers)
+    if s.name not in ("s1", "s2", "s3", "s4"):
+        raise v.InputError(f"strategy must be one of s1, s2, s3, s4; got {s.name!r}")
+    rpm = v.positive("rpm", rpm, unit="RPM")
+    wob = v.positive("wob", wob, unit="kN", allow_zero=True)
+    opts = _check_options(options)
+    x0 = s.check_gains(x0) if x0 is not None else None
+    cost = CostFunction(s, [rpm], [wob], params=params, settings=settings, init=init,
+                        workers=workers, executor=executor)
+    groups = _groups_for(cost, [0], starts, seed, opts, {0: x0} if x0 else {})
+    u, f, hist = _pattern_search(cost, groups, opts)[0]
+    return _result(cost, 0, u, f, hist, init=init, seed=seed, starts=starts)
+
+
+def serpentine_order(rpm, wob) -> np.ndarray:
+    """Visiting order of points on a (wob, rpm) grid: rows of increasing weight-on-bit,
+    speed increasing along even rows and decreasing along odd ones, so each point follows a
+    grid neighbour. Points need not fill the grid."""
+    rpm, wob = np.asarray(rpm, float), np.asarray(wob, float)
+    rows = np.searchsorted(np.unique(wob), wob)
+    cols = np.searchsorted(np.unique(rpm), rpm)
+    cols = np.where(rows % 2 == 0, cols, -cols)
+    return np.lexsort((np.arange(rpm.size), cols, rows))
+
+
+def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = None,
+              settings: SimSettings | None = None, init: str = "rest",
+              options: dict | None = None, warm_start: bool = False, starts: int = 8,
+              seed: int = 0, workers=None, executor=None, on_point=None) -> dict:
+    """Tune every point (flat arrays rpm [RPM], wob [kN], one entry per point).
+
+    Returns {"gains": {name: array}, "cost", "sss", "status", "stick_fraction", "period_s",
+    "evaluations"} in the given order. ``warm_start=False``: each point is tuned exactly as
+    :func:`tune` would, all points' searches sharing engine calls. ``warm_start=True``: the
+    points are swept in :func:`serpentine_order`, each seeded with the previous point's
+    optimum as an extra start (spec §8). ``on_point(index, record)`` is called as each point
+    finishes, with ``record`` = :meth:`TuneResult.to_dict` (for checkpointing).
+    """
+    s, params, settings, starts, seed, workers = _common(strategy, params, settings, init,
+                                                         starts, seed, workers)
+    if not isinstance(warm_start, (bool, np.bool_)):
+        raise v.InputError(f"warm_start must be True or False, got {warm_start!r}")
+    r = np.atleast_1d(np.asarray(rpm_points, dtype=float)).ravel()
+    w = np.atleast_1d(np.asarray(wob_points, dtype=float)).ravel()
+    if r.size != w.size:
+        raise v.InputError(f"rpm and wob points must have one entry per point, got {r.size} "
+                           f"and {w.size}")
+    for x in r:
+        v.positive("rpm", x, unit="RPM")
+    for x in w:
+        v.positive("wob", x, unit="kN", allow_zero=True)
+    opts = _check_options(options)
+    cost = CostFunction(s, r, w, params=params, settings=settings, init=init,
+                        workers=workers, executor=executor)
+    results: list[TuneResult | None] = [None] * r.size
+    kw = dict(init=init, seed=seed, starts=starts)
+
+    def report(p, found):
+        u, f, hist = found
+        results[p] = _result(cost, p, u, f, hist, **kw)
+        if on_point is not None:
+            on_point(int(p), results[p].to_dict())
+
+    if warm_start:
+        prev = None
+        for p in serpentine_order(r, w):
+            p = int(p)
+            x0 = None if prev is None else prev.gains
+            groups = _groups_for(cost, [p], starts, seed, opts, {p: x0} if x0 else {})
+            report(p, _pattern_search(cost, groups, opts)[p])
+            prev = results[p]
+    else:
+        groups = _groups_for(cost, range(r.size), starts, seed, opts, {})
+        _pattern_search(cost, groups, opts, on_done=report)
+    return _grid_arrays(s, results)
+
+
+def _grid_arrays(s: Strategy, results) -> dict:
+    out = {"gains": {g: np.array([r.gains[g] for r in results]) for g in s.gains}}
+    for k in ("cost", "sss", "stick_fraction", "period_s"):
+        out[k] = np.array([getattr(r, k) for r in results], dtype=float)
+    out["status"] = np.array([r.status for r in results])
+    out["evaluations"] = np.array([r.evaluations for r in results], dtype=np.int64)
+    return out
