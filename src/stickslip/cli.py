@@ -174,6 +174,10 @@ def main(argv=None) -> int:
     except v.InputError as e:
         sys.stderr.write(f"stickslip {a.command}: error: {_one_line(e)}\n")
         return 2
+    except BrokenPipeError:  # stdout closed early (e.g. piped into head): stop quietly
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except OSError as e:  # e.g. the disk filled up or the folder vanished while running
         where = f" {e.filename}" if getattr(e, "filename", None) else ""
         sys.stderr.write(f"stickslip {a.command}: error: {e.strerror or _one_line(e)}{where}\n")
