@@ -138,6 +138,20 @@ def cmd_simulate(a) -> int:
     return 0
 
 
+def _print_map_table(result):
+    """The map as a table: one row per weight-on-bit, one column per top-drive speed."""
+    linear = result.method == "linear"
+    z = result.max_real_eig if linear else result.sss
+    what = "largest real eigenvalue part [1/s]" if linear else "SSS"
+    print(f"{what}; rows: weight-on-bit [kN], columns: top-drive speed [RPM]")
+    print(f"{'':>8}" + "".join(f"{r:>9.1f}" for r in result.rpm))
+    for i, w in enumerate(result.wob):
+        cells = ("-" if not np.isfinite(x) else f"{x:.4f}" for x in z[i])
+        print(f"{w:>8.1f}" + "".join(f"{c:>9}" for c in cells))
+    kind = "max Re(eig) < 0" if linear else f"SSS < {result.stable_tol:g}"
+    print(f"stable fraction ({kind}): {result.stable_fraction():.3f}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="stickslip", description="Torsional stick-slip of drill-strings. " + UNITS)
     p.add_argument("--version", action="version", version=f"stickslip {__version__}")
@@ -163,6 +177,45 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, default=None,
                    help="threads, 1 to the number of cores (default: all cores)")
     s.set_defaults(func=cmd_simulate)
+
+    m = sub.add_parser("map", help="stability map: SSS over top-drive speed x weight-on-bit",
+                       description="Stability map over a grid of top-drive speed [RPM] x "
+                                   "weight-on-bit [kN] (spec sections 6, 9). " + UNITS)
+    m.add_argument("--strategy", default="imposed",
+                   help="imposed (default) or s1..s4 (tuned per point, or fixed --gains)")
+    m.add_argument("--rpm", default="40:160:10", metavar="START:STOP:N",
+                   help="top-drive speeds [RPM], N evenly spaced, both ends included "
+                        "(default 40:160:10)")
+    m.add_argument("--wob", default="100:300:10", metavar="START:STOP:N",
+                   help="weights-on-bit [kN], N evenly spaced, both ends included "
+                        "(default 100:300:10)")
+    m.add_argument("--init", default="rest", help="initial state: rest (default) or steady")
+    m.add_argument("--method", default="nonlinear",
+                   help="nonlinear (default: simulate, SSS) or linear (largest real part of "
+                        "the eigenvalues about the steady rotation [1/s])")
+    m.add_argument("--gains", default=None,
+                   help="fixed controller gains for s1..s4, e.g. kP=1e4,kD=100 (kP N·m/rad, "
+                        "kD N·m·s/rad, kW kN·s/rad); required with --method linear")
+    m.add_argument("--warm-start", action="store_true",
+                   help="tuned maps: seed each point with its neighbour's optimum")
+    m.add_argument("--seed", type=int, default=0, help="tuning seed (default 0)")
+    m.add_argument("--duration", type=float, default=200.0, help="simulated horizon [s] (default 200)")
+    m.add_argument("--window-start", type=float, default=None,
+                   help="start of the steady-state window for SSS [s] (default: half the horizon)")
+    m.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
+    m.add_argument("--out", default=None, metavar="FILE.nc",
+                   help="write the map as NetCDF; a checkpoint FILE.nc.ckpt beside it lets an "
+                        "interrupted map resume (run the same command again)")
+    m.add_argument("--restart", action="store_true",
+                   help="discard an existing checkpoint and start the map over")
+    m.add_argument("--plot", default=None, metavar="FILE.png",
+                   help="write the map as a filled contour plot (linear: stable/unstable)")
+    m.add_argument("--json", action="store_true",
+                   help='print {"rpm": [...], "wob": [...], "sss": [[...]]}, sss[i][j] at '
+                        'wob[i], rpm[j] (linear: max_real_eig)')
+    m.add_argument("--workers", type=int, default=None,
+                   help="threads, 1 to the number of cores (default: all cores)")
+    m.set_defaults(func=cmd_map)
     return p
 
 

@@ -71,3 +71,95 @@ def plot_bit_rock(law, wob_values=(100.0, 245.0, 300.0), w_max=20.0, path=None):
         ax.legend()
         fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_map(result, path=None, title=None):
+    """A stability map (:class:`stickslip.maps.MapResult`) in the study's style.
+
+    Nonlinear: filled contour of SSS, the stable region (SSS < stable_tol) in the darkest
+    colour, with a colour bar. Linear: two colours, stable / unstable, from the sign of the
+    largest real eigenvalue part. Top-drive speed [RPM] across, weight-on-bit [kN] up.
+    """
+    rpm, wob = result.rpm, result.wob
+    linear = result.method == "linear"
+    z = np.asarray(result.max_real_eig if linear else result.sss, dtype=float)
+    gridded = rpm.size >= 2 and wob.size >= 2  # contours need a 2-D grid
+    with plt.rc_context({**STYLE, "axes.grid": False}):
+        fig, ax = plt.subplots(figsize=(7, 5))
+        if linear:
+            _linear_panel(fig, ax, rpm, wob, z, gridded)
+        else:
+            _sss_panel(fig, ax, rpm, wob, z, result.stable_tol, gridded)
+        ax.set_xlabel("top-drive speed [RPM]")
+        ax.set_ylabel("weight-on-bit [kN]")
+        ax.set_title(title or _map_title(result))
+        fig.tight_layout()
+    return _save(fig, path)
+
+
+def _map_title(result):
+    who = ("imposed top-drive speed" if result.strategy == "imposed"
+           else f"strategy {result.strategy.upper()}")
+    if result.method == "linear":
+        return f"Linearized stability map, {who}"
+    tuned = ", tuned gains" if result.tuned else ""
+    warm = " (warm start)" if result.dataset.attrs.get("warm_start") else ""
+    return f"Stability map (SSS), {who}{tuned}{warm}, init = {result.init}"
+
+
+def _sss_panel(fig, ax, rpm, wob, z, tol, gridded):
+    zmax = np.nanmax(z) if np.isfinite(z).any() else 0.0
+    from matplotlib.ticker import MaxNLocator
+
+    top = max(zmax, 2.0 * tol)
+    # first band [0, tol) is the stable region: the colour map's darkest end
+    steps = MaxNLocator(nbins=8).tick_values(tol, top)
+    steps = steps[steps > tol]
+    if steps.size == 0 or steps[-1] < top:
+        steps = np.append(steps, top)
+    levels = np.concatenate([[0.0, tol], steps])
+    cmap = plt.get_cmap("viridis")
+    if gridded:
+        cs = ax.contourf(rpm, wob, z, levels=levels, cmap=cmap, extend="neither")
+        if np.nanmin(z) < tol < zmax:
+            ax.contour(rpm, wob, z, levels=[tol], colors="white", linewidths=1.0)
+    else:
+        from matplotlib.colors import BoundaryNorm
+        cs = ax.pcolormesh(_edges(rpm), _edges(wob), z, cmap=cmap,
+                           norm=BoundaryNorm(levels, cmap.N))
+    cb = fig.colorbar(cs, ax=ax, ticks=levels)
+    cb.ax.set_yticklabels([f"{x:.3g}" for x in levels])
+    cb.set_label(f"stick-slip severity SSS [-]  (stable: SSS < {tol:g}, darkest)")
+    if not np.all(np.isfinite(z)):
+        bad = ~np.isfinite(z)
+        R, W = np.meshgrid(rpm, wob)
+        ax.plot(R[bad], W[bad], "rx", ms=6, label="diverged")
+        ax.legend(loc="upper right", fontsize=8)
+
+
+def _linear_panel(fig, ax, rpm, wob, z, gridded):
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    colours = ["#21304f", "#f2c14e"]  # stable (dark), unstable (light)
+    cmap = ListedColormap(colours)
+    if gridded and np.isfinite(z).all():
+        lo = min(np.min(z), -1.0) * 2.0
+        hi = max(np.max(z), 1.0) * 2.0
+        ax.contourf(rpm, wob, z, levels=[lo, 0.0, hi], colors=colours)
+        if np.min(z) < 0.0 < np.max(z):
+            ax.contour(rpm, wob, z, levels=[0.0], colors="k", linewidths=0.8)
+    else:
+        ax.pcolormesh(_edges(rpm), _edges(wob), (z >= 0).astype(float), cmap=cmap, vmin=0, vmax=1)
+    ax.legend(handles=[Patch(color=colours[0], label="stable: max Re(λ) < 0"),
+                       Patch(color=colours[1], label="unstable: max Re(λ) ≥ 0")],
+              loc="upper right", fontsize=8, framealpha=0.9)
+
+
+def _edges(x):
+    """Cell edges around grid values (for pcolormesh with one or more points)."""
+    x = np.asarray(x, dtype=float)
+    if x.size == 1:
+        return np.array([x[0] - 0.5, x[0] + 0.5]) if x[0] != 0 else np.array([-0.5, 0.5])
+    mid = 0.5 * (x[1:] + x[:-1])
+    return np.concatenate([[2 * x[0] - mid[0]], mid, [2 * x[-1] - mid[-1]]])

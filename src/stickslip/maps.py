@@ -1,0 +1,593 @@
+"""Stability maps: severity over a grid of top-drive speed x weight-on-bit (spec §6, §9).
+
+``run_map(strategy, rpm, wob, ...)`` returns a :class:`MapResult`, a labelled
+``xarray.Dataset`` with dims ``("wob", "rpm")`` (kN, RPM). Three kinds of map:
+
+* ``method="nonlinear"``, imposed speed or a controlled strategy with fixed ``gains``: the
+  whole grid is one batch through the compiled engine, run in chunks; after each chunk the
+  finished points go to a checkpoint, so an interrupted map resumes where it stopped.
+* ``method="nonlinear"``, controlled strategy without ``gains``: every point is tuned
+  (:func:`stickslip.tuning.tune_grid`) and the gains and cost are stored per point.
+* ``method="linear"``: the largest real part of the eigenvalues of the Jacobian about the
+  steady rotation (imposed speed, or a controlled strategy with fixed gains).
+
+Every case is integrated independently and deterministically, so the result does not depend
+on the number of workers, the chunking, or on whether the map was interrupted and resumed.
+Interface units: RPM and kN; stored variables carry a ``units`` attribute.
+"""
+from __future__ import annotations
+
+import inspect
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from . import __version__
+from . import engine as E
+from . import validation as v
+from .checkpoint import Checkpoint, fingerprint
+from .controllers import STRATEGIES, get_strategy, gain_bounds
+from .linear import max_real_eigenvalue
+from .metrics import summarize
+from .models import RPM
+from .parameters import Parameters
+from .progress import ProgressBar, wants_bar
+from .simulation import SimSettings, prepare
+
+#: the spec's default grid (§9): 10 x 10, both ends included
+DEFAULT_RPM = np.linspace(40.0, 160.0, 10)
+DEFAULT_WOB = np.linspace(100.0, 300.0, 10)
+STRATEGY_NAMES = ("imposed", *STRATEGIES)
+METHODS = ("nonlinear", "linear")
+
+#: per-point variables of a nonlinear map: (units, long name)
+POINT_VARS = {
+    "sss": ("1", "stick-slip severity (w_bit,max - w_bit,min) / (2 w_ref) over the window"),
+    "status": ("", "how the run ended: ok, settled, periodic (early exit) or diverged"),
+    "stick_fraction": ("1", "share of the window with the bit nearly stopped"),
+    "period_s": ("s", "stick-slip period (limit cycles only)"),
+}
+FLOAT_VARS = ("sss", "stick_fraction", "period_s")
+
+
+class MapInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a map. ``done`` of ``total`` points are kept in ``checkpoint`` (or lost
+    if there is none); running the same map again resumes from there."""
+
+    def __init__(self, done: int, total: int, checkpoint):
+        self.done, self.total = done, total
+        self.checkpoint = None if checkpoint is None else Path(checkpoint)
+        if self.checkpoint is None:
+            msg = f"interrupted after {done} of {total} points; no checkpoint, nothing kept"
+        else:
+            msg = (f"interrupted: {done} of {total} points kept in {self.checkpoint}; "
+                   f"rerun the same command to resume")
+        super().__init__(msg)
+
+
+# --- the result ---------------------------------------------------------------------------------
+@dataclass(eq=False)
+class MapResult:
+    """A stability map: ``dataset`` with dims ``("wob", "rpm")`` and its metadata."""
+
+    dataset: xr.Dataset
+
+    # metadata
+    @property
+    def strategy(self) -> str:
+        return self.dataset.attrs["strategy"]
+
+    @property
+    def init(self) -> str:
+        return self.dataset.attrs["init"]
+
+    @property
+    def method(self) -> str:
+        return self.dataset.attrs["method"]
+
+    @property
+    def tuned(self) -> bool:
+        return "cost" in self.dataset
+
+    @property
+    def params(self) -> Parameters:
+        return Parameters.from_dict(json.loads(self.dataset.attrs["parameters"]), source="map")
+
+    @property
+    def settings(self) -> SimSettings:
+        return SimSettings(**json.loads(self.dataset.attrs["settings"]))
+
+    @property
+    def stable_tol(self) -> float:
+        return float(self.settings.stable_tol)
+
+    # data
+    @property
+    def rpm(self) -> np.ndarray:
+        return self.dataset["rpm"].values
+
+    @property
+    def wob(self) -> np.ndarray:
+        return self.dataset["wob"].values
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.wob.size, self.rpm.size)
+
+    def __getitem__(self, name) -> np.ndarray:
+        return self.dataset[name].values
+
+    @property
+    def sss(self) -> np.ndarray:
+        return self["sss"]
+
+    @property
+    def status(self) -> np.ndarray:
+        return self["status"]
+
+    @property
+    def max_real_eig(self) -> np.ndarray:
+        return self["max_real_eig"]
+
+    @property
+    def gains(self) -> dict[str, np.ndarray]:
+        """Tuned gains per point, ``{name: array (wob, rpm)}`` (empty unless tuned)."""
+        return {k[5:]: self.dataset[k].values for k in self.dataset.data_vars
+                if k.startswith("gain_")}
+
+    def stable(self, tol: float | None = None) -> np.ndarray:
+        """Boolean (wob, rpm): SSS < tol (default the settings' stable_tol), or for a linear
+        map max_real_eig < 0. Diverged points (NaN) count as not stable."""
+        if self.method == "linear":
+            return np.asarray(self.max_real_eig < 0)
+        tol = self.stable_tol if tol is None else v.positive("tol", tol)
+        s = self.sss
+        return np.isfinite(s) & (s < tol)
+
+    def stable_fraction(self, tol: float | None = None) -> float:
+        return float(np.mean(self.stable(tol)))
+
+    # comparison and output
+    def identical(self, other: "MapResult") -> bool:
+        return isinstance(other, MapResult) and self.dataset.identical(other.dataset)
+
+    def __eq__(self, other):
+        return self.identical(other)
+
+    def __repr__(self):
+        kind = "tuned " if self.tuned else ""
+        return (f"<MapResult {kind}{self.method} {self.strategy} init={self.init} "
+                f"{self.shape[0]} wob x {self.shape[1]} rpm>")
+
+    def to_json_dict(self) -> dict:
+        """``{"rpm": [...], "wob": [...], "sss": [[...]]}``, ``sss[i][j]`` at ``wob[i]``,
+        ``rpm[j]`` (linear: ``max_real_eig``; tuned: also ``cost`` and ``gains``). NaN -> None."""
+        d = {"rpm": _json_list(self.rpm), "wob": _json_list(self.wob)}
+        if self.method == "linear":
+            d["max_real_eig"] = _json_list(self.max_real_eig)
+            return d
+        d["sss"] = _json_list(self.sss)
+        if self.tuned:
+            d["cost"] = _json_list(self["cost"])
+            d["gains"] = {k: _json_list(a) for k, a in self.gains.items()}
+        return d
+
+    def save(self, path):
+        """Write NetCDF (h5netcdf) atomically: the file is complete or absent."""
+        from .files import atomic_path, check_writable
+
+        check_writable(path, "map output")
+        with atomic_path(path) as tmp:
+            self.dataset.to_netcdf(tmp, engine="h5netcdf")
+        return Path(path)
+
+    @classmethod
+    def load(cls, path) -> "MapResult":
+        p = Path(path)
+        if not p.is_file():
+            raise v.InputError(f"map file not found: {p}")
+        try:
+            ds = xr.load_dataset(p, engine="h5netcdf")
+        except Exception as e:  # any reader failure means: not a readable map file
+            raise v.InputError(f"cannot read map file {p}: {e.__class__.__name__}") from None
+        if ds.attrs.get("stickslip_map") != 1 or set(ds.dims) != {"wob", "rpm"}:
+            raise v.InputError(f"{p} is not a stickslip map file")
+        for name, var in ds.data_vars.items():
+            if var.dtype.kind in "SUO":  # strings: object arrays of str, as when computed
+                ds[name] = var.astype(object)
+        return cls(ds)
+
+    def plot(self, path=None, **kw):
+        from . import plotting
+        return plotting.plot_map(self, path=path, **kw)
+
+
+def _json_list(a):
+    a = np.asarray(a)
+    if a.ndim == 0:
+        x = a.item()
+        return None if isinstance(x, float) and not math.isfinite(x) else x
+    return [_json_list(x) for x in a]
+
+
+# --- validation of a map request ---------------------------------------------------------------
+@dataclass(frozen=True)
+class _Request:
+    strategy: str
+    rpm: np.ndarray
+    wob: np.ndarray
+    init: str
+    method: str
+    params: Parameters
+    settings: SimSettings
+    gains: dict | None
+    tune_options: dict | None
+    warm_start: bool
+    seed: int
+
+    @property
+    def tuned(self) -> bool:
+        return self.strategy != "imposed" and self.method == "nonlinear" and self.gains is None
+
+    @property
+    def control(self):
+        if self.strategy == "imposed":
+            return None
+        return get_strategy(self.strategy).law(self.gains)
+
+    @property
+    def n(self) -> int:
+        return self.rpm.size * self.wob.size
+
+    def points(self):
+        """All points, flattened row-major over (wob, rpm): k = i * n_rpm + j."""
+        R, W = np.meshgrid(self.rpm, self.wob)
+        return R.ravel(), W.ravel()
+
+    def identity(self) -> dict:
+        """Everything that determines the results (and nothing that does not, e.g. workers)."""
+        return {"strategy": self.strategy, "rpm": self.rpm, "wob": self.wob, "init": self.init,
+                "method": self.method, "parameters": self.params.to_dict(),
+                "settings": self.settings.to_dict(), "gains": self.gains,
+                "tune_options": self.tune_options if self.tuned else None,
+                "warm_start": self.warm_start, "seed": self.seed if self.tuned else None,
+                "version": __version__}
+
+
+def _request(strategy, rpm, wob, init, method, params, settings, gains, tune_options,
+             warm_start, seed) -> _Request:
+    strategy = v.choice("strategy", strategy, STRATEGY_NAMES)
+    method = v.choice("method", method, METHODS)
+    init = v.choice("init", init, ("rest", "steady"))
+    rpm = v.axis_values("rpm", DEFAULT_RPM if rpm is None else rpm, unit="RPM",
+                        strictly_positive=True)
+    wob = v.axis_values("wob", DEFAULT_WOB if wob is None else wob, unit="kN")
+    params = Parameters() if params is None else params
+    if not isinstance(params, Parameters):
+        raise v.InputError(f"params must be a Parameters object, got {type(params).__name__}")
+    settings = SimSettings() if settings is None else settings
+    if not isinstance(settings, SimSettings):
+        raise v.InputError(f"settings must be a SimSettings object, got {type(settings).__name__}")
+    if not isinstance(warm_start, bool):
+        raise v.InputError(f"warm_start must be true or false, got {warm_start!r}")
+    seed = v.integer("seed", seed, minimum=0)
+    if gains is not None and not isinstance(gains, dict):
+        raise v.InputError("gains must be a mapping {name: value}")
+    if strategy == "imposed":
+        if gains:
+            raise v.InputError("gains are not allowed with strategy imposed (it has no controller)")
+        gains = None
+    elif gains is not None:
+        gains = get_strategy(strategy).check_gains(gains)
+    elif method == "linear":
+        names = get_strategy(strategy).gains
+        raise v.InputError(f"a linear map of {strategy} needs gains "
+                           f"({', '.join(names)}): the eigenvalues are those of fixed gains")
+    tuned = strategy != "imposed" and method == "nonlinear" and gains is None
+    if warm_start and not tuned:
+        raise v.InputError("warm_start applies to tuned maps only (a controlled strategy, "
+                           "method nonlinear, no fixed gains)")
+    if tune_options is not None:
+        if not tuned:
+            raise v.InputError("tune_options apply to tuned maps only")
+        if not isinstance(tune_options, dict):
+            raise v.InputError("tune_options must be a mapping")
+        tune_options = dict(tune_options)
+    return _Request(strategy, rpm, wob, init, method, params, settings, gains, tune_options,
+                    warm_start, seed)
+
+
+# --- running ------------------------------------------------------------------------------------
+def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonlinear",
+            params: Parameters | None = None, settings: SimSettings | None = None,
+            gains: dict | None = None, checkpoint=None, out=None, restart=False,
+            progress=None, workers=None, executor=None, tune_options: dict | None = None,
+            warm_start=False, seed=0, chunk_size=None, on_chunk=None) -> MapResult:
+    """A stability map over ``rpm`` [RPM] x ``wob`` [kN] (default: the spec's 10 x 10 grid).
+
+    strategy      ``imposed`` or ``s1``..``s4``; a controlled nonlinear map without ``gains``
+                  tunes every point (``tune_options``, ``warm_start``, ``seed`` go to tuning)
+    method        ``nonlinear`` (simulate; SSS) or ``linear`` (largest real eigenvalue part)
+    gains         fixed gains ``{name: value}`` of a controlled strategy (checked by
+                  ``Strategy.check_gains``); required for a linear controlled map
+    out           write the NetCDF here (atomically) when the map is complete
+    checkpoint    path of the checkpoint; ``None``: ``out + ".ckpt"`` if ``out`` is given,
+                  else none; ``False``: none. It is resumed if present, written after every
+                  chunk and deleted once the map is complete (and ``out`` written).
+    restart       discard an existing checkpoint instead of resuming it
+    progress      ``None``: a bar on stderr only if it is a terminal; ``True``/``False``
+    workers       threads of the engine (default all cores); ``executor``: a
+                  ``concurrent.futures`` executor (or dask client) receiving chunks instead
+    chunk_size    points per checkpointed chunk (results never depend on it)
+    on_chunk      ``callback(done, total)`` after each saved chunk (monitoring, tests)
+
+    Raises :class:`InputError` on bad input, :class:`CheckpointError` for a corrupt or
+    foreign checkpoint and :class:`MapInterrupted` (a KeyboardInterrupt) on Ctrl-C.
+    """
+    from .files import check_writable
+
+    req = _request(strategy, rpm, wob, init, method, params, settings, gains, tune_options,
+                   warm_start, seed)
+    if workers is not None:
+        workers = v.integer("workers", workers, minimum=1)
+    if chunk_size is not None:
+        chunk_size = v.integer("chunk_size", chunk_size, minimum=1)
+    if progress not in (None, True, False):
+        raise v.InputError(f"progress must be true, false or None, got {progress!r}")
+    if out is not None:
+        check_writable(out, "map output")
+
+    if req.method == "linear":  # milliseconds: nothing to checkpoint
+        result = MapResult(_dataset(req, _linear_records(req)))
+        if out is not None:
+            result.save(out)
+        return result
+
+    ckpt_path = _checkpoint_path(checkpoint, out)
+    ck = (Checkpoint(ckpt_path, fingerprint(req.identity()), req.n, restart=bool(restart))
+          if ckpt_path is not None else None)
+    records = ck.records if ck is not None else {}
+    bar = ProgressBar(req.n, f"map {req.strategy}", enabled=wants_bar(progress),
+                      initial=len(records))
+    try:
+        try:
+            if req.tuned:
+                _run_tuned(req, records, ck, bar, on_chunk, workers, executor)
+            else:
+                _run_batch(req, records, ck, bar, on_chunk, workers, executor, chunk_size)
+        except KeyboardInterrupt as e:
+            raise MapInterrupted(len(records), req.n, ckpt_path if ck is not None else None) from e
+        finally:
+            bar.close()
+        result = MapResult(_dataset(req, records))
+        if out is not None:
+            result.save(out)
+        if ck is not None:
+            ck.remove()
+    finally:
+        if ck is not None:
+            ck.close()
+    return result
+
+
+def _checkpoint_path(checkpoint, out):
+    if checkpoint is False:
+        return None
+    if checkpoint is None or checkpoint is True:
+        if out is None:
+            if checkpoint is True:
+                raise v.InputError("checkpoint=True needs out (the checkpoint goes beside it)")
+            return None
+        return Path(str(out) + ".ckpt")
+    return Path(checkpoint)
+
+
+def _saved(ck, records, bar, on_chunk, n_new, total):
+    if ck is not None:
+        ck.save()
+    bar.update(n_new)
+    if on_chunk is not None:
+        on_chunk(len(records), total)
+
+
+def _run_batch(req: _Request, records, ck, bar, on_chunk, workers, executor, chunk_size):
+    """Simulate every unfinished point: one prepared batch, run chunk by chunk."""
+    rpm, wob = req.points()
+    s = req.settings
+    fp, ip, z0 = prepare(rpm, wob, control=req.control, params=req.params, init=req.init,
+                         settings=s)
+    todo = np.array([k for k in range(req.n) if k not in records], dtype=np.int64)
+    if todo.size == 0:
+        return
+    if chunk_size is None:
+        # ~20 checkpoints per map, but chunks big enough to keep every thread busy
+        threads = E._resolve_workers(workers)
+        chunk_size = max(4 * threads, math.ceil(req.n / 20))
+    for start in range(0, todo.size, chunk_size):
+        idx = todo[start:start + chunk_size]
+        out, status, _ = E.run_arrays(fp[idx], ip[idx], z0[idx], settle_tol=s.settle_tol,
+                                      settle_hold=s.settle_hold, cycle_tol=s.cycle_tol,
+                                      workers=workers, executor=executor)
+        m = summarize(fp[idx], out, status, s.stable_tol)
+        for pos, k in enumerate(idx):
+            rec = {name: m[name][pos].item() for name in FLOAT_VARS}
+            rec["status"] = str(m["status"][pos])
+            if ck is not None:
+                ck.add(int(k), rec)
+            records[int(k)] = ck.records[int(k)] if ck is not None else rec
+        _saved(ck, records, bar, on_chunk, idx.size, req.n)
+
+
+def _tuner():
+    try:
+        from .tuning import tune_grid
+    except ImportError as e:
+        if getattr(e, "name", None) in ("stickslip.tuning", None) or "tune_grid" in str(e):
+            raise v.InputError("tuned maps (a controlled strategy without fixed gains) need "
+                               "the tuning module, which is not available in this version; "
+                               "give fixed gains or use strategy imposed") from None
+        raise
+    return tune_grid
+
+
+def _num(x) -> float:
+    """A tuner's number (None means not finite, as in TuneResult.to_dict) as a float."""
+    return float("nan") if x is None else float(x)
+
+
+def _tuner_record(record, names) -> dict:
+    """One point's record from the tuner, in the checkpoint's (and dataset's) layout."""
+    rec = {name: _num(record[name]) for name in ("cost", *FLOAT_VARS)}
+    rec["status"] = str(record["status"])
+    rec["gains"] = {g: float(record["gains"][g]) for g in names}
+    if record.get("evaluations") is not None:
+        rec["evaluations"] = int(record["evaluations"])
+    return rec
+
+
+def _tuner_kwargs(tune_grid, req: _Request, workers, executor, on_point) -> dict:
+    """Keyword arguments of ``tune_grid``. ``tune_options`` keys that are parameters of
+    ``tune_grid`` itself (e.g. ``starts``) are passed as such; the rest as ``options``."""
+    accepted = inspect.signature(tune_grid).parameters
+    options = dict(req.tune_options or {})
+    direct = {k: options.pop(k) for k in list(options)
+              if k in accepted and k not in _TUNER_FIXED}
+    return dict(params=req.params, settings=req.settings, init=req.init,
+                options=options or None, warm_start=req.warm_start, seed=req.seed,
+                workers=workers, executor=executor, on_point=on_point, **direct)
+
+
+_TUNER_FIXED = {"params", "settings", "init", "options", "warm_start", "seed", "workers",
+                "executor", "on_point", "done"}
+
+
+def _run_tuned(req: _Request, records, ck, bar, on_chunk, workers, executor):
+    """Tune every unfinished point through ``tuning.tune_grid``.
+
+    Contract: ``tune_grid(strategy, rpm_points, wob_points, *, params, settings, init,
+    options, warm_start, seed, workers, executor, on_point[, done])`` with flat arrays of
+    the points (here row-major over (wob, rpm)); returns ``{"gains": {name: array}, "cost",
+    "sss", "status", "stick_fraction", "period_s"}`` in the given order and calls
+    ``on_point(index, record)`` as each point finishes (record: ``gains`` dict, ``cost``,
+    ``sss``, ``status``, ``stick_fraction``, ``period_s``; None = not finite). Each finished
+    point is checkpointed at once. On resume, finished points go in as
+    ``done={index: record}`` if the tuner accepts it (it skips them and, with the warm
+    start, seeds from their gains). A tuner without ``done`` is given only the unfinished
+    points, which is exact without the warm start (each point is tuned on its own); a
+    warm-start sweep cannot resume with such a tuner and says so.
+    """
+    tune_grid = _tuner()
+    names = get_strategy(req.strategy).gains
+    rpm, wob = req.points()
+    done_before = set(records)
+    todo = np.array([k for k in range(req.n) if k not in done_before], dtype=np.int64)
+    if todo.size == 0:
+        return
+    resumable = "done" in inspect.signature(tune_grid).parameters
+    subset = bool(done_before) and not resumable
+    if subset and req.warm_start:
+        raise v.CheckpointError(
+            f"checkpoint {ck.path}: the installed tuning module cannot resume a warm-start "
+            f"sweep (tune_grid has no 'done' argument); delete the checkpoint (or pass "
+            f"--restart / restart=True) to start over")
+    index = todo if subset else np.arange(req.n)  # tuner's position -> grid index
+
+    def keep(k, rec):
+        if ck is not None:
+            ck.add(k, rec)
+        records[k] = ck.records[k] if ck is not None else rec
+
+    def on_point(position, record):
+        k = int(index[int(position)])
+        if k in done_before:
+            return
+        fresh = k not in records
+        keep(k, _tuner_record(record, names))
+        _saved(ck, records, bar, on_chunk, 1 if fresh else 0, req.n)
+
+    kwargs = _tuner_kwargs(tune_grid, req, workers, executor, on_point)
+    if done_before and resumable:
+        kwargs["done"] = {k: records[k] for k in sorted(done_before)}
+    res = tune_grid(req.strategy, rpm[index], wob[index], **kwargs)
+    for pos, k in enumerate(index):
+        k = int(k)
+        if k not in done_before:
+            rec = {"gains": {g: res["gains"][g][pos] for g in names},
+                   **{key: res[key][pos] for key in ("cost", "status", *FLOAT_VARS)}}
+            if "evaluations" in res:
+                rec["evaluations"] = res["evaluations"][pos]
+            keep(k, _tuner_record(rec, names))
+
+
+def _linear_records(req: _Request) -> dict:
+    rpm, wob = req.points()
+    eig = max_real_eigenvalue(req.params, req.control, rpm * RPM, wob)
+    return {k: {"max_real_eig": float(eig[k]), "status": "stable" if eig[k] < 0 else "unstable"}
+            for k in range(req.n)}
+
+
+# --- the dataset ----------------------------------------------------------------------------------
+def _versions() -> dict:
+    import numba
+    import scipy
+    return {"stickslip": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
+            "numba": numba.__version__, "xarray": xr.__version__}
+
+
+def _dataset(req: _Request, records: dict) -> xr.Dataset:
+    shape = (req.wob.size, req.rpm.size)
+    dims = ("wob", "rpm")
+
+    def grid(get, dtype=float):
+        a = np.empty(req.n, dtype=dtype)
+        for k in range(req.n):
+            a[k] = get(records[k])
+        return a.reshape(shape)
+
+    data = {}
+    if req.method == "linear":
+        data["max_real_eig"] = (dims, grid(lambda r: r["max_real_eig"]),
+                                {"units": "1/s", "long_name": "largest real part of the "
+                                 "eigenvalues about the steady rotation (> 0: unstable)"})
+        data["status"] = (dims, grid(lambda r: r["status"], object),
+                          {"long_name": "linear stability of the steady rotation"})
+    else:
+        for name, (units, long_name) in POINT_VARS.items():
+            arr = grid(lambda r, n=name: r[n], object if name == "status" else float)
+            attrs = {"long_name": long_name}
+            if units:
+                attrs["units"] = units
+            data[name] = (dims, arr, attrs)
+        if req.tuned:
+            data["cost"] = (dims, grid(lambda r: r["cost"]),
+                            {"units": "rad/s", "long_name": f"tuning cost "
+                             f"({get_strategy(req.strategy).cost}) at the tuned gains"})
+            if all("evaluations" in records[k] for k in range(req.n)):
+                data["evaluations"] = (dims, grid(lambda r: r["evaluations"], np.int64),
+                                       {"long_name": "simulations run while tuning the point"})
+            for g in get_strategy(req.strategy).gains:
+                data[f"gain_{g}"] = (dims, grid(lambda r, g=g: r["gains"][g]),
+                                     {"units": gain_bounds(g)[2], "long_name": f"tuned gain {g}"})
+    coords = {"wob": ("wob", req.wob.copy(), {"units": "kN", "long_name": "weight-on-bit"}),
+              "rpm": ("rpm", req.rpm.copy(), {"units": "RPM", "long_name": "top-drive speed"})}
+    attrs = {
+        "stickslip_map": 1,
+        "title": f"stickslip stability map: {req.strategy}, {req.method}, init {req.init}",
+        "strategy": req.strategy, "init": req.init, "method": req.method,
+        "tuned": int(req.tuned),
+        "parameters": json.dumps(req.params.to_dict(), sort_keys=True),
+        "settings": json.dumps(req.settings.to_dict(), sort_keys=True),
+        "grid": json.dumps({"rpm": req.rpm.tolist(), "wob": req.wob.tolist(),
+                            "units": {"rpm": "RPM", "wob": "kN"}}),
+        "gains": json.dumps(req.gains, sort_keys=True),
+        "tune_options": json.dumps(req.tune_options, sort_keys=True, default=repr),
+        "warm_start": int(req.warm_start), "seed": int(req.seed),
+        "stable_tol": float(req.settings.stable_tol),
+        "units": "top-drive speed rpm [RPM], weight-on-bit wob [kN]",
+        "versions": json.dumps(_versions(), sort_keys=True),
+    }
+    return xr.Dataset(data, coords=coords, attrs=attrs)

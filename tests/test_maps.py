@@ -1,0 +1,542 @@
+"""Stability maps (issue 3): the nonlinear map against point-by-point simulations, the early
+exit against full-length runs, the linear map against the closed-form eigenvalues of the
+1-DOF model, the Jacobian against finite differences of the engine's right-hand side,
+independence of workers and chunking, the NetCDF round trip, plots, tuned-map integration and
+the CLI through a subprocess."""
+import json
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from stickslip import engine as E
+from stickslip import maps
+from stickslip.controllers import ControlLaw, get_strategy
+from stickslip.linear import jacobian_rows, max_real_eigenvalue
+from stickslip.maps import DEFAULT_RPM, DEFAULT_WOB, MapResult, run_map
+from stickslip.models import RPM, ImposedSpeed, TwoDOF, fill_rows
+from stickslip.parameters import Parameters
+from stickslip.simulation import SimSettings, simulate
+from stickslip.validation import CheckpointError, InputError
+
+RPM3 = [60.0, 100.0, 140.0]          # a small grid: 3 rpm x 4 wob
+WOB4 = [120.0, 180.0, 240.0, 300.0]
+SHORT = SimSettings(duration=60.0)   # equality properties do not need the full horizon
+
+
+def test_default_grid_is_the_spec_grid():
+    np.testing.assert_array_equal(DEFAULT_RPM, np.linspace(40, 160, 10))
+    np.testing.assert_array_equal(DEFAULT_WOB, np.linspace(100, 300, 10))
+    m = run_map(method="linear")
+    assert m.shape == (10, 10)
+    assert m.rpm[0] == 40 and m.rpm[-1] == 160 and m.wob[0] == 100 and m.wob[-1] == 300
+    assert m.dataset["rpm"].attrs["units"] == "RPM" and m.dataset["wob"].attrs["units"] == "kN"
+    assert m.dataset.max_real_eig.dims == ("wob", "rpm")
+
+
+# --- nonlinear map == point-by-point simulate ------------------------------------------------
+@pytest.mark.parametrize("init", ["rest", "steady"])
+def test_map_equals_point_by_point_simulate(init):
+    m = run_map(rpm=RPM3, wob=WOB4, init=init, settings=SHORT)
+    assert m.dataset.sss.dims == ("wob", "rpm")
+    for i, w in enumerate(WOB4):
+        for j, r in enumerate(RPM3):
+            p = simulate(r, w, init=init, settings=SHORT, record=False)
+            # the same engine on the same rows: exactly equal, not merely close
+            assert m.sss[i, j] == p.sss
+            assert m.status[i, j] == p.status
+            np.testing.assert_array_equal(m["stick_fraction"][i, j], p.stick_fraction)
+            np.testing.assert_array_equal(m["period_s"][i, j], p.period_s)
+    # the short grid still spans both regimes, so the comparison covers both
+    assert np.any(m.sss < 0.1) and np.any(m.sss > 0.5)
+
+
+def test_fixed_gain_controlled_map_equals_simulate():
+    gains = {"kP": 2e3, "kD": 300.0, "kW": 20.0}
+    law = get_strategy("s2").law(gains)
+    m = run_map("s2", rpm=[60.0, 120.0], wob=[150.0, 250.0], gains=gains, settings=SHORT)
+    assert not m.tuned and json.loads(m.dataset.attrs["gains"]) == gains
+    for i, w in enumerate([150.0, 250.0]):
+        for j, r in enumerate([60.0, 120.0]):
+            p = simulate(r, w, control=law, settings=SHORT, record=False)
+            assert m.sss[i, j] == p.sss and m.status[i, j] == p.status
+
+
+@pytest.mark.parametrize("init", ["rest", "steady"])
+def test_early_exit_moves_sss_by_less_than_1e3_over_the_spec_map(init):
+    """Spec defaults (200 s horizon, second half as window) over the spec's 10 x 10 grid."""
+    fast = run_map(init=init)
+    full = run_map(init=init, settings=SimSettings(early_exit=False))
+    assert set(np.unique(full.status)) == {"ok"}
+    exited = np.isin(fast.status, ["settled", "periodic"])
+    assert exited.mean() > 0.5          # the early exit really ended most cases early
+    assert np.all(np.isfinite(fast.sss)) and np.all(np.isfinite(full.sss))
+    assert np.max(np.abs(fast.sss - full.sss)) <= 1e-3
+    # and it never flips a point across the stability tolerance
+    np.testing.assert_array_equal(fast.stable(), full.stable())
+
+
+# --- independence of workers, chunking, executor ---------------------------------------------
+def test_result_independent_of_workers_and_chunking():
+    ref = run_map(rpm=RPM3, wob=WOB4, settings=SHORT, workers=1)
+    for kw in ({"workers": 2}, {"workers": 2, "chunk_size": 1}, {"workers": 1, "chunk_size": 5},
+               {"chunk_size": 100}):
+        assert run_map(rpm=RPM3, wob=WOB4, settings=SHORT, **kw).identical(ref), kw
+    with ThreadPoolExecutor(2) as ex:
+        assert run_map(rpm=RPM3, wob=WOB4, settings=SHORT, executor=ex).identical(ref)
+
+
+def test_whole_unfinished_grid_goes_through_the_engine_in_chunks(monkeypatch):
+    sizes = []
+    real = E.run_arrays
+
+    def spy(fp, *a, **kw):
+        sizes.append(fp.shape[0])
+        return real(fp, *a, **kw)
+
+    monkeypatch.setattr(E, "run_arrays", spy)
+    run_map(rpm=RPM3, wob=WOB4, settings=SHORT, chunk_size=5)
+    assert sizes == [5, 5, 2]
+    sizes.clear()
+    run_map(rpm=RPM3, wob=WOB4, settings=SHORT)
+    assert sum(sizes) == 12
+
+
+# --- linear map -----------------------------------------------------------------------------
+def _spec_torque(w, wob):
+    """Spec §3 written out again here (complex-safe), independent of stickslip.bitrock."""
+    b0, b1, b2, b3, wcal = 5671.0, 0.4775, 8.7854, 4.5595, 245.0
+    return -b0 * (wob / wcal) * (np.tanh(b1 * w) + b2 * w / (1.0 + b3 * w * w))
+
+
+def _slope_complex_step(w, wob, h=1e-20):
+    """dT/dw by the complex step: exact to round-off."""
+    return np.imag(_spec_torque(np.asarray(w) + 1j * h, wob)) / h
+
+
+def _closed_form_max_real(params, w_ref, wob):
+    """1-DOF: I x'' + (c - s) x' + k x = 0 -> lambda = a/2 +- sqrt(a^2/4 - k/I), a = (s-c)/I."""
+    st = params.string
+    s = _slope_complex_step(w_ref, wob)
+    a = (s - st.damping) / st.inertia_bit
+    disc = a * a / 4 - st.stiffness / st.inertia_bit
+    return np.where(disc < 0, a / 2, a / 2 + np.sqrt(np.abs(disc)))
+
+
+def test_linear_map_matches_closed_form_eigenvalues():
+    params = Parameters()
+    m = run_map(method="linear")
+    R, W = np.meshgrid(m.rpm, m.wob)
+    expect = _closed_form_max_real(params, R * RPM, W)
+    np.testing.assert_allclose(m.max_real_eig, expect, rtol=1e-10, atol=1e-12)
+    # both signs occur on the spec grid, so the sign map is not trivially one colour
+    assert (m.max_real_eig > 0).any() and (m.max_real_eig < 0).any()
+    np.testing.assert_array_equal(m.status == "stable", expect < 0)
+    assert m.stable_fraction() == np.mean(expect < 0)
+    assert m.dataset.max_real_eig.attrs["units"] == "1/s"
+
+
+def test_linear_map_of_a_controlled_strategy_uses_its_law():
+    gains = {"kP": 5e3, "kD": 200.0, "kW": 30.0}
+    law = get_strategy("s3").law(gains)
+    m = run_map("s3", rpm=RPM3, wob=WOB4, method="linear", gains=gains)
+    R, W = np.meshgrid(RPM3, WOB4)
+    np.testing.assert_array_equal(m.max_real_eig, max_real_eigenvalue(Parameters(), law, R * RPM, W))
+    # a stiff PD loop must move the map away from the imposed-speed one
+    imp = run_map(rpm=RPM3, wob=WOB4, method="linear")
+    assert not np.allclose(m.max_real_eig, imp.max_real_eig)
+
+
+def _fd_jacobian(fp, ip, z, idx, eps=1e-6):
+    n = len(idx)
+    J = np.zeros((n, n))
+    for c, col in enumerate(idx):
+        h = eps * max(1.0, abs(z[col]))
+        zp, zm = z.copy(), z.copy()
+        zp[col] += h
+        zm[col] -= h
+        J[:, c] = (E.rhs_point(fp, ip, zp)[idx] - E.rhs_point(fp, ip, zm)[idx]) / (2 * h)
+    return J
+
+
+@pytest.mark.parametrize("rpm,wob", [(60.0, 250.0), (120.0, 150.0)])
+def test_jacobian_imposed_against_finite_differences(rpm, wob):
+    params, model, w = Parameters(), ImposedSpeed(), rpm * RPM
+    fp, ip = fill_rows(model, params, w, wob, SimSettings())
+    z = model.equilibrium(params, w, wob)
+    assert np.max(np.abs(E.rhs_point(fp[0], ip[0], z)[:4])) < 1e-9  # it is an equilibrium
+    J_fd = _fd_jacobian(fp[0], ip[0], z, [1, 3])   # (thb - w_ref t, thb')
+    J = jacobian_rows(params, None, w, wob)
+    np.testing.assert_allclose(J, J_fd, rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("source", ["top", "bit", "none"])
+def test_jacobian_two_dof_with_wob_feedback_against_finite_differences(source):
+    params = Parameters()
+    law = ControlLaw(kP1=4e3, kP2=1.5e3, kD1=300.0, kD2=80.0,
+                     kW=0.0 if source == "none" else 40.0, wob_source=source)
+    model, w, wob = TwoDOF(law), 90.0 * RPM, 200.0
+    fp, ip = fill_rows(model, params, w, wob, SimSettings())
+    z = model.equilibrium(params, w, wob)
+    assert np.max(np.abs(E.rhs_point(fp[0], ip[0], z)[:4])) < 1e-9
+    J_fd = _fd_jacobian(fp[0], ip[0], z, [0, 1, 2, 3])
+    J = jacobian_rows(params, law, w, wob)
+    np.testing.assert_allclose(J, J_fd, rtol=1e-6, atol=1e-6)
+    if source != "none":  # the feedback really enters the Jacobian
+        J0 = jacobian_rows(params, ControlLaw(kP1=4e3, kP2=1.5e3, kD1=300.0, kD2=80.0), w, wob)
+        assert not np.allclose(J, J0)
+
+
+# --- result object, NetCDF, JSON ---------------------------------------------------------------
+@pytest.mark.parametrize("method", ["nonlinear", "linear"])
+def test_netcdf_round_trip_is_identical(tmp_path, method):
+    m = run_map(rpm=RPM3, wob=WOB4, method=method, settings=SHORT, init="steady")
+    path = m.save(tmp_path / "m.nc")
+    back = MapResult.load(path)
+    assert back.identical(m) and back == m
+    assert back.to_json_dict() == m.to_json_dict()
+    a = back.dataset.attrs
+    assert a["strategy"] == "imposed" and a["init"] == "steady" and a["method"] == method
+    assert Parameters.from_dict(json.loads(a["parameters"])) == Parameters()
+    assert back.settings == SHORT
+    assert json.loads(a["grid"])["rpm"] == RPM3
+    assert set(json.loads(a["versions"])) == {"stickslip", "numpy", "scipy", "numba", "xarray"}
+    raw = xr.load_dataset(path, engine="h5netcdf")  # a plain NetCDF reader sees the units
+    assert raw["rpm"].attrs["units"] == "RPM" and raw["wob"].attrs["units"] == "kN"
+    # no temporary files left beside the output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.nc"]
+
+
+def test_load_rejects_missing_and_foreign_files(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        MapResult.load(tmp_path / "nope.nc")
+    (tmp_path / "junk.nc").write_text("not netcdf")
+    with pytest.raises(InputError, match="cannot read"):
+        MapResult.load(tmp_path / "junk.nc")
+    xr.Dataset({"x": ("t", [1.0])}).to_netcdf(tmp_path / "other.nc", engine="h5netcdf")
+    with pytest.raises(InputError, match="not a stickslip map"):
+        MapResult.load(tmp_path / "other.nc")
+
+
+def test_json_layout_and_stable_fraction():
+    m = run_map(rpm=RPM3, wob=WOB4, settings=SHORT)
+    d = m.to_json_dict()
+    assert set(d) == {"rpm", "wob", "sss"}
+    assert d["rpm"] == RPM3 and d["wob"] == WOB4
+    assert len(d["sss"]) == len(WOB4) and all(len(row) == len(RPM3) for row in d["sss"])
+    for i, w in enumerate(WOB4):
+        for j, r in enumerate(RPM3):
+            assert d["sss"][i][j] == float(m.dataset.sss.sel(wob=w, rpm=r))
+    json.dumps(d, allow_nan=False)  # strict JSON
+    expect = np.mean([x < 0.1 for row in d["sss"] for x in row])
+    assert m.stable_fraction() == expect
+    assert m.stable_fraction(tol=10.0) == 1.0
+    lin = run_map(rpm=RPM3, wob=WOB4, method="linear").to_json_dict()
+    assert set(lin) == {"rpm", "wob", "max_real_eig"} and len(lin["max_real_eig"]) == 4
+
+
+# --- validation at the boundary ----------------------------------------------------------------
+@pytest.mark.parametrize("kw,match", [
+    ({"strategy": "s9"}, "strategy"),
+    ({"method": "quadratic"}, "method"),
+    ({"init": "hot"}, "init"),
+    ({"rpm": [100.0, 60.0]}, "rpm"),
+    ({"rpm": []}, "rpm"),
+    ({"rpm": [0.0, 50.0]}, "rpm"),
+    ({"rpm": [float("nan")]}, "rpm"),
+    ({"wob": [-1.0, 100.0]}, "wob"),
+    ({"wob": ["a"]}, "wob"),
+    ({"gains": {"kP": 1.0}}, "not allowed with strategy imposed"),
+    ({"strategy": "s1", "method": "linear"}, "needs gains"),
+    ({"strategy": "s1", "method": "linear", "gains": {"kP": 1.0, "kX": 1.0}}, "unknown gain"),
+    ({"strategy": "s1", "method": "linear", "gains": {"kP": 1.0, "kD": 2e3}}, "kD"),
+    ({"warm_start": True}, "warm_start"),
+    ({"warm_start": 1}, "warm_start"),
+    ({"tune_options": {"xtol": 0.1}}, "tune_options"),
+    ({"workers": 0}, "workers"),
+    ({"chunk_size": 0}, "chunk_size"),
+    ({"seed": -1}, "seed"),
+    ({"params": {"k": 1}}, "params"),
+    ({"settings": {"duration": 1}}, "settings"),
+    ({"progress": "yes"}, "progress"),
+])
+def test_bad_input_raises_input_error(kw, match):
+    kw = {"rpm": RPM3, "wob": WOB4, "method": kw.get("method", "linear"), **kw}
+    with pytest.raises(InputError, match=match) as e:
+        run_map(**kw)
+    assert "\n" not in str(e.value)
+
+
+def test_unwritable_output_fails_before_running(tmp_path):
+    with pytest.raises(InputError, match="does not exist"):
+        run_map(rpm=RPM3, wob=WOB4, settings=SHORT, out=tmp_path / "missing" / "m.nc")
+
+
+# --- tuned maps: integration with tuning.tune_grid ---------------------------------------------
+def _fake_tuner(with_done=True, calls=None):
+    """A deterministic stand-in honouring the tune_grid contract. With the warm start every
+    point's gains depend on the previous point's in the serpentine sweep, so a resume that
+    did not seed from the finished points would give different numbers."""
+
+    def order(r, w):
+        rows = np.searchsorted(np.unique(w), w)
+        cols = np.searchsorted(np.unique(r), r)
+        return np.lexsort((np.arange(r.size), np.where(rows % 2 == 0, cols, -cols), rows))
+
+    def tune_grid(strategy, rpm_points, wob_points, *, params, settings, init, options,
+                  warm_start, seed, workers, executor, on_point, done=None):
+        done = done or {}
+        r, w = np.asarray(rpm_points, float), np.asarray(wob_points, float)
+        if calls is not None:
+            calls.append([int(p) for p in range(r.size) if p not in done])
+        names = get_strategy(strategy).gains
+        res = {"gains": {g: np.full(r.size, np.nan) for g in names},
+               **{k: np.full(r.size, np.nan) for k in ("cost", "sss", "stick_fraction", "period_s")},
+               "status": np.array(["?"] * r.size, dtype=object)}
+        prev = 0.0
+        for p in (order(r, w) if warm_start else range(r.size)):
+            p = int(p)
+            if p in done:
+                prev = done[p]["gains"][names[0]]
+                continue
+            base = r[p] * 10 + w[p] + seed
+            g0 = (prev + base) if warm_start else base
+            rec = {"gains": {g: g0 + i for i, g in enumerate(names)}, "cost": g0 / 1e3,
+                   "sss": r[p] / w[p], "status": "periodic", "stick_fraction": None,
+                   "period_s": 1.5}
+            for g in names:
+                res["gains"][g][p] = rec["gains"][g]
+            for k in ("cost", "sss", "period_s"):
+                res[k][p] = rec[k]
+            res["status"][p] = rec["status"]
+            prev = g0
+            if on_point is not None:
+                on_point(p, rec)
+        return res
+
+    if not with_done:
+        def tune_grid_nodone(strategy, rpm_points, wob_points, *, params, settings, init,
+                             options, warm_start, seed, workers, executor, on_point):
+            return tune_grid(strategy, rpm_points, wob_points, params=params,
+                             settings=settings, init=init, options=options,
+                             warm_start=warm_start, seed=seed, workers=workers,
+                             executor=executor, on_point=on_point)
+        return tune_grid_nodone
+    return tune_grid
+
+
+def _install_tuner(monkeypatch, fn):
+    import types
+    mod = types.ModuleType("stickslip.tuning")
+    mod.tune_grid = fn
+    monkeypatch.setitem(sys.modules, "stickslip.tuning", mod)
+
+
+def test_tuned_map_without_tuning_module_is_a_clear_input_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "stickslip.tuning", None)  # import fails
+    with pytest.raises(InputError, match="tuning module"):
+        run_map("s1", rpm=RPM3, wob=WOB4)
+
+
+def _interrupt_after(n):
+    def cb(done, total):
+        if done >= n:
+            raise KeyboardInterrupt
+    return cb
+
+
+@pytest.mark.parametrize("warm", [False, True])
+def test_tuned_map_stores_gains_and_resumes_identically(monkeypatch, tmp_path, warm):
+    calls = []
+    _install_tuner(monkeypatch, _fake_tuner(calls=calls))
+    kw = dict(rpm=RPM3, wob=WOB4, warm_start=warm, seed=3)
+    ref = run_map("s2", **kw)
+    assert ref.tuned and set(ref.gains) == {"kP", "kD", "kW"}
+    assert ref.dataset["gain_kP"].attrs["units"] == "N·m/rad"
+    assert ref.dataset["gain_kW"].attrs["units"] == "kN·s/rad"
+    assert ref.dataset["cost"].attrs["units"] == "rad/s"
+    assert np.isnan(ref["stick_fraction"]).all()        # None from the tuner = not finite
+    out = tmp_path / "t.nc"
+    with pytest.raises(maps.MapInterrupted) as e:
+        run_map("s2", **kw, out=out, on_chunk=_interrupt_after(5))
+    assert e.value.done == 5 and e.value.total == 12 and "rerun" in str(e.value)
+    assert (tmp_path / "t.nc.ckpt").exists() and not out.exists()
+    calls.clear()
+    res = run_map("s2", **kw, out=out)
+    assert len(calls) == 1 and len(calls[0]) == 7        # only the unfinished points
+    assert res.identical(ref) and MapResult.load(out).identical(ref)
+    assert not (tmp_path / "t.nc.ckpt").exists()
+    d = res.to_json_dict()
+    assert set(d) == {"rpm", "wob", "sss", "cost", "gains"}
+    assert d["gains"]["kD"][1][2] == float(ref.dataset.gain_kD.sel(wob=WOB4[1], rpm=RPM3[2]))
+
+
+def test_tuned_map_resume_with_a_tuner_without_done(monkeypatch, tmp_path):
+    calls = []
+    _install_tuner(monkeypatch, _fake_tuner(with_done=False, calls=calls))
+    ref = run_map("s1", rpm=RPM3, wob=WOB4)
+    out = tmp_path / "t.nc"
+    with pytest.raises(maps.MapInterrupted):
+        run_map("s1", rpm=RPM3, wob=WOB4, out=out, on_chunk=_interrupt_after(4))
+    calls.clear()
+    # without the warm start each point is tuned on its own: the unfinished subset suffices
+    assert run_map("s1", rpm=RPM3, wob=WOB4, out=out).identical(ref)
+    assert len(calls[0]) == 8
+    # a warm-start sweep cannot resume through such a tuner: said, not silently wrong
+    with pytest.raises(maps.MapInterrupted):
+        run_map("s1", rpm=RPM3, wob=WOB4, out=out, warm_start=True,
+                on_chunk=_interrupt_after(4))
+    with pytest.raises(CheckpointError, match="cannot resume a warm-start"):
+        run_map("s1", rpm=RPM3, wob=WOB4, out=out, warm_start=True)
+    assert run_map("s1", rpm=RPM3, wob=WOB4, out=out, warm_start=True, restart=True).tuned
+
+
+def test_tuned_map_with_the_real_tuner_matches_tune_grid():
+    tuning = pytest.importorskip("stickslip.tuning")
+    s = SimSettings(duration=30.0)
+    m = run_map("s1", rpm=[80.0], wob=[150.0, 250.0], settings=s, tune_options={"xtol": 1 / 64})
+    direct = tuning.tune_grid("s1", [80.0, 80.0], [150.0, 250.0], params=Parameters(),
+                              settings=s, init="rest", options={"xtol": 1 / 64},
+                              warm_start=False, seed=0, workers=None, executor=None,
+                              on_point=None)
+    np.testing.assert_array_equal(m["gain_kP"].ravel(), direct["gains"]["kP"])
+    np.testing.assert_array_equal(m["gain_kD"].ravel(), direct["gains"]["kD"])
+    np.testing.assert_array_equal(m["cost"].ravel(), direct["cost"])
+    np.testing.assert_array_equal(m.sss.ravel(), direct["sss"])
+    for g, (lo, hi) in zip(("kP", "kD"), get_strategy("s1").bounds()):
+        assert np.all((m.gains[g] >= lo) & (m.gains[g] <= hi))
+
+
+# --- progress bar -----------------------------------------------------------------------------
+def test_progress_bar_only_when_asked_or_on_a_terminal(capsys):
+    run_map(rpm=RPM3, wob=WOB4, settings=SHORT)            # stderr is captured: not a TTY
+    assert capsys.readouterr().err == ""
+    run_map(rpm=RPM3, wob=WOB4, settings=SHORT, progress=True, chunk_size=4)
+    err = capsys.readouterr().err
+    assert "12/12 points" in err and "[" in err
+
+
+# --- plots ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("method", ["nonlinear", "linear"])
+def test_plot_writes_png(tmp_path, method):
+    m = run_map(rpm=RPM3, wob=WOB4, method=method, settings=SHORT)
+    fig = m.plot(tmp_path / "m.png")
+    data = (tmp_path / "m.png").read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "top-drive speed [RPM]" and ax.get_ylabel() == "weight-on-bit [kN]"
+    if method == "nonlinear":
+        assert "init = rest" in ax.get_title()
+        assert "SSS" in fig.axes[1].get_ylabel()        # the colour bar is labelled
+    else:
+        assert "Linearized" in ax.get_title()
+
+
+def test_plot_single_row_grid(tmp_path):
+    m = run_map(rpm=[100.0], wob=WOB4, settings=SHORT)
+    m.plot(tmp_path / "one.png")
+    assert (tmp_path / "one.png").stat().st_size > 0
+
+
+# --- CLI through a subprocess -----------------------------------------------------------------
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "stickslip.cli", "map", *args],
+                          capture_output=True, text=True, cwd=cwd, timeout=120)
+
+
+def test_cli_json_layout_matches_the_api(tmp_path):
+    p = _cli("--rpm", "60:140:3", "--wob", "120:300:4", "--duration", "60", "--json",
+             "--out", str(tmp_path / "m.nc"), "--plot", str(tmp_path / "m.png"))
+    assert p.returncode == 0, p.stderr
+    assert p.stderr == ""                       # no progress bar when piped / --json
+    d = json.loads(p.stdout)
+    ref = run_map(rpm=RPM3, wob=WOB4, settings=SHORT)
+    assert d == ref.to_json_dict()
+    assert MapResult.load(tmp_path / "m.nc").identical(ref)
+    assert (tmp_path / "m.png").stat().st_size > 0
+    assert not (tmp_path / "m.nc.ckpt").exists()
+
+
+def test_cli_linear_json_and_text_table():
+    p = _cli("--method", "linear", "--rpm", "60:140:3", "--wob", "120:300:4", "--json")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d == run_map(rpm=RPM3, wob=WOB4, method="linear").to_json_dict()
+    p = _cli("--method", "linear", "--rpm", "60:140:3", "--wob", "120:300:4")
+    assert p.returncode == 0 and "stable fraction" in p.stdout
+    assert len(p.stdout.strip().splitlines()) == 1 + 1 + 4 + 1
+
+
+@pytest.mark.parametrize("args", [
+    ["--rpm", "140:60:3"],                  # reversed
+    ["--rpm", "60:140:0"],                  # N < 1
+    ["--rpm", "60:140"],                    # malformed
+    ["--rpm", "60:x:3"],                    # non-numeric bound
+    ["--wob", "100:100:3"],                 # empty range
+    ["--rpm", "0:100:3"],                   # zero speed
+    ["--strategy", "s7"],
+    ["--method", "cubic"],
+    ["--init", "warm"],
+    ["--gains", "kP=1e4"],                  # gains for imposed
+    ["--strategy", "s1", "--method", "linear"],
+    ["--strategy", "s1", "--method", "linear", "--gains", "kP=1e4,kD=5000"],
+    ["--strategy", "s1", "--method", "linear", "--gains", "kQ=1"],
+    ["--warm-start"],
+    ["--workers", "0"],
+    ["--workers", "two"],
+    ["--duration", "-5"],
+    ["--out", "/nonexistent-dir/m.nc"],
+    ["--config", "/nonexistent-dir/p.toml"],
+])
+def test_cli_bad_input_exits_2_with_one_line(args, capsys):
+    """The whole catalogue in-process (fast); a few of them again through a subprocess."""
+    from stickslip import cli
+
+    try:
+        rc = cli.main(["map", *args])
+    except SystemExit as e:  # argparse's own errors
+        rc = e.code
+    out, err = capsys.readouterr()
+    assert rc == 2, (args, out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in err
+    assert out == ""
+
+
+@pytest.mark.parametrize("args", [["--rpm", "140:60:3"], ["--workers", "two"],
+                                  ["--gains", "kP=1e4"], ["--duration", "-5"]])
+def test_cli_bad_input_subprocess(args):
+    p = _cli(*args)
+    assert p.returncode == 2, (args, p.stdout, p.stderr)
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in p.stderr
+    assert p.stdout == ""
+
+
+def test_cli_ctrl_c_keeps_checkpoint_and_rerun_resumes(tmp_path, monkeypatch, capsys):
+    """Ctrl-C inside the map (raised by a chunk callback) -> exit 130, checkpoint kept, the
+    message says how to resume; the same command again finishes the map identically."""
+    from stickslip import cli
+
+    out = tmp_path / "m.nc"
+    args = ["map", "--rpm", "60:140:3", "--wob", "120:300:4", "--duration", "60",
+            "--out", str(out), "--json"]
+    real = maps.run_map
+
+    def interrupted(*a, **kw):
+        return real(*a, **kw, chunk_size=2, on_chunk=_interrupt_after(6))
+
+    monkeypatch.setattr(maps, "run_map", interrupted)
+    assert cli.main(args) == 130
+    err = capsys.readouterr().err
+    assert "rerun the same command to resume" in err and "6 of 12" in err
+    assert (tmp_path / "m.nc.ckpt").exists() and not out.exists()
+    monkeypatch.setattr(maps, "run_map", real)
+    assert cli.main(args) == 0
+    d = json.loads(capsys.readouterr().out)
+    ref = run_map(rpm=RPM3, wob=WOB4, settings=SHORT)
+    assert d == ref.to_json_dict() and MapResult.load(out).identical(ref)
+    assert not (tmp_path / "m.nc.ckpt").exists()
