@@ -1,0 +1,77 @@
+"""Energy balance of stick-slip runs from the recorded series (issue 2):
+
+    work in at the top = energy dissipated in c + work done on the rock by the bit
+                         + change in stored (kinetic + spring) energy
+
+    W_in  = ∫ T_top th0' dt          D_c = ∫ c (th0' - thb')² dt
+    W_bit = -∫ T_bit thb' dt         E   = ½ I0 th0'² + ½ I thb'² + ½ k (th0 - thb)²
+
+The integrals are Simpson sums over the recording. The residual is integration error only:
+a refinement study (recording at 0.01, 0.005, 0.0025 s, which also shrinks the RK4 step)
+shows it falling like h⁴, e.g. for the imposed run at 60 RPM / 245 kN over 60 s:
+6e-7, 3e-8, 1.6e-9 of W_in (~3 MJ). The tolerances below are set from that study: 1e-5
+of the work in at the default recording, and a decrease at least a fifth of h⁴'s as the
+RK4 step shrinks (a controlled run may already use a step below the recording interval).
+"""
+import numpy as np
+import pytest
+from scipy.integrate import simpson
+
+from stickslip.controllers import ControlLaw
+from stickslip.parameters import Parameters
+from stickslip.simulation import SimSettings, simulate
+
+PARAMS = Parameters()
+SETTINGS = SimSettings(duration=60.0)
+
+
+def energy_terms(run, params=PARAMS):
+    s = params.string
+    t, S = run.t, run.series
+    w0, wb, tw = S["top_speed"], S["bit_speed"], S["twist"]
+    w_in = simpson(S["top_torque"] * w0, x=t)
+    d_c = simpson(s.damping * (w0 - wb) ** 2, x=t)
+    w_bit = -simpson(S["bit_torque"] * wb, x=t)
+    e = 0.5 * s.inertia_top * w0 ** 2 + 0.5 * s.inertia_bit * wb ** 2 + 0.5 * s.stiffness * tw ** 2
+    return {"w_in": w_in, "d_c": d_c, "w_bit": w_bit, "d_e": e[-1] - e[0]}
+
+
+def residual(terms):
+    return terms["w_in"] - terms["d_c"] - terms["w_bit"] - terms["d_e"]
+
+
+CASES = [(None, 60.0, 245.0), (None, 100.0, 300.0),
+         (ControlLaw(kP1=1e4, kD1=100.0), 60.0, 245.0),
+         (ControlLaw(kP1=1e4, kD1=100.0, kW=10.0, wob_source="top"), 60.0, 245.0)]
+
+
+@pytest.mark.parametrize("control, rpm, wob", CASES, ids=["imposed_60", "imposed_100",
+                                                          "s1", "s2"])
+def test_energy_balance_of_a_stick_slip_run(control, rpm, wob):
+    res, step = {}, {}
+    for si in (0.01, 0.005, 0.0025):
+        run = simulate(rpm, wob, control=control, settings=SETTINGS, sample_interval=si)
+        terms = energy_terms(run)
+        res[si] = residual(terms)
+        step[si] = SETTINGS.duration / run.steps     # the RK4 step actually used
+        if si == 0.01:
+            assert run.sss > 1.0                     # a stick-slip run
+            coarse_terms = terms
+    w_in = coarse_terms["w_in"]
+    # every term matters: the residual is far below the smallest of them
+    assert min(abs(x) for x in coarse_terms.values()) > 1e3 * abs(res[0.01])
+    assert coarse_terms["w_bit"] > 0 and coarse_terms["d_c"] > 0
+    assert abs(res[0.01]) < 1e-5 * w_in
+    # integration error: shrinks like h⁴ (within a factor 5) as the RK4 step shrinks
+    shrink = (step[0.01] / step[0.0025]) ** 4
+    assert shrink >= 16.0
+    assert abs(res[0.0025]) < abs(res[0.01]) / (shrink / 5.0)
+
+
+def test_balance_detects_a_missing_term():
+    """The check has teeth: dropping the damper's dissipation breaks it by orders of magnitude."""
+    run = simulate(60.0, 245.0, settings=SETTINGS)
+    terms = energy_terms(run)
+    ok = abs(residual(terms))
+    terms["d_c"] = 0.0
+    assert abs(residual(terms)) > 1e4 * ok
