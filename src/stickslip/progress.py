@@ -38,6 +38,7 @@ class ProgressBar:
         self._start_count = self.count
         self._t0 = time.monotonic()
         self._last = -1.0
+        self._drawn = -1
         if self.enabled:
             self._draw(force=True)
 
@@ -48,7 +49,8 @@ class ProgressBar:
 
     def close(self):
         if self.enabled:
-            self._draw(force=True)
+            if self._drawn != self.count:
+                self._draw(force=True)
             self.stream.write("\n")
             self.stream.flush()
             self.enabled = False
@@ -65,6 +67,7 @@ class ProgressBar:
         if not force and now - self._last < self.min_interval:
             return
         self._last = now
+        self._drawn = self.count
         frac = self.count / self.total if self.total else 1.0
         filled = int(round(frac * self.width))
         bar = "#" * filled + "-" * (self.width - filled)
