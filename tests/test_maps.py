@@ -139,6 +139,15 @@ def test_linear_map_matches_closed_form_eigenvalues():
     assert m.dataset.max_real_eig.attrs["units"] == "1/s"
 
 
+def test_steady_map_broadly_agrees_with_the_linear_map():
+    """Spec §6: from the perturbed equilibrium the map shows local stability, so it should
+    broadly agree with the sign of the largest real eigenvalue part (spec defaults)."""
+    steady = run_map(init="steady")
+    linear = run_map(method="linear")
+    assert 0.2 < linear.stable_fraction() < 0.9          # both regions present
+    assert np.mean(steady.stable() == linear.stable()) >= 0.9
+
+
 def test_linear_map_of_a_controlled_strategy_uses_its_law():
     gains = {"kP": 5e3, "kD": 200.0, "kW": 30.0}
     law = get_strategy("s3").law(gains)
@@ -408,6 +417,18 @@ def test_tuned_map_with_the_real_tuner_matches_tune_grid():
     np.testing.assert_array_equal(m.sss.ravel(), direct["sss"])
     for g, (lo, hi) in zip(("kP", "kD"), get_strategy("s1").bounds()):
         assert np.all((m.gains[g] >= lo) & (m.gains[g] <= hi))
+
+
+def test_tuned_map_with_the_real_tuner_resumes_identically(tmp_path):
+    pytest.importorskip("stickslip.tuning")
+    kw = dict(rpm=[80.0], wob=[150.0, 250.0], settings=SimSettings(duration=30.0),
+              tune_options={"xtol": 1 / 64})
+    ref = run_map("s1", **kw)
+    out = tmp_path / "t.nc"
+    with pytest.raises(maps.MapInterrupted) as e:
+        run_map("s1", **kw, out=out, on_chunk=_interrupt_after(1))
+    assert e.value.done == 1
+    assert run_map("s1", **kw, out=out).identical(ref)
 
 
 # --- progress bar -----------------------------------------------------------------------------
