@@ -124,6 +124,15 @@ def test_one_run_per_checkpoint(tmp_path):
     assert sorted(os.listdir(tmp_path)) == []
 
 
+def test_failed_run_leaves_no_files(tmp_path):
+    from stickslip.validation import NoEquilibriumError
+    out = tmp_path / "m.nc"
+    with pytest.raises(NoEquilibriumError):  # steady rotation needs a proportional gain
+        run_map("s1", rpm=RPM3, wob=WOB4, gains={"kP": 0.0, "kD": 100.0}, init="steady",
+                settings=SHORT, out=out)
+    assert os.listdir(tmp_path) == []
+
+
 # --- resuming maps ---------------------------------------------------------------------------
 @pytest.fixture
 def case_counter(monkeypatch):

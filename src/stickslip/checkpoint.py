@@ -195,8 +195,9 @@ class Checkpoint:
         f.close()
 
     def close(self):
-        """Release the lock, keeping the checkpoint (the map did not finish)."""
-        self._release_lock()
+        """Release the lock, keeping the checkpoint (the map did not finish); the lock file
+        goes too if nothing was ever checkpointed (e.g. the run failed before its first chunk)."""
+        self._release_lock(delete=not self.path.exists())
 
     def __enter__(self):
         return self
