@@ -152,6 +152,44 @@ def _print_map_table(result):
     print(f"stable fraction ({kind}): {result.stable_fraction():.3f}")
 
 
+def cmd_map(a) -> int:
+    from .controllers import STRATEGIES
+
+    # cheap checks first: bad input is reported before the numerical stack is imported
+    v.choice("--strategy", a.strategy, ("imposed", *STRATEGIES))
+    v.choice("--method", a.method, ("nonlinear", "linear"))
+    v.choice("--init", a.init, ("rest", "steady"))
+    rpm = v.grid_range("--rpm", a.rpm, unit="RPM", strictly_positive=True)
+    wob = v.grid_range("--wob", a.wob, unit="kN", minimum=0.0)
+    gains = parse_gains(a.gains)
+    if a.strategy == "imposed" and gains:
+        raise v.InputError("--gains is not allowed with --strategy imposed (it has no controller)")
+    check_outputs((a.out, "--out"), (a.plot, "--plot"))
+    from .maps import MapInterrupted, run_map
+    from .simulation import SimSettings
+
+    params = load_params(a.config)
+    settings = SimSettings(duration=a.duration, window_start=a.window_start)
+    try:
+        # the checkpoint goes beside --out (FILE.nc.ckpt); without --out there is none
+        result = run_map(a.strategy, rpm, wob, init=a.init, method=a.method, params=params,
+                         settings=settings, gains=gains or None, out=a.out,
+                         restart=a.restart, progress=False if a.json else None,
+                         workers=a.workers, warm_start=a.warm_start, seed=a.seed)
+    except MapInterrupted as e:
+        sys.stderr.write(f"stickslip map: {e}\n")
+        return 130
+    if a.plot:
+        result.plot(a.plot)
+    if a.json:
+        print_json(result.to_json_dict())
+    else:
+        _print_map_table(result)
+        if a.out:
+            print(f"wrote {a.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="stickslip", description="Torsional stick-slip of drill-strings. " + UNITS)
     p.add_argument("--version", action="version", version=f"stickslip {__version__}")
