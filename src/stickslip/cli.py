@@ -190,6 +190,22 @@ def cmd_map(a) -> int:
     return 0
 
 
+def cmd_selfcheck(a) -> int:
+    from .selfcheck import run_all
+
+    results = run_all(load_params(a.config))
+    if a.json:
+        print_json({"passed": all(r.passed for r in results),
+                    "checks": [r.to_dict() for r in results]})
+    else:
+        for r in results:
+            th = (f"in [{r.threshold[0]:g}, {r.threshold[1]:g}]" if isinstance(r.threshold, tuple)
+                  else f"<= {r.threshold:.3g}")
+            print(f"{'PASS' if r.passed else 'FAIL'}  {r.name:<20} {r.value:11.4g}  ({th})  "
+                  f"{r.description}")
+    return 0 if all(r.passed for r in results) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="stickslip", description="Torsional stick-slip of drill-strings. " + UNITS)
     p.add_argument("--version", action="version", version=f"stickslip {__version__}")
@@ -254,6 +270,19 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--workers", type=int, default=None,
                    help="threads, 1 to the number of cores (default: all cores)")
     m.set_defaults(func=cmd_map)
+
+    c = sub.add_parser("selfcheck", help="run the numerical self-checks (exit 1 if any fails)",
+                       description="Numerical self-checks: RK4 convergence order, energy balance "
+                                   "of a stick-slip run, agreement with scipy DOP853 at rtol "
+                                   "1e-10 (SSS within 1e-3), linearized eigenvalues against "
+                                   "the 1-DOF closed form, and the pre-run step bound for S1-S4 "
+                                   "at their upper gains. Exit 0 when all pass, 1 otherwise. "
+                                   + UNITS)
+    c.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
+    c.add_argument("--json", action="store_true",
+                   help='print {"passed": bool, "checks": [{"name", "value", "threshold", '
+                        '"passed", "description"}]}')
+    c.set_defaults(func=cmd_selfcheck)
     return p
 
 

@@ -1,0 +1,267 @@
+"""Numerical self-checks a user can run (``stickslip selfcheck``, or :func:`run_all`).
+
+Each check measures one number and compares it with a threshold:
+
+* ``rk4_order``        observed order of the engine's RK4 from step halving on a smooth case
+                       (imposed speed, 120 RPM, 20 kN, from ``steady``; steps 0.1/0.05/0.025 s)
+* ``energy_balance``   |work in - dissipated - work at the bit - change of stored energy| over
+                       the work in, for a stick-slip run (imposed, 60 RPM, 245 kN, 60 s)
+* ``scipy_imposed``, ``scipy_s2``
+                       |SSS_engine - SSS_scipy| against scipy's DOP853 at rtol 1e-10 on the
+                       spec's equations written out here in absolute coordinates (200 s)
+* ``linear_closed_form`` largest |Re lambda| difference between the linearized map and the
+                       1-DOF closed form ``I s² + (c - dT/dw) s + k = 0`` over the default grid
+* ``step_bound``       the step chosen before running bounds |lambda dt| by the Courant number
+                       at sampled states, for the imposed model and S1-S4 at their upper gains
+
+The thresholds are the project's accuracy bars, not tuned to the measured values.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .controllers import ControlLaw
+from .models import RPM
+from .parameters import Parameters
+from .simulation import SimSettings, simulate
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    """One check: ``value`` against ``threshold`` (an upper bound, or a ``(lo, hi)`` range)."""
+
+    name: str
+    value: float
+    threshold: float | tuple[float, float]
+    passed: bool
+    description: str
+
+    def to_dict(self) -> dict:
+        th = list(self.threshold) if isinstance(self.threshold, tuple) else self.threshold
+        return {"name": self.name, "value": float(self.value), "threshold": th,
+                "passed": bool(self.passed), "description": self.description}
+
+
+def _upper(name, value, threshold, description):
+    return CheckResult(name, float(value), threshold, bool(value <= threshold), description)
+
+
+# --- 1. convergence order -----------------------------------------------------------------------
+def rk4_order(params: Parameters | None = None) -> CheckResult:
+    """Run with steps h, h/2, h/4 and compare the recorded series at common times:
+    p = log2(|y_h - y_h/2| / |y_h/2 - y_h/4|), which is 4 for RK4 on a smooth solution."""
+    params = params or Parameters()
+    series = []
+    for h in (0.1, 0.05, 0.025):
+        s = SimSettings(duration=20.0, dt_max=h)
+        run = simulate(120.0, 20.0, params=params, init="steady", settings=s, sample_interval=0.1)
+        series.append(np.vstack([run.series["bit_speed"], run.series["twist"]]))
+    d1 = np.abs(series[0] - series[1]).max()
+    d2 = np.abs(series[1] - series[2]).max()
+    p = math.log2(d1 / d2) if d2 > 0 and d1 > 0 else float("nan")
+    lo, hi = 3.5, 4.5
+    return CheckResult("rk4_order", p, (lo, hi), bool(lo <= p <= hi),
+                       "observed order of the fixed-step RK4 from step halving (expected 4)")
+
+
+# --- 2. energy balance --------------------------------------------------------------------------
+def energy_residual(run, params: Parameters) -> tuple[float, float]:
+    """(residual, work in) [J] of a recorded run: W_in - D_c - W_bit - dE (Simpson sums)."""
+    from scipy.integrate import simpson
+
+    s = params.string
+    t, S = run.t, run.series
+    w0, wb, tw = S["top_speed"], S["bit_speed"], S["twist"]
+    w_in = simpson(S["top_torque"] * w0, x=t)
+    d_c = simpson(s.damping * (w0 - wb) ** 2, x=t)
+    w_bit = -simpson(S["bit_torque"] * wb, x=t)
+    e = 0.5 * s.inertia_top * w0 ** 2 + 0.5 * s.inertia_bit * wb ** 2 + 0.5 * s.stiffness * tw ** 2
+    return float(w_in - d_c - w_bit - (e[-1] - e[0])), float(w_in)
+
+
+def energy_balance(params: Parameters | None = None) -> CheckResult:
+    params = params or Parameters()
+    run = simulate(60.0, 245.0, params=params, settings=SimSettings(duration=60.0))
+    res, w_in = energy_residual(run, params)
+    return _upper("energy_balance", abs(res) / abs(w_in), 1e-5,
+                  "energy residual / work in at the top, stick-slip run (imposed 60 RPM, 245 kN)")
+
+
+# --- 3. agreement with a tight-tolerance scipy solution ---------------------------------------
+def scipy_solution(params: Parameters, rpm, wob, control: ControlLaw | None = None,
+                   init="rest", duration=200.0, rtol=1e-10):
+    """The spec's equations (§2, §5, §7) in absolute coordinates, solved by DOP853.
+
+    Returns the dense solution ``sol(t) -> (th0, thb, th0', thb')``. Written independently of
+    the engine's kernel; only the bit-rock law's NumPy torque is shared.
+    """
+    from scipy.integrate import solve_ivp
+
+    s, law = params.string, params.bit_rock
+    I, I0, k, c = s.inertia_bit, s.inertia_top, s.stiffness, s.damping
+    w = rpm * RPM
+    g = control
+
+    def wob_now(th0d, thbd):
+        if g is None or g.wob_source == "none":
+            return wob
+        speed = th0d if g.wob_source == "top" else thbd
+        return min(max(wob + g.kW * (speed - w), (1 - g.wob_limit) * wob), (1 + g.wob_limit) * wob)
+
+    def f(t, y):
+        th0, thb, th0d, thbd = y
+        if g is None:
+            th0, th0d = w * t, w
+        tb = float(law.torque(thbd, wob_now(th0d, thbd)))
+        spring = k * (th0 - thb) + c * (th0d - thbd)
+        if g is None:
+            return [w, thbd, 0.0, (spring + tb) / I]
+        ttop = (g.kP1 * (w * t - th0) + g.kP2 * (w * t - thb)
+                + g.kD1 * (w - th0d) + g.kD2 * (w - thbd))
+        return [th0d, thbd, (ttop - spring) / I0, (spring + tb) / I]
+
+    if init != "rest":
+        raise ValueError("scipy_solution supports init='rest' only")
+    y0 = [0.0, 0.0, w if control is None else 0.0, 0.0]
+    r = solve_ivp(f, (0.0, duration), y0, method="DOP853", rtol=rtol, atol=rtol,
+                  dense_output=True)
+    if not r.success:
+        raise RuntimeError(f"scipy reference failed: {r.message}")
+    return r.sol
+
+
+def scipy_sss(sol, w_ref, t0, t1, step=1e-3):
+    t = np.arange(t0, t1 + 0.5 * step, step)
+    wb = sol(t)[3]
+    return float((wb.max() - wb.min()) / (2.0 * w_ref))
+
+
+def scipy_agreement(name, rpm, wob, control=None, params: Parameters | None = None) -> CheckResult:
+    params = params or Parameters()
+    settings = SimSettings()
+    run = simulate(rpm, wob, control=control, params=params, settings=settings, record=False)
+    sol = scipy_solution(params, rpm, wob, control, duration=settings.duration)
+    ref = scipy_sss(sol, rpm * RPM, settings.window, settings.duration)
+    what = "imposed speed" if control is None else "controlled"
+    return _upper(name, abs(run.sss - ref), 1e-3,
+                  f"|SSS engine - SSS scipy DOP853 rtol 1e-10|, {what}, {rpm:g} RPM, {wob:g} kN, "
+                  f"SSS = {ref:.4f}")
+
+
+# --- 4. linearized eigenvalues vs the 1-DOF closed form ---------------------------------------
+def linear_closed_form(params: Parameters | None = None) -> CheckResult:
+    """Largest real part from the Jacobian (linear.py) against the roots of
+    I s² + (c - T') s + k = 0, with T' = dT_bit/dw by central differences of the torque."""
+    from .linear import max_real_eigenvalue
+
+    params = params or Parameters()
+    s, law = params.string, params.bit_rock
+    rpm, wob = np.meshgrid(np.linspace(40.0, 160.0, 10), np.linspace(100.0, 300.0, 10))
+    w = rpm * RPM
+    h = 1e-6 * w
+    slope = (law.torque(w + h, wob) - law.torque(w - h, wob)) / (2 * h)
+    b = s.damping - slope
+    disc = b * b - 4 * s.inertia_bit * s.stiffness
+    closed = np.where(disc < 0, -b / (2 * s.inertia_bit),
+                      (-b + np.sqrt(np.abs(disc))) / (2 * s.inertia_bit))
+    got = max_real_eigenvalue(params, None, w, wob)
+    err = float(np.abs(got - closed).max())
+    same_sign = bool(np.all(np.sign(got) == np.sign(closed)))
+    tol = 1e-6  # 1/s; the differences' own error is ~1e-9 relative
+    return CheckResult("linear_closed_form", err, tol, bool(err <= tol and same_sign),
+                       "max |Re lambda_linear - Re lambda_closed form| [1/s] over the default "
+                       "10 x 10 grid (and the same sign everywhere)")
+
+
+# --- 5. the step size keeps every mode inside RK4's stability region -------------------------
+def _jacobian(fp, ip, z):
+    """Finite-difference Jacobian of the engine's own right-hand side at deviation state z."""
+    from . import engine as E
+
+    J = np.zeros((4, 4))
+    for j in range(4):
+        h = 1e-6 * max(1.0, abs(z[j]))
+        zp, zm = z.copy(), z.copy()
+        zp[j] += h
+        zm[j] -= h
+        J[:, j] = (E.rhs_point(fp, ip, zp)[:4] - E.rhs_point(fp, ip, zm)[:4]) / (2 * h)
+    return J
+
+
+UPPER_GAINS = {  # S1..S4 with every gain at its upper bound (spec §7)
+    "s1": ControlLaw(kP1=1e5, kD1=1e3),
+    "s2": ControlLaw(kP1=1e5, kD1=1e3, kW=1e3, wob_source="top"),
+    "s3": ControlLaw(kP1=1e5, kD1=1e3, kW=1e3, wob_source="bit"),
+    "s4": ControlLaw(kP1=1e5, kP2=1e5, kD1=1e3, kD2=1e3, kW=1e3, wob_source="bit"),
+}
+
+
+def step_bound(params: Parameters | None = None) -> CheckResult:
+    """max |lambda dt| / courant over sampled states, imposed and S1-S4 at their upper gains.
+
+    The engine picks dt = min(dt_max, courant / rho) before running, with rho a bound of the
+    Jacobian's spectral radius over the states a run can visit. Here the actual Jacobian is
+    evaluated at bit speeds from -1 to 3 w_ref and top-drive speeds in and out of the
+    weight-on-bit feedback's saturation; a value <= 1 means the bound holds there, so every
+    damped mode stays inside RK4's stability region (|lambda dt| <= 1.5 < 2.78). The bound
+    takes the radius at three slopes (steepest, zero, the tangent at w_ref) and the radius is
+    not quite monotonic in between: S1 at its upper gains at 160 RPM / 100 kN exceeds it by
+    ~7e-6 relative at bit speed 0.1 w_ref; hence the 1 % allowance, still far from 2.78 / 1.5.
+    """
+    from . import engine as E
+    from .simulation import prepare
+
+    params = params or Parameters()
+    settings = SimSettings()
+    worst = 0.0
+    for control in (None, *UPPER_GAINS.values()):
+        for rpm, wob in ((40.0, 300.0), (100.0, 245.0), (160.0, 100.0)):
+            fp, ip, _ = prepare(rpm, wob, control=control, params=params, settings=settings)
+            fp, ip = fp[0].copy(), ip[0].copy()
+            dt = fp[E.F_DT]
+            w = rpm * RPM
+            twist = float(-params.bit_rock.torque(w, wob) / params.string.stiffness)
+            for wb in np.linspace(-1.0, 3.0, 41) * w:
+                for w0 in (w, w + 1e-3, w - 1e-3, 1.5 * w):
+                    z = np.array([0.0, -twist, w0 if control is not None else w, wb])
+                    J = _jacobian(fp, ip, z)
+                    if control is None:
+                        J = J[1::2, 1::2]     # the imposed model's states (thb - w t, thb')
+                    lam = np.linalg.eigvals(J)
+                    worst = max(worst, float(np.abs(lam).max() * dt / settings.courant))
+    return _upper("step_bound", worst, 1.01,
+                  "max |lambda dt| / courant over sampled states (imposed, S1-S4 at upper gains): "
+                  "the pre-run step choice bounds the fastest mode")
+
+
+CHECKS = (
+    lambda p: rk4_order(p),
+    lambda p: energy_balance(p),
+    lambda p: scipy_agreement("scipy_imposed", 60.0, 245.0, None, p),
+    lambda p: scipy_agreement("scipy_s2", 60.0, 245.0,
+                              ControlLaw(kP1=1e4, kD1=100.0, kW=10.0, wob_source="top"), p),
+    lambda p: linear_closed_form(p),
+    lambda p: step_bound(p),
+)
+CHECK_NAMES = ("rk4_order", "energy_balance", "scipy_imposed", "scipy_s2",
+               "linear_closed_form", "step_bound")
+
+
+def run_all(params: Parameters | None = None) -> list[CheckResult]:
+    """Every check; one that raises (other than for bad input) is reported as failed."""
+    from .validation import InputError
+
+    params = params or Parameters()
+    results = []
+    for name, check in zip(CHECK_NAMES, CHECKS):
+        try:
+            results.append(check(params))
+        except InputError:
+            raise
+        except Exception as e:  # a broken check is a failed check, not a traceback
+            results.append(CheckResult(name, float("nan"), float("nan"), False,
+                                       f"raised {type(e).__name__}: {e}"))
+    return results
