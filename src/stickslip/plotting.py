@@ -73,7 +73,7 @@ def plot_bit_rock(law, wob_values=(100.0, 245.0, 300.0), w_max=20.0, path=None):
     return _save(fig, path)
 
 
-def plot_map(result, path=None, title=None):
+def plot_map(result, path=None, title=None, sss_max=None):
     """A stability map (:class:`stickslip.maps.MapResult`) in the study's style.
 
     Nonlinear: filled contour of SSS, the stable region (SSS < stable_tol) in the darkest
@@ -89,7 +89,7 @@ def plot_map(result, path=None, title=None):
         if linear:
             _linear_panel(fig, ax, rpm, wob, z, gridded)
         else:
-            _sss_panel(fig, ax, rpm, wob, z, result.stable_tol, gridded)
+            _sss_panel(fig, ax, rpm, wob, z, result.stable_tol, gridded, sss_max)
         ax.set_xlabel("top-drive speed [RPM]")
         ax.set_ylabel("weight-on-bit [kN]")
         ax.set_title(title or _map_title(result))
@@ -107,11 +107,13 @@ def _map_title(result):
     return f"Stability map (SSS), {who}{tuned}{warm}, init = {result.init}"
 
 
-def _sss_panel(fig, ax, rpm, wob, z, tol, gridded):
+def _sss_panel(fig, ax, rpm, wob, z, tol, gridded, sss_max=None):
     zmax = np.nanmax(z) if np.isfinite(z).any() else 0.0
+    from matplotlib.colors import BoundaryNorm
     from matplotlib.ticker import MaxNLocator
 
-    top = max(zmax, 2.0 * tol)
+    # a shared sss_max gives several maps one colour scale (as in the reproduction)
+    top = max(zmax if sss_max is None else max(sss_max, zmax), 2.0 * tol)
     # first band [0, tol) is the stable region: the colour map's darkest end
     steps = MaxNLocator(nbins=8).tick_values(tol, top)
     steps = steps[steps > tol]
@@ -119,14 +121,14 @@ def _sss_panel(fig, ax, rpm, wob, z, tol, gridded):
         steps = np.append(steps, top)
     levels = np.concatenate([[0.0, tol], steps])
     cmap = plt.get_cmap("viridis")
+    # one colour per band from the map's dark end up: the stable band is always darkest
+    norm = BoundaryNorm(levels, cmap.N)
     if gridded:
-        cs = ax.contourf(rpm, wob, z, levels=levels, cmap=cmap, extend="neither")
+        cs = ax.contourf(rpm, wob, z, levels=levels, cmap=cmap, norm=norm, extend="neither")
         if np.nanmin(z) < tol < zmax:
             ax.contour(rpm, wob, z, levels=[tol], colors="white", linewidths=1.0)
     else:
-        from matplotlib.colors import BoundaryNorm
-        cs = ax.pcolormesh(_edges(rpm), _edges(wob), z, cmap=cmap,
-                           norm=BoundaryNorm(levels, cmap.N))
+        cs = ax.pcolormesh(_edges(rpm), _edges(wob), z, cmap=cmap, norm=norm)
     cb = fig.colorbar(cs, ax=ax, ticks=levels)
     cb.ax.set_yticklabels([f"{x:.3g}" for x in levels])
     cb.set_label(f"stick-slip severity SSS [-]  (stable: SSS < {tol:g}, darkest)")

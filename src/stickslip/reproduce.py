@@ -1,0 +1,265 @@
+"""``stickslip reproduce``: the whole study end to end (spec §10).
+
+Stages, each writing a PNG and the NetCDF behind it into the output folder:
+
+ 1. the bit-rock torque curve            fig01_bit_rock
+ 2. bit speed vs time, 60/100/140 RPM   fig02_time_series
+ 3. imposed-speed map from rest          fig03_imposed
+ 4. imposed-speed map from steady        fig04_imposed_steady
+ 5. linearized imposed-speed map         fig05_linear
+ 6. S1 tuned map, fixed initial guess    fig06a_s1;  and with warm start  fig06b_s1_warm
+ 7-9. S2, S3, S4 tuned maps              fig07_s2, fig08_s3, fig09_s4
+
+then ``summary.json`` (table 10), ``report.md`` and a self-contained ``report.html``.
+A stage whose NetCDF is already there with the same fingerprint (same parameters, grid,
+settings, seed, version) is reused, so an interrupted run resumes; a map interrupted midway
+resumes from its checkpoint. The summary holds no timings, so the same seed gives the same
+``summary.json``; timings go to the report's provenance.
+"""
+from __future__ import annotations
+
+import json
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from . import __version__
+from . import validation as v
+from .checkpoint import fingerprint
+from .controllers import STRATEGIES
+from .files import atomic_path, atomic_write_text
+from .maps import MapResult, run_map
+from .models import RPM
+from .parameters import Parameters
+from .progress import ProgressBar, wants_bar
+from .simulation import SimSettings, simulate_batch
+
+TIME_SERIES_RPM = (60.0, 100.0, 140.0)
+TIME_SERIES_WOB = 245.0
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Grids and tuning effort of a run. ``quick`` coarsens the tuned maps only: the
+    imposed-speed and linear maps are cheap and keep the spec's grid."""
+
+    quick: bool = False
+    seed: int = 0
+    rpm: tuple = tuple(np.linspace(40.0, 160.0, 10))
+    wob: tuple = tuple(np.linspace(100.0, 300.0, 10))
+    tuned_rpm: tuple = tuple(np.linspace(40.0, 160.0, 10))
+    tuned_wob: tuple = tuple(np.linspace(100.0, 300.0, 10))
+    tune_options: dict = field(default_factory=dict)
+
+    @classmethod
+    def make(cls, quick: bool, seed: int) -> "Plan":
+        seed = v.integer("seed", seed, minimum=0)
+        if not quick:
+            return cls(seed=seed)
+        return cls(quick=True, seed=seed, tuned_rpm=tuple(np.linspace(40.0, 160.0, 4)),
+                   tuned_wob=tuple(np.linspace(100.0, 300.0, 4)), tune_options={"starts": 2})
+
+
+@dataclass
+class Stage:
+    key: str            # summary key (maps) or figure name
+    figure: str         # file stem
+    title: str
+    kind: str           # "bit_rock", "time_series", "map"
+    map_args: dict = field(default_factory=dict)
+
+
+def stages(plan: Plan) -> list[Stage]:
+    g = {"rpm": np.array(plan.rpm), "wob": np.array(plan.wob)}
+    t = {"rpm": np.array(plan.tuned_rpm), "wob": np.array(plan.tuned_wob),
+         "seed": plan.seed, "tune_options": dict(plan.tune_options) or None}
+    out = [Stage("bit_rock", "fig01_bit_rock", "Bit-rock torque", "bit_rock"),
+           Stage("time_series", "fig02_time_series", "Bit speed vs time", "time_series"),
+           Stage("imposed", "fig03_imposed", "Imposed speed, from rest", "map",
+                 dict(strategy="imposed", init="rest", **g)),
+           Stage("imposed_steady", "fig04_imposed_steady", "Imposed speed, from steady", "map",
+                 dict(strategy="imposed", init="steady", **g)),
+           Stage("linear", "fig05_linear", "Linearized imposed speed", "map",
+                 dict(strategy="imposed", method="linear", **g)),
+           Stage("s1", "fig06a_s1", "S1 tuned from the fixed initial guess", "map",
+                 dict(strategy="s1", warm_start=False, **t)),
+           Stage("s1_warm", "fig06b_s1_warm", "S1 tuned with warm start", "map",
+                 dict(strategy="s1", warm_start=True, **t))]
+    for i, s in enumerate(("s2", "s3", "s4")):
+        out.append(Stage(s, f"fig0{7 + i}_{s}", f"{s.upper()} tuned", "map",
+                         dict(strategy=s, warm_start=False, **t)))
+    return out
+
+
+def _stage_fingerprint(stage: Stage, params: Parameters, settings: SimSettings) -> str:
+    return fingerprint({"stage": stage.key, "args": stage.map_args, "version": __version__,
+                        "parameters": params.to_dict(), "settings": settings.to_dict()})
+
+
+def _save_dataset(ds: xr.Dataset, path: Path):
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="h5netcdf")
+
+
+def _reusable(path: Path, fp: str):
+    if not path.is_file():
+        return None
+    try:
+        ds = xr.load_dataset(path, engine="h5netcdf")
+    except Exception:  # unreadable or foreign: recompute (the write is atomic, so rare)
+        return None
+    return ds if ds.attrs.get("reproduce_fingerprint") == fp else None
+
+
+def _bit_rock_data(params: Parameters) -> xr.Dataset:
+    w = np.linspace(0.0, 20.0, 401)
+    wobs = np.array([100.0, 200.0, 245.0, 300.0])
+    tq = np.array([params.bit_rock.torque(w, W) for W in wobs])
+    return xr.Dataset({"bit_torque": (("wob", "bit_speed"), tq, {"units": "N m",
+                                                                  "long_name": "bit-rock torque T_bit"})},
+                      coords={"wob": ("wob", wobs, {"units": "kN"}),
+                              "bit_speed": ("bit_speed", w, {"units": "rad/s"})})
+
+
+def _time_series_data(params, settings, workers) -> xr.Dataset:
+    b = simulate_batch(list(TIME_SERIES_RPM), [TIME_SERIES_WOB] * 3, params=params,
+                       settings=settings, record=True, sample_interval=0.02, workers=workers)
+    runs = list(b)
+    ds = xr.Dataset(coords={"rpm": ("rpm", np.array(TIME_SERIES_RPM), {"units": "RPM"}),
+                            "time": ("time", b.t, {"units": "s"})})
+    for name, unit in (("bit_speed", "rad/s"), ("top_speed", "rad/s"), ("twist", "rad"),
+                       ("top_torque", "N m"), ("bit_torque", "N m")):
+        ds[name] = (("rpm", "time"), np.array([r.series[name] for r in runs]), {"units": unit})
+    ds["sss"] = ("rpm", np.array([r.sss for r in runs]), {"units": "1"})
+    ds["stick_fraction"] = ("rpm", np.array([r.stick_fraction for r in runs]), {"units": "1"})
+    ds["period_s"] = ("rpm", np.array([r.period_s for r in runs]), {"units": "s"})
+    ds.attrs["wob_kN"] = TIME_SERIES_WOB
+    ds.attrs["init"] = "rest"
+    return ds
+
+
+def _runs_from_dataset(ds: xr.Dataset):
+    """SimulationResult objects for plotting fig. 2 from its (possibly reloaded) data."""
+    from .results import SimulationResult
+    runs = []
+    for i, rpm in enumerate(ds["rpm"].values):
+        series = {k: ds[k].values[i] for k in ("bit_speed", "top_speed", "twist", "top_torque",
+                                                "bit_torque")}
+        runs.append(SimulationResult(rpm=float(rpm), wob=float(ds.attrs["wob_kN"]),
+                                     metrics={"sss": float(ds["sss"].values[i])},
+                                     t=ds["time"].values, series=series, init="rest"))
+    return runs
+
+
+def map_summary(m: MapResult) -> dict:
+    if m.method == "linear":
+        e = m.max_real_eig
+        return {"stable_fraction": m.stable_fraction(), "max_real_eig": float(np.nanmax(e)),
+                "points": int(e.size)}
+    s = m.sss
+    d = {"max_sss": float(np.nanmax(s)) if np.isfinite(s).any() else None,
+         "stable_fraction": m.stable_fraction(), "points": int(s.size),
+         "diverged": int(np.sum(m.status == "diverged"))}
+    if m.tuned:
+        d["gain_ranges"] = {k: [float(np.nanmin(a)), float(np.nanmax(a))] for k, a in m.gains.items()}
+        d["max_cost"] = float(np.nanmax(m["cost"]))
+    return d
+
+
+@dataclass
+class ReproduceResult:
+    out: Path
+    summary: dict
+    timings: dict
+    reused: list
+    figures: dict
+
+
+def run_reproduce(out="results", *, quick=False, seed=0, params: Parameters | None = None,
+                  workers=None, progress=None) -> ReproduceResult:
+    """Run every stage into ``out`` and write summary.json, report.md and report.html."""
+    from . import plotting
+    from .report_study import build_report
+    from .report import to_html, to_markdown
+
+    params = params or Parameters()
+    settings = SimSettings()
+    plan = Plan.make(bool(quick), seed)
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise v.InputError(f"--out: cannot create folder {out}: {e.strerror}") from None
+    from .files import check_writable
+    check_writable(out / "summary.json", "--out")
+
+    timings, reused, figures, maps = {}, [], {}, {}
+    all_stages = stages(plan)
+    bar = ProgressBar(len(all_stages), "reproduce", enabled=wants_bar(progress))
+    data = {}
+    try:
+        for st in all_stages:
+            t0 = time.perf_counter()
+            nc, png = out / f"{st.figure}.nc", out / f"{st.figure}.png"
+            fp = _stage_fingerprint(st, params, settings)
+            ds = _reusable(nc, fp)
+            if ds is not None:
+                reused.append(st.key)
+            else:
+                ds = _compute(st, params, settings, out, workers, progress)
+                ds.attrs["reproduce_fingerprint"] = fp
+                ds.attrs["compute_seconds"] = time.perf_counter() - t0
+                _save_dataset(ds, nc)
+            data[st.key] = ds
+            if st.kind == "map":
+                maps[st.key] = MapResult(ds)
+            elif st.kind == "bit_rock":
+                plotting.plot_bit_rock(params.bit_rock, path=png)
+            else:
+                plotting.plot_runs(_runs_from_dataset(ds), path=png,
+                                   title=f"Bit speed vs time, imposed top-drive speed, "
+                                         f"{TIME_SERIES_WOB:g} kN, from rest")
+            figures[st.key] = png.name
+            # a reused stage reports the time it took when it was computed
+            timings[st.key] = float(ds.attrs.get("compute_seconds", time.perf_counter() - t0))
+            bar.update(1)
+    finally:
+        bar.close()
+    # every SSS map on one colour scale, so the strategies compare at a glance
+    top = max((float(np.nanmax(m.sss)) for m in maps.values()
+               if m.method != "linear" and np.isfinite(m.sss).any()), default=None)
+    for st in all_stages:
+        if st.kind == "map":
+            maps[st.key].plot(out / f"{st.figure}.png", title=st.title, sss_max=top)
+
+    summary = {"strategies": {k: map_summary(m) for k, m in maps.items()},
+               "stable_tol": settings.stable_tol, "seed": plan.seed, "quick": plan.quick,
+               "version": __version__}
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    prov = {"version": __version__, "seed": plan.seed, "quick": plan.quick,
+            "python": platform.python_version(), "machine": platform.machine(),
+            "timings_s": timings, "reused": reused}
+    atomic_write_text(out / "provenance.json", json.dumps(prov, indent=2) + "\n")
+    report = build_report(params, settings, plan, data, maps, summary, figures, prov)
+    atomic_write_text(out / "report.md", to_markdown(report))
+    atomic_write_text(out / "report.html", to_html(report, out))
+    return ReproduceResult(out=out, summary=summary, timings=timings, reused=reused,
+                           figures=figures)
+
+
+def _compute(st: Stage, params, settings, out: Path, workers, progress) -> xr.Dataset:
+    if st.kind == "bit_rock":
+        return _bit_rock_data(params)
+    if st.kind == "time_series":
+        return _time_series_data(params, settings, workers)
+    args = dict(st.map_args)
+    m = run_map(params=params, settings=settings, checkpoint=out / f"{st.figure}.nc.ckpt",
+                progress=progress, workers=workers, **args)
+    return m.dataset
+
+
+STRATEGY_KEYS = ("imposed", "imposed_steady", "linear", "s1", "s1_warm", *[s for s in STRATEGIES if s != "s1"])
