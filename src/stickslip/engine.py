@@ -7,9 +7,12 @@ scales (see :func:`stable_step`). Per case it accumulates the steady-state windo
 extremes, stick time, the top-drive speed error's integral of squares and the period; it can
 record a time series; and it ends a case early once it has provably settled:
 
-* ``settled``: within ``settle_tol`` of a linearly stable equilibrium for ``settle_hold``
-  seconds. The rest of the run would stay there, so the window extremes are bounded by the
-  current deviation.
+* ``settled``: at a linearly stable equilibrium with ``kappa * |d| <= settle_tol`` (held for
+  ``settle_hold`` seconds, default 0), where ``d`` is the deviation in scaled coordinates
+  ``(wn dphi0, wn dphi, dth0', dthb') / w_ref`` and ``kappa`` the condition number of the
+  Jacobian's eigenvector matrix in those coordinates. For the linearization,
+  ``|d(t)| <= kappa |d(t_exit)|`` for all later t, so the window's bit-speed extremes lie
+  within ``w_ref * settle_tol`` of ``w_ref``: they are widened by that bound.
 * ``periodic``: two successive returns to the Poincaré section ``thb' = w_ref`` (upward) agree
   with the previous one to ``cycle_tol`` in state and period. Whole periods are then skipped
   by advancing the clock, adding each skipped cycle's accumulated quantities, and the run
@@ -35,7 +38,8 @@ F_I, F_I0, F_K, F_C, F_WREF, F_WOB, F_KP1, F_KP2, F_KD1, F_KD2, F_KW, F_WLIM = r
 F_DT, F_T, F_TWIN, F_STICK, F_WN = range(12, 17)
 F_COEF = 17
 F_ZEQ = F_COEF + N_COEF
-NF = F_ZEQ + 4
+F_KAPPA = F_ZEQ + 4  # eigenvector condition number of the scaled Jacobian at equilibrium
+NF = F_KAPPA + 1
 
 I_MODEL, I_WSRC, I_LAW, I_SETTLE, I_EXIT, I_REC = range(6)
 NI = 6
@@ -118,6 +122,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
     if not two_dof:
         z0, z2 = 0.0, wr
     zq0, zq1 = fp[F_ZEQ], fp[F_ZEQ + 1]
+    kappa = fp[F_KAPPA]
     wmin, wmax = np.inf, -np.inf
     stick = 0.0
     window = 0.0
@@ -212,6 +217,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                     t_first_win = tc
                 t_last_win = tc
                 n_cross_win += 1
+            shift = 0.0  # how far the clock jumps over skipped whole periods
             if have_prev:
                 period = tc - t_prev_cross
                 scale = wr
@@ -236,6 +242,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                             t_last_win += jump
                             n_cross_win += n_skip
                             t_new += jump
+                            shift = jump
                             status = ST_PERIODIC
                     else:
                         n_skip = math.floor((t_win - t_new) / period)
@@ -243,12 +250,13 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                             jump = n_skip * period
                             e2 += rate_e2 * jump
                             t_new += jump
+                            shift = jump
                             status = ST_PERIODIC
                 p_prev_period = period
             last_cyc_e2, last_cyc_stick, last_cyc_t = cyc_e2, cyc_stick, cyc_t
             cyc_e2, cyc_stick, cyc_t = 0.0, 0.0, 0.0
             pc0, pc1, pc2, pc3 = q0, q1, q2, wr
-            t_prev_cross = tc
+            t_prev_cross = tc + shift  # the same phase, after the skipped periods
             have_prev = True
 
         z0, z1, z2, z3 = y0, y1, y2, y3
@@ -265,7 +273,8 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                 rec[j, 5] = tb
 
         if can_settle and rec_every == 0:
-            dev = max(abs(z3 - wr), abs(z2 - wr), abs(z1 - zq1) * wn, abs(z0 - zq0) * wn) / wr
+            dev = kappa * math.sqrt((z3 - wr) ** 2 + (z2 - wr) ** 2 + ((z1 - zq1) * wn) ** 2
+                                    + ((z0 - zq0) * wn) ** 2) / wr
             if dev <= settle_tol:
                 if t_settled < 0:
                     t_settled = t
@@ -318,7 +327,7 @@ def _resolve_workers(workers):
     return max(1, min(int(workers), numba.config.NUMBA_NUM_THREADS))
 
 
-def run_arrays(fpar, ipar, z0, *, settle_tol=1e-6, settle_hold=10.0, cycle_tol=1e-5,
+def run_arrays(fpar, ipar, z0, *, settle_tol=1e-6, settle_hold=0.0, cycle_tol=1e-5,
                n_record=0, workers=None, executor: Executor | None = None, chunk=None):
     """Run a prepared batch. Returns ``(out[n, NO], status[n], rec[n, n_record, NCH])``.
 

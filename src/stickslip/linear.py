@@ -79,3 +79,18 @@ def spectral_radius_bound(params: Parameters, control, w_ref, wob) -> np.ndarray
         J = jacobian_rows(params, control, w_ref, wob, slope=sl)
         rho = np.maximum(rho, np.abs(np.linalg.eigvals(J)).max(axis=-1))
     return rho
+
+
+def transient_bound(params: Parameters, control, w_ref, wob) -> np.ndarray:
+    """Condition number of the eigenvector matrix of the Jacobian in scaled coordinates
+    ``(wn * angles, speeds)``: for the linearization, ``|d(t)| <= kappa |d(0)|`` for all t >= 0
+    when it is stable (the engine's settle criterion). ``inf`` where it is defective."""
+    J = jacobian_rows(params, control, w_ref, wob)
+    n = J.shape[-1]
+    wn = params.string.natural_frequency
+    d = np.array([wn, 1.0]) if n == 2 else np.array([wn, wn, 1.0, 1.0])
+    Js = J * d[:, None] / d[None, :]  # D J D^-1
+    _, V = np.linalg.eig(Js)
+    with np.errstate(all="ignore"):
+        kappa = np.linalg.cond(V)
+    return np.where(np.isfinite(kappa), kappa, np.inf)

@@ -16,7 +16,7 @@ import numpy as np
 from . import engine as E
 from . import validation as v
 from .controllers import ControlLaw, LawBatch
-from .linear import max_real_eigenvalue, spectral_radius_bound
+from .linear import max_real_eigenvalue, spectral_radius_bound, transient_bound
 from .parameters import Parameters
 
 INITS = ("rest", "steady")
@@ -167,5 +167,7 @@ def _rows(control, params: Parameters, w_ref, wob, settings):
         zeq = two_dof_equilibrium(params, c, w_ref, wob)
     fp[has_eq, E.F_ZEQ:E.F_ZEQ + 4] = zeq[has_eq]
     stable = max_real_eigenvalue(params, control, w_ref, wob) < 0
-    ip[:, E.I_SETTLE] = (stable & has_eq).astype(np.int64)
+    kappa = transient_bound(params, control, w_ref, wob)
+    fp[has_eq, E.F_KAPPA] = np.where(np.isfinite(kappa), kappa, 0.0)[has_eq]
+    ip[:, E.I_SETTLE] = (stable & has_eq & np.isfinite(kappa)).astype(np.int64)
     return fp, ip
