@@ -340,6 +340,9 @@ def test_two_cli_runs_into_the_same_outputs(tmp_path):
     """Two `stickslip simulate` runs writing the same CSV and PNG at the same time: each file
     afterwards is one run's complete output (last writer wins), parseable and consistent."""
     csv_path, png_path = tmp_path / "same.csv", tmp_path / "same.png"
+    # compile (or load) the kernel here first: two processes compiling at once race on
+    # numba's on-disk cache, which is not what this test is about
+    simulate(60.0, 245.0, settings=SimSettings(duration=1.0), record=False)
     procs = [subprocess.Popen(CMD + ["simulate", "--rpm", rpm, "--duration", "20",
                                      "--csv", str(csv_path), "--plot", str(png_path)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)

@@ -357,6 +357,12 @@ def test_simsettings_rejects(kw, match):
     ({"sample_interval": 1e-9}, "^sample_interval: recording 1 run"),
     ({"record": "yes"}, "^record must be True or False"),
     ({"wob": 1e12}, r"^case rpm=100, wob=1e\+12 kN: the stable step .* steps over duration"),
+    ({"rpm": 1e300}, r"^rpm must be in \(0, 1e\+06\] RPM"),
+    ({"rpm": 5e-324}, r"^rpm must be in \(0, 1e\+06\] RPM \(and representable in rad/s\)"),
+    ({"settings": SimSettings(duration=1e-20)}, r"^duration \(1e-20 s\) must be at least one "
+                                                 r"integration step"),
+    ({"params": Parameters(bit_rock=TanhRationalLaw(b0=1.7e308))},
+     "^the parameters, gains or operating points are too extreme for floating point"),
 ])
 def test_simulate_rejects(kw, match):
     args = {"rpm": 100.0, "wob": 245.0, "settings": SimSettings(duration=5.0), **kw}
@@ -398,6 +404,25 @@ def test_unrecorded_runs_cannot_be_written(tmp_path):
     with raises(r"^plot\(\) needs recorded time series"):
         r.plot(tmp_path / "x.png")
     assert not any(tmp_path.iterdir())
+
+
+def test_reported_points_are_the_given_ones():
+    """237.53125 RPM survives the trip through rad/s unchanged in the result."""
+    b = simulate_batch([237.53125, 60.1], [0.3, 245.7], settings=SimSettings(duration=2.0))
+    assert [r.rpm for r in b] == [237.53125, 60.1] and [r.wob for r in b] == [0.3, 245.7]
+
+
+def test_slope_does_not_overflow_at_high_speed():
+    import warnings
+    law = TanhRationalLaw()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        s = law.slope(np.array([2e3, 1e5, 1e100]), 245.0)
+    assert np.all(np.isfinite(s)) and np.all(s > 0)  # past the weakening: slope > 0
+    w = np.linspace(-20, 20, 2001)  # the same function as the textbook form where both work
+    q = 1 + law.b3 * w * w
+    ref = -law.b0 * (law.b1 / np.cosh(law.b1 * w) ** 2 + law.b2 * (1 - law.b3 * w * w) / q ** 2)
+    np.testing.assert_allclose(law.slope(w, law.wob_calibration), ref, rtol=1e-13, atol=1e-9)
 
 
 def test_accepted_values_are_used_unchanged():

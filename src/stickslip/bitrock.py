@@ -101,8 +101,10 @@ class TanhRationalLaw(BitRockLaw):
 
     def slope(self, w, wob):
         w = np.asarray(w, dtype=float)
-        q = 1.0 + self.b3 * w * w
-        d = self.b1 / np.cosh(self.b1 * w) ** 2 + self.b2 * (1.0 - self.b3 * w * w) / q ** 2
+        # sech² x = 4 e^{-2|x|} / (1 + e^{-2|x|})²: no overflow of cosh at high speeds
+        e = np.exp(-2.0 * np.abs(self.b1 * w))
+        u = self.b3 * w * w
+        d = self.b1 * 4.0 * e / (1.0 + e) ** 2 + self.b2 * ((1.0 - u) / (1.0 + u)) / (1.0 + u)
         return -self.b0 * (wob / self.wob_calibration) * d
 
     def max_abs_slope(self, wob):

@@ -74,11 +74,15 @@ class BatchResult:
     simulated_time: np.ndarray | None = None
 
     @classmethod
-    def from_engine(cls, fp, out, status, rec, t, *, params, settings, init, controls, control):
+    def from_engine(cls, fp, out, status, rec, t, *, params, settings, init, controls, control,
+                    points=None):
+        """``points``: the (rpm, wob) arrays as the caller gave them; by default they are
+        recovered from the engine rows (which may differ in the last bit)."""
         n = fp.shape[0]
         metrics = summarize(fp, out, status, settings.stable_tol)
         ctl = list(controls) if controls is not None else [control] * n
-        return cls(rpm=fp[:, E.F_WREF] / RPM, wob=fp[:, E.F_WOB] / 1e3, metrics=metrics, t=t,
+        rpm, wob = points if points is not None else (fp[:, E.F_WREF] / RPM, fp[:, E.F_WOB] / 1e3)
+        return cls(rpm=np.asarray(rpm, float), wob=np.asarray(wob, float), metrics=metrics, t=t,
                    rec=rec if t is not None else None, params=params, settings=settings,
                    init=init, controls=ctl, steps=out[:, E.O_STEPS].astype(int),
                    simulated_time=out[:, E.O_TSTOP])

@@ -47,7 +47,7 @@ class SimSettings:
     courant: float = 1.5
     early_exit: bool = True
     settle_tol: float = 1e-6
-    settle_hold: float = 10.0
+    settle_hold: float = 0.0
     cycle_tol: float = 1e-5
 
     def __post_init__(self):
@@ -83,6 +83,9 @@ class SimSettings:
 
 MAX_STEPS = 10 ** 8            # RK4 steps per case (~25 s of one core at ~0.25 µs a step)
 MAX_RECORD_BYTES = 2 * 10 ** 9  # recorded time series of one batch
+#: top-drive speed limit [RPM], far above any drill (~1e2) but well below the engine's
+#: divergence threshold of 1e9 rad/s, which a faster reference speed would trip at once
+RPM_MAX = 1e6
 
 
 def make_model(control=None):
@@ -94,10 +97,19 @@ def make_model(control=None):
     return TwoDOF(control)
 
 
+def _rpm(x) -> float:
+    """A top-drive speed: finite, > 0 and at most RPM_MAX (see there)."""
+    r = v.positive("rpm", x, unit="RPM")
+    if r > RPM_MAX or not r * RPM > 0:
+        raise v.InputError(f"rpm must be in (0, {RPM_MAX:g}] RPM (and representable in rad/s), "
+                           f"got {x!r}")
+    return r
+
+
 def _check_points(rpm, wob):
     rpm = np.atleast_1d(np.asarray(rpm, dtype=object))
     wob = np.atleast_1d(np.asarray(wob, dtype=object))
-    r = np.array([v.positive("rpm", x, unit="RPM") for x in rpm.ravel()]).reshape(rpm.shape)
+    r = np.array([_rpm(x) for x in rpm.ravel()]).reshape(rpm.shape)
     w = np.array([v.positive("wob", x, unit="kN", allow_zero=True) for x in wob.ravel()]).reshape(wob.shape)
     try:
         r, w = np.broadcast_arrays(r, w)
@@ -108,6 +120,27 @@ def _check_points(rpm, wob):
 
 def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",
             settings: SimSettings | None = None, controls=None):
+    """Validated engine input for a batch: ``(fpar, ipar, z0)``; see :func:`_prepare`.
+
+    Values so extreme that setting up the case overflows (e.g. a coefficient of 1e300) are
+    reported as an InputError instead of being carried into the run as inf or NaN.
+    """
+    try:
+        with np.errstate(over="raise", invalid="raise"):
+            return _prepare(rpm, wob, control=control, params=params, init=init,
+                            settings=settings, controls=controls)
+    except (FloatingPointError, np.linalg.LinAlgError) as e:
+        raise v.InputError(f"the parameters, gains or operating points are too extreme for "
+                           f"floating point (set-up gave {_one_line(e)}); check their "
+                           f"magnitudes") from None
+
+
+def _one_line(e) -> str:
+    return " ".join(str(e).split())
+
+
+def _prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",
+             settings: SimSettings | None = None, controls=None):
     """Validated engine input for a batch: ``(fpar, ipar, z0)``.
 
     ``controls`` (a sequence of ControlLaw, one per case, or a LawBatch) overrides ``control``
@@ -170,6 +203,12 @@ def _check_steps(fp, settings):
     """Refuse cases whose stable step is so small that the run would take hours (or never
     end: a step below the clock's round-off does not advance time)."""
     steps = settings.duration / fp[:, E.F_DT]
+    short = np.nonzero(steps < 1.0)[0]
+    if short.size:  # no whole step: the window would hold no sample (SSS undefined)
+        i = short[0]
+        raise v.InputError(f"duration ({settings.duration:g} s) must be at least one integration "
+                           f"step ({fp[i, E.F_DT]:.3g} s for case rpm={fp[i, E.F_WREF] / RPM:g}, "
+                           f"wob={fp[i, E.F_WOB] / 1e3:g} kN)")
     bad = np.nonzero(~(steps <= MAX_STEPS))[0]
     if bad.size:
         i = bad[0]
@@ -221,8 +260,10 @@ def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters 
                                     settle_hold=settings.settle_hold,
                                     cycle_tol=settings.cycle_tol, n_record=n_record,
                                     workers=workers, executor=executor)
+    # report the points exactly as given, not as converted back from rad/s and N
+    points = _check_points(rpm, wob)
     return BatchResult.from_engine(fp, out, status, rec, t, params=params, settings=settings,
-                                   init=init, controls=controls, control=control)
+                                   init=init, controls=controls, control=control, points=points)
 
 
 def simulate(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",
