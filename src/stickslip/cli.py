@@ -206,6 +206,38 @@ def cmd_selfcheck(a) -> int:
     return 0 if all(r.passed for r in results) else 1
 
 
+TUNE_KEYS = ("strategy", "gains", "cost", "sss", "status", "evaluations")
+
+
+def cmd_tune(a) -> int:
+    from .controllers import STRATEGIES, gain_bounds
+    from .simulation import SimSettings
+    from .tuning import tune
+
+    v.choice("--strategy", a.strategy, tuple(STRATEGIES))
+    v.choice("--init", a.init, ("rest", "steady"))
+    params = load_params(a.config)
+    settings = SimSettings(duration=a.duration, window_start=a.window_start)
+    r = tune(a.strategy, a.rpm, a.wob, params=params, settings=settings, init=a.init,
+             starts=a.starts, seed=a.seed, workers=a.workers)
+    if a.json:
+        d = r.to_dict()
+        print_json({k: d[k] for k in TUNE_KEYS})
+        return 0
+    print(f"strategy {r.strategy} at {r.rpm:g} RPM, {r.wob:g} kN (init {r.init}, "
+          f"{r.starts} starts, seed {r.seed})")
+    for g, x in r.gains.items():
+        print(f"  {g:<4} = {x:12.6g} {gain_bounds(g)[2]}")
+    terms = f"RMS top-drive speed error {r.rms_top_error:.4g} rad/s"
+    if STRATEGIES[r.strategy].cost == "top_rms_bit_range":
+        terms += f" + bit speed range {r.bit_range:.4g} rad/s"
+    print(f"  cost J = {r.cost:.6g} rad/s ({terms})")
+    stable = "stable" if r.sss < settings.stable_tol else "stick-slip"
+    print(f"  SSS = {r.sss:.4g} ({stable}; stable below {settings.stable_tol:g}), "
+          f"run status {r.status}, {r.evaluations} simulations")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="stickslip", description="Torsional stick-slip of drill-strings. " + UNITS)
     p.add_argument("--version", action="version", version=f"stickslip {__version__}")
@@ -283,6 +315,29 @@ def build_parser() -> argparse.ArgumentParser:
                    help='print {"passed": bool, "checks": [{"name", "value", "threshold", '
                         '"passed", "description"}]}')
     c.set_defaults(func=cmd_selfcheck)
+
+    t = sub.add_parser("tune", help="tune a strategy's gains at one operating point",
+                       description="Find the gains of strategy s1..s4 minimising the cost of "
+                                   "spec section 8 at one operating point (multi-start, "
+                                   "seeded). " + UNITS)
+    t.add_argument("--strategy", required=True, help="s1, s2, s3 or s4")
+    t.add_argument("--rpm", type=float, required=True, help="top-drive speed [RPM], > 0")
+    t.add_argument("--wob", type=float, required=True, help="weight-on-bit [kN], >= 0")
+    t.add_argument("--starts", type=int, default=8,
+                   help="starting points: the spec's guess kP=1e4, kD=100 plus seeded others "
+                        "(default 8)")
+    t.add_argument("--seed", type=int, default=0, help="seed of the extra starts (default 0)")
+    t.add_argument("--init", default="rest", help="initial state: rest (default) or steady")
+    t.add_argument("--duration", type=float, default=200.0, help="simulated horizon [s] (default 200)")
+    t.add_argument("--window-start", type=float, default=None,
+                   help="start of the steady-state window [s] (default: half the horizon)")
+    t.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
+    t.add_argument("--json", action="store_true",
+                   help='print {"strategy", "gains": {name: value}, "cost" [rad/s], "sss", '
+                        '"status", "evaluations"}')
+    t.add_argument("--workers", type=int, default=None,
+                   help="threads, 1 to the number of cores (default: all cores)")
+    t.set_defaults(func=cmd_tune)
     return p
 
 

@@ -19,8 +19,9 @@ double ``h``), else halve ``h``; stop when ``h < xtol``. All starts of all point
 advance in lockstep, so each round is ONE engine call holding every start's polls (the engine
 runs them in parallel and ends settled or periodic runs early). Evaluations are cached, so
 polls that land on visited points (after a move, or clipped onto a face) are free. Starts:
-the spec's guess ``(kP, kD) = (1e4, 100)`` with the other gains zero (for S4 ``kP1, kD1``),
-a warm-start or user ``x0`` if given, and Latin-hypercube points drawn from ``seed``; every
+an initial guess -- the spec's ``(kP, kD) = (1e4, 100)`` with the other gains zero (for S4
+``kP1, kD1``), or a given ``x0`` such as the neighbour's optimum of a warm-started map --
+and Latin-hypercube points drawn from ``seed``; every
 few rounds the worse half of a point's starts is dropped (successive halving) and starts
 that have met are merged. Deterministic: the same seed gives the same result for any worker
 count or executor, and a point tuned inside :func:`tune_grid` gets exactly the result of
@@ -205,20 +206,16 @@ def seeded_starts(n_dim: int, count: int, seed: int) -> np.ndarray:
 
 
 def start_points(cost: CostFunction, starts: int, seed: int, x0=None):
-    """Unit-cube starts (K, n) and their initial steps (K,): x0 (if given), the spec's guess,
-    then seeded points up to ``starts`` in all."""
+    """``starts`` unit-cube starting points (K, n) and which of them is warm (K,): the
+    initial guess first (``x0`` {gain: value} if given, e.g. a neighbour's optimum, else the
+    spec's guess), then ``starts - 1`` seeded points."""
     s = cost.strategy
-    X = []
-    warm = []
-    if x0 is not None:
-        X.append(cost.unit([x0[g] for g in s.gains]))
-        warm.append(True)
-    X.append(cost.unit([initial_guess(s)[g] for g in s.gains]))
-    warm.append(False)
-    extra = max(starts - len(X), 0)
-    X.extend(seeded_starts(len(s.gains), extra, seed))
-    warm.extend([False] * extra)
-    return np.array(X, dtype=float), np.array(warm)
+    guess = initial_guess(s) if x0 is None else x0
+    X = np.vstack([cost.unit([[guess[g] for g in s.gains]]),
+                   seeded_starts(len(s.gains), starts - 1, seed)])
+    warm = np.zeros(len(X), dtype=bool)
+    warm[0] = x0 is not None
+    return X, warm
 
 
 # --- the search ----------------------------------------------------------------------------
@@ -268,7 +265,7 @@ def _pattern_search(cost: CostFunction, groups, opts, on_done=None):
     for p, (X, h0) in groups.items():
         searches[p] = [_Search(p, X[k].copy(), f0[i + k], h0[k]) for k in range(len(X))]
         i += len(X)
-    history = {p: [min(s.f for s in ss)] for p, ss in searches.items()}
+    history = {p: [float(min(s.f for s in ss))] for p, ss in searches.items()}
     done = set()
     rounds = 0
 
@@ -326,7 +323,7 @@ def _pattern_search(cost: CostFunction, groups, opts, on_done=None):
             _merge(ss)
             if rounds % opts["prune_every"] == 0:
                 _halve(ss)
-            history[p].append(min(s.f for s in ss))
+            history[p].append(float(min(s.f for s in ss)))
             if not any(s.active for s in ss) or cost.evaluations[p] >= opts["max_evals"]:
                 finish(p)
     return out
@@ -363,8 +360,8 @@ def _common(strategy, params, settings, init, starts, seed, workers):
     v.choice("init", init, ("rest", "steady"))
     starts = v.integer("starts", starts, minimum=1)
     seed = v.integer("seed", seed, minimum=0)
-    if workers is not None:
-        workers = v.integer("workers", workers, minimum=1)
+    import numba
+    workers = v.workers(workers, numba.config.NUMBA_NUM_THREADS)
     return s, params, settings, starts, seed, workers
 
 
@@ -395,8 +392,9 @@ def tune(strategy, rpm, wob, *, params: Parameters | None = None,
          executor=None) -> TuneResult:
     """Tune ``strategy`` (s1..s4) at ``rpm`` [RPM], ``wob`` [kN]; see the module docstring.
 
-    ``starts``: starting points in all (x0 if given, the spec's guess, seeded others);
-    ``x0``: extra start {gain: value}; ``options``: see :data:`DEFAULT_OPTIONS`.
+    ``starts``: starting points in all, the initial guess and ``starts - 1`` seeded others;
+    ``x0``: the initial guess {gain: value} (default: the spec's, :func:`initial_guess`);
+    ``options``: see :data:`DEFAULT_OPTIONS`.
     """
     s, params, settings, starts, seed, workers = _common(strategy, params, settings, init,
                                                          starts, seed, workers)
@@ -433,8 +431,9 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
     Returns {"gains": {name: array}, "cost", "sss", "status", "stick_fraction", "period_s",
     "evaluations"} in the given order. ``warm_start=False``: each point is tuned exactly as
     :func:`tune` would, all points' searches sharing engine calls. ``warm_start=True``: the
-    points are swept in :func:`serpentine_order`, each seeded with the previous point's
-    optimum as an extra start (spec §8). ``on_point(index, record)`` is called as each point
+    points are swept in :func:`serpentine_order`, each point's initial guess being the
+    previous point's optimum (spec §8; the first point uses the spec's guess), the other
+    ``starts - 1`` starts seeded as usual. ``on_point(index, record)`` is called as each point
     finishes, with ``record`` = :meth:`TuneResult.to_dict` (for checkpointing).
     """
     s, params, settings, starts, seed, workers = _common(strategy, params, settings, init,
