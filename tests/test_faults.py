@@ -1,0 +1,286 @@
+"""Fault injection on `stickslip map ... --out X.nc` (issue 6): the real command is killed with
+SIGKILL several times at random (seeded) moments and resumed; the result equals an
+uninterrupted run. A truncated, corrupted or foreign checkpoint is detected and reported in
+one line (never silently reused), and --restart rebuilds it. Unit-level checkpoint tests
+live in test_checkpoint.py; this file drives the installed CLI as a user would."""
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("stickslip.maps")
+pytest.importorskip("stickslip.checkpoint")
+
+from stickslip import cli  # noqa: E402
+from stickslip.maps import MapResult, run_map  # noqa: E402
+from stickslip.simulation import SimSettings  # noqa: E402
+
+EXE = shutil.which("stickslip", path=str(Path(sys.executable).parent))
+CMD = [EXE] if EXE else [sys.executable, "-m", "stickslip.cli"]
+
+#: big enough that the compiled map takes a few seconds on one thread (~20 checkpointed
+#: chunks), small enough for CI; the spec's default horizon
+BIG = ["--rpm", "40:160:40", "--wob", "100:300:40"]
+#: a small map for the corruption cases
+SMALL = ["--rpm", "60:140:3", "--wob", "120:300:4", "--duration", "60"]
+
+
+def ckpt_of(out: Path) -> Path:
+    return Path(str(out) + ".ckpt")
+
+
+def points_in(ckpt: Path) -> int:
+    """Finished points in a checkpoint; it is replaced atomically, so any read is complete."""
+    try:
+        return len(json.loads(ckpt.read_text())["points"])
+    except FileNotFoundError:
+        return 0
+
+
+def map_cmd(out, *extra):
+    return CMD + ["map", *BIG, "--out", str(out), "--json", *extra]
+
+
+def run_cli(argv, capsys):
+    try:
+        code = cli.main(argv)
+    except SystemExit as e:
+        code = e.code
+    return code, *capsys.readouterr()
+
+
+def assert_one_line_error(code, out, err, *words):
+    assert code == 2 and out == "" and "Traceback" not in err, (code, err)
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("stickslip map: error: "), err
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The uninterrupted map, written by the CLI on all threads."""
+    out = tmp_path_factory.mktemp("ref") / "ref.nc"
+    p = subprocess.run(map_cmd(out), capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert not ckpt_of(out).exists()
+    return MapResult.load(out)
+
+
+def test_sigkill_three_times_then_resume_equals_uninterrupted(tmp_path, reference):
+    rng = random.Random(20240606)
+    out = tmp_path / "m.nc"
+    ck = ckpt_of(out)
+    n = reference.sss.size
+    kept_after_kill = []
+    for _ in range(3):
+        before = points_in(ck)
+        # one thread, so the run lasts long enough to be killed in the middle
+        proc = subprocess.Popen(map_cmd(out, "--workers", "1"), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE)
+        try:
+            deadline = time.monotonic() + 120
+            # wait for fresh progress (a chunk saved by this run), then kill at a random
+            # moment within the next chunk or two: mid-integration or mid-checkpoint-write
+            while proc.poll() is None and points_in(ck) <= before and time.monotonic() < deadline:
+                time.sleep(0.005)
+            time.sleep(rng.uniform(0.0, 0.25))
+            finished = proc.poll() is not None
+            if not finished:
+                proc.send_signal(signal.SIGKILL)
+            proc.wait(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        if finished:  # the map completed before the kill: nothing more to interrupt
+            break
+        assert proc.returncode == -signal.SIGKILL
+        # a killed map never leaves an output that looks finished ...
+        assert not out.exists() or MapResult.load(out).identical(reference)
+        kept = points_in(ck)
+        assert before <= kept <= n  # ... and never loses checkpointed points
+        kept_after_kill.append(kept)
+    # at least two kills landed mid-map, with progress in between
+    print("points kept after each kill:", kept_after_kill, "of", n)
+    partial = [k for k in kept_after_kill if 0 < k < n]
+    assert len(partial) >= 2 and partial == sorted(partial), kept_after_kill
+    # resume to the end (all threads again: the result must not depend on them)
+    p = subprocess.run(map_cmd(out), capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    result = MapResult.load(out)
+    assert result.identical(reference)
+    assert json.loads(p.stdout)["sss"] == json.loads(json.dumps(reference.to_json_dict()))["sss"]
+    assert not ck.exists() and not Path(str(ck) + ".lock").exists()
+    visible = sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("."))
+    assert visible == ["m.nc"]
+
+
+def test_a_second_run_on_the_same_output_is_refused_while_the_first_runs(tmp_path, capsys):
+    out = tmp_path / "m.nc"
+    proc = subprocess.Popen(map_cmd(out, "--workers", "1"), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and points_in(ckpt_of(out)) == 0 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        if proc.poll() is not None:
+            pytest.fail("the first map finished before it could be raced")
+        code, o, e = run_cli(["map", *BIG, "--out", str(out), "--json"], capsys)
+        running = proc.poll() is None
+    finally:
+        proc.wait(timeout=300)
+    assert proc.returncode == 0
+    assert running  # the first run held the checkpoint lock (~20 chunks still to go) ...
+    assert_one_line_error(code, o, e, "in use")  # ... so the second was refused at once
+    assert MapResult.load(out).shape == (40, 40)
+
+
+# --- corrupt and foreign checkpoints through the CLI ---------------------------------------------
+@pytest.fixture(scope="module")
+def small_ref():
+    return run_map("imposed", [60.0, 100.0, 140.0], [120.0, 180.0, 240.0, 300.0],
+                   settings=SimSettings(duration=60.0), progress=False)
+
+
+def partial_checkpoint(out: Path) -> bytes:
+    """A genuine checkpoint of the SMALL map with some points done (Ctrl-C after a chunk)."""
+    from stickslip.maps import MapInterrupted
+
+    def stop(done, total):
+        if done >= 4:
+            raise KeyboardInterrupt
+
+    with pytest.raises(MapInterrupted):
+        run_map("imposed", [60.0, 100.0, 140.0], [120.0, 180.0, 240.0, 300.0],
+                settings=SimSettings(duration=60.0), out=out, chunk_size=4, on_chunk=stop,
+                progress=False)
+    return ckpt_of(out).read_bytes()
+
+
+def _flip_digit(data: bytes) -> bytes:
+    doc = json.loads(data)
+    text = json.dumps(doc["points"][0][1]["sss"])
+    i = data.index(text.encode())  # first occurrence: the first point's sss value
+    digit = next(j for j in range(i, i + len(text)) if chr(data[j]).isdigit() and data[j] != ord("0"))
+    return data[:digit] + (b"1" if data[digit] != ord("1") else b"2") + data[digit + 1:]
+
+
+CORRUPTIONS = {
+    "truncated-half": (lambda d: d[: len(d) // 2], "truncated or corrupt"),
+    "truncated-last-byte": (lambda d: d[:-1], "truncated or corrupt"),
+    "empty": (lambda d: b"", "truncated or corrupt"),
+    "binary-garbage": (lambda d: bytes(random.Random(1).randrange(256) for _ in range(200)),
+                       "checkpoint"),
+    "one-digit-changed": (_flip_digit, "checksum"),
+    "other-json": (lambda d: b'{"format": "netcdf", "points": []}', "not a stickslip map checkpoint"),
+}
+
+
+@pytest.mark.parametrize("kind", CORRUPTIONS)
+def test_corrupt_checkpoint_is_rejected_then_restart_rebuilds(tmp_path, capsys, small_ref, kind):
+    out = tmp_path / "m.nc"
+    good = partial_checkpoint(out)
+    damage, words = CORRUPTIONS[kind]
+    bad = damage(good)
+    assert bad != good
+    ckpt_of(out).write_bytes(bad)
+    code, o, e = run_cli(["map", *SMALL, "--out", str(out), "--json"], capsys)
+    assert_one_line_error(code, o, e, words, "--restart")
+    assert ckpt_of(out).read_bytes() == bad and not out.exists()  # evidence kept, nothing made
+    code, o, e = run_cli(["map", *SMALL, "--out", str(out), "--json", "--restart"], capsys)
+    assert code == 0, e
+    assert MapResult.load(out).identical(small_ref) and not ckpt_of(out).exists()
+
+
+def test_checkpoint_path_that_is_a_folder(tmp_path, capsys):
+    out = tmp_path / "m.nc"
+    ckpt_of(out).mkdir()
+    code, o, e = run_cli(["map", *SMALL, "--out", str(out)], capsys)
+    assert_one_line_error(code, o, e, "checkpoint", "is a directory")
+
+
+@pytest.mark.parametrize("change", [
+    ["--duration", "61"],                          # another horizon
+    ["--rpm", "60:140:3", "--wob", "120:300:3"],   # another grid
+    ["--init", "steady"],                          # another initial state
+    ["--window-start", "20"],                      # another steady-state window
+])
+def test_checkpoint_of_another_configuration_is_not_reused(tmp_path, capsys, change):
+    out = tmp_path / "m.nc"
+    good = partial_checkpoint(out)
+    argv = ["map", *SMALL, *change, "--out", str(out)]
+    code, o, e = run_cli(argv, capsys)
+    assert_one_line_error(code, o, e, "different map")
+    assert ckpt_of(out).read_bytes() == good and not out.exists()
+
+
+def test_checkpoint_is_not_reused_after_the_config_file_changes(tmp_path, capsys):
+    cfg = tmp_path / "p.toml"
+    cfg.write_text("[string]\ndamping_ratio = 0.25\n")
+    out = tmp_path / "m.nc"
+    argv = ["map", *SMALL, "--config", str(cfg), "--out", str(out)]
+    from stickslip.maps import MapInterrupted
+    from stickslip.parameters import Parameters
+
+    def stop(done, total):
+        raise KeyboardInterrupt
+    with pytest.raises(MapInterrupted):  # a partial map with this config
+        run_map("imposed", [60.0, 100.0, 140.0], [120.0, 180.0, 240.0, 300.0],
+                params=Parameters.from_toml(cfg), settings=SimSettings(duration=60.0), out=out,
+                chunk_size=4, on_chunk=stop, progress=False)
+    assert points_in(ckpt_of(out)) > 0
+    cfg.write_text("[string]\ndamping_ratio = 0.3\n")  # same file name, other contents
+    code, o, e = run_cli(argv, capsys)
+    assert_one_line_error(code, o, e, "different map")
+    cfg.write_text("[string]\ndamping_ratio = 0.25\n")  # back to the original: resumes
+    code, o, e = run_cli(argv + ["--json"], capsys)
+    assert code == 0, e
+    ref = run_map("imposed", [60.0, 100.0, 140.0], [120.0, 180.0, 240.0, 300.0],
+                  params=Parameters.from_toml(cfg), settings=SimSettings(duration=60.0),
+                  progress=False)
+    assert MapResult.load(out).identical(ref)
+
+
+def test_checkpoint_of_another_version_is_not_reused(tmp_path, capsys, monkeypatch):
+    import stickslip.maps as maps
+    out = tmp_path / "m.nc"
+    partial_checkpoint(out)
+    monkeypatch.setattr(maps, "__version__", "999.0")
+    code, o, e = run_cli(["map", *SMALL, "--out", str(out)], capsys)
+    assert_one_line_error(code, o, e, "different map")
+
+
+def test_output_killed_before_rename_never_looks_finished(tmp_path):
+    """SIGKILL while the NetCDF is being written (the process stops inside the write): the
+    target name never holds a partial file; a rerun completes it."""
+    out = tmp_path / "m.nc"
+    script = (
+        "import os, signal, sys\n"
+        "import stickslip.files as f\n"
+        "real = f.os.replace\n"
+        "def die(src, dst):\n"
+        "    if str(dst).endswith('.nc'):\n"
+        "        os.kill(os.getpid(), signal.SIGKILL)\n"
+        "    real(src, dst)\n"
+        "f.os.replace = die\n"
+        "from stickslip.cli import main\n"
+        "sys.exit(main(sys.argv[1:]))\n")
+    p = subprocess.run([sys.executable, "-c", script, "map", *SMALL, "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == -signal.SIGKILL
+    assert not out.exists()
+    assert points_in(ckpt_of(out)) == 12  # every point was checkpointed before the write
+    temps = [q for q in tmp_path.iterdir() if q.name.startswith(".m.nc.") and ".tmp" in q.name]
+    assert temps  # the complete-but-unrenamed NetCDF is a hidden temporary, not m.nc
+    p = subprocess.run(CMD + ["map", *SMALL, "--out", str(out)], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert MapResult.load(out).shape == (4, 3) and not ckpt_of(out).exists()
