@@ -75,6 +75,20 @@ def test_two_dof_sss_matches_reference(law, rpm, wob, init):
     assert abs(got.sss - want) < SSS_TOL, (got.sss, want)
 
 
+def test_weight_on_bit_saturation_switch_is_resolved():
+    """The general law with top-drive-speed weight-on-bit feedback at kW = 1e3 and bit-angle
+    feedback kP2 = 1e5: the top-drive swings by ~150 rad/s and crosses the unsaturated band
+    (+-0.06 rad/s) in ~1e-4 s, far less than one step, so the saturation acts like a jump.
+    A single RK4 step across it is first order (SSS error 1.3e-3 before the engine resolved
+    such steps with substeps; 8e-6 after)."""
+    law = ControlLaw(kP2=1e5, kD1=1e3, kW=1e3, wob_source="top")
+    settings = SimSettings(duration=100.0)
+    got = simulate(40.0, 300.0, control=law, settings=settings, record=False)
+    want = ref.solve(ref.model_from(PARAMS, law), 40.0, 300.0, duration=100.0).sss()
+    assert want > 1.0
+    assert abs(got.sss - want) < SSS_TOL, (got.sss, want)
+
+
 def assert_series_close(run, sol, channels):
     """Max error over the whole horizon, relative to each channel's largest magnitude.
 

@@ -3,7 +3,9 @@
 The kernel integrates each case in deviation coordinates ``z = (th0 - w_ref t,
 thb - w_ref t, th0', thb')``, which make the closed loop autonomous, with the classical
 fourth-order Runge-Kutta method at a fixed step chosen per case from the system's own time
-scales (see :func:`stable_step`). Per case it accumulates the steady-state window's bit-speed
+scales (see :func:`stable_step`); a step in which the weight-on-bit command enters or leaves
+its saturation is split into ``N_SUB`` substeps, since that kink would otherwise make it first
+order. Per case it accumulates the steady-state window's bit-speed
 extremes, stick time, the top-drive speed error's integral of squares and the period; it can
 record a time series; and it ends a case early once it has provably settled:
 
@@ -104,6 +106,43 @@ def _hermite(y0, f0, y1, f1, h, s):
             + (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * h * f1)
 
 
+N_SUB = 32  # RK4 substeps of a step in which the weight-on-bit saturation switches
+
+
+@njit(cache=True, inline="always")
+def _rk4(fp, ip, coef, z0, z1, z2, z3, d0, d1, d2, d3, h):
+    """One classical RK4 step from z with first stage d = f(z). Also returns the step's
+    integral of (w_ref - th0')² from the same stages (a fourth-order quadrature for free)."""
+    wr = fp[F_WREF]
+    e1 = wr - z2
+    a0, a1, a2, a3, _, _, _ = _rhs(fp, ip, coef, z0 + 0.5 * h * d0, z1 + 0.5 * h * d1,
+                                   z2 + 0.5 * h * d2, z3 + 0.5 * h * d3)
+    e2s = wr - (z2 + 0.5 * h * d2)
+    b0, b1, b2, b3, _, _, _ = _rhs(fp, ip, coef, z0 + 0.5 * h * a0, z1 + 0.5 * h * a1,
+                                   z2 + 0.5 * h * a2, z3 + 0.5 * h * a3)
+    e3s = wr - (z2 + 0.5 * h * a2)
+    c0, c1, c2, c3, _, _, _ = _rhs(fp, ip, coef, z0 + h * b0, z1 + h * b1,
+                                   z2 + h * b2, z3 + h * b3)
+    e4s = wr - (z2 + h * b2)
+    y0 = z0 + h / 6.0 * (d0 + 2 * a0 + 2 * b0 + c0)
+    y1 = z1 + h / 6.0 * (d1 + 2 * a1 + 2 * b1 + c1)
+    y2 = z2 + h / 6.0 * (d2 + 2 * a2 + 2 * b2 + c2)
+    y3 = z3 + h / 6.0 * (d3 + 2 * a3 + 2 * b3 + c3)
+    de2 = h / 6.0 * (e1 * e1 + 2 * e2s * e2s + 2 * e3s * e3s + e4s * e4s)
+    return y0, y1, y2, y3, de2
+
+
+@njit(cache=True, inline="always")
+def _wob_switches(fp, wsrc, z2, z3, y2, y3):
+    """Whether the unsaturated weight-on-bit command crosses a saturation bound between the
+    step's start (z) and end (y); ``wsrc`` 1: top-drive speed feedback, 2: bit speed."""
+    wr = fp[F_WREF]
+    u0 = fp[F_KW] * ((z2 if wsrc == 1 else z3) - wr)
+    u1 = fp[F_KW] * ((y2 if wsrc == 1 else y3) - wr)
+    band = fp[F_WLIM] * fp[F_WOB]
+    return (u0 - band) * (u1 - band) < 0.0 or (u0 + band) * (u1 + band) < 0.0
+
+
 @njit(cache=True)
 def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
     coef = fp[F_COEF:F_COEF + N_COEF]
@@ -117,6 +156,8 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
     can_settle = ip[I_SETTLE] == 1 and (ip[I_EXIT] & EXIT_SETTLE) != 0
     can_cycle = (ip[I_EXIT] & EXIT_CYCLE) != 0
     rec_every = ip[I_REC]
+    # weight-on-bit feedback that can saturate (0: none)
+    wsrc = ip[I_WSRC] if fp[F_KW] > 0 and fp[F_WLIM] > 0 and fp[F_WOB] > 0 else 0
 
     z0, z1, z2, z3 = z_init[0], z_init[1], z_init[2], z_init[3]
     if not two_dof:
@@ -156,22 +197,18 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
         h = min(dt, t_end - t)
         # classical RK4; d* already holds the first stage f(z)
         k10, k11, k12, k13 = d0, d1, d2, d3
-        e1 = wr - z2
-        a0, a1, a2, a3, _, _, _ = _rhs(fp, ip, coef, z0 + 0.5 * h * k10, z1 + 0.5 * h * k11,
-                                       z2 + 0.5 * h * k12, z3 + 0.5 * h * k13)
-        e2s = wr - (z2 + 0.5 * h * k12)
-        b0, b1, b2, b3, _, _, _ = _rhs(fp, ip, coef, z0 + 0.5 * h * a0, z1 + 0.5 * h * a1,
-                                       z2 + 0.5 * h * a2, z3 + 0.5 * h * a3)
-        e3s = wr - (z2 + 0.5 * h * a2)
-        c0, c1, c2, c3, _, _, _ = _rhs(fp, ip, coef, z0 + h * b0, z1 + h * b1,
-                                       z2 + h * b2, z3 + h * b3)
-        e4s = wr - (z2 + h * b2)
-        y0 = z0 + h / 6.0 * (k10 + 2 * a0 + 2 * b0 + c0)
-        y1 = z1 + h / 6.0 * (k11 + 2 * a1 + 2 * b1 + c1)
-        y2 = z2 + h / 6.0 * (k12 + 2 * a2 + 2 * b2 + c2)
-        y3 = z3 + h / 6.0 * (k13 + 2 * a3 + 2 * b3 + c3)
-        # the RMS integrand uses the same stages: a fourth-order quadrature for free
-        de2 = h / 6.0 * (e1 * e1 + 2 * e2s * e2s + 2 * e3s * e3s + e4s * e4s)
+        y0, y1, y2, y3, de2 = _rk4(fp, ip, coef, z0, z1, z2, z3, d0, d1, d2, d3, h)
+        if wsrc != 0 and _wob_switches(fp, wsrc, z2, z3, y2, y3):
+            # the weight-on-bit command hits or leaves its saturation inside this step; the
+            # kink (near a jump when the feedback speed sweeps the narrow unsaturated band
+            # within the step) drops a single RK4 step to first order, so resolve it with
+            # substeps; only the steps containing a switch pay for them
+            hs = h / N_SUB
+            y0, y1, y2, y3, de2 = z0, z1, z2, z3, 0.0
+            for _ in range(N_SUB):
+                f0, f1, f2, f3, _, _, _ = _rhs(fp, ip, coef, y0, y1, y2, y3)
+                y0, y1, y2, y3, de = _rk4(fp, ip, coef, y0, y1, y2, y3, f0, f1, f2, f3, hs)
+                de2 += de
         if not (math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2)
                 and math.isfinite(y3)) or abs(y3) > 1e9 or abs(y2) > 1e9:
             status = ST_DIVERGED
