@@ -157,6 +157,14 @@ CASES = [
     ("map-gain-unknown", "map", ["map", "--strategy", "s1", "--method", "linear", "--gains",
                                  "kP=1,kX=1"], "unknown gain 'kX'"),
     ("map-linear-needs-gains", "map", ["map", "--strategy", "s1", "--method", "linear"], "gains"),
+    ("map-workers-zero", "map", ["map", "--workers", "0"], "workers must be an integer in [1,"),
+    ("map-workers-huge", "map", ["map", "--workers", "100000"], "workers must be an integer in [1,"),
+    ("map-seed", "map", ["map", "--strategy", "s1", "--seed", "-1"], "seed must be an integer >= 0"),
+    ("map-duration", "map", ["map", "--duration", "0"], "duration must be > 0 s"),
+    ("map-window", "map", ["map", "--duration", "10", "--window-start", "10"],
+     "window_start must be < duration"),
+    ("map-out-same-as-plot", "map", ["map", "--out", "{out}/a.nc", "--plot", "{out}/a.nc"],
+     "must be different files"),
     # gain tuning (issue 4): checked once `stickslip tune` exists
     ("tune-strategy", "tune", ["tune", "--strategy", "s9", "--rpm", "100", "--wob", "245"], "strategy"),
     ("tune-imposed", "tune", ["tune", "--strategy", "imposed", "--rpm", "100", "--wob", "245"],
@@ -169,6 +177,27 @@ CASES = [
                            "--seed", "-1"], "seed"),
     ("tune-config", "tune", ["tune", "--strategy", "s1", "--rpm", "100", "--wob", "245",
                              "--config", "{bad_type}"], "bit_rock.b0"),
+    ("tune-rpm-missing", "tune", ["tune", "--strategy", "s1", "--wob", "245"], "--rpm"),
+    ("tune-rpm-nan", "tune", ["tune", "--strategy", "s1", "--rpm", "nan", "--wob", "245"], "rpm"),
+    ("tune-workers", "tune", ["tune", "--strategy", "s1", "--rpm", "100", "--wob", "245",
+                              "--workers", "0"], "workers must be an integer in [1,"),
+    ("tune-init", "tune", ["tune", "--strategy", "s1", "--rpm", "100", "--wob", "245",
+                           "--init", "x"], "init must be one of rest, steady"),
+    ("tune-duration", "tune", ["tune", "--strategy", "s1", "--rpm", "100", "--wob", "245",
+                               "--duration", "-1"], "duration must be > 0 s"),
+    # the numerical self-checks and the full reproduction
+    ("selfcheck-config", "selfcheck", ["selfcheck", "--config", "{bad_key}"], "unknown key 'inertia'"),
+    ("selfcheck-option", "selfcheck", ["selfcheck", "--rpm", "5"], "unrecognized arguments"),
+    ("reproduce-out-is-file", "reproduce", ["reproduce", "--quick", "--out", "{ok_toml}"],
+     "--out: cannot create folder"),
+    ("reproduce-out-unwritable", "reproduce", ["reproduce", "--quick", "--out", "/proc/results"],
+     "--out"),
+    ("reproduce-workers", "reproduce", ["reproduce", "--quick", "--out", "{dir}/r", "--workers", "0"],
+     "workers must be an integer in [1,"),
+    ("reproduce-seed", "reproduce", ["reproduce", "--quick", "--out", "{dir}/r", "--seed", "-2"],
+     "seed must be an integer >= 0"),
+    ("reproduce-config", "reproduce", ["reproduce", "--quick", "--out", "{dir}/r", "--config",
+                                       "{bad_syntax}"], "is not valid TOML"),
 ]
 
 
@@ -181,7 +210,7 @@ def _run(argv):
 #: cases also run as real subprocesses (~0.5-1 s each: imports): one per kind of failure
 SUBPROCESS = ("no-subcommand", "unknown-option", "rpm-text", "rpm-zero", "wob-nan",
               "gain-unknown", "config-syntax", "config-string-b0", "plot-unwritable",
-              "map-reversed", "map-out-dir", "tune-starts")
+              "map-reversed", "map-out-dir", "tune-starts", "reproduce-workers")
 
 
 @pytest.fixture(scope="module")

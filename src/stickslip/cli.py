@@ -87,6 +87,12 @@ def control_from_args(strategy: str, gains_text: str | None):
     return get_strategy(strategy).law(gains)
 
 
+def workers_arg(a):
+    """--workers checked up front (1 to the threads available; never clamped)."""
+    import numba
+    return v.workers(a.workers, numba.config.NUMBA_NUM_THREADS)
+
+
 def check_outputs(*pairs):
     """Check every (path, option) output before a run starts: writable, and no two the same."""
     import os
@@ -175,7 +181,7 @@ def cmd_map(a) -> int:
         result = run_map(a.strategy, rpm, wob, init=a.init, method=a.method, params=params,
                          settings=settings, gains=gains or None, out=a.out,
                          restart=a.restart, progress=False if a.json else None,
-                         workers=a.workers, warm_start=a.warm_start, seed=a.seed)
+                         workers=workers_arg(a), warm_start=a.warm_start, seed=a.seed)
     except MapInterrupted as e:
         sys.stderr.write(f"stickslip map: {e}\n")
         return 130
