@@ -426,3 +426,77 @@ def test_cli_subprocess(opts):
     cmd = ([exe] if exe else [sys.executable, "-m", "stickslip.cli"]) + _argv(opts)
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
     _check_cli(r.returncode, r.stdout, r.stderr)
+
+
+# --- maps and tuning (issues 3, 4) ---------------------------------------------------------------
+GOOD_GAINS = {"s1": {"kP": 1e4, "kD": 100.0}, "s2": {"kP": 1e4, "kD": 100.0, "kW": 5.0},
+              "s3": {"kP": 1e4, "kD": 100.0, "kW": 5.0},
+              "s4": {"kP1": 1e4, "kP2": 0.0, "kD1": 100.0, "kD2": 0.0, "kW": 5.0}}
+axis = mostly(st.lists(mostly(st.floats(1.0, 300.0), special, weight=10), min_size=1,
+                       max_size=3), st.lists(st.floats(1.0, 300.0), max_size=0))
+small_options = mostly(st.fixed_dictionaries({"max_evals": st.integers(1, 8)}),
+                       st.one_of(st.dictionaries(st.text(max_size=4), st.integers(), max_size=1),
+                                 st.fixed_dictionaries({"max_evals": st.sampled_from([0, -1, 1.5])}),
+                                 st.none()))
+
+
+@_settings(30)
+@given(strategy=mostly(st.sampled_from(["imposed", "s1", "s2", "s3", "s4"]),
+                       st.sampled_from(["s5", "", "S1", None]), weight=10),
+       rpm=axis.map(sorted), wob=axis.map(sorted),
+       method=mostly(st.sampled_from(["nonlinear", "linear"]), st.sampled_from(["lin", None]),
+                     weight=10),
+       init=mostly(st.sampled_from(["rest", "steady"]), st.just("x"), weight=10),
+       gains_kind=st.sampled_from(["good", "good", "none", "bad"]), options=small_options)
+def test_run_map_gives_a_map_or_an_input_error(strategy, rpm, wob, method, init, gains_kind,
+                                               options):
+    from stickslip.maps import run_map
+    gains = {"good": GOOD_GAINS.get(strategy), "none": None,
+             "bad": {"kP": -1.0, "kD": 1.0}}[gains_kind]
+    tuned = strategy in GOOD_GAINS and gains is None and method == "nonlinear"
+    try:
+        m = run_map(strategy, rpm, wob, init=init, method=method, gains=gains,
+                    settings=SimSettings(duration=3.0), progress=False, seed=0,
+                    tune_options=options if tuned else None)
+    except InputError as e:
+        one_line(e)
+        return
+    event(f"ran: map {m.method}{' tuned' if m.tuned else ''}")
+    assert m.shape == (len(wob), len(rpm)) and m.shape[0] * m.shape[1] > 0
+    np.testing.assert_array_equal(m.rpm, rpm)
+    np.testing.assert_array_equal(m.wob, wob)
+    if m.method == "linear":
+        assert np.all(np.isfinite(m.max_real_eig))
+    else:
+        ok = m.status != "diverged"
+        assert np.all(np.isfinite(m.sss[ok]) & (m.sss[ok] >= 0)) and np.all(np.isnan(m.sss[~ok]))
+    if m.tuned:
+        for g, a in m.gains.items():
+            lo, hi, _ = GAIN_BOUNDS[g[:2]]
+            assert np.all((a >= lo) & (a <= hi))
+
+
+@_settings(15)
+@given(strategy=mostly(st.sampled_from(["s1", "s2", "s3", "s4"]),
+                       st.sampled_from(["imposed", "s0", 1])),
+       rpm=mostly(st.floats(20.0, 200.0), special), wob=mostly(st.floats(50.0, 300.0), special),
+       starts=mostly(st.integers(1, 2), st.sampled_from([0, -1, 1.5, "2"])),
+       seed=mostly(st.integers(0, 2 ** 31), st.sampled_from([-1, 0.5, "0", None])),
+       options=small_options)
+def test_tune_gives_gains_within_bounds_or_an_input_error(strategy, rpm, wob, starts, seed,
+                                                          options):
+    from stickslip.tuning import tune
+    opts = options if options is not None else {"max_evals": 4}
+    try:
+        r = tune(strategy, rpm, wob, settings=SimSettings(duration=3.0), starts=starts, seed=seed,
+                 options=opts)
+    except InputError as e:
+        one_line(e)
+        return
+    event("ran: tune")
+    s = get_strategy(strategy)
+    assert list(r.gains) == list(s.gains)
+    for g, (lo, hi) in zip(s.gains, s.bounds()):
+        assert lo <= r.gains[g] <= hi
+    assert r.evaluations >= 1 and r.status in STATUS_NAMES
+    assert math.isfinite(r.cost) and r.cost >= 0

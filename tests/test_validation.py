@@ -146,6 +146,7 @@ def test_axis_values():
     np.testing.assert_array_equal(v.axis_values("rpm", [1, 2, 3], unit="RPM"), [1.0, 2.0, 3.0])
     for bad, match in (([], "at least one"), ([1, np.nan], "finite"), ([2, 1], "increasing"),
                        ([1, 1], "increasing"), ([-1, 2], ">= 0"), ("abc", "numbers"),
+                       ([10 ** 400], "finite"),
                        ([[1], [2, 3]], "numbers")):
         with raises(match):
             v.axis_values("rpm", bad, unit="RPM")

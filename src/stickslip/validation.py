@@ -147,6 +147,8 @@ def axis_values(name: str, values, *, unit: str, strictly_positive: bool = False
     """A 1-D, finite, strictly increasing array of grid values."""
     try:
         arr = np.asarray(values, dtype=float).ravel()
+    except OverflowError:  # an int beyond the float range
+        raise InputError(f"{name} must be finite ({unit})") from None
     except (TypeError, ValueError):
         raise InputError(f"{name} must be numbers ({unit}), got {_show(values)}") from None
     if arr.size < 1:
