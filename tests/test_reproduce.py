@@ -1,0 +1,117 @@
+"""End to end: `stickslip reproduce --quick` through the CLI, then a resumed re-run."""
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from stickslip.maps import MapResult
+from stickslip.reproduce import Plan, map_summary, stages
+
+KEYS = {"imposed", "imposed_steady", "linear", "s1", "s1_warm", "s2", "s3", "s4"}
+
+
+def _run(out: Path, *extra):
+    return subprocess.run([sys.executable, "-m", "stickslip.cli", "reproduce", "--quick",
+                           "--out", str(out), *extra], capture_output=True, text=True,
+                          timeout=600)
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("repro")
+    p = _run(out)
+    assert p.returncode == 0, p.stderr
+    return out, p
+
+
+def test_every_figure_and_its_data(quick_run):
+    out, _ = quick_run
+    plan = Plan.make(True, 0)
+    for st in stages(plan):
+        png, nc = out / f"{st.figure}.png", out / f"{st.figure}.nc"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", st.figure
+        ds = xr.load_dataset(nc, engine="h5netcdf")
+        assert "reproduce_fingerprint" in ds.attrs
+    ts = xr.load_dataset(out / "fig02_time_series.nc", engine="h5netcdf")
+    assert list(ts["rpm"].values) == [60.0, 100.0, 140.0]
+    assert ts["time"].values[-1] == pytest.approx(200.0)
+
+
+def test_summary_matches_the_maps_on_disk(quick_run):
+    out, _ = quick_run
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["strategies"]) == KEYS
+    for st in stages(Plan.make(True, 0)):
+        if st.kind != "map":
+            continue
+        m = MapResult(xr.load_dataset(out / f"{st.figure}.nc", engine="h5netcdf"))
+        d = summary["strategies"][st.key]
+        assert d == json.loads(json.dumps(map_summary(m)))
+        if st.key == "linear":
+            assert d["stable_fraction"] == pytest.approx(np.mean(m.max_real_eig < 0))
+        else:
+            assert d["max_sss"] == pytest.approx(np.nanmax(m.sss))
+            assert d["stable_fraction"] == pytest.approx(np.mean(m.sss < 0.1))
+        if st.key.startswith("s"):
+            assert m.shape == (4, 4)
+            for name, (lo, hi) in d["gain_ranges"].items():
+                assert 0.0 <= lo <= hi
+                assert hi <= (1e5 if name.startswith("kP") else 1e3)
+        else:
+            assert m.shape == (10, 10)
+
+
+def test_report_is_self_contained(quick_run):
+    out, _ = quick_run
+    html = (out / "report.html").read_text()
+    md = (out / "report.md").read_text()
+    assert html.count("data:image/png;base64,") == 10
+    # nothing fetched from elsewhere: every src is an embedded image
+    assert all(s.startswith("data:") for s in re.findall(r'src="([^"]*)"', html))
+    assert "<link" not in html and "<script" not in html
+    for name in ("Provenance", "Summary", "Model and parameters"):
+        assert name in md and name in html
+    # every figure the Markdown points to exists beside it
+    for path in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md):
+        assert (out / path).is_file()
+
+
+def test_rerun_reuses_every_stage_and_gives_the_same_summary(quick_run):
+    out, _ = quick_run
+    before = (out / "summary.json").read_text()
+    p = _run(out)
+    assert p.returncode == 0, p.stderr
+    prov = json.loads((out / "provenance.json").read_text())
+    assert set(prov["reused"]) == {st.key for st in stages(Plan.make(True, 0))}
+    assert (out / "summary.json").read_text() == before
+
+
+def test_a_changed_stage_file_is_recomputed(quick_run, tmp_path):
+    out, _ = quick_run
+    # copy the run, then damage one stage: only that stage is computed again
+    import shutil
+    dst = tmp_path / "copy"
+    shutil.copytree(out, dst)
+    (dst / "fig03_imposed.nc").write_bytes(b"not a netcdf file")
+    p = _run(dst)
+    assert p.returncode == 0, p.stderr
+    prov = json.loads((dst / "provenance.json").read_text())
+    assert "imposed" not in prov["reused"] and "s4" in prov["reused"]
+    assert (dst / "summary.json").read_text() == (out / "summary.json").read_text()
+
+
+def test_bad_input_is_one_line(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    for args in (["--seed", "-1"], ["--out", str(f)], ["--seed", "x"]):
+        p = subprocess.run([sys.executable, "-m", "stickslip.cli", "reproduce", "--quick", *args],
+                           capture_output=True, text=True, timeout=120)
+        assert p.returncode == 2, (args, p.stderr)
+        assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
