@@ -86,12 +86,18 @@ def test_sigkill_three_times_then_resume_equals_uninterrupted(tmp_path, referenc
         proc = subprocess.Popen(map_cmd(out, "--workers", "1"), stdout=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE)
         try:
+            # wait for fresh progress (two chunks saved by this run, timing one chunk), then
+            # kill at a random moment within the next one or two chunks: mid-integration or
+            # mid-checkpoint-write
+            marks = []
             deadline = time.monotonic() + 120
-            # wait for fresh progress (a chunk saved by this run), then kill at a random
-            # moment within the next chunk or two: mid-integration or mid-checkpoint-write
-            while proc.poll() is None and points_in(ck) <= before and time.monotonic() < deadline:
-                time.sleep(0.005)
-            time.sleep(rng.uniform(0.0, 0.25))
+            while proc.poll() is None and len(marks) < 2 and time.monotonic() < deadline:
+                k = points_in(ck)
+                if k > (marks[-1][1] if marks else before):
+                    marks.append((time.monotonic(), k))
+                time.sleep(0.002)
+            chunk = marks[1][0] - marks[0][0] if len(marks) == 2 else 0.1
+            time.sleep(rng.uniform(0.0, 1.5) * chunk)
             finished = proc.poll() is not None
             if not finished:
                 proc.send_signal(signal.SIGKILL)
