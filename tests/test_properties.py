@@ -500,3 +500,46 @@ def test_tune_gives_gains_within_bounds_or_an_input_error(strategy, rpm, wob, st
         assert lo <= r.gains[g] <= hi
     assert r.evaluations >= 1 and r.status in STATUS_NAMES
     assert math.isfinite(r.cost) and r.cost >= 0
+
+
+RANGE = mostly(st.builds(lambda a, b, n: f"{a:g}:{a + b:g}:{n}", st.floats(1.0, 200.0),
+                         st.floats(1.0, 100.0), st.integers(1, 3)),
+               st.one_of(range_text, st.sampled_from(["160:40:3", "40:160:0", "0:10:2",
+                                                      "40:40:1", "-5:10:2"])), weight=3)
+map_option = st.one_of(
+    st.tuples(st.just("--rpm"), RANGE), st.tuples(st.just("--wob"), RANGE),
+    st.tuples(st.just("--method"), st.sampled_from(["nonlinear", "linear", "exact"])),
+    st.tuples(st.just("--init"), st.sampled_from(["rest", "steady", "x"])),
+    st.tuples(st.just("--strategy", ), st.sampled_from(["imposed", "s1", "s4", "s7"])),
+    st.tuples(st.just("--gains"), st.sampled_from(["kP=1e4,kD=100", "kP=-1,kD=1", "kQ=1", "x",
+                                                   "kP1=1e4,kP2=0,kD1=100,kD2=0,kW=5"])),
+    st.tuples(st.just("--duration"), st.sampled_from(["3", "0", "nan"])),
+    st.tuples(st.just("--workers"), st.sampled_from(["1", "0", "x"])),
+    st.tuples(st.just("--seed"), st.sampled_from(["0", "-1"])),
+)
+
+
+@_settings(40)
+@given(opts=st.lists(map_option, max_size=5))
+def test_map_cli_in_process(opts):
+    import contextlib
+    import io
+    argv = ["map", "--json", "--rpm", "60:100:2", "--wob", "150:250:2", "--duration", "3"]
+    for o in opts:
+        argv += list(o)
+    last = {argv[i]: argv[i + 1] for i in range(len(argv) - 1) if argv[i].startswith("--")}
+    tuned = last.get("--strategy", "imposed") != "imposed" and "--gains" not in last
+    if tuned:  # a tuned map tunes every point with the full budget: too slow here
+        argv += ["--method", "linear"]
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = cli.main(argv)
+        except SystemExit as e:
+            code = e.code
+    _check_cli(code, out.getvalue(), err.getvalue())
+    if code == 0:
+        import json
+        d = json.loads(out.getvalue())
+        z = d.get("sss", d.get("max_real_eig"))
+        assert len(z) == len(d["wob"]) and all(len(row) == len(d["rpm"]) for row in z)
