@@ -34,7 +34,7 @@ def _map_paragraph(key, m, tol) -> str:
         i, j = np.unravel_index(np.nanargmax(e), e.shape)
         text = (f"{int(stable.sum())} of {n} grid points ({100 * frac:.0f} %) have every "
                 f"eigenvalue of the linearization in the left half-plane. The largest real part, "
-                f"{e[i, j]:.3g} 1/s, is at {m.rpm[j]:g} RPM and {m.wob[i]:g} kN.")
+                f"{e[i, j]:.3g} 1/s, is at {m.rpm[j]:.4g} RPM and {m.wob[i]:.4g} kN.")
     else:
         s = m.sss
         i, j = np.unravel_index(np.nanargmax(s), s.shape)
@@ -42,7 +42,7 @@ def _map_paragraph(key, m, tol) -> str:
                 f"(SSS < {tol:g}); the largest severity, SSS = {s[i, j]:.3g}, is at "
                 f"{m.rpm[j]:g} RPM and {m.wob[i]:g} kN.")
     lows = _stable_speeds(m, stable)
-    parts = [f"{W:g} kN: {'none' if r is None else f'{r:g} RPM'}" for W, r in
+    parts = [f"{W:.4g} kN: {'none' if r is None else f'{r:.4g} RPM'}" for W, r in
              (lows[0], lows[len(lows) // 2], lows[-1])]
     text += " Lowest stable top-drive speed by weight-on-bit — " + "; ".join(parts) + "."
     if m.tuned:
