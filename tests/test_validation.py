@@ -419,7 +419,10 @@ def test_slope_does_not_overflow_at_high_speed():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         s = law.slope(np.array([2e3, 1e5, 1e100]), 245.0)
+        huge = law.slope(np.array([1e300, -1e300]), 245.0), law.torque(np.array([1e300, -1e300]), 245.0)
     assert np.all(np.isfinite(s)) and np.all(s > 0)  # past the weakening: slope > 0
+    assert np.all(huge[0] == 0.0)  # the limits, not NaN
+    np.testing.assert_allclose(huge[1], [-law.b0, law.b0], rtol=1e-15)
     w = np.linspace(-20, 20, 2001)  # the same function as the textbook form where both work
     q = 1 + law.b3 * w * w
     ref = -law.b0 * (law.b1 / np.cosh(law.b1 * w) ** 2 + law.b2 * (1 - law.b3 * w * w) / q ** 2)

@@ -94,17 +94,25 @@ class TanhRationalLaw(BitRockLaw):
         c[:5] = self.b0, self.b1, self.b2, self.b3, self.wob_calibration * 1e3
         return c
 
+    def _u(self, w):
+        """b3 w²; inf (not a warning) for |w| beyond ~1e154 rad/s, where the rational term's
+        limits below are exact."""
+        with np.errstate(over="ignore"):
+            return self.b3 * w * w
+
     def torque(self, w, wob):
         w = np.asarray(w, dtype=float)
         return -self.b0 * (wob / self.wob_calibration) * (
-            np.tanh(self.b1 * w) + self.b2 * w / (1.0 + self.b3 * w * w))
+            np.tanh(self.b1 * w) + self.b2 * w / (1.0 + self._u(w)))
 
     def slope(self, w, wob):
         w = np.asarray(w, dtype=float)
         # sech² x = 4 e^{-2|x|} / (1 + e^{-2|x|})²: no overflow of cosh at high speeds
         e = np.exp(-2.0 * np.abs(self.b1 * w))
-        u = self.b3 * w * w
-        d = self.b1 * 4.0 * e / (1.0 + e) ** 2 + self.b2 * ((1.0 - u) / (1.0 + u)) / (1.0 + u)
+        u = self._u(w)
+        with np.errstate(invalid="ignore"):  # inf/inf where u = inf: replaced by its limit -1
+            ratio = np.where(np.isinf(u), -1.0, (1.0 - u) / (1.0 + u))
+        d = self.b1 * 4.0 * e / (1.0 + e) ** 2 + self.b2 * ratio / (1.0 + u)
         return -self.b0 * (wob / self.wob_calibration) * d
 
     def max_abs_slope(self, wob):
