@@ -196,22 +196,6 @@ def cmd_map(a) -> int:
     return 0
 
 
-def cmd_selfcheck(a) -> int:
-    from .selfcheck import run_all
-
-    results = run_all(load_params(a.config))
-    if a.json:
-        print_json({"passed": all(r.passed for r in results),
-                    "checks": [r.to_dict() for r in results]})
-    else:
-        for r in results:
-            th = (f"in [{r.threshold[0]:g}, {r.threshold[1]:g}]" if isinstance(r.threshold, tuple)
-                  else f"<= {r.threshold:.3g}")
-            print(f"{'PASS' if r.passed else 'FAIL'}  {r.name:<20} {r.value:11.4g}  ({th})  "
-                  f"{r.description}")
-    return 0 if all(r.passed for r in results) else 1
-
-
 TUNE_KEYS = ("strategy", "gains", "cost", "sss", "status", "evaluations")
 
 
@@ -242,6 +226,43 @@ def cmd_tune(a) -> int:
     print(f"  SSS = {r.sss:.4g} ({stable}; stable below {settings.stable_tol:g}), "
           f"run status {r.status}, {r.evaluations} simulations")
     return 0
+
+
+def cmd_reproduce(a) -> int:
+    from .maps import MapInterrupted
+    from .reproduce import run_reproduce
+
+    params = load_params(a.config)
+    v.integer("seed", a.seed, minimum=0)  # before --out is created
+    workers = workers_arg(a)
+    try:
+        res = run_reproduce(a.out, quick=a.quick, seed=a.seed, params=params, workers=workers)
+    except MapInterrupted as e:
+        sys.stderr.write(f"stickslip reproduce: {e}\n")
+        return 130
+    print(f"wrote {res.out}/report.html, report.md, summary.json and "
+          f"{len(res.figures)} figures in {sum(res.timings.values()):.0f} s")
+    for key, d in res.summary["strategies"].items():
+        mx = d.get("max_sss")
+        print(f"  {key:15s} stable {100 * d['stable_fraction']:5.1f} %"
+              + ("" if mx is None else f"   max SSS {mx:.3f}"))
+    return 0
+
+
+def cmd_selfcheck(a) -> int:
+    from .selfcheck import run_all
+
+    results = run_all(load_params(a.config))
+    if a.json:
+        print_json({"passed": all(r.passed for r in results),
+                    "checks": [r.to_dict() for r in results]})
+    else:
+        for r in results:
+            th = (f"in [{r.threshold[0]:g}, {r.threshold[1]:g}]" if isinstance(r.threshold, tuple)
+                  else f"<= {r.threshold:.3g}")
+            print(f"{'PASS' if r.passed else 'FAIL'}  {r.name:<20} {r.value:11.4g}  ({th})  "
+                  f"{r.description}")
+    return 0 if all(r.passed for r in results) else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -309,19 +330,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="threads, 1 to the number of cores (default: all cores)")
     m.set_defaults(func=cmd_map)
 
-    c = sub.add_parser("selfcheck", help="run the numerical self-checks (exit 1 if any fails)",
-                       description="Numerical self-checks: RK4 convergence order, energy balance "
-                                   "of a stick-slip run, agreement with scipy DOP853 at rtol "
-                                   "1e-10 (SSS within 1e-3), linearized eigenvalues against "
-                                   "the 1-DOF closed form, and the pre-run step bound for S1-S4 "
-                                   "at their upper gains. Exit 0 when all pass, 1 otherwise. "
-                                   + UNITS)
-    c.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
-    c.add_argument("--json", action="store_true",
-                   help='print {"passed": bool, "checks": [{"name", "value", "threshold", '
-                        '"passed", "description"}]}')
-    c.set_defaults(func=cmd_selfcheck)
-
     t = sub.add_parser("tune", help="tune a strategy's gains at one operating point",
                        description="Find the gains of strategy s1..s4 minimising the cost of "
                                    "spec section 8 at one operating point (multi-start, "
@@ -344,6 +352,32 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--workers", type=int, default=None,
                    help="threads, 1 to the number of cores (default: all cores)")
     t.set_defaults(func=cmd_tune)
+
+    c = sub.add_parser("selfcheck", help="run the numerical self-checks (exit 1 if any fails)",
+                       description="Numerical self-checks: RK4 convergence order, energy balance "
+                                   "of a stick-slip run, agreement with scipy DOP853 at rtol "
+                                   "1e-10 (SSS within 1e-3), linearized eigenvalues against "
+                                   "the 1-DOF closed form, and the pre-run step bound for S1-S4 "
+                                   "at their upper gains. Exit 0 when all pass, 1 otherwise. "
+                                   + UNITS)
+    c.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
+    c.add_argument("--json", action="store_true",
+                   help='print {"passed": bool, "checks": [{"name", "value", "threshold", '
+                        '"passed", "description"}]}')
+    c.set_defaults(func=cmd_selfcheck)
+
+    r = sub.add_parser("reproduce", help="reproduce the whole study: figures, data, summary and report",
+                       description="Run every stage of the study (spec §10) into --out: PNG figures "
+                                   "with their NetCDF data, summary.json, report.md and a "
+                                   "self-contained report.html. Finished stages are reused on a "
+                                   "re-run. " + UNITS)
+    r.add_argument("--out", default="results", help="output folder (default ./results)")
+    r.add_argument("--quick", action="store_true",
+                   help="coarser tuned maps (4 x 4) and fewer starts: about a minute")
+    r.add_argument("--seed", type=int, default=0, help="seed of the tuning starts (default 0)")
+    r.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
+    r.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
+    r.set_defaults(func=cmd_reproduce)
     return p
 
 
