@@ -561,3 +561,16 @@ def test_cli_ctrl_c_keeps_checkpoint_and_rerun_resumes(tmp_path, monkeypatch, ca
     ref = run_map(rpm=RPM3, wob=WOB4, settings=SHORT)
     assert d == ref.to_json_dict() and MapResult.load(out).identical(ref)
     assert not (tmp_path / "m.nc.ckpt").exists()
+
+
+@pytest.mark.parametrize("kwargs, needle", [
+    (dict(workers=10_000), "workers"),
+    (dict(workers=0), "workers"),
+    (dict(restart="no"), "restart"),
+    (dict(checkpoint=5), "checkpoint"),
+    (dict(method="linear", wob=[1.7e308]), "too extreme"),
+])
+def test_run_map_rejects_bad_options_by_name(kwargs, needle):
+    from stickslip.validation import InputError
+    with pytest.raises(InputError, match=needle):
+        run_map(rpm=[60.0], wob=[200.0], **kwargs)

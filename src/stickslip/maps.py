@@ -333,7 +333,12 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
     req = _request(strategy, rpm, wob, init, method, params, settings, gains, tune_options,
                    warm_start, seed)
     if workers is not None:
-        workers = v.integer("workers", workers, minimum=1)
+        import numba
+        workers = v.workers(workers, numba.config.NUMBA_NUM_THREADS)
+    if not isinstance(restart, bool):
+        raise v.InputError(f"restart must be true or false, got {restart!r}")
+    if not (checkpoint is None or isinstance(checkpoint, (bool, str, Path))):
+        raise v.InputError(f"checkpoint must be a path, True, False or None, got {checkpoint!r}")
     if chunk_size is not None:
         chunk_size = v.integer("chunk_size", chunk_size, minimum=1)
     if progress not in (None, True, False):
@@ -525,6 +530,8 @@ def _run_tuned(req: _Request, records, ck, bar, on_chunk, workers, executor):
 
 def _linear_records(req: _Request) -> dict:
     rpm, wob = req.points()
+    # the same set-up checks as a simulation (finite torques at every point), without running
+    prepare(rpm, wob, control=req.control, params=req.params, settings=req.settings)
     eig = max_real_eigenvalue(req.params, req.control, rpm * RPM, wob)
     return {k: {"max_real_eig": float(eig[k]), "status": "stable" if eig[k] < 0 else "unstable"}
             for k in range(req.n)}
