@@ -573,4 +573,4 @@ def test_cli_ctrl_c_keeps_checkpoint_and_rerun_resumes(tmp_path, monkeypatch, ca
 def test_run_map_rejects_bad_options_by_name(kwargs, needle):
     from stickslip.validation import InputError
     with pytest.raises(InputError, match=needle):
-        run_map(rpm=[60.0], wob=[200.0], **kwargs)
+        run_map(**{"rpm": [60.0], "wob": [200.0], **kwargs})
