@@ -288,3 +288,11 @@ def test_cli_simulate_bad_control_input(args, needle):
     p = run_cli("simulate", "--duration", "5", *args)
     assert p.returncode == 2 and p.stdout == ""
     assert len(p.stderr.splitlines()) == 1 and needle in p.stderr and "Traceback" not in p.stderr
+
+
+@pytest.mark.parametrize("bad", [["x"], [10 ** 400], [float("nan")], [2e5]])
+def test_law_batch_names_a_bad_gain(bad):
+    from stickslip.controllers import LawBatch
+    from stickslip.validation import InputError
+    with pytest.raises(InputError, match="kP1"):
+        LawBatch(kP1=bad, kP2=[0.0], kD1=[0.0], kD2=[0.0], kW=[0.0])

@@ -80,7 +80,13 @@ class LawBatch:
     wob_limit: float = 0.2
 
     def __post_init__(self):
-        arrays = [np.atleast_1d(np.asarray(getattr(self, g), dtype=float)) for g in LAW_GAINS]
+        arrays = []
+        for g in LAW_GAINS:
+            try:
+                arrays.append(np.atleast_1d(np.asarray(getattr(self, g), dtype=float)))
+            except (TypeError, ValueError, OverflowError):
+                lo, hi, unit = gain_bounds(g)
+                raise v.InputError(f"{g} must be numbers in [{lo:g}, {hi:g}] {unit}") from None
         try:
             arrays = np.broadcast_arrays(*arrays)
         except ValueError:
