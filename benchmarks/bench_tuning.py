@@ -179,17 +179,19 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--methods", default=",".join(METHODS))
-    ap.add_argument("--strategies", default="s1,s3,s4")
+    ap.add_argument("--strategies", default="s1,s2,s3,s4")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--map", action="store_true")
     ap.add_argument("--no-compare", action="store_true")
+    ap.add_argument("--no-speed", action="store_true", help="skip the one-point timings")
     a = ap.parse_args()
     T.tune("s1", 100, 245, starts=1)  # compile / load the engine outside the timings
     points = POINTS[1:2] if a.quick else POINTS
     repeats = 1 if a.quick else a.repeats
     if not a.no_compare:
         compare(a.strategies.split(","), points, a.methods.split(","), repeats)
-    one_point_speed(repeats)
+    if not a.no_speed:
+        one_point_speed(repeats)
     if a.map:
         map_speed(a.strategies.split(","))
 

@@ -191,6 +191,26 @@ def test_warm_start_sweeps_the_serpentine_and_seeds_each_point():
     assert g["cost"][0] == r0.cost
 
 
+@pytest.mark.parametrize("warm", [True, False])
+def test_tune_grid_resumes_from_done_records_exactly(warm):
+    rpm = np.array([60.0, 120.0, 60.0, 120.0])
+    wob = np.array([150.0, 150.0, 250.0, 250.0])
+    kw = dict(settings=SHORT, starts=2, seed=5, warm_start=warm, options={"xtol": 1 / 64})
+    records = []
+    full = T.tune_grid("s1", rpm, wob, on_point=lambda i, rec: records.append((i, rec)), **kw)
+    done = dict(records[:2])  # "interrupted" after two points
+    again = []
+    resumed = T.tune_grid("s1", rpm, wob, done=done, on_point=lambda i, rec: again.append(i),
+                          **kw)
+    assert sorted(again) == sorted(i for i, _ in records[2:])
+    for k in ("cost", "sss", "status", "stick_fraction", "period_s"):
+        np.testing.assert_array_equal(resumed[k], full[k])
+    for g in ("kP", "kD"):
+        np.testing.assert_array_equal(resumed["gains"][g], full["gains"][g])
+    with pytest.raises(v.InputError, match="done: index 9"):
+        T.tune_grid("s1", rpm, wob, done={9: records[0][1]}, **kw)
+
+
 def test_bad_input():
     with pytest.raises(v.InputError, match="strategy"):
         T.tune("imposed", 100, 245)

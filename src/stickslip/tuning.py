@@ -21,24 +21,62 @@ runs them in parallel and ends settled or periodic runs early). Evaluations are 
 polls that land on visited points (after a move, or clipped onto a face) are free. Starts:
 an initial guess -- the spec's ``(kP, kD) = (1e4, 100)`` with the other gains zero (for S4
 ``kP1, kD1``), or a given ``x0`` such as the neighbour's optimum of a warm-started map --
-and Latin-hypercube points drawn from ``seed``; every
-few rounds the worse half of a point's starts is dropped (successive halving) and starts
-that have met are merged. Deterministic: the same seed gives the same result for any worker
+and Latin-hypercube points drawn from ``seed``. Every third round the worse half of a
+point's running starts is dropped (successive halving), and starts that have met are merged. Deterministic: the same seed gives the same result for any worker
 count or executor, and a point tuned inside :func:`tune_grid` gets exactly the result of
 :func:`tune`.
 
-Why this method (``benchmarks/bench_tuning.py``, 2 cores, median of 3; the table below is
-filled from its output). The cost is nonsmooth (stick-slip switches on and off, the early
-exits add small steps) and has plateaus (S3/S4 cost ~ 25 rad/s wherever stick-slip
-persists) and several basins, which rules out gradient methods with finite differences;
-DIRECT and sequential Nelder-Mead evaluate one case per engine call and leave a core idle;
-differential evolution batches well but needs many generations to converge.
+Why this method: ``benchmarks/bench_tuning.py`` ran six candidates on the same cost and
+starts (spec horizon 200 s, from rest) at (60 RPM, 245 kN), (100, 245) and (140, 150):
+``pattern`` (this module, 8 starts), ``pattern-4`` (4 starts), ``de`` (scipy
+differential_evolution, vectorized=True, polish off, popsize 10, maxiter 30),
+``nelder-mead`` (scipy, bounded, from each of the 8 starts in turn, one simulation per call),
+``lbfgsb-fd`` (L-BFGS-B from each start, gradient by forward differences evaluated with the
+cost in one batch of n + 1) and ``direct`` (scipy.optimize.direct, locally biased, maxfun
+400, one simulation per call). Means over the points of the gap to the best J any method
+found, of the simulations run, and of the wall time (median of 3 repeats, S2 of 1; the 2
+cores were shared with other jobs at load 2-5, so times are inflated ~2x; simulation counts
+and costs are exact and reproducible):
 
-BENCHMARK_TABLE
+    strategy  method        gap %   sims  wall s
+    s1        pattern        0.00     82    0.19
+              pattern-4      0.00     72    0.18
+              de             0.01    469    0.57
+              nelder-mead    0.00    209    0.88
+              lbfgsb-fd      0.00    120    0.53
+              direct         0.00    408    2.05
+    s2        pattern        0.00    150    0.75
+              pattern-4      4.12     89    0.32   (12 % worse at 60 RPM)
+              de             0.05    779    2.79
+              nelder-mead    0.00    544    4.38
+              lbfgsb-fd      0.00    268    1.37
+              direct         0.47    412    3.80   (1.4 % worse at 60 RPM)
+    s3        pattern        0.00    148    1.08
+              pattern-4      0.00    135    0.96
+              de             0.04    669    4.16
+              nelder-mead    0.00    609    5.33
+              lbfgsb-fd      0.00    587    6.63
+              direct         0.01    414    5.23
+    s4        pattern        0.01    378    2.24
+              pattern-4      0.01    289    1.76
+              de             0.13   1550    7.30
+              nelder-mead    0.20   1022   13.14
+              lbfgsb-fd      0.00   1839   26.65
+              direct         0.03    404    6.81
+
+The lockstep pattern search won: it reached the best cost (within 0.02 %) at every point of
+every strategy, with the fewest simulations (1.5-5x fewer than the only other method as
+accurate, L-BFGS-B with finite differences, which runs its starts one after another and
+costs 5x the simulations on S4), and its rounds are whole batches that keep both cores
+busy. DE spends many generations converging; DIRECT and Nelder-Mead are sequential (one
+simulation per call) and miss basins. The S2 point at 60 RPM, where the stiffest gains
+stick-slip but kP ~ 4e4 rotates steadily, shows why several starts and a gentle pruning
+matter: in a study over 8 points across the map, 4 starts, or halving the starts every
+round or every second round instead of every third, lost that basin (12 % worse J) while
+giving the same optima for S1, S3 and S4 with 10-25 % fewer simulations.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,7 +85,6 @@ from . import engine as E
 from . import validation as v
 from .controllers import Strategy, get_strategy
 from .metrics import summarize
-from .models import RPM
 from .parameters import Parameters
 from .simulation import SimSettings, prepare
 
@@ -425,7 +462,8 @@ def serpentine_order(rpm, wob) -> np.ndarray:
 def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = None,
               settings: SimSettings | None = None, init: str = "rest",
               options: dict | None = None, warm_start: bool = False, starts: int = 8,
-              seed: int = 0, workers=None, executor=None, on_point=None) -> dict:
+              seed: int = 0, workers=None, executor=None, on_point=None,
+              done: dict | None = None) -> dict:
     """Tune every point (flat arrays rpm [RPM], wob [kN], one entry per point).
 
     Returns {"gains": {name: array}, "cost", "sss", "status", "stick_fraction", "period_s",
@@ -435,6 +473,10 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
     previous point's optimum (spec §8; the first point uses the spec's guess), the other
     ``starts - 1`` starts seeded as usual. ``on_point(index, record)`` is called as each point
     finishes, with ``record`` = :meth:`TuneResult.to_dict` (for checkpointing).
+    ``done`` = {index: record} (records as given to ``on_point``; None for a non-finite
+    number) are points already tuned, e.g. restored from a checkpoint: they are not tuned
+    again nor reported, their records are returned as given, and in a warm-start sweep
+    their gains seed the next point exactly as in an uninterrupted sweep.
     """
     s, params, settings, starts, seed, workers = _common(strategy, params, settings, init,
                                                          starts, seed, workers)
@@ -454,6 +496,8 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
                         workers=workers, executor=executor)
     results: list[TuneResult | None] = [None] * r.size
     kw = dict(init=init, seed=seed, starts=starts)
+    for p, rec in _check_done(done, s, r, w).items():
+        results[p] = _from_record(s, r[p], w[p], rec, **kw)
 
     def report(p, found):
         u, f, hist = found
@@ -465,14 +509,48 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
         prev = None
         for p in serpentine_order(r, w):
             p = int(p)
+            if results[p] is not None:  # done before
+                prev = results[p]
+                continue
             x0 = None if prev is None else prev.gains
             groups = _groups_for(cost, [p], starts, seed, opts, {p: x0} if x0 else {})
             report(p, _pattern_search(cost, groups, opts)[p])
             prev = results[p]
     else:
-        groups = _groups_for(cost, range(r.size), starts, seed, opts, {})
-        _pattern_search(cost, groups, opts, on_done=report)
+        todo = [p for p in range(r.size) if results[p] is None]
+        if todo:
+            groups = _groups_for(cost, todo, starts, seed, opts, {})
+            _pattern_search(cost, groups, opts, on_done=report)
     return _grid_arrays(s, results)
+
+
+def _check_done(done, s: Strategy, r, w) -> dict:
+    if done is None:
+        return {}
+    if not isinstance(done, dict):
+        raise v.InputError(f"done must be a mapping index -> record, got {type(done).__name__}")
+    out = {}
+    for k, rec in done.items():
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < r.size:
+            raise v.InputError(f"done: index {k!r} is not a point index in [0, {r.size})")
+        if not isinstance(rec, dict) or "gains" not in rec or "cost" not in rec:
+            raise v.InputError(f"done[{k}] must be a record with 'gains' and 'cost'")
+        s.check_gains(rec["gains"])
+        out[int(k)] = rec
+    return out
+
+
+def _from_record(s: Strategy, rpm, wob, rec, *, init, seed, starts) -> TuneResult:
+    num = lambda x: float("nan") if x is None else float(x)  # noqa: E731
+    return TuneResult(strategy=s.name, rpm=float(rpm), wob=float(wob),
+                      gains={g: float(rec["gains"][g]) for g in s.gains},
+                      cost=num(rec.get("cost")), sss=num(rec.get("sss")),
+                      status=str(rec.get("status", "")),
+                      evaluations=int(rec.get("evaluations") or 0),
+                      stick_fraction=num(rec.get("stick_fraction")),
+                      period_s=num(rec.get("period_s")),
+                      rms_top_error=num(rec.get("rms_top_error")),
+                      bit_range=num(rec.get("bit_range")), init=init, seed=seed, starts=starts)
 
 
 def _grid_arrays(s: Strategy, results) -> dict:
