@@ -27,7 +27,9 @@ class ProgressBar:
     """``with ProgressBar(total, "map") as bar: bar.update(n)``; silent unless enabled."""
 
     def __init__(self, total: int, label: str = "", *, enabled: bool = True, stream=None,
-                 width: int = 30, min_interval: float = 0.1, initial: int = 0):
+                 width: int = 30, min_interval: float = 0.1, initial: int = 0,
+                 unit: str = "points"):
+        self.unit = unit
         self.total = max(int(total), 0)
         self.label = label
         self.enabled = enabled
@@ -77,6 +79,6 @@ class ProgressBar:
         if 0 < new and self.count < self.total:
             eta = f", ~{elapsed / new * (self.total - self.count):.0f} s left"
         label = f"{self.label} " if self.label else ""
-        self.stream.write(f"\r{label}[{bar}] {self.count}/{self.total} points, "
+        self.stream.write(f"\r{label}[{bar}] {self.count}/{self.total} {self.unit}, "
                           f"{elapsed:.0f} s{eta}  ")
         self.stream.flush()

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import platform
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,7 +36,7 @@ from .files import atomic_path, atomic_write_text
 from .maps import MapResult, run_map
 from .models import RPM
 from .parameters import Parameters
-from .progress import ProgressBar, wants_bar
+from .progress import wants_bar
 from .simulation import SimSettings, simulate_batch
 
 TIME_SERIES_RPM = (60.0, 100.0, 140.0)
@@ -199,42 +200,34 @@ def run_reproduce(out="results", *, quick=False, seed=0, params: Parameters | No
 
     timings, reused, figures, maps = {}, [], {}, {}
     all_stages = stages(plan)
-    bar = ProgressBar(len(all_stages), "reproduce", enabled=wants_bar(progress))
+    show = wants_bar(progress)
     data = {}
-    try:
-        for st in all_stages:
-            t0 = time.perf_counter()
-            nc, png = out / f"{st.figure}.nc", out / f"{st.figure}.png"
-            fp = _stage_fingerprint(st, params, settings)
-            ds = _reusable(nc, fp)
-            if ds is not None:
-                reused.append(st.key)
-            else:
-                ds = _compute(st, params, settings, out, workers, progress)
-                ds.attrs["reproduce_fingerprint"] = fp
-                ds.attrs["compute_seconds"] = time.perf_counter() - t0
-                _save_dataset(ds, nc)
-            data[st.key] = ds
-            if st.kind == "map":
-                maps[st.key] = MapResult(ds)
-            elif st.kind == "bit_rock":
-                plotting.plot_bit_rock(params.bit_rock, path=png)
-            else:
-                plotting.plot_runs(_runs_from_dataset(ds), path=png,
-                                   title=f"Bit speed vs time, imposed top-drive speed, "
-                                         f"{TIME_SERIES_WOB:g} kN, from rest")
-            figures[st.key] = png.name
-            # a reused stage reports the time it took when it was computed
-            timings[st.key] = float(ds.attrs.get("compute_seconds", time.perf_counter() - t0))
-            bar.update(1)
-    finally:
-        bar.close()
+    for i, st in enumerate(all_stages, 1):
+        if show:  # one line per stage; a map draws its own point bar beneath it
+            sys.stderr.write(f"[{i}/{len(all_stages)}] {st.figure}: {st.title}\n")
+        ds, seconds, was_reused = _run_stage(st, params, settings, out, workers, progress)
+        data[st.key] = ds
+        if st.kind == "map":
+            maps[st.key] = MapResult(ds)
+        figures[st.key] = f"{st.figure}.png"
+        timings[st.key] = seconds
+        if was_reused:
+            reused.append(st.key)
+        if show:
+            sys.stderr.write(f"      {'reused' if was_reused else f'{seconds:.1f} s'}\n")
     # every SSS map on one colour scale, so the strategies compare at a glance
     top = max((float(np.nanmax(m.sss)) for m in maps.values()
                if m.method != "linear" and np.isfinite(m.sss).any()), default=None)
     for st in all_stages:
+        png = out / f"{st.figure}.png"
         if st.kind == "map":
-            maps[st.key].plot(out / f"{st.figure}.png", title=st.title, sss_max=top)
+            maps[st.key].plot(png, title=st.title, sss_max=top)
+        elif st.kind == "bit_rock":
+            plotting.plot_bit_rock(params.bit_rock, path=png)
+        else:
+            plotting.plot_runs(_runs_from_dataset(data[st.key]), path=png,
+                               title=f"Bit speed vs time, imposed top-drive speed, "
+                                     f"{TIME_SERIES_WOB:g} kN, from rest")
 
     summary = {"strategies": {k: map_summary(m) for k, m in maps.items()},
                "stable_tol": settings.stable_tol, "seed": plan.seed, "quick": plan.quick,
@@ -249,6 +242,22 @@ def run_reproduce(out="results", *, quick=False, seed=0, params: Parameters | No
     atomic_write_text(out / "report.html", to_html(report, out))
     return ReproduceResult(out=out, summary=summary, timings=timings, reused=reused,
                            figures=figures)
+
+
+def _run_stage(st: Stage, params, settings, out: Path, workers, progress):
+    """The stage's dataset, its compute time [s] and whether it was reused from ``out``.
+    A reused stage reports the time it took when it was computed."""
+    t0 = time.perf_counter()
+    nc = out / f"{st.figure}.nc"
+    fp = _stage_fingerprint(st, params, settings)
+    ds = _reusable(nc, fp)
+    if ds is not None:
+        return ds, float(ds.attrs.get("compute_seconds", 0.0)), True
+    ds = _compute(st, params, settings, out, workers, progress)
+    ds.attrs["reproduce_fingerprint"] = fp
+    ds.attrs["compute_seconds"] = time.perf_counter() - t0
+    _save_dataset(ds, nc)
+    return ds, ds.attrs["compute_seconds"], False
 
 
 def _compute(st: Stage, params, settings, out: Path, workers, progress) -> xr.Dataset:
