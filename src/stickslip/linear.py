@@ -14,7 +14,7 @@ import numpy as np
 from .parameters import Parameters
 
 
-def jacobian_rows(params: Parameters, control, w_ref, wob, slope=None) -> np.ndarray:
+def jacobian_rows(params: Parameters, control, w_ref, wob, slope=None, dtw=None) -> np.ndarray:
     """Jacobian(s) for arrays of ``w_ref`` [rad/s] and ``wob`` [kN]; shape (..., n, n).
 
     ``control`` is ``None`` for the imposed-speed model or a ControlLaw. ``slope`` overrides
@@ -35,7 +35,8 @@ def jacobian_rows(params: Parameters, control, w_ref, wob, slope=None) -> np.nda
         return J
     i0 = s.inertia_top
     kw = control.kW if control.wob_limit > 0 else 0.0
-    dtw = law.dtorque_dwob(w_ref, wob) * kw  # N·m per rad/s of feedback speed
+    if dtw is None:  # N·m per rad/s of feedback speed (``dtw`` overrides, for bounds)
+        dtw = law.dtorque_dwob(w_ref, wob) * kw
     J = np.zeros(w_ref.shape + (4, 4))
     J[..., 0, 2] = 1.0
     J[..., 1, 3] = 1.0
@@ -57,26 +58,41 @@ def max_real_eigenvalue(params: Parameters, control, w_ref, wob) -> np.ndarray:
 
 
 def spectral_radius_bound(params: Parameters, control, w_ref, wob) -> np.ndarray:
-    """Largest |eigenvalue| [1/s] over the bit speeds a run can visit (step-size choice).
+    """Largest |eigenvalue| [1/s] over the states a run can visit (step-size choice).
 
-    The bit-rock slope is steepest at w = 0 for the laws here (``max_abs_slope``); with
-    weight-on-bit feedback, its loop adds at most ``kW * max|dT/dW|``. The radius is taken
-    at that worst slope, at zero slope and at the tangent at w_ref.
+    The Jacobian is evaluated at every combination of bit-rock slope and weight-on-bit loop
+    gain that can occur together: the steepest slope (at w = 0 for the laws here, with the
+    weight-on-bit at its upper limit) with the loop saturated; the tangent at w_ref with the
+    loop at its linear gain; and, for feedback from the bit speed, every bit speed inside the
+    loop's unsaturated band ``|w - w_ref| < f W_ref / kW`` with slope and loop together (the
+    loop is inactive outside that band). Feedback from the top-drive speed can be unsaturated
+    whatever the bit does, so there the steepest slope meets the loop's largest gain.
     """
     law = params.bit_rock
     w_ref = np.asarray(w_ref, dtype=float)
     wob = np.asarray(wob, dtype=float)
     w_ref, wob = np.broadcast_arrays(w_ref, wob)
-    wob_hi = wob * (1.0 + (control.wob_limit if control is not None else 0.0))
-    worst = -law.max_abs_slope(wob_hi)
-    if control is not None and np.any(np.asarray(control.kW) > 0):  # a ControlLaw or LawBatch
-        tmax = law.max_abs_torque(1.0)
-        if not np.isfinite(tmax):
-            tmax = np.abs(law.torque(3.0 * w_ref, 1.0))
-        worst = worst - control.kW * tmax
+    f = control.wob_limit if control is not None else 0.0
+    wob_hi = wob * (1.0 + f)
+    steep = -law.max_abs_slope(wob_hi)
+    cases = [(steep, 0.0), (0.0, 0.0), (None, None)]  # (slope, loop gain dT/dw_src)
+    kw = np.broadcast_to(np.asarray(control.kW if control is not None else 0.0, float), w_ref.shape)
+    if control is not None and f > 0 and np.any(kw > 0):
+        if control.wob_source == "top":
+            tmax = law.max_abs_torque(1.0)
+            if not np.isfinite(tmax):
+                tmax = np.abs(law.torque(3.0 * w_ref, 1.0))
+            cases.append((steep, -kw * tmax))
+        else:
+            with np.errstate(divide="ignore"):
+                band = np.where(kw > 0, f * wob / np.where(kw > 0, kw, 1.0), 0.0)
+            w = w_ref[..., None] + np.linspace(-1.0, 1.0, 65) * band[..., None]
+            both = (law.slope(w, wob_hi[..., None])
+                    + kw[..., None] * law.dtorque_dwob(w, wob_hi[..., None]))
+            cases += [(both.min(axis=-1), 0.0), (both.max(axis=-1), 0.0)]
     rho = np.zeros(w_ref.shape)
-    for sl in (worst, 0.0, None):
-        J = jacobian_rows(params, control, w_ref, wob, slope=sl)
+    for sl, dtw in cases:
+        J = jacobian_rows(params, control, w_ref, wob, slope=sl, dtw=dtw)
         rho = np.maximum(rho, np.abs(np.linalg.eigvals(J)).max(axis=-1))
     return rho
 
