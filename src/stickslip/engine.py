@@ -16,7 +16,8 @@ record a time series; and it ends a case early once it has provably settled:
   ``|d(t)| <= kappa |d(t_exit)|`` for all later t, so the window's bit-speed extremes lie
   within ``w_ref * settle_tol`` of ``w_ref``: they are widened by that bound.
 * ``periodic``: two successive returns to the Poincaré section ``thb' = w_ref`` (upward) agree
-  with the previous one to ``cycle_tol`` in state and period. Whole periods are then skipped
+  with the previous one to ``cycle_tol`` in period and, in state, relative to the cycle's
+  bit-speed range. Whole periods are then skipped
   by advancing the clock, adding each skipped cycle's accumulated quantities, and the run
   continues to the exact end of the horizon; nothing is extrapolated beyond whole cycles.
 * ``diverged``: the state became non-finite or absurdly large; the batch goes on.
@@ -177,6 +178,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
     pc0, pc1, pc2, pc3, p_prev_period, t_prev_cross = 0.0, 0.0, 0.0, 0.0, -1.0, -1.0
     n_agree = 0
     cyc_e2, cyc_stick, cyc_t = 0.0, 0.0, 0.0
+    cyc_lo, cyc_hi = np.inf, -np.inf  # bit-speed range of the current cycle
     last_cyc_e2, last_cyc_stick, last_cyc_t = 0.0, 0.0, 0.0
     t_settled = -1.0
 
@@ -232,6 +234,8 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
         cyc_t += h
         if stuck:
             cyc_stick += h
+        cyc_lo = min(cyc_lo, y3)
+        cyc_hi = max(cyc_hi, y3)
 
         # upward crossing of the bit speed through w_ref: the Poincaré section
         if z3 < wr <= y3:
@@ -257,7 +261,9 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
             shift = 0.0  # how far the clock jumps over skipped whole periods
             if have_prev:
                 period = tc - t_prev_cross
-                scale = wr
+                # relative to the cycle's own bit-speed range: a decaying oscillation
+                # shrinks by a fixed share of its size per cycle, however small it is
+                scale = cyc_hi - cyc_lo
                 diff = max(abs(q0 - pc0) * wn, abs(q1 - pc1) * wn, abs(q2 - pc2)) / scale
                 same_period = p_prev_period > 0 and abs(period - p_prev_period) <= cycle_tol * period
                 if diff <= cycle_tol and same_period:
@@ -292,6 +298,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                 p_prev_period = period
             last_cyc_e2, last_cyc_stick, last_cyc_t = cyc_e2, cyc_stick, cyc_t
             cyc_e2, cyc_stick, cyc_t = 0.0, 0.0, 0.0
+            cyc_lo, cyc_hi = np.inf, -np.inf
             pc0, pc1, pc2, pc3 = q0, q1, q2, wr
             t_prev_cross = tc + shift  # the same phase, after the skipped periods
             have_prev = True
