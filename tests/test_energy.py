@@ -15,9 +15,10 @@ RK4 step shrinks (a controlled run may already use a step below the recording in
 """
 import numpy as np
 import pytest
-from scipy.integrate import simpson
 
 from stickslip.controllers import ControlLaw
+from stickslip.metrics import energy_residual
+from stickslip.metrics import energy_terms as metrics_energy_terms
 from stickslip.parameters import Parameters
 from stickslip.simulation import SimSettings, simulate
 
@@ -26,18 +27,11 @@ SETTINGS = SimSettings(duration=60.0)
 
 
 def energy_terms(run, params=PARAMS):
-    s = params.string
-    t, S = run.t, run.series
-    w0, wb, tw = S["top_speed"], S["bit_speed"], S["twist"]
-    w_in = simpson(S["top_torque"] * w0, x=t)
-    d_c = simpson(s.damping * (w0 - wb) ** 2, x=t)
-    w_bit = -simpson(S["bit_torque"] * wb, x=t)
-    e = 0.5 * s.inertia_top * w0 ** 2 + 0.5 * s.inertia_bit * wb ** 2 + 0.5 * s.stiffness * tw ** 2
-    return {"w_in": w_in, "d_c": d_c, "w_bit": w_bit, "d_e": e[-1] - e[0]}
+    return metrics_energy_terms(run, params)
 
 
 def residual(terms):
-    return terms["w_in"] - terms["d_c"] - terms["w_bit"] - terms["d_e"]
+    return energy_residual(terms)
 
 
 CASES = [(None, 60.0, 245.0), (None, 100.0, 300.0),

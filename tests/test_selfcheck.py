@@ -58,10 +58,12 @@ def test_energy_residual_has_teeth():
     """Evaluated with the wrong damping, the balance is off by far more than its threshold."""
     params = Parameters()
     run = simulate(60.0, 245.0, settings=SimSettings(duration=30.0))
-    res, w_in = selfcheck.energy_residual(run, params)
+    from stickslip.metrics import energy_residual, energy_terms
+    terms = energy_terms(run, params)
+    res, w_in = energy_residual(terms), terms["w_in"]
     assert abs(res) / w_in < 1e-5
     wrong = params.with_string(damping=1.1 * params.string.damping)
-    res_wrong, _ = selfcheck.energy_residual(run, wrong)
+    res_wrong = energy_residual(energy_terms(run, wrong))
     assert abs(res_wrong) / w_in > 1e-2
 
 

@@ -67,3 +67,25 @@ def summarize(fp, out, status, stable_tol):
         "bit_range": np.where(ok, wmax - wmin, np.nan),  # rad/s, over the window
         "status": np.array([E.STATUS_NAMES[k] for k in status]),
     }
+
+
+def energy_terms(run, params) -> dict:
+    """Energy budget [J] of a recorded run (Simpson sums over its samples):
+    ``w_in`` work of the top-drive torque, ``d_c`` dissipated in the pipe damping, ``w_bit``
+    work done against the rock, ``d_e`` change of kinetic + spring energy. They balance:
+    ``w_in = d_c + w_bit + d_e`` to within integration error (see :func:`energy_residual`)."""
+    from scipy.integrate import simpson
+
+    s = params.string
+    t, S = run.t, run.series
+    w0, wb, tw = S["top_speed"], S["bit_speed"], S["twist"]
+    e = 0.5 * s.inertia_top * w0 ** 2 + 0.5 * s.inertia_bit * wb ** 2 + 0.5 * s.stiffness * tw ** 2
+    return {"w_in": float(simpson(S["top_torque"] * w0, x=t)),
+            "d_c": float(simpson(s.damping * (w0 - wb) ** 2, x=t)),
+            "w_bit": float(-simpson(S["bit_torque"] * wb, x=t)),
+            "d_e": float(e[-1] - e[0])}
+
+
+def energy_residual(terms: dict) -> float:
+    """``w_in - d_c - w_bit - d_e`` [J]: zero for an exact solution."""
+    return terms["w_in"] - terms["d_c"] - terms["w_bit"] - terms["d_e"]

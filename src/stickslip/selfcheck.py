@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .controllers import ControlLaw
+from .metrics import energy_residual, energy_terms
 from .models import RPM
 from .parameters import Parameters
 from .simulation import SimSettings, simulate
@@ -68,24 +69,11 @@ def rk4_order(params: Parameters | None = None) -> CheckResult:
 
 
 # --- 2. energy balance --------------------------------------------------------------------------
-def energy_residual(run, params: Parameters) -> tuple[float, float]:
-    """(residual, work in) [J] of a recorded run: W_in - D_c - W_bit - dE (Simpson sums)."""
-    from scipy.integrate import simpson
-
-    s = params.string
-    t, S = run.t, run.series
-    w0, wb, tw = S["top_speed"], S["bit_speed"], S["twist"]
-    w_in = simpson(S["top_torque"] * w0, x=t)
-    d_c = simpson(s.damping * (w0 - wb) ** 2, x=t)
-    w_bit = -simpson(S["bit_torque"] * wb, x=t)
-    e = 0.5 * s.inertia_top * w0 ** 2 + 0.5 * s.inertia_bit * wb ** 2 + 0.5 * s.stiffness * tw ** 2
-    return float(w_in - d_c - w_bit - (e[-1] - e[0])), float(w_in)
-
-
 def energy_balance(params: Parameters | None = None) -> CheckResult:
     params = params or Parameters()
     run = simulate(60.0, 245.0, params=params, settings=SimSettings(duration=60.0))
-    res, w_in = energy_residual(run, params)
+    terms = energy_terms(run, params)
+    res, w_in = energy_residual(terms), terms["w_in"]
     return _upper("energy_balance", abs(res) / abs(w_in), 1e-5,
                   "energy residual / work in at the top, stick-slip run (imposed 60 RPM, 245 kN)")
 
