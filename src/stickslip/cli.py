@@ -265,6 +265,24 @@ def cmd_selfcheck(a) -> int:
     return 0 if all(r.passed for r in results) else 1
 
 
+def _run_options(p, *, init=True):
+    """Options every simulating command shares: initial state, horizon, window."""
+    if init:
+        p.add_argument("--init", default="rest", help="initial state: rest (default) or steady")
+    p.add_argument("--duration", type=float, default=200.0, help="simulated horizon [s] (default 200)")
+    p.add_argument("--window-start", type=float, default=None,
+                   help="start of the steady-state window for SSS [s] (default: half the horizon)")
+
+
+def _config_option(p):
+    p.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
+
+
+def _workers_option(p):
+    p.add_argument("--workers", type=int, default=None,
+                   help="threads, 1 to the number of cores (default: all cores)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="stickslip", description="Torsional stick-slip of drill-strings. " + UNITS)
     p.add_argument("--version", action="version", version=f"stickslip {__version__}")
@@ -275,20 +293,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rpm", type=float, action="append",
                    help="top-drive speed [RPM], > 0; repeat for several runs (default 100)")
     s.add_argument("--wob", type=float, default=245.0, help="weight-on-bit [kN], >= 0 (default 245)")
-    s.add_argument("--init", default="rest", help="initial state: rest (default) or steady")
-    s.add_argument("--duration", type=float, default=200.0, help="simulated horizon [s] (default 200)")
-    s.add_argument("--window-start", type=float, default=None,
-                   help="start of the steady-state window for SSS [s] (default: half the horizon)")
     s.add_argument("--strategy", default="imposed",
                    help="imposed (default: top-drive speed held exactly) or s1, s2, s3, s4")
     s.add_argument("--gains", default=None,
                    help="controller gains, e.g. kP=1e4,kD=100,kW=10 (kP N·m/rad, kD N·m·s/rad, kW kN·s/rad)")
-    s.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
     s.add_argument("--json", action="store_true", help="print JSON (one object per run, a list for several)")
     s.add_argument("--plot", default=None, metavar="FILE.png", help="write a plot of bit speed [RPM] vs time [s]")
     s.add_argument("--csv", default=None, metavar="FILE.csv", help="write the time series (units in column names)")
-    s.add_argument("--workers", type=int, default=None,
-                   help="threads, 1 to the number of cores (default: all cores)")
+    _run_options(s)
+    _config_option(s)
+    _workers_option(s)
     s.set_defaults(func=cmd_simulate)
 
     m = sub.add_parser("map", help="stability map: SSS over top-drive speed x weight-on-bit",
@@ -302,7 +316,6 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--wob", default="100:300:10", metavar="START:STOP:N",
                    help="weights-on-bit [kN], N evenly spaced, both ends included "
                         "(default 100:300:10)")
-    m.add_argument("--init", default="rest", help="initial state: rest (default) or steady")
     m.add_argument("--method", default="nonlinear",
                    help="nonlinear (default: simulate, SSS) or linear (largest real part of "
                         "the eigenvalues about the steady rotation [1/s])")
@@ -312,10 +325,6 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--warm-start", action="store_true",
                    help="tuned maps: seed each point with its neighbour's optimum")
     m.add_argument("--seed", type=int, default=0, help="tuning seed (default 0)")
-    m.add_argument("--duration", type=float, default=200.0, help="simulated horizon [s] (default 200)")
-    m.add_argument("--window-start", type=float, default=None,
-                   help="start of the steady-state window for SSS [s] (default: half the horizon)")
-    m.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
     m.add_argument("--out", default=None, metavar="FILE.nc",
                    help="write the map as NetCDF; a checkpoint FILE.nc.ckpt beside it lets an "
                         "interrupted map resume (run the same command again)")
@@ -326,8 +335,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true",
                    help='print {"rpm": [...], "wob": [...], "sss": [[...]]}, sss[i][j] at '
                         'wob[i], rpm[j] (linear: max_real_eig)')
-    m.add_argument("--workers", type=int, default=None,
-                   help="threads, 1 to the number of cores (default: all cores)")
+    _run_options(m)
+    _config_option(m)
+    _workers_option(m)
     m.set_defaults(func=cmd_map)
 
     t = sub.add_parser("tune", help="tune a strategy's gains at one operating point",
@@ -341,16 +351,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="starting points: the spec's guess kP=1e4, kD=100 plus seeded others "
                         "(default 8)")
     t.add_argument("--seed", type=int, default=0, help="seed of the extra starts (default 0)")
-    t.add_argument("--init", default="rest", help="initial state: rest (default) or steady")
-    t.add_argument("--duration", type=float, default=200.0, help="simulated horizon [s] (default 200)")
-    t.add_argument("--window-start", type=float, default=None,
-                   help="start of the steady-state window [s] (default: half the horizon)")
-    t.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
     t.add_argument("--json", action="store_true",
                    help='print {"strategy", "gains": {name: value}, "cost" [rad/s], "sss", '
                         '"status", "evaluations"}')
-    t.add_argument("--workers", type=int, default=None,
-                   help="threads, 1 to the number of cores (default: all cores)")
+    _run_options(t)
+    _config_option(t)
+    _workers_option(t)
     t.set_defaults(func=cmd_tune)
 
     c = sub.add_parser("selfcheck", help="run the numerical self-checks (exit 1 if any fails)",
@@ -360,10 +366,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "the 1-DOF closed form, and the pre-run step bound for S1-S4 "
                                    "at their upper gains. Exit 0 when all pass, 1 otherwise. "
                                    + UNITS)
-    c.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
     c.add_argument("--json", action="store_true",
                    help='print {"passed": bool, "checks": [{"name", "value", "threshold", '
                         '"passed", "description"}]}')
+    _config_option(c)
     c.set_defaults(func=cmd_selfcheck)
 
     r = sub.add_parser("reproduce", help="reproduce the whole study: figures, data, summary and report",
@@ -375,8 +381,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quick", action="store_true",
                    help="coarser tuned maps (4 x 4) and fewer starts: about a minute")
     r.add_argument("--seed", type=int, default=0, help="seed of the tuning starts (default 0)")
-    r.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
-    r.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
+    _config_option(r)
+    _workers_option(r)
     r.set_defaults(func=cmd_reproduce)
     return p
 
