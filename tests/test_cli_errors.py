@@ -29,7 +29,8 @@ def subcommands() -> set[str]:
     return set()
 
 
-HAS = subcommands()
+def test_every_subcommand_is_in_the_catalogue():
+    assert {c[1] for c in CASES if c[1]} == subcommands()
 
 
 def files(tmp: Path) -> dict:
@@ -235,8 +236,6 @@ def _check(code, out, err, expect):
 @pytest.mark.parametrize("cid,sub,argv,expect", CASES, ids=[c[0] for c in CASES])
 def test_bad_input_exits_2_with_one_line(fixture_files, capsys, cid, sub, argv, expect):
     """In process, through cli.main(): what the console script runs."""
-    if sub is not None and sub not in HAS:
-        pytest.skip(f"`stickslip {sub}` does not exist in this version")
     try:
         code = cli.main(_argv(argv, fixture_files))
     except SystemExit as e:  # argparse's own errors
@@ -248,8 +247,7 @@ def test_bad_input_exits_2_with_one_line(fixture_files, capsys, cid, sub, argv, 
 @pytest.fixture(scope="module")
 def subprocess_outcomes(fixture_files):
     cases = {c[0]: c for c in CASES}
-    todo = {cid: _argv(cases[cid][2], fixture_files) for cid in SUBPROCESS
-            if cases[cid][1] is None or cases[cid][1] in HAS}
+    todo = {cid: _argv(cases[cid][2], fixture_files) for cid in SUBPROCESS}
     with ThreadPoolExecutor(max_workers=2) as pool:
         return dict(zip(todo, pool.map(_run, todo.values())))
 
@@ -257,8 +255,6 @@ def subprocess_outcomes(fixture_files):
 @pytest.mark.parametrize("cid", SUBPROCESS)
 def test_bad_input_subprocess(subprocess_outcomes, cid):
     """The same contract through the installed console script, as a user sees it."""
-    if cid not in subprocess_outcomes:
-        pytest.skip("subcommand does not exist in this version")
     expect = {c[0]: c[3] for c in CASES}[cid]
     r = subprocess_outcomes[cid]
     _check(r.returncode, r.stdout, r.stderr, expect)
@@ -269,11 +265,10 @@ def test_nothing_written_on_bad_input(fixture_files, capsys):
     f = fixture_files
     for cid, sub, argv, _ in CASES:
         if "{out}" in " ".join(argv) or "{dir}" in " ".join(argv):
-            if sub is None or sub in HAS:
-                try:
-                    cli.main(_argv(argv, f))
-                except SystemExit:
-                    pass
+            try:
+                cli.main(_argv(argv, f))
+            except SystemExit:
+                pass
     capsys.readouterr()
     assert list(f["out"].iterdir()) == [] and list(f["dir"].iterdir()) == []
 

@@ -15,8 +15,6 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("stickslip.maps")
-pytest.importorskip("stickslip.checkpoint")
 
 from stickslip import cli  # noqa: E402
 from stickslip.maps import MapResult, run_map  # noqa: E402

@@ -404,7 +404,7 @@ def test_tuned_map_resume_with_a_tuner_without_done(monkeypatch, tmp_path):
 
 
 def test_tuned_map_with_the_real_tuner_matches_tune_grid():
-    tuning = pytest.importorskip("stickslip.tuning")
+    from stickslip import tuning
     s = SimSettings(duration=30.0)
     m = run_map("s1", rpm=[80.0], wob=[150.0, 250.0], settings=s, tune_options={"xtol": 1 / 64})
     direct = tuning.tune_grid("s1", [80.0, 80.0], [150.0, 250.0], params=Parameters(),
@@ -420,7 +420,6 @@ def test_tuned_map_with_the_real_tuner_matches_tune_grid():
 
 
 def test_tuned_map_with_the_real_tuner_resumes_identically(tmp_path):
-    pytest.importorskip("stickslip.tuning")
     kw = dict(rpm=[80.0], wob=[150.0, 250.0], settings=SimSettings(duration=30.0),
               tune_options={"xtol": 1 / 64})
     ref = run_map("s1", **kw)
