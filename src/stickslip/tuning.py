@@ -34,46 +34,47 @@ differential_evolution, vectorized=True, polish off, popsize 10, maxiter 30),
 ``lbfgsb-fd`` (L-BFGS-B from each start, gradient by forward differences evaluated with the
 cost in one batch of n + 1) and ``direct`` (scipy.optimize.direct, locally biased, maxfun
 400, one simulation per call). Means over the points of the gap to the best J any method
-found, of the simulations run, and of the wall time (median of 3 repeats, S2 of 1; the 2
-cores were shared with other jobs at load 2-5, so times are inflated ~2x; simulation counts
-and costs are exact and reproducible):
+found, of the simulations run, and of the wall time (median of 3 repeats; 2 cores shared
+with other jobs at load 1-2, so times are somewhat inflated; simulation counts and costs
+are exact and reproducible):
 
     strategy  method        gap %   sims  wall s
-    s1        pattern        0.00     82    0.19
-              pattern-4      0.00     72    0.18
-              de             0.01    469    0.57
-              nelder-mead    0.00    209    0.88
-              lbfgsb-fd      0.00    120    0.53
-              direct         0.00    408    2.05
-    s2        pattern        0.00    150    0.75
-              pattern-4      4.12     89    0.32   (12 % worse at 60 RPM)
-              de             0.05    779    2.79
-              nelder-mead    0.00    544    4.38
-              lbfgsb-fd      0.00    268    1.37
-              direct         0.47    412    3.80   (1.4 % worse at 60 RPM)
-    s3        pattern        0.00    148    1.08
-              pattern-4      0.00    135    0.96
-              de             0.04    669    4.16
-              nelder-mead    0.00    609    5.33
-              lbfgsb-fd      0.00    587    6.63
-              direct         0.01    414    5.23
-    s4        pattern        0.01    378    2.24
-              pattern-4      0.01    289    1.76
-              de             0.13   1550    7.30
-              nelder-mead    0.20   1022   13.14
-              lbfgsb-fd      0.00   1839   26.65
-              direct         0.03    404    6.81
+    s1        pattern        0.00     82    0.09
+              pattern-4      0.00     72    0.09
+              de             0.01    469    0.39
+              nelder-mead    0.00    209    0.61
+              lbfgsb-fd      0.00    123    0.34
+              direct         0.00    408    1.12
+    s2        pattern        0.01    154    0.31
+              pattern-4      3.82     98    0.22   (11 % worse at 60 RPM)
+              de             0.04    868    1.53
+              nelder-mead    0.00    561    2.67
+              lbfgsb-fd      0.00    635    2.31
+              direct         0.52    412    2.41   (1.5 % worse at 60 RPM)
+    s3        pattern        0.00    160    0.69
+              pattern-4      0.00    133    0.59
+              de             0.02    709    2.66
+              nelder-mead    0.00    640    6.50
+              lbfgsb-fd      0.00    379    2.82
+              direct         0.01    408    4.38
+    s4        pattern        0.00    400    1.23
+              pattern-4      0.00    309    0.95
+              de             0.04   1550    3.89
+              nelder-mead    0.17    976    5.13   (0.4 % worse at 60 RPM)
+              lbfgsb-fd      0.01   1745    6.33
+              direct         0.39    406    2.00   (1.1 % worse at 140 RPM)
 
-The lockstep pattern search won: it reached the best cost (within 0.02 %) at every point of
-every strategy, with the fewest simulations (1.5-5x fewer than the only other method as
-accurate, L-BFGS-B with finite differences, which runs its starts one after another and
-costs 5x the simulations on S4), and its rounds are whole batches that keep both cores
-busy. DE spends many generations converging; DIRECT and Nelder-Mead are sequential (one
-simulation per call) and miss basins. The S2 point at 60 RPM, where the stiffest gains
-stick-slip but kP ~ 4e4 rotates steadily, shows why several starts and a gentle pruning
-matter: in a study over 8 points across the map, 4 starts, or halving the starts every
-round or every second round instead of every third, lost that basin (12 % worse J) while
-giving the same optima for S1, S3 and S4 with 10-25 % fewer simulations.
+The lockstep pattern search won: it reached the best cost (within 0.03 %) at every point of
+every strategy with the fewest simulations of the methods that did, 1.5x (S1) to 4x (S2,
+S4) fewer than L-BFGS-B with finite differences, the only other method that accurate,
+which runs its starts one after another; and each round is one batch that keeps both
+cores busy, so it was also the fastest, 2-5x. DE converges slowly (4-6x the simulations
+for a slightly worse J); DIRECT and Nelder-Mead are sequential (one simulation per call)
+and miss basins. The S2 point at 60 RPM, where the stiffest gains stick-slip but kP ~ 4e4
+rotates steadily, shows why several starts and a gentle pruning matter: in a study over 8
+points across the map, 4 starts, or halving the starts every round or every second round
+instead of every third, lost that basin (11-12 % worse J) while giving the same optima for
+S1, S3 and S4 with 10-25 % fewer simulations.
 """
 from __future__ import annotations
 
