@@ -256,3 +256,10 @@ def test_cli_tune_text_and_bad_input():
                            stdin=subprocess.DEVNULL)
         assert p.returncode == 2 and p.stdout == "" and len(p.stderr.splitlines()) == 1
         assert needle in p.stderr and "Traceback" not in p.stderr
+
+
+def test_starts_is_bounded():
+    from stickslip.tuning import MAX_STARTS, tune
+    from stickslip.validation import InputError
+    with pytest.raises(InputError, match="starts"):
+        tune("s1", 60.0, 245.0, starts=MAX_STARTS + 1)

@@ -93,6 +93,9 @@ from .simulation import SimSettings, prepare
 #: engine's divergence limit (1e9 rad/s), so its RMS and bit range are below 2e9 + w_ref.
 PENALTY = 1e10
 
+#: more starts than this is a mistake (each costs a full local search per point)
+MAX_STARTS = 1000
+
 #: the spec's initial guess (kP, kD) = (1e4, 100); S4's torque gains kP1, kD1 take it
 INITIAL_GUESS = {"kP": 1e4, "kD": 100.0, "kP1": 1e4, "kD1": 100.0}
 
@@ -397,6 +400,8 @@ def _common(strategy, params, settings, init, starts, seed, workers):
         raise v.InputError(f"settings must be a SimSettings, got {type(settings).__name__}")
     v.choice("init", init, ("rest", "steady"))
     starts = v.integer("starts", starts, minimum=1)
+    if starts > MAX_STARTS:
+        raise v.InputError(f"starts must be an integer in [1, {MAX_STARTS}], got {starts}")
     seed = v.integer("seed", seed, minimum=0)
     import numba
     workers = v.workers(workers, numba.config.NUMBA_NUM_THREADS)
