@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from stickslip.bitrock import NoTorqueLaw, TanhRationalLaw, ViscousLaw
+from stickslip.bitrock import NoTorqueLaw, ViscousLaw
 from stickslip.controllers import ControlLaw
 from stickslip.models import RPM, ImposedSpeed, TwoDOF, initial_state
 from stickslip.parameters import Parameters

@@ -1,7 +1,6 @@
 """The engine's early exits label runs correctly and do not move the metrics."""
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from stickslip.linear import max_real_eigenvalue

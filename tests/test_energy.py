@@ -13,7 +13,6 @@ shows it falling like h⁴, e.g. for the imposed run at 60 RPM / 245 kN over 60 
 of the work in at the default recording, and a decrease at least a fifth of h⁴'s as the
 RK4 step shrinks (a controlled run may already use a step below the recording interval).
 """
-import numpy as np
 import pytest
 
 from stickslip.controllers import ControlLaw

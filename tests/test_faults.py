@@ -4,7 +4,6 @@ uninterrupted run. A truncated, corrupted or foreign checkpoint is detected and 
 one line (never silently reused), and --restart rebuilds it. Unit-level checkpoint tests
 live in test_checkpoint.py; this file drives the installed CLI as a user would."""
 import json
-import os
 import random
 import shutil
 import signal

@@ -175,11 +175,10 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
     t_first_win = 0.0
     t_last_win = 0.0
     have_prev = False
-    pc0, pc1, pc2, pc3, p_prev_period, t_prev_cross = 0.0, 0.0, 0.0, 0.0, -1.0, -1.0
+    pc0, pc1, pc2, p_prev_period, t_prev_cross = 0.0, 0.0, 0.0, -1.0, -1.0
     n_agree = 0
     cyc_e2, cyc_stick, cyc_t = 0.0, 0.0, 0.0
     cyc_lo, cyc_hi = np.inf, -np.inf  # bit-speed range of the current cycle
-    last_cyc_e2, last_cyc_stick, last_cyc_t = 0.0, 0.0, 0.0
     t_settled = -1.0
 
     t = 0.0
@@ -270,7 +269,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                     n_agree += 1
                 else:
                     n_agree = 0
-                if can_cycle and n_agree >= 1 and rec_every == 0 and last_cyc_t > 0:
+                if can_cycle and n_agree >= 1 and rec_every == 0:
                     # the last cycle repeats: skip whole periods by advancing the clock
                     rate_e2 = cyc_e2 / cyc_t
                     rate_stick = cyc_stick / cyc_t
@@ -296,10 +295,9 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                             shift = jump
                             status = ST_PERIODIC
                 p_prev_period = period
-            last_cyc_e2, last_cyc_stick, last_cyc_t = cyc_e2, cyc_stick, cyc_t
             cyc_e2, cyc_stick, cyc_t = 0.0, 0.0, 0.0
             cyc_lo, cyc_hi = np.inf, -np.inf
-            pc0, pc1, pc2, pc3 = q0, q1, q2, wr
+            pc0, pc1, pc2 = q0, q1, q2
             t_prev_cross = tc + shift  # the same phase, after the skipped periods
             have_prev = True
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .controllers import STRATEGIES
 from .models import RPM
 from .report import Figure, Heading, Para, Report, Table
 

@@ -31,10 +31,8 @@ import xarray as xr
 from . import __version__
 from . import validation as v
 from .checkpoint import fingerprint
-from .controllers import STRATEGIES
 from .files import atomic_path, atomic_write_text
 from .maps import MapResult, run_map
-from .models import RPM
 from .parameters import Parameters
 from .progress import wants_bar
 from .simulation import SimSettings, simulate_batch
@@ -270,5 +268,3 @@ def _compute(st: Stage, params, settings, out: Path, workers, progress) -> xr.Da
                 progress=progress, workers=workers, **args)
     return m.dataset
 
-
-STRATEGY_KEYS = ("imposed", "imposed_steady", "linear", "s1", "s1_warm", *[s for s in STRATEGIES if s != "s1"])
