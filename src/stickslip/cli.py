@@ -16,13 +16,9 @@ from . import validation as v
 UNITS = "Units: top-drive speed in RPM, weight-on-bit in kN, time in s."
 
 
-def _one_line(text) -> str:
-    return " ".join(str(text).split())
-
-
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2 (argparse prints usage otherwise)
-        sys.stderr.write(f"{self.prog}: error: {_one_line(message)}\n")
+        sys.stderr.write(f"{self.prog}: error: {v.one_line(message)}\n")
         raise SystemExit(2)
 
 
@@ -393,7 +389,7 @@ def main(argv=None) -> int:
     try:
         return a.func(a)
     except v.InputError as e:
-        sys.stderr.write(f"stickslip {a.command}: error: {_one_line(e)}\n")
+        sys.stderr.write(f"stickslip {a.command}: error: {v.one_line(e)}\n")
         return 2
     except BrokenPipeError:  # stdout closed early (e.g. piped into head): stop quietly
         import os
@@ -401,7 +397,7 @@ def main(argv=None) -> int:
         return 1
     except OSError as e:  # e.g. the disk filled up or the folder vanished while running
         where = f" {e.filename}" if getattr(e, "filename", None) else ""
-        sys.stderr.write(f"stickslip {a.command}: error: {e.strerror or _one_line(e)}{where}\n")
+        sys.stderr.write(f"stickslip {a.command}: error: {e.strerror or v.one_line(e)}{where}\n")
         return 1
     except MemoryError:
         sys.stderr.write(f"stickslip {a.command}: error: out of memory; use a smaller grid, "

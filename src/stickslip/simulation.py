@@ -131,12 +131,8 @@ def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="r
                             settings=settings, controls=controls)
     except (FloatingPointError, np.linalg.LinAlgError) as e:
         raise v.InputError(f"the parameters, gains or operating points are too extreme for "
-                           f"floating point (set-up gave {_one_line(e)}); check their "
+                           f"floating point (set-up gave {v.one_line(e)}); check their "
                            f"magnitudes") from None
-
-
-def _one_line(e) -> str:
-    return " ".join(str(e).split())
 
 
 def _prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",

@@ -14,6 +14,11 @@ from collections.abc import Iterable
 import numpy as np
 
 
+def one_line(text) -> str:
+    """``str(text)`` with every run of white space (newlines too) folded into one space."""
+    return " ".join(str(text).split())
+
+
 def _show(value, limit: int = 60) -> str:
     """repr() for messages, cut short so a message stays one readable line."""
     r = " ".join(repr(value).split())
