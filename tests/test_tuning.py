@@ -88,6 +88,65 @@ def test_cache_counts_each_case_once():
     assert list(c.evaluations) == [1, 2] and c.calls == 2
 
 
+@pytest.mark.parametrize("strategy", ["s1", "s4"])
+def test_cost_cutoff_stops_a_run_only_once_its_cost_provably_exceeds_it(strategy):
+    """With a cutoff below a case's cost the run stops early with a bound in (cutoff, J];
+    with a cutoff above it the run is untouched (the same cost to the last bit)."""
+    s = get_strategy(strategy)
+    u = np.full((1, len(s.gains)), 0.3)
+    j = cost_function(strategy, 100, 245)([0], u)[0]
+    for frac in (0.2, 0.9, 0.999):
+        c = cost_function(strategy, 100, 245)
+        lb = c([0], u, cutoff=[frac * j])[0]
+        r = c.record(0, u)
+        assert r["status"] == "exceeded" and not r["exact"] and np.isnan(r["sss"])
+        assert frac * j < lb <= j
+        assert c([0], u, cutoff=[0.5 * frac * j])[0] == lb and c.evaluations[0] == 1
+        # a request with a higher cutoff than the bound answers is run again
+        assert c([0], u, cutoff=[1.01 * j])[0] == j and c.evaluations[0] == 2
+        assert c.record(0, u)["exact"]
+    c = cost_function(strategy, 100, 245)
+    assert c([0], u, cutoff=[1.0001 * j])[0] == j and c.record(0, u)["status"] != "exceeded"
+
+
+def test_engine_cutoff_stops_later_for_a_higher_cutoff_and_bounds_the_cost():
+    """Run the engine directly: the stop time grows with the cutoff, the bound at the stop is
+    above the cutoff and below the full run's cost; without I_CUT the row is ignored."""
+    from stickslip.metrics import summarize
+    from stickslip.simulation import prepare
+    law = get_strategy("s3").law({"kP": 3e4, "kD": 300.0, "kW": 300.0})
+    fp, ip, z0 = prepare(np.full(4, 100.0), np.full(4, 245.0), controls=[law] * 4,
+                         params=Parameters(), settings=SHORT)
+    out, st, _ = E.run_arrays(fp[:1], ip[:1], z0[:1])
+    s = summarize(fp[:1], out, st, 0.1)
+    j = s["rms_top_error"][0] + s["bit_range"][0]
+    fracs = np.array([0.9, 0.95, 0.99, 2.0])  # the RMS term is mostly the start-up
+    ip[:3, E.I_CUT] = 1
+    fp[:, E.F_JCUT] = fracs * j
+    fp[:, E.F_JBIT] = 1.0
+    out2, st2, _ = E.run_arrays(fp, ip, z0)
+    assert list(st2) == [E.ST_EXCEEDED] * 3 + [st[0]]  # the 4th has no I_CUT
+    np.testing.assert_array_equal(out2[3], out[0])
+    t_stop = out2[:3, E.O_TSTOP]
+    assert np.all(np.diff(t_stop) > 0) and t_stop[-1] < SHORT.duration
+    rng = np.where(out2[:3, E.O_WMAX] >= out2[:3, E.O_WMIN],
+                   out2[:3, E.O_WMAX] - out2[:3, E.O_WMIN], 0.0)
+    lb = np.sqrt(out2[:3, E.O_E2] / SHORT.duration) + rng
+    assert np.all(lb > fracs[:3] * j) and np.all(lb <= j)
+
+
+@pytest.mark.parametrize("strategy", ["s2", "s4"])
+def test_tuning_with_the_cutoff_equals_tuning_without_it(strategy):
+    """The cutoff only skips the rest of runs that cannot be accepted: every decision of the
+    search, and so the result, is the same."""
+    kw = dict(settings=SHORT, starts=3, seed=5)
+    a = T.tune(strategy, 70, 260, options={"cutoff": False}, **kw)
+    b = T.tune(strategy, 70, 260, **kw)
+    assert a.gains == b.gains and a.cost == b.cost and a.history == b.history
+    assert a.sss == b.sss and a.status == b.status
+    assert abs(a.evaluations - b.evaluations) <= 0.05 * a.evaluations  # reruns only
+
+
 def test_starts_include_the_spec_guess_and_are_seeded():
     c = cost_function("s4", 100, 245)
     X, warm = T.start_points(c, 5, seed=7)
@@ -218,6 +277,8 @@ def test_bad_input():
         T.tune("s1", 100, 245, options={"speed": 1})
     with pytest.raises(v.InputError, match="starts"):
         T.tune("s1", 100, 245, starts=0)
+    with pytest.raises(v.InputError, match="cutoff must be True or False"):
+        T.tune("s1", 100, 245, options={"cutoff": 1})
     with pytest.raises(v.InputError, match="rpm"):
         T.tune("s1", -1, 245)
     with pytest.raises(v.InputError, match="unknown gain"):

@@ -21,6 +21,10 @@ record a time series; and it ends a case early once it has provably settled:
   by advancing the clock, adding each skipped cycle's accumulated quantities, and the run
   continues to the exact end of the horizon; nothing is extrapolated beyond whole cycles.
 * ``diverged``: the state became non-finite or absurdly large; the batch goes on.
+* ``exceeded`` (only when a case has a cost cutoff, ``I_CUT = 1``; used by the tuner): the
+  tuning cost's running lower bound ``sqrt(e2(t) / T) + F_JBIT * (bit range so far in the
+  window)`` passed ``F_JCUT``. Both terms only grow with t, so the finished run's cost would
+  exceed the cutoff too; the case stops, its other outputs are partial.
 
 Everything here is SI: rad, rad/s, N·m, N, kg·m².
 """
@@ -42,10 +46,13 @@ F_DT, F_T, F_TWIN, F_STICK, F_WN = range(12, 17)
 F_COEF = 17
 F_ZEQ = F_COEF + N_COEF
 F_KAPPA = F_ZEQ + 4  # eigenvector condition number of the scaled Jacobian at equilibrium
-NF = F_KAPPA + 1
+# cost cutoff (used when I_CUT = 1): stop once sqrt(e2 / T) + F_JBIT * bit range > F_JCUT
+F_JCUT = F_KAPPA + 1
+F_JBIT = F_KAPPA + 2
+NF = F_KAPPA + 3
 
-I_MODEL, I_WSRC, I_LAW, I_SETTLE, I_EXIT, I_REC = range(6)
-NI = 6
+I_MODEL, I_WSRC, I_LAW, I_SETTLE, I_EXIT, I_REC, I_CUT = range(7)
+NI = 7
 
 MODEL_IMPOSED, MODEL_TWO_DOF = 0, 1
 EXIT_SETTLE, EXIT_CYCLE = 1, 2
@@ -53,8 +60,8 @@ EXIT_SETTLE, EXIT_CYCLE = 1, 2
 # --- outputs ---------------------------------------------------------------------------------
 O_WMIN, O_WMAX, O_STICK, O_WINDOW, O_E2, O_PERIOD, O_TSTOP, O_STEPS, O_BITRANGE_T = range(9)
 NO = 9
-ST_OK, ST_SETTLED, ST_PERIODIC, ST_DIVERGED = 0, 1, 2, 3
-STATUS_NAMES = ("ok", "settled", "periodic", "diverged")
+ST_OK, ST_SETTLED, ST_PERIODIC, ST_DIVERGED, ST_EXCEEDED = 0, 1, 2, 3, 4
+STATUS_NAMES = ("ok", "settled", "periodic", "diverged", "exceeded")
 
 #: recorded channels: top-drive speed, bit speed [rad/s], twist th0 - thb [rad],
 #: top-drive torque [N·m], weight-on-bit [N], bit torque [N·m]
@@ -159,6 +166,8 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
     rec_every = ip[I_REC]
     # weight-on-bit feedback that can saturate (0: none)
     wsrc = ip[I_WSRC] if fp[F_KW] > 0 and fp[F_WLIM] > 0 and fp[F_WOB] > 0 else 0
+    cut = ip[I_CUT] == 1 and rec_every == 0
+    jcut, jbit = fp[F_JCUT], fp[F_JBIT]
 
     z0, z1, z2, z3 = z_init[0], z_init[1], z_init[2], z_init[3]
     if not two_dof:
@@ -330,6 +339,12 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                     break
             else:
                 t_settled = -1.0
+
+        if cut:
+            rng = jbit * (wmax - wmin) if wmax >= wmin else 0.0
+            if math.sqrt(e2 / t_end) + rng > jcut:
+                status = ST_EXCEEDED
+                break
 
     out[O_WMIN] = wmin
     out[O_WMAX] = wmax

@@ -106,6 +106,7 @@ DEFAULT_OPTIONS = {
     "expand": 2.0,       # step factor after a successful poll
     "prune_every": 3,    # rounds between successive halvings of a point's starts
     "max_evals": 2000,   # simulations per point (a guard; the searches stop on xtol first)
+    "cutoff": True,      # stop a poll's run once its cost provably exceeds its start's
 }
 
 
@@ -149,13 +150,14 @@ _RECORD = ("cost", "sss", "stick_fraction", "period_s", "rms_top_error", "bit_ra
 class CostFunction:
     """The tuning cost of one strategy at a set of operating points, evaluated in batches.
 
-    ``cost(points, U)`` takes point indices (m,) and unit-cube gains U (m, n) and runs all
-    uncached cases in one engine call. Every evaluation is cached with its metrics.
+    ``cost(points, U, cutoff)`` takes point indices (m,) and unit-cube gains U (m, n) and runs
+    all uncached cases in one engine call. Every evaluation is cached with its metrics.
     """
 
     def __init__(self, strategy: Strategy, rpm, wob, *, params: Parameters, settings: SimSettings,
-                 init: str, workers=None, executor=None):
+                 init: str, workers=None, executor=None, cutoff: bool = True):
         self.strategy = strategy
+        self.cutoff = cutoff  # let runs stop once they provably exceed their cutoff
         self.rpm = np.atleast_1d(np.asarray(rpm, float))
         self.wob = np.atleast_1d(np.asarray(wob, float))
         self.params, self.settings, self.init = params, settings, init
@@ -175,23 +177,33 @@ class CostFunction:
     def unit(self, gains) -> np.ndarray:
         return (np.asarray(gains, float) - self.lo) / self.span
 
-    def __call__(self, points, U) -> np.ndarray:
+    def __call__(self, points, U, cutoff=None) -> np.ndarray:
+        """Costs of the cases; with ``cutoff`` (m,), case i only needs its cost when that is
+        below ``cutoff[i]``: its run may stop as soon as the cost provably exceeds the cutoff,
+        and then a lower bound above the cutoff is returned instead (never accepted by a
+        search comparing against the same cutoff). Exact costs are cached as such, bounds
+        as bounds, which answer later requests whose cutoff they exceed."""
         points = np.asarray(points, dtype=np.int64)
         U = np.clip(np.asarray(U, float), 0.0, 1.0)
+        cut = (np.full(len(points), np.inf) if cutoff is None
+               else np.asarray(cutoff, float).reshape(len(points)))
         keys = [(int(p), u.tobytes()) for p, u in zip(points, U)]
-        todo, seen = [], set()
+        todo: dict = {}  # key -> (first index, the largest cutoff asked for)
         for i, k in enumerate(keys):
-            if k not in self.cache and k not in seen:
-                seen.add(k)
-                todo.append(i)
+            c = self.cache.get(k)
+            if c is not None and (c["exact"] or c["cost"] > cut[i]):
+                continue
+            j, cmax = todo.get(k, (i, -np.inf))
+            todo[k] = (j, max(cmax, cut[i]))
         if todo:
-            self._run(points[todo], U[todo], [keys[i] for i in todo])
+            first = [j for j, _ in todo.values()]
+            self._run(points[first], U[first], list(todo), np.array([c for _, c in todo.values()]))
         return np.array([self.cache[k]["cost"] for k in keys])
 
     def record(self, point, u) -> dict:
         return self.cache[(int(point), np.clip(np.asarray(u, float), 0.0, 1.0).tobytes())]
 
-    def _run(self, points, U, keys):
+    def _run(self, points, U, keys, cutoff):
         G = self.gains(U)
         laws = self.strategy.law_batch(G)
         m = len(keys)
@@ -206,6 +218,11 @@ class CostFunction:
             sub = laws if idx.size == m else _subset(laws, idx)
             fp, ip, z0 = prepare(self.rpm[points[idx]], self.wob[points[idx]], controls=sub,
                                  params=self.params, init=self.init, settings=self.settings)
+            if self.cutoff:
+                c = cutoff[idx]
+                ip[:, E.I_CUT] = np.isfinite(c)
+                fp[:, E.F_JCUT] = np.where(np.isfinite(c), c, 0.0)
+                fp[:, E.F_JBIT] = 1.0 if self.with_bit else 0.0
             out, st, _ = E.run_arrays(fp, ip, z0, settle_tol=self.settings.settle_tol,
                                       settle_hold=self.settings.settle_hold,
                                       cycle_tol=self.settings.cycle_tol,
@@ -213,15 +230,27 @@ class CostFunction:
             s = summarize(fp, out, st, self.settings.stable_tol)
             j = s["rms_top_error"] + (s["bit_range"] if self.with_bit else 0.0)
             j = np.where(np.isfinite(j), j, PENALTY)
-            rec["cost"][idx] = j
             for k in _RECORD[1:]:
                 rec[k][idx] = s[k]
+            stopped = st == E.ST_EXCEEDED
+            if stopped.any():
+                # the bound the engine stopped on, computed the same way; at least above the
+                # cutoff whatever the rounding, and the other metrics are of a partial run
+                rng = np.where(out[:, E.O_WMAX] >= out[:, E.O_WMIN],
+                               out[:, E.O_WMAX] - out[:, E.O_WMIN], 0.0)
+                lb = s["rms_top_error"] + (rng if self.with_bit else 0.0)
+                lb = np.maximum(lb, np.nextafter(fp[:, E.F_JCUT], np.inf))
+                j = np.where(stopped, lb, j)
+                for k in _RECORD[1:]:
+                    rec[k][idx[stopped]] = np.nan
+            rec["cost"][idx] = j
             status[idx] = s["status"]
             self.calls += 1
         np.add.at(self.evaluations, points, 1)
         for i, k in enumerate(keys):
             r = {name: float(rec[name][i]) for name in _RECORD}
             r["status"] = str(status[i])
+            r["exact"] = r["status"] != "exceeded"
             self.cache[k] = r
 
 
@@ -272,7 +301,11 @@ def _check_options(options) -> dict:
         raise v.InputError(f"unknown tuning option {sorted(unknown, key=str)[0]!r}; allowed: "
                            f"{', '.join(DEFAULT_OPTIONS)}")
     for k, x in options.items():
-        if k in ("prune_every", "max_evals"):
+        if k == "cutoff":
+            if not isinstance(x, (bool, np.bool_)):
+                raise v.InputError(f"cutoff must be True or False, got {x!r}")
+            opts[k] = bool(x)
+        elif k in ("prune_every", "max_evals"):
             opts[k] = v.integer(k, x, minimum=1)
         elif k == "expand":
             opts[k] = v.in_range(k, x, 1.0, 4.0)
@@ -341,7 +374,9 @@ def _pattern_search(cost: CostFunction, groups, opts, on_done=None):
                             polls_p.append(p)
                             polls_u.append(y)
                             owners.append(s)
-        fy = cost(np.array(polls_p), np.array(polls_u)) if polls_u else np.zeros(0)
+        # a poll matters only if it beats its start's cost: runs may stop once they cannot
+        fy = (cost(np.array(polls_p), np.array(polls_u), [o.f for o in owners]) if polls_u
+              else np.zeros(0))
         best: dict[int, tuple] = {}
         for s, y, f in zip(owners, polls_u, fy):
             b = best.get(id(s))
@@ -448,7 +483,7 @@ def tune(strategy, rpm, wob, *, params: Parameters | None = None,
     opts = _check_options(options)
     x0 = s.check_gains(x0) if x0 is not None else None
     cost = CostFunction(s, [rpm], [wob], params=params, settings=settings, init=init,
-                        workers=workers, executor=executor)
+                        workers=workers, executor=executor, cutoff=opts["cutoff"])
     groups = _groups_for(cost, [0], starts, seed, opts, {0: x0} if x0 else {})
     u, f, hist = _pattern_search(cost, groups, opts)[0]
     return _result(cost, 0, u, f, hist, init=init, seed=seed, starts=starts)
@@ -499,7 +534,7 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
         v.positive("wob", x, unit="kN", allow_zero=True)
     opts = _check_options(options)
     cost = CostFunction(s, r, w, params=params, settings=settings, init=init,
-                        workers=workers, executor=executor)
+                        workers=workers, executor=executor, cutoff=opts["cutoff"])
     results: list[TuneResult | None] = [None] * r.size
     kw = dict(init=init, seed=seed, starts=starts)
     for p, rec in _check_done(done, s, r, w).items():
