@@ -6,6 +6,7 @@ guess plus seeded Latin-hypercube points), at the same operating points:
 
   pattern      stickslip.tuning: lockstep multi-start compass search, one engine call/round
   pattern-4    the same with 4 starts instead of 8
+  pattern-nocut  the same (8 starts) with the cost cutoff off: every run to its end
   de           scipy differential_evolution, vectorized=True (one engine call per
                generation), polish=False, popsize 10 (x n), maxiter 30, x0 = spec's guess
   nelder-mead  scipy minimize(method="Nelder-Mead", bounds) from each start in turn, one
@@ -17,7 +18,8 @@ guess plus seeded Latin-hypercube points), at the same operating points:
 Reported per (strategy, point, method): the final cost J [rad/s], its gap to the best J any
 method found, the number of simulations, and the wall time (median of --repeats). Then the
 speed targets: tuning one point with the default method for s1..s4, and, with --map, a
-10 x 10 tuned map (cold and warm start).
+10 x 10 tuned map (cold and warm start); each against the same search without the cost
+cutoff (the baseline, same run), which must give the same gains and cost.
 
     python benchmarks/bench_tuning.py                 # optimiser comparison + one-point times
     python benchmarks/bench_tuning.py --map           # also the 10 x 10 map timings
@@ -52,8 +54,8 @@ def _starts(cost, k=STARTS):
     return X
 
 
-def run_pattern(strategy, rpm, wob, starts=STARTS):
-    r = T.tune(strategy, rpm, wob, starts=starts, seed=SEED)
+def run_pattern(strategy, rpm, wob, starts=STARTS, cutoff=True):
+    r = T.tune(strategy, rpm, wob, starts=starts, seed=SEED, options={"cutoff": cutoff})
     return r.cost, r.evaluations
 
 
@@ -116,6 +118,7 @@ def run_direct(strategy, rpm, wob):
 
 
 METHODS = {"pattern": run_pattern, "pattern-4": lambda s, r, w: run_pattern(s, r, w, 4),
+           "pattern-nocut": lambda s, r, w: run_pattern(s, r, w, cutoff=False),
            "de": run_de, "nelder-mead": run_nelder_mead, "lbfgsb-fd": run_lbfgsb,
            "direct": run_direct}
 
@@ -152,27 +155,38 @@ def compare(strategies, points, methods, repeats):
 
 
 def one_point_speed(repeats):
-    print("\ntune() with defaults (starts=8), wall time median of", repeats)
+    print("\ntune() with defaults (starts=8), wall time median of", repeats,
+          "; baseline: the cutoff off")
     for s in ("s1", "s2", "s3", "s4"):
         for rpm, wob in POINTS:
             r, wall = timed(lambda: T.tune(s, rpm, wob, seed=SEED), repeats)
+            b, base = timed(lambda: T.tune(s, rpm, wob, seed=SEED, options={"cutoff": False}),
+                            repeats)
+            same = "same result" if (b.gains, b.cost) == (r.gains, r.cost) else "DIFFERENT"
             print(f"  {s} {rpm:5.0f} RPM {wob:5.0f} kN  {wall:6.2f} s  sims {r.evaluations:4d}  "
-                  f"J {r.cost:.5f}  SSS {r.sss:.3g}", flush=True)
+                  f"J {r.cost:.5f}  SSS {r.sss:.3g}  | no cutoff {base:6.2f} s  "
+                  f"x{base / wall:.2f}  {same}", flush=True)
 
 
 def map_speed(strategies):
     rpm = np.linspace(40, 160, 10)
     wob = np.linspace(100, 300, 10)
     W, R = np.meshgrid(wob, rpm, indexing="ij")
-    print("\n10 x 10 tuned map (defaults), wall time")
+    print("\n10 x 10 tuned map (defaults), wall time of one run each")
     for s in strategies:
-        for warm in (False, True):
+        walls = {}
+        for warm, cut in ((False, True), (True, True), (False, False)):
             t = time.perf_counter()
-            g = T.tune_grid(s, R.ravel(), W.ravel(), warm_start=warm, seed=SEED)
-            wall = time.perf_counter() - t
-            print(f"  {s} warm_start={warm!s:5}  {wall:6.1f} s  sims {g['evaluations'].sum():6d}  "
-                  f"mean J {g['cost'].mean():.5f}  stable {np.mean(g['sss'] < 0.1):.2f}",
-                  flush=True)
+            g = T.tune_grid(s, R.ravel(), W.ravel(), warm_start=warm, seed=SEED,
+                            options={"cutoff": cut})
+            walls[warm, cut] = wall = time.perf_counter() - t
+            extra = ""
+            if not cut:
+                extra = (f"  baseline: cold with the cutoff is x{wall / walls[False, True]:.2f} "
+                         f"faster")
+            print(f"  {s} warm_start={warm!s:5} cutoff={cut!s:5}  {wall:6.1f} s  "
+                  f"sims {g['evaluations'].sum():6d}  mean J {g['cost'].mean():.5f}  "
+                  f"stable {np.mean(g['sss'] < 0.1):.2f}{extra}", flush=True)
 
 
 def main():
