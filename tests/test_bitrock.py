@@ -77,6 +77,26 @@ def test_compiled_torque_equals_numpy_torque(law):
         np.testing.assert_allclose(got, law.torque(W, wob_kn), rtol=1e-13, atol=1e-10)
 
 
+def test_engine_tanh_is_within_a_few_1e_16_of_numpy_everywhere():
+    from numba import njit
+
+    from stickslip.bitrock import tanh
+
+    @njit
+    def many(x):
+        out = np.empty_like(x)
+        for i in range(x.size):
+            out[i] = tanh(x[i])
+        return out
+
+    g = np.geomspace(1e-300, 1e3, 20001)
+    x = np.concatenate([np.linspace(-40.0, 40.0, 400001), g, -g])
+    assert np.abs(many(x) - np.tanh(x)).max() <= 3e-16
+    special = many(np.array([np.inf, -np.inf, 0.0, -0.0, 800.0, -800.0, np.nan]))
+    np.testing.assert_array_equal(special[:6], [1.0, -1.0, 0.0, -0.0, 1.0, -1.0])
+    assert np.signbit(special[3]) and np.isnan(special[6])
+
+
 def test_unknown_law_id_is_nan_and_ids_are_unique():
     assert math.isnan(compiled_torque(99, np.zeros(N_COEF), 1.0, 1.0))
     ids = [cls.law_id for cls in LAWS.values()]

@@ -13,6 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import ClassVar
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -22,15 +24,32 @@ N_COEF = 6  # length of the coefficient vector handed to the engine
 
 
 @njit(cache=True, inline="always")
+def tanh(x):
+    """``tanh x`` as ``sign(x) (1 - 2 / (exp(2|x|) + 1))``, for the engine's hot path.
+
+    The engine's RK4 stages form a serial chain through the bit torque, so the latency of
+    tanh sets the speed of a step: libm's tanh takes ~50 ns at the bit speeds of a run
+    (|b1 w| ~ 0.05-10, its expm1 branch), exp ~17 ns, and this form made a step ~1.5x
+    faster. Its absolute error is below 3e-16 for every x (tests), far below the
+    integration error; only the relative error of tiny |x| grows (tanh x ~ x there, so the
+    torque still carries that absolute accuracy). Large |x| gives exactly +-1, nan stays nan.
+    """
+    return math.copysign(1.0 - 2.0 / (math.exp(2.0 * abs(x)) + 1.0), x)
+
+
+@njit(cache=True, inline="always")
 def compiled_torque(law_id, coef, w, wob_n):
-    """Bit torque [N·m] at bit speed ``w`` [rad/s] and weight-on-bit ``wob_n`` [N]."""
+    """Bit torque [N·m] at bit speed ``w`` [rad/s] and weight-on-bit ``wob_n`` [N].
+
+    Divisions by constants are written as products with reciprocals: those are computed
+    off the serial chain of RK4 stages, a division on it costs ~13 cycles."""
     if law_id == 0:  # tanh + rational velocity weakening, linear in weight-on-bit
-        return -coef[0] * (wob_n / coef[4]) * (np.tanh(coef[1] * w)
-                                                + coef[2] * w / (1.0 + coef[3] * w * w))
+        return -coef[0] * (wob_n * (1.0 / coef[4])) * (tanh(coef[1] * w)
+                                                       + coef[2] * w / (1.0 + coef[3] * w * w))
     if law_id == 1:  # no bit-rock torque
         return 0.0
     if law_id == 2:  # linear viscous bit, linear in weight-on-bit
-        return -coef[0] * (wob_n / coef[1]) * w
+        return -coef[0] * (wob_n * (1.0 / coef[1])) * w
     return np.nan
 
 

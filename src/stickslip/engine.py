@@ -93,9 +93,11 @@ def _rhs(fp, ip, coef, z0, z1, z2, z3):
     tb = compiled_torque(ip[I_LAW], coef, z3, wob)
     if imposed:
         ttop = spring  # the torque the motor must give to hold w_ref exactly
-        return 0.0, z3 - wr, 0.0, (spring + tb) / fp[F_I], ttop, wob, tb
+        return 0.0, z3 - wr, 0.0, (spring + tb) * (1.0 / fp[F_I]), ttop, wob, tb
     ttop = (-fp[F_KP1] * phi0 - fp[F_KP2] * z1 + fp[F_KD1] * (wr - w0) + fp[F_KD2] * (wr - z3))
-    return (w0 - wr, z3 - wr, (ttop - spring) / fp[F_I0], (spring + tb) / fp[F_I], ttop, wob, tb)
+    # products with reciprocals keep the divisions off the chain of stages (see bitrock)
+    return (w0 - wr, z3 - wr, (ttop - spring) * (1.0 / fp[F_I0]),
+            (spring + tb) * (1.0 / fp[F_I]), ttop, wob, tb)
 
 
 @njit(cache=True)
