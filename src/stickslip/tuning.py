@@ -18,13 +18,17 @@ optimum often lies, are reached exactly), move to the best poll if it lowers the
 double ``h``), else halve ``h``; stop when ``h < xtol``. All starts of all points being tuned
 advance in lockstep, so each round is ONE engine call holding every start's polls (the engine
 runs them in parallel and ends settled or periodic runs early). Evaluations are cached, so
-polls that land on visited points (after a move, or clipped onto a face) are free. Starts:
+polls that land on visited points (after a move, or clipped onto a face) are free. A poll
+matters only if it beats its start's cost ``f``, and both terms of J only grow with time, so
+its run stops once the running lower bound ``sqrt(e2(t) / T) + bit range so far`` exceeds
+``f`` (the engine's ``exceeded`` status; ``options={"cutoff": False}`` runs every case to its end): no decision
+of the search changes, so neither does the result, and S1-S4 tune 1.2-2.1x faster. Starts:
 an initial guess -- the spec's ``(kP, kD) = (1e4, 100)`` with the other gains zero (for S4
 ``kP1, kD1``), or a given ``x0`` such as the neighbour's optimum of a warm-started map --
 and Latin-hypercube points drawn from ``seed``. Every third round the worse half of a
-point's running starts is dropped (successive halving), and starts that have met are merged. Deterministic: the same seed gives the same result for any worker
-count or executor, and a point tuned inside :func:`tune_grid` gets exactly the result of
-:func:`tune`.
+point's running starts is dropped (successive halving), and starts that have met are merged.
+Deterministic: the same seed gives the same result for any worker count or executor, and
+a point tuned inside :func:`tune_grid` gets exactly the result of :func:`tune`.
 
 Why this method: ``benchmarks/bench_tuning.py`` ran six candidates on the same cost and
 starts (spec horizon 200 s, from rest) at (60 RPM, 245 kN), (100, 245) and (140, 150):
