@@ -30,49 +30,54 @@ point's running starts is dropped (successive halving), and starts that have met
 Deterministic: the same seed gives the same result for any worker count or executor, and
 a point tuned inside :func:`tune_grid` gets exactly the result of :func:`tune`.
 
-Why this method: ``benchmarks/bench_tuning.py`` ran six candidates on the same cost and
+Why this method: ``benchmarks/bench_tuning.py`` ran seven candidates on the same cost and
 starts (spec horizon 200 s, from rest) at (60 RPM, 245 kN), (100, 245) and (140, 150):
-``pattern`` (this module, 8 starts), ``pattern-4`` (4 starts), ``de`` (scipy
-differential_evolution, vectorized=True, polish off, popsize 10, maxiter 30),
-``nelder-mead`` (scipy, bounded, from each of the 8 starts in turn, one simulation per call),
-``lbfgsb-fd`` (L-BFGS-B from each start, gradient by forward differences evaluated with the
-cost in one batch of n + 1) and ``direct`` (scipy.optimize.direct, locally biased, maxfun
-400, one simulation per call). Means over the points of the gap to the best J any method
-found, of the simulations run, and of the wall time (median of 3 repeats; 2 cores shared
-with other jobs at load 1-2, so times are somewhat inflated; simulation counts and costs
-are exact and reproducible):
+``pattern`` (this module, 8 starts), ``pattern-4`` (4 starts), ``pattern-nocut`` (8 starts,
+the cost cutoff off), ``de`` (scipy differential_evolution, vectorized=True, polish off,
+popsize 10, maxiter 30), ``nelder-mead`` (scipy, bounded, from each of the 8 starts in turn,
+one simulation per call), ``lbfgsb-fd`` (L-BFGS-B from each start, gradient by forward
+differences evaluated with the cost in one batch of n + 1) and ``direct``
+(scipy.optimize.direct, locally biased, maxfun 400, one simulation per call). Means over
+the points of the gap to the best J any method found, of the simulations run, and of the
+wall time (median of 3 repeats, 2 cores; simulation counts and costs are exact and
+reproducible, times vary by ~10 % between runs):
 
-    strategy  method        gap %   sims  wall s
-    s1        pattern        0.00     82    0.09
-              pattern-4      0.00     72    0.09
-              de             0.01    469    0.39
-              nelder-mead    0.00    209    0.61
-              lbfgsb-fd      0.00    123    0.34
-              direct         0.00    408    1.12
-    s2        pattern        0.01    154    0.31
-              pattern-4      3.82     98    0.22   (11 % worse at 60 RPM)
-              de             0.04    868    1.53
-              nelder-mead    0.00    561    2.67
-              lbfgsb-fd      0.00    635    2.31
-              direct         0.52    412    2.41   (1.5 % worse at 60 RPM)
-    s3        pattern        0.00    160    0.69
-              pattern-4      0.00    133    0.59
-              de             0.02    709    2.66
-              nelder-mead    0.00    640    6.50
-              lbfgsb-fd      0.00    379    2.82
-              direct         0.01    408    4.38
-    s4        pattern        0.00    400    1.23
-              pattern-4      0.00    309    0.95
-              de             0.04   1550    3.89
-              nelder-mead    0.17    976    5.13   (0.4 % worse at 60 RPM)
-              lbfgsb-fd      0.01   1745    6.33
-              direct         0.39    406    2.00   (1.1 % worse at 140 RPM)
+    strategy  method          gap %   sims  wall s
+    s1        pattern         0.00     82    0.05
+              pattern-4       0.00     72    0.04
+              pattern-nocut   0.00     82    0.07
+              de              0.01    469    0.28
+              nelder-mead     0.00    209    0.45
+              lbfgsb-fd       0.00    123    0.29
+              direct          0.00    408    0.82
+    s2        pattern         0.01    154    0.08
+              pattern-4       3.82     98    0.06   (11 % worse at 60 RPM)
+              pattern-nocut   0.01    154    0.16
+              de              0.04    868    0.83
+              nelder-mead     0.00    561    1.49
+              lbfgsb-fd       0.00    636    1.14
+              direct          0.52    412    1.20   (1.5 % worse at 60 RPM)
+    s3        pattern         0.00    160    0.18
+              pattern-4       0.00    133    0.15
+              pattern-nocut   0.00    160    0.25
+              de              0.02    709    0.96
+              nelder-mead     0.00    640    2.16
+              lbfgsb-fd       0.00    353    1.22
+              direct          0.01    408    1.45
+    s4        pattern         0.00    400    0.35
+              pattern-4       0.00    309    0.28
+              pattern-nocut   0.00    400    0.58
+              de              0.04   1550    2.14
+              nelder-mead     0.17    976    3.57   (0.4 % worse at 60 RPM)
+              lbfgsb-fd       0.01   1713    4.59
+              direct          0.39    406    1.47   (1.1 % worse at 140 RPM)
 
 The lockstep pattern search won: it reached the best cost (within 0.03 %) at every point of
 every strategy with the fewest simulations of the methods that did, 1.5x (S1) to 4x (S2,
 S4) fewer than L-BFGS-B with finite differences, the only other method that accurate,
 which runs its starts one after another; and each round is one batch that keeps both
-cores busy, so it was also the fastest, 2-5x. DE converges slowly (4-6x the simulations
+cores busy, so it was also the fastest, 2-8x even without the cost cutoff
+(``pattern-nocut``), which makes it another 1.4-2x faster with the same result. DE converges slowly (4-6x the simulations
 for a slightly worse J); DIRECT and Nelder-Mead are sequential (one simulation per call)
 and miss basins. The S2 point at 60 RPM, where the stiffest gains stick-slip but kP ~ 4e4
 rotates steadily, shows why several starts and a gentle pruning matter: in a study over 8
