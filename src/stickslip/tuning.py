@@ -3,7 +3,8 @@
 For an operating point ``(w_ref, W_ref)`` the free gains of a strategy minimise
 
 * S1, S2:  ``J = RMS(w_ref - th0')`` over the whole horizon,
-* S3, S4:  ``J = RMS(w_ref - th0') + (w_bit_max - w_bit_min)`` over the steady-state window,
+* S3, S4:  ``J = RMS(w_ref - th0') + (w_bit_max - w_bit_min)``, the RMS over the whole
+  horizon, the bit-speed extremes over the steady-state window,
 
 every term in rad/s, within the gain bounds of spec §7. The engine measures both terms on
 the fly (``rms_top_error`` and ``bit_range`` of :func:`stickslip.metrics.summarize`). A run
@@ -21,12 +22,13 @@ runs them in parallel and ends settled or periodic runs early). Evaluations are 
 polls that land on visited points (after a move, or clipped onto a face) are free. A poll
 matters only if it beats its start's cost ``f``, and both terms of J only grow with time, so
 its run stops once the running lower bound ``sqrt(e2(t) / T) + bit range so far`` exceeds
-``f`` (the engine's ``exceeded`` status; ``options={"cutoff": False}`` runs every case to its end): no decision
-of the search changes, so neither does the result, and S1-S4 tune 1.2-2.1x faster. Starts:
-an initial guess -- the spec's ``(kP, kD) = (1e4, 100)`` with the other gains zero (for S4
-``kP1, kD1``), or a given ``x0`` such as the neighbour's optimum of a warm-started map --
-and Latin-hypercube points drawn from ``seed``. Every third round the worse half of a
-point's running starts is dropped (successive halving), and starts that have met are merged.
+``f`` (the engine's ``exceeded`` status; ``options={"cutoff": False}`` runs every case to
+its end): no decision of the search changes, so neither does the result, and S1-S4 tune
+1.2-2.1x faster. Starts: an initial guess -- the spec's ``(kP, kD) = (1e4, 100)`` with the
+other gains zero (for S4 ``kP1, kD1``), or a given ``x0`` such as the neighbour's optimum of
+a warm-started map -- and Latin-hypercube points drawn from ``seed``. Every third round the
+worse half of a point's running starts is dropped (successive halving), and starts that
+have met are merged.
 Deterministic: the same seed gives the same result for any worker count or executor, and
 a point tuned inside :func:`tune_grid` gets exactly the result of :func:`tune`.
 
@@ -77,9 +79,9 @@ every strategy with the fewest simulations of the methods that did, 1.5x (S1) to
 S4) fewer than L-BFGS-B with finite differences, the only other method that accurate,
 which runs its starts one after another; and each round is one batch that keeps both
 cores busy, so it was also the fastest, 2-8x even without the cost cutoff
-(``pattern-nocut``), which makes it another 1.4-2x faster with the same result. DE converges slowly (4-6x the simulations
-for a slightly worse J); DIRECT and Nelder-Mead are sequential (one simulation per call)
-and miss basins. The S2 point at 60 RPM, where the stiffest gains stick-slip but kP ~ 4e4
+(``pattern-nocut``), which makes it another 1.4-2x faster with the same result. DE
+converges slowly (4-6x the simulations for a slightly worse J); DIRECT and Nelder-Mead are
+sequential (one simulation per call) and miss basins. The S2 point at 60 RPM, where the stiffest gains stick-slip but kP ~ 4e4
 rotates steadily, shows why several starts and a gentle pruning matter: in a study over 8
 points across the map, 4 starts, or halving the starts every round or every second round
 instead of every third, lost that basin (11-12 % worse J) while giving the same optima for
