@@ -147,6 +147,19 @@ def test_tuning_with_the_cutoff_equals_tuning_without_it(strategy):
     assert abs(a.evaluations - b.evaluations) <= 0.05 * a.evaluations  # reruns only
 
 
+@pytest.mark.parametrize("warm", [False, True])
+def test_tuned_grid_with_the_cutoff_equals_the_grid_without_it(warm):
+    kw = dict(settings=SHORT, starts=2, seed=3, warm_start=warm)
+    rpm, wob = [60.0, 140.0, 60.0, 140.0], [150.0, 150.0, 280.0, 280.0]
+    a = T.tune_grid("s3", rpm, wob, options={"cutoff": False}, **kw)
+    b = T.tune_grid("s3", rpm, wob, **kw)
+    for g in a["gains"]:
+        np.testing.assert_array_equal(a["gains"][g], b["gains"][g])
+    for k in ("cost", "sss", "stick_fraction"):
+        np.testing.assert_array_equal(a[k], b[k])
+    assert list(a["status"]) == list(b["status"]) and "exceeded" not in b["status"]
+
+
 def test_starts_include_the_spec_guess_and_are_seeded():
     c = cost_function("s4", 100, 245)
     X, warm = T.start_points(c, 5, seed=7)
