@@ -10,10 +10,9 @@ Units: speed in rad/s, weight-on-bit in kN at the interface (N inside the engine
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from typing import ClassVar
-
-import math
 
 import numpy as np
 from numba import njit

@@ -81,11 +81,11 @@ which runs its starts one after another; and each round is one batch that keeps 
 cores busy, so it was also the fastest, 2-8x even without the cost cutoff
 (``pattern-nocut``), which makes it another 1.4-2x faster with the same result. DE
 converges slowly (4-6x the simulations for a slightly worse J); DIRECT and Nelder-Mead are
-sequential (one simulation per call) and miss basins. The S2 point at 60 RPM, where the stiffest gains stick-slip but kP ~ 4e4
-rotates steadily, shows why several starts and a gentle pruning matter: in a study over 8
-points across the map, 4 starts, or halving the starts every round or every second round
-instead of every third, lost that basin (11-12 % worse J) while giving the same optima for
-S1, S3 and S4 with 10-25 % fewer simulations.
+sequential (one simulation per call) and miss basins. The S2 point at 60 RPM, where the
+stiffest gains stick-slip but kP ~ 4e4 rotates steadily, shows why several starts and a
+gentle pruning matter: in a study over 8 points across the map, 4 starts, or halving the
+starts every round or every second round instead of every third, lost that basin (11-12 %
+worse J) while giving the same optima for S1, S3 and S4 with 10-25 % fewer simulations.
 """
 from __future__ import annotations
 
@@ -166,9 +166,8 @@ class CostFunction:
     """
 
     def __init__(self, strategy: Strategy, rpm, wob, *, params: Parameters, settings: SimSettings,
-                 init: str, workers=None, executor=None, cutoff: bool = True):
+                 init: str, workers=None, executor=None):
         self.strategy = strategy
-        self.cutoff = cutoff  # let runs stop once they provably exceed their cutoff
         self.rpm = np.atleast_1d(np.asarray(rpm, float))
         self.wob = np.atleast_1d(np.asarray(wob, float))
         self.params, self.settings, self.init = params, settings, init
@@ -229,11 +228,10 @@ class CostFunction:
             sub = laws if idx.size == m else _subset(laws, idx)
             fp, ip, z0 = prepare(self.rpm[points[idx]], self.wob[points[idx]], controls=sub,
                                  params=self.params, init=self.init, settings=self.settings)
-            if self.cutoff:
-                c = cutoff[idx]
-                ip[:, E.I_CUT] = np.isfinite(c)
-                fp[:, E.F_JCUT] = np.where(np.isfinite(c), c, 0.0)
-                fp[:, E.F_JBIT] = 1.0 if self.with_bit else 0.0
+            c = cutoff[idx]
+            ip[:, E.I_CUT] = np.isfinite(c)
+            fp[:, E.F_JCUT] = np.where(np.isfinite(c), c, 0.0)
+            fp[:, E.F_JBIT] = 1.0 if self.with_bit else 0.0
             out, st, _ = E.run_arrays(fp, ip, z0, settle_tol=self.settings.settle_tol,
                                       settle_hold=self.settings.settle_hold,
                                       cycle_tol=self.settings.cycle_tol,
@@ -371,12 +369,8 @@ def _pattern_search(cost: CostFunction, groups, opts, on_done=None):
     while len(done) < len(searches):
         rounds += 1
         polls_p, polls_u, owners = [], [], []
-        for p, ss in searches.items():
-            if p in done:
-                continue
-            for s in ss:
-                if not s.active:
-                    continue
+        for p, _, running in _running(searches, done):
+            for s in running:
                 for d in range(n):
                     for sign in (1.0, -1.0):
                         y = s.x.copy()
@@ -386,19 +380,15 @@ def _pattern_search(cost: CostFunction, groups, opts, on_done=None):
                             polls_u.append(y)
                             owners.append(s)
         # a poll matters only if it beats its start's cost: runs may stop once they cannot
-        fy = (cost(np.array(polls_p), np.array(polls_u), [o.f for o in owners]) if polls_u
-              else np.zeros(0))
+        cut = [o.f for o in owners] if opts["cutoff"] else None
+        fy = cost(np.array(polls_p), np.array(polls_u), cut) if polls_u else np.zeros(0)
         best: dict[int, tuple] = {}
         for s, y, f in zip(owners, polls_u, fy):
             b = best.get(id(s))
             if b is None or f < b[1]:
                 best[id(s)] = (y, f)
-        for p, ss in searches.items():
-            if p in done:
-                continue
-            for s in ss:
-                if not s.active:
-                    continue
+        for p, ss, running in _running(searches, done):
+            for s in running:
                 b = best.get(id(s))
                 if b is not None and b[1] < s.f:
                     s.x, s.f = b[0], b[1]
@@ -414,6 +404,11 @@ def _pattern_search(cost: CostFunction, groups, opts, on_done=None):
             if not any(s.active for s in ss) or cost.evaluations[p] >= opts["max_evals"]:
                 finish(p)
     return out
+
+
+def _running(searches, done):
+    """(point, its starts, those still running) for each point not finished."""
+    return [(p, ss, [s for s in ss if s.active]) for p, ss in searches.items() if p not in done]
 
 
 def _merge(ss):
@@ -494,7 +489,7 @@ def tune(strategy, rpm, wob, *, params: Parameters | None = None,
     opts = _check_options(options)
     x0 = s.check_gains(x0) if x0 is not None else None
     cost = CostFunction(s, [rpm], [wob], params=params, settings=settings, init=init,
-                        workers=workers, executor=executor, cutoff=opts["cutoff"])
+                        workers=workers, executor=executor)
     groups = _groups_for(cost, [0], starts, seed, opts, {0: x0} if x0 else {})
     u, f, hist = _pattern_search(cost, groups, opts)[0]
     return _result(cost, 0, u, f, hist, init=init, seed=seed, starts=starts)
@@ -545,7 +540,7 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
         v.positive("wob", x, unit="kN", allow_zero=True)
     opts = _check_options(options)
     cost = CostFunction(s, r, w, params=params, settings=settings, init=init,
-                        workers=workers, executor=executor, cutoff=opts["cutoff"])
+                        workers=workers, executor=executor)
     results: list[TuneResult | None] = [None] * r.size
     kw = dict(init=init, seed=seed, starts=starts)
     for p, rec in _check_done(done, s, r, w).items():
