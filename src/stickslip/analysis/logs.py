@@ -1,0 +1,529 @@
+"""Drilling logs: a time vector and named channels, SI inside, read from the usual formats.
+
+A :class:`Log` holds ``t`` [s] and up to five channels (:data:`CHANNELS` after ``time``):
+speeds in rad/s, torques in N·m, weight-on-bit in N. ``Log.load(path)`` reads
+
+* CSV / TSV / text with a header row (comma, semicolon or tab, found from the header; an
+  optional second row of units; a decimal comma with semicolons),
+* MATLAB ``.mat`` v5 (scipy.io.loadmat) and v7.3 (HDF5, h5py), one variable per channel
+  (row or column vectors; struct fields are read as ``struct.field``),
+* NetCDF / HDF5 written by xarray (any 1-D variable or coordinate), or plain HDF5.
+
+Channels are found by the tokens of the column names (see :func:`tokens` and ``RULES``);
+``channels={"bit_speed": "COLUMN"}`` overrides, an ambiguous match is refused with the
+candidates. Units come from ``units={"bit_speed": "rad/s"}``, else from the column name
+(``_rpm``, ``[kN]``) or the file's ``units`` attribute, else the defaults of
+:data:`DEFAULT_UNITS`. ``Log.mapping_lines()`` says what was used.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..validation import InputError, one_line
+
+CHANNELS = ("time", "bit_speed", "top_speed", "bit_torque", "top_torque", "wob")
+KIND = {"time": "time", "bit_speed": "speed", "top_speed": "speed", "bit_torque": "torque",
+        "top_torque": "torque", "wob": "force"}
+#: factor to SI (s, rad/s, N·m, N) of every accepted unit, by kind
+UNITS = {"time": {"s": 1.0, "ms": 1e-3},
+         "speed": {"rpm": math.pi / 30.0, "rad/s": 1.0},
+         "torque": {"N.m": 1.0, "kN.m": 1e3},
+         "force": {"kN": 1e3, "N": 1.0, "klbf": 4448.2216152605}}
+DEFAULT_UNITS = {"time": "s", "speed": "rpm", "torque": "N.m", "force": "kN"}
+_ALIASES = {"time": {"s": "s", "sec": "s", "secs": "s", "second": "s", "seconds": "s",
+                     "ms": "ms", "msec": "ms", "millisecond": "ms", "milliseconds": "ms"},
+            "speed": {"rpm": "rpm", "r/min": "rpm", "rev/min": "rpm", "1/min": "rpm",
+                      "rad/s": "rad/s", "rad/sec": "rad/s", "rad.s-1": "rad/s", "rads": "rad/s",
+                      "rad.s^-1": "rad/s"},
+            "torque": {"n.m": "N.m", "nm": "N.m", "n-m": "N.m", "kn.m": "kN.m", "knm": "kN.m",
+                       "kn-m": "kN.m"},
+            "force": {"kn": "kN", "n": "N", "klbf": "klbf", "klb": "klbf", "kips": "klbf"}}
+
+# --- channel detection by name tokens ------------------------------------------------------
+SPEED = {"speed", "rpm", "velocity", "omega", "rps", "rot"}
+TORQUE = {"torque", "tq", "trq", "tor"}
+AT_BIT = {"bit", "downhole", "dh", "bha"}
+AT_TOP = {"top", "surface", "surf", "td", "topdrive", "table"}
+WEIGHT = {"wob", "weight", "dwob", "swob"}
+
+
+def _match(ch: str, tok: set) -> bool:
+    """Does a column whose name has tokens ``tok`` look like channel ``ch``?"""
+    speed, torque, bit, top = tok & SPEED, tok & TORQUE, tok & AT_BIT, tok & AT_TOP
+    weight = tok & WEIGHT
+    if ch == "time":
+        return bool(tok & {"time", "t", "timestamp", "elapsed", "datetime"}) and not (
+            speed or torque or bit or top or weight)
+    if ch == "bit_speed":  # a speed at the bit
+        return (bool(speed and bit) or bool(tok & {"bitspeed", "bitrpm", "dhrpm"})) and not (
+            top or torque or weight)
+    if ch == "top_speed":  # a speed at the surface; a bare "RPM" is the surface RPM
+        return (bool(speed) or bool(tok & {"topspeed", "tdrpm", "srpm"})) and not (
+            bit or torque or weight)
+    if ch == "bit_torque":
+        return (bool(torque and bit) or "tob" in tok) and not (top or speed or weight)
+    if ch == "top_torque":  # a torque at the surface; a bare "Torque" is the surface torque
+        return (bool(torque) or "stor" in tok) and not (bit or "tob" in tok or speed or weight)
+    if ch == "wob":
+        return bool("wob" in tok or "dwob" in tok or "swob" in tok
+                    or ("weight" in tok and "bit" in tok)) and not (speed or torque)
+    raise KeyError(ch)
+
+
+def tokens(name: str) -> set[str]:
+    """Lower-case tokens of a column name: split at ``_ - . space / [ ] ( )`` and camelCase
+    (``BitSpeed_rpm`` -> bit, speed, rpm; ``TOB`` -> tob; ``RPMBit`` -> rpm, bit)."""
+    out = set()
+    for piece in re.split(r"[\s_\-.\[\](){}/,:;|]+", str(name)):
+        out.update(p.lower() for p in re.findall(r"[A-Z]+(?![a-z])|[A-Z][a-z]*|[a-z]+|\d+", piece))
+    return out
+
+
+def parse_unit(channel: str, text: str) -> str:
+    """The canonical unit of ``text`` for ``channel``, or an InputError naming what is allowed."""
+    kind = KIND[channel]
+    key = str(text).strip().lower().replace("·", ".").replace("*", ".").replace(" ", "")
+    if key in _ALIASES[kind]:
+        return _ALIASES[kind][key]
+    raise InputError(f"unit of {channel} must be one of {', '.join(UNITS[kind])}; got {text!r}")
+
+
+def unit_from_name(channel: str, name: str) -> str | None:
+    """A unit written in the column name (its last one), e.g. ``BitSpeed_rpm``, ``WOB [kN]``,
+    ``w_bit_rad_s``; None if there is none for this channel's kind."""
+    parts = [p.lower() for p in re.split(r"[\s_\-\[\](){},:;|]+", str(name)) if p]
+    aliases = _ALIASES[KIND[channel]]
+    for i in range(len(parts) - 1, -1, -1):
+        if i > 0:
+            for sep in ("/", "."):  # rad_s, kN_m written with the separator split off
+                if parts[i - 1] + sep + parts[i] in aliases:
+                    return aliases[parts[i - 1] + sep + parts[i]]
+        if parts[i] in aliases:
+            return aliases[parts[i]]
+    return None
+
+
+# --- the file readers: each gives a _Table (names, lazy reads, units from the file) --------
+class _Table:
+    """Columns of one file: ``names``, ``file_units[name]``, ``read(names) -> {name: array}``."""
+
+    def __init__(self, names, reader, file_units=None, times=None):
+        self.names = list(names)
+        self._reader = reader
+        self.file_units = file_units or {}
+        self.times = times or {}  # name -> "datetime" for date/time columns
+
+    def read(self, names):
+        return self._reader(list(names))
+
+
+def _fail(path, what, e=None):
+    extra = f": {one_line(e)}" if e is not None and str(e) else ""
+    raise InputError(f"{path}: {what}{extra}") from None
+
+
+def _csv_table(path: Path) -> _Table:
+    import pandas as pd
+
+    try:
+        with open(path, "r", encoding="utf-8-sig", errors="replace", newline="") as f:
+            head = [f.readline() for _ in range(3)]
+    except OSError as e:
+        _fail(path, "cannot read", e.strerror)
+    header = head[0].rstrip("\r\n")
+    if not header.strip():
+        _fail(path, "is empty or has no header row")
+    sep = max(("\t", ";", ","), key=header.count)
+    if header.count(sep) == 0:
+        _fail(path, "has no delimited header row (expected comma, semicolon or tab separated "
+                    "column names)")
+    names = [n.strip().strip('"') for n in header.split(sep)]
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        _fail(path, f"column {dup!r} appears twice in the header")
+    decimal = "." if sep != ";" or not re.search(r"\d,\d", head[1] + head[2]) else ","
+    skip = []
+    file_units = {}
+    second = [c.strip().strip('"') for c in head[1].rstrip("\r\n").split(sep)]
+    if head[1].strip() and len(second) == len(names) and not any(_is_number(c, decimal)
+                                                                 for c in second):
+        skip = [1]  # a row of units under the header
+        file_units = {n: u for n, u in zip(names, second) if u}
+
+    def read(cols):
+        try:
+            df = pd.read_csv(path, sep=sep, decimal=decimal, usecols=cols, skiprows=skip,
+                             engine="c", skipinitialspace=True, low_memory=False,
+                             on_bad_lines="error")
+        except (ValueError, pd.errors.ParserError, UnicodeDecodeError) as e:
+            _fail(path, "cannot be read as CSV", e)
+        out = {}
+        for c in cols:
+            s = df[c]
+            if s.dtype.kind in "fiu":
+                out[c] = s.to_numpy(dtype=np.float64, copy=False)
+            else:
+                out[c] = _non_numeric(path, c, s)
+        return out
+
+    return _Table(names, read, file_units)
+
+
+def _is_number(text, decimal):
+    try:
+        float(text.replace(decimal, ".") if decimal != "." else text)
+        return True
+    except ValueError:
+        return not text.strip()  # an empty cell is data, not a unit
+
+
+def _non_numeric(path, col, s):
+    """A text column: date-times become seconds from the first one; numbers with stray text
+    (e.g. a truncated last line) become NaN where they do not parse; otherwise refused."""
+    import pandas as pd
+
+    num = pd.to_numeric(s, errors="coerce")
+    if num.notna().sum() >= 0.5 * max(1, s.notna().sum()) and num.notna().any():
+        return num.to_numpy(dtype=np.float64)
+    dt = pd.to_datetime(s, errors="coerce", utc=True)
+    if dt.notna().sum() >= 0.5 * max(1, s.notna().sum()) and dt.notna().any():
+        ns = dt.to_numpy(dtype="datetime64[ns]").astype("int64").astype(np.float64)
+        ns[dt.isna().to_numpy()] = np.nan
+        return (ns - np.nanmin(ns)) * 1e-9
+    _fail(path, f"column {col!r} is not numeric")
+
+
+def _flatten(prefix, obj, out):
+    """Numeric vectors of a loadmat(simplify_cells=True) result, struct fields as a.b."""
+    if isinstance(obj, dict):
+        for k, x in obj.items():
+            if not str(k).startswith("__"):
+                _flatten(f"{prefix}.{k}" if prefix else str(k), x, out)
+        return
+    a = np.asarray(obj) if isinstance(obj, (np.ndarray, list, int, float)) else None
+    if a is not None and a.dtype.kind in "fiu" and a.size > 1 and a.squeeze().ndim == 1:
+        out[prefix] = a.squeeze().astype(np.float64, copy=False)
+
+
+def _mat5_table(path: Path) -> _Table:
+    from scipy.io import loadmat
+
+    try:
+        data = loadmat(path, simplify_cells=True)
+    except NotImplementedError:  # v7.3: an HDF5 file
+        return _h5_table(path)
+    except Exception as e:  # scipy raises ValueError, TypeError, OSError on damaged files
+        _fail(path, "is not a readable MATLAB file", e)
+    cols = {}
+    _flatten("", data, cols)
+    return _Table(list(cols), lambda names: {n: cols[n] for n in names})
+
+
+def _h5_table(path: Path) -> _Table:
+    """Plain HDF5 and MATLAB v7.3: every numeric 1-D (or n x 1) dataset, read lazily."""
+    import h5py
+
+    found = {}
+
+    def visit(name, obj):
+        if not isinstance(obj, h5py.Dataset) or name.startswith("#"):
+            return
+        cls = obj.attrs.get("MATLAB_class", b"double")
+        cls = cls.decode() if isinstance(cls, bytes) else str(cls)
+        if cls in ("char", "logical", "cell", "struct") or obj.dtype.kind not in "fiu":
+            return
+        shape = [s for s in obj.shape if s != 1]
+        if len(shape) == 1 and shape[0] > 1:
+            u = obj.attrs.get("units")
+            found[name.replace("/", ".")] = (name, u.decode() if isinstance(u, bytes) else u)
+
+    try:
+        with h5py.File(path, "r") as f:
+            f.visititems(visit)
+    except OSError as e:
+        _fail(path, "is not a readable HDF5/MATLAB v7.3 file", e)
+
+    def read(names):
+        try:
+            with h5py.File(path, "r") as f:
+                return {n: np.asarray(f[found[n][0]][()], dtype=np.float64).ravel()
+                        for n in names}
+        except (OSError, KeyError) as e:
+            _fail(path, "is damaged (reading a dataset failed)", e)
+
+    units = {n: u for n, (_, u) in found.items() if isinstance(u, str)}
+    return _Table(list(found), read, units)
+
+
+def _xarray_table(path: Path) -> _Table:
+    import xarray as xr
+
+    try:
+        ds = xr.open_dataset(path, engine="h5netcdf")
+    except Exception:  # not NetCDF: try it as plain HDF5
+        return _h5_table(path)
+    names = [str(n) for n in list(ds.coords) + list(ds.data_vars)
+             if ds[n].ndim == 1 and ds[n].dtype.kind in "fiuM" and ds[n].size > 1]
+    units = {n: ds[n].attrs["units"] for n in names if isinstance(ds[n].attrs.get("units"), str)}
+
+    def read(cols):
+        out = {}
+        try:
+            for c in cols:
+                a = ds[c].values
+                if a.dtype.kind == "M":
+                    ns = a.astype("datetime64[ns]").astype("int64").astype(np.float64)
+                    out[c] = (ns - ns[0]) * 1e-9
+                else:
+                    out[c] = a.astype(np.float64, copy=False)
+        except Exception as e:
+            _fail(path, "is damaged (reading a variable failed)", e)
+        finally:
+            ds.close()
+        return out
+
+    return _Table(names, read, units)
+
+
+_CSV = {".csv", ".tsv", ".txt", ".dat", ".tab"}
+_NC = {".nc", ".nc4", ".cdf", ".h5", ".hdf5", ".hdf", ".he5"}
+
+
+def open_table(path) -> _Table:
+    if not isinstance(path, (str, os.PathLike)) or str(path) == "":
+        raise InputError(f"log must be a file path, got {path!r}")
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"log file not found: {p}")
+    if p.is_dir():
+        raise InputError(f"log: {p} is a directory, expected a file")
+    if p.stat().st_size == 0:
+        raise InputError(f"log: {p} is empty")
+    try:
+        with open(p, "rb") as f:
+            magic = f.read(128)
+    except OSError as e:
+        raise InputError(f"log: cannot read {p}: {e.strerror}") from None
+    suffix = p.suffix.lower()
+    is_h5 = magic.startswith(b"\x89HDF") or b"MATLAB 7.3" in magic
+    if suffix == ".mat" or magic.startswith(b"MATLAB"):
+        return _h5_table(p) if is_h5 else _mat5_table(p)
+    if suffix in _NC or is_h5 or magic.startswith(b"CDF"):
+        return _xarray_table(p)
+    if suffix in _CSV or not suffix:
+        return _csv_table(p)
+    raise InputError(f"log: {p}: unknown file type {suffix!r}; expected .csv/.tsv/.txt, .mat, "
+                     ".nc or .h5")
+
+
+# --- the log ----------------------------------------------------------------------------------
+@dataclass
+class Log:
+    """A measured (or generated) record: ``t`` [s] and ``data[channel]`` in SI.
+
+    ``columns[channel]`` is the source column, ``units[channel]`` the unit it was read in and
+    ``unit_from[channel]`` where that unit came from (``flag``, ``name``, ``file``,
+    ``default``). Samples with a NaN time are dropped at load; other NaNs stay (gaps in
+    one channel) and the analysis skips them.
+    """
+
+    t: np.ndarray
+    data: dict
+    columns: dict = field(default_factory=dict)
+    units: dict = field(default_factory=dict)
+    unit_from: dict = field(default_factory=dict)
+    path: str | None = None
+
+    def __post_init__(self):
+        self.t = np.asarray(self.t, dtype=np.float64)
+        if self.t.ndim != 1 or self.t.size < 2:
+            raise InputError(f"time must be a vector of at least 2 samples, got {self.t.size}")
+        for ch, a in list(self.data.items()):
+            if ch not in CHANNELS[1:]:
+                raise InputError(f"unknown channel {ch!r}; allowed: {', '.join(CHANNELS[1:])}")
+            a = np.asarray(a, dtype=np.float64)
+            if a.shape != self.t.shape:
+                raise InputError(f"channel {ch} has {a.size} samples, time has {self.t.size}")
+            self.data[ch] = a
+        _check_time(self.t)
+        for ch, a in self.data.items():
+            if not np.isfinite(a).any():
+                raise InputError(f"channel {ch} ({self.columns.get(ch, ch)!r}) is empty "
+                                 "(no finite sample)")
+
+    # construction -------------------------------------------------------------------------
+    @classmethod
+    def load(cls, path, channels: dict | None = None, units: dict | None = None) -> "Log":
+        """Read ``path`` (see module docstring). ``channels``: channel -> column name
+        overrides; ``units``: channel -> unit (e.g. ``{"bit_speed": "rad/s"}``)."""
+        units = _check_units(units)
+        table = open_table(path)
+        if not table.names:
+            raise InputError(f"log: {path} holds no numeric vector (one variable or column per "
+                             "channel is expected)")
+        mapping = detect(table.names, channels)
+        if "time" not in mapping:
+            raise InputError(f"log: {path}: no time channel found among "
+                             f"{_list(table.names)}; name it with --channel time=COLUMN")
+        arrays = table.read(list(mapping.values()))
+        t = arrays[mapping["time"]]
+        keep = np.isfinite(t)
+        if not keep.any():
+            raise InputError(f"log: {path}: the time channel {mapping['time']!r} is empty")
+        data, used, source = {}, {}, {}
+        for ch, col in mapping.items():
+            a = arrays[col]
+            if a.size != t.size:
+                raise InputError(f"log: {path}: channel {ch} ({col!r}) has {a.size} samples, "
+                                 f"time has {t.size}")
+            unit, how = _unit_for(ch, col, units, table.file_units.get(col))
+            used[ch], source[ch] = unit, how
+            a = a if keep.all() else a[keep]
+            scale = UNITS[KIND[ch]][unit]
+            if scale != 1.0:
+                a = _scale(a, scale) if a.flags.writeable else a * scale
+            if ch == "time":
+                t = a
+            else:
+                data[ch] = a
+        if t.size < 2:
+            raise InputError(f"log: {path}: fewer than 2 samples with a finite time")
+        return cls(t=t, data=data, columns=mapping, units=used, unit_from=source,
+                   path=str(path))
+
+    @classmethod
+    def from_arrays(cls, t, **channels) -> "Log":
+        """A log from SI arrays (``t`` [s], speeds [rad/s], torques [N·m], ``wob`` [N])."""
+        data = {k: x for k, x in channels.items() if x is not None}
+        cols = {"time": "time", **{k: k for k in data}}
+        units = {"time": "s", **{k: _SI[KIND[k]] for k in data}}
+        return cls(t=t, data=data, columns=cols, units=units,
+                   unit_from={k: "SI" for k in cols})
+
+    # access -------------------------------------------------------------------------------
+    def __len__(self):
+        return self.t.size
+
+    def has(self, channel: str) -> bool:
+        return channel in self.data
+
+    def require(self, *channels, what="this command"):
+        missing = [c for c in channels if c not in self.data]
+        if missing:
+            found = ", ".join(self.data) or "none"
+            raise InputError(f"{what} needs the channel(s) {', '.join(missing)}; the log has "
+                             f"{found} (name a column with --channel {missing[0]}=COLUMN)")
+
+    def window(self, start=None, stop=None) -> "Log":
+        """The samples with ``start <= t <= stop`` (views, no copy)."""
+        t0, t1 = self.t[0], self.t[-1]
+        a = t0 if start is None else float(start)
+        b = t1 if stop is None else float(stop)
+        if not (math.isfinite(a) and math.isfinite(b)) or a >= b:
+            raise InputError(f"window must be A:B with A < B [s], got {a:g}:{b:g}")
+        if a >= t1 or b <= t0:
+            raise InputError(f"window {a:g}:{b:g} s is outside the record ({t0:g} to {t1:g} s)")
+        i, j = np.searchsorted(self.t, [a, b], side="left")[0], np.searchsorted(self.t, b, "right")
+        if j - i < 2:
+            raise InputError(f"window {a:g}:{b:g} s holds fewer than 2 samples")
+        return Log(t=self.t[i:j], data={k: x[i:j] for k, x in self.data.items()},
+                   columns=self.columns, units=self.units, unit_from=self.unit_from,
+                   path=self.path)
+
+    def channels_dict(self) -> dict:
+        """For JSON: channel -> {"column", "unit", "unit_from"}."""
+        return {ch: {"column": self.columns.get(ch, ch), "unit": self.units.get(ch, ""),
+                     "unit_from": self.unit_from.get(ch, "")}
+                for ch in CHANNELS if ch == "time" or ch in self.data}
+
+    def mapping_lines(self) -> list[str]:
+        return [f"{ch:<10} <- {d['column']!r} [{d['unit']}, unit from {d['unit_from']}]"
+                for ch, d in self.channels_dict().items()]
+
+
+_SI = {"time": "s", "speed": "rad/s", "torque": "N.m", "force": "N"}
+
+
+def _scale(a, s):
+    a *= s  # in place: the freshly read array is ours, no second copy of a large file
+    return a
+
+
+def _list(names, n=12):
+    names = [repr(x) for x in names]
+    return ", ".join(names[:n]) + (f", ... ({len(names)} in all)" if len(names) > n else "")
+
+
+def _check_units(units):
+    if units is None:
+        return {}
+    if not isinstance(units, dict):
+        raise InputError("units must be a mapping channel -> unit")
+    out = {}
+    for ch, u in units.items():
+        if ch not in CHANNELS:
+            raise InputError(f"unit: unknown channel {ch!r}; allowed: {', '.join(CHANNELS)}")
+        out[ch] = parse_unit(ch, u)
+    return out
+
+
+def _unit_for(ch, col, units, file_unit):
+    if ch in units:
+        return units[ch], "flag"
+    u = unit_from_name(ch, col)
+    if u is not None:
+        return u, "name"
+    if file_unit:
+        try:
+            return parse_unit(ch, file_unit), "file"
+        except InputError:
+            raise InputError(f"channel {ch} ({col!r}): the file gives the unit {file_unit!r}, "
+                             f"which is not one of {', '.join(UNITS[KIND[ch]])}; give it with "
+                             f"--unit {ch}=UNIT") from None
+    return DEFAULT_UNITS[KIND[ch]], "default"
+
+
+def detect(names, overrides: dict | None = None) -> dict:
+    """channel -> column: the overrides, then a unique name match for every other channel."""
+    overrides = dict(overrides or {})
+    for ch, col in overrides.items():
+        if ch not in CHANNELS:
+            raise InputError(f"channel: unknown channel {ch!r}; allowed: {', '.join(CHANNELS)}")
+        if col not in names:
+            raise InputError(f"channel {ch}={col!r}: no such column; the file has {_list(names)}")
+    taken = set(overrides.values())
+    mapping = dict(overrides)
+    toks = {n: tokens(n) for n in names if n not in taken}
+    for ch in CHANNELS:
+        if ch in mapping:
+            continue
+        hits = [n for n, tk in toks.items() if _match(ch, tk)]
+        if len(hits) > 1:
+            raise InputError(f"channel {ch}: ambiguous, the columns {_list(hits)} all match; "
+                             f"choose one with --channel {ch}=COLUMN")
+        if hits:
+            mapping[ch] = hits[0]
+    cols = list(mapping.values())
+    for col in set(cols):
+        chs = [ch for ch, c in mapping.items() if c == col]
+        if len(chs) > 1:
+            raise InputError(f"column {col!r} matches the channels {', '.join(chs)}; choose with "
+                             f"--channel {chs[0]}=COLUMN")
+    return mapping
+
+
+def _check_time(t):
+    if not np.all(np.isfinite(t)):
+        raise InputError("time holds NaN or inf values")
+    d = np.diff(t)
+    bad = np.flatnonzero(~(d > 0))
+    if bad.size:
+        i = bad[0]
+        raise InputError(f"time is not strictly increasing: sample {i + 1} ({t[i + 1]:g} s) "
+                         f"follows {t[i]:g} s")

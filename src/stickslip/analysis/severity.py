@@ -1,0 +1,302 @@
+"""How bad is the stick-slip of a log: ``analyze(log)`` (docs/model.md §12.2).
+
+The same definitions as the simulations (docs/model.md §6): ``SSS = (w_max - w_min) / (2
+w_ref)``, the stick fraction with the threshold ``stick_threshold * w_ref``, the period from
+upward crossings of ``w_ref``. For a log, ``w_ref`` is the time-weighted mean top-drive
+speed, or the mean bit speed when there is no top-drive channel (over whole cycles the two
+agree: the twist of the pipe stays bounded). Measured data add three things:
+
+* spikes: speeds are despiked first (``despike="hampel"`` by default, see :func:`despike`);
+* gaps: an interval longer than ``GAP_FACTOR`` times the median interval is a gap; no time
+  is counted across it and no period spans it; NaN samples are skipped;
+* noise: the period counts an upward crossing of ``w_ref`` only after the speed has been
+  below the arming level ``(w_ref + w_min) / 2`` since the previous one (hysteresis), so
+  noise around ``w_ref`` does not add crossings. The spectral period is the peak of the
+  Hann-windowed spectrum of the bit speed (resampled to its median interval).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import metrics
+from ..models import RPM
+from ..validation import InputError, choice, fraction, positive
+from .logs import Log
+
+DESPIKE = ("hampel", "median", "none")
+HAMPEL_HALF = 3      # samples each side of the running median (7-sample window)
+HAMPEL_K = 6.0       # a sample is a spike when it is this many robust sigmas off the median
+HAMPEL_FLOOR = 0.01  # ... and more than 1 % of the channel's 0.5-99.5 percentile range
+GAP_FACTOR = 5.0     # an interval this many times the median one is a gap
+STICK_THRESHOLD = 0.05  # as SimSettings.stick_threshold
+STABLE_TOL = 0.1        # as SimSettings.stable_tol: below it there is no cycle to time
+_trapezoid = getattr(np, "trapezoid", None) or np.trapz  # numpy < 2 has only trapz
+
+
+def despike(x, method="hampel"):
+    """``(cleaned copy, number of samples replaced)`` of ``x`` (NaNs kept, and skipped).
+
+    ``hampel``: a sample further than ``max(HAMPEL_K * 1.4826 * MAD, HAMPEL_FLOOR * range)``
+    from the median of the 7 samples around it is replaced by that median (MAD: median
+    absolute deviation of all samples from their running median, a robust noise level);
+    every other sample is left exactly as measured. Up to 3 consecutive bad samples go.
+    ``median``: every sample replaced by the running median (smooths noise too).
+    ``none``: unchanged.
+    """
+    from scipy.ndimage import median_filter
+
+    choice("despike", method, DESPIKE)
+    x = np.asarray(x, dtype=np.float64)
+    if method == "none":
+        return x, 0
+    ok = np.isfinite(x)
+    xs = x[ok]
+    if xs.size < 2 * HAMPEL_HALF + 1:
+        return x.copy(), 0
+    med = median_filter(xs, size=2 * HAMPEL_HALF + 1, mode="nearest")
+    out = x.copy()
+    if method == "median":
+        out[ok] = med
+        return out, int(np.count_nonzero(med != xs))
+    r = np.abs(xs - med)
+    lo, hi = np.percentile(xs, [0.5, 99.5])
+    thr = max(HAMPEL_K * 1.4826 * float(np.median(r)), HAMPEL_FLOOR * float(hi - lo))
+    bad = r > thr
+    xs = xs.copy()
+    xs[bad] = med[bad]
+    out[ok] = xs
+    return out, int(np.count_nonzero(bad))
+
+
+def segments(t):
+    """``[(i, j), ...]``: index ranges ``t[i:j]`` without a gap (GAP_FACTOR, above)."""
+    d = np.diff(t)
+    cut = np.flatnonzero(d > GAP_FACTOR * np.median(d)) + 1
+    edges = np.concatenate([[0], cut, [t.size]])
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def time_mean(t, x, segs=None):
+    """Time-weighted mean of ``x`` (trapezoids inside segments; NaNs and gaps skipped)."""
+    num = den = 0.0
+    for i, j in segs or segments(t):
+        tt, xx = t[i:j], x[i:j]
+        m = np.isfinite(xx)
+        if m.sum() >= 2:
+            num += float(_trapezoid(xx[m], tt[m]))
+            den += float(tt[m][-1] - tt[m][0])
+    if den > 0:
+        return num / den
+    m = np.isfinite(x)
+    return float(np.mean(x[m])) if m.any() else float("nan")
+
+
+def crossing_times(t, w, level, arm):
+    """Upward crossings of ``level`` by ``w``, each counted only once ``w`` has been below
+    ``arm`` (< level) since the previous counted one (linear interpolation in time)."""
+    c = np.flatnonzero((w[:-1] < level) & (w[1:] >= level)) + 1
+    if c.size == 0:
+        return np.empty(0)
+    idx = np.arange(w.size)
+    last_below = np.maximum.accumulate(np.where(w < arm, idx, -1))
+    keep, prev = [], -1
+    for k in c:
+        if last_below[k] > prev:
+            keep.append(k)
+            prev = k
+    k = np.asarray(keep, dtype=np.int64)
+    return t[k - 1] + (level - w[k - 1]) / (w[k] - w[k - 1]) * (t[k] - t[k - 1])
+
+
+def crossing_period(t, w, level, arm, segs):
+    """Mean interval between counted crossings inside segments (no interval spans a gap)."""
+    total, n = 0.0, 0
+    for i, j in segs:
+        m = np.isfinite(w[i:j])
+        tc = crossing_times(t[i:j][m], w[i:j][m], level, arm)
+        if tc.size >= 2:
+            total += tc[-1] - tc[0]
+            n += tc.size - 1
+    return total / n if n else float("nan")
+
+
+def spectral_period(t, w):
+    """1 / the frequency of the largest peak of the bit speed's spectrum, between two cycles
+    per record and the Nyquist frequency (parabolic interpolation on the log magnitude)."""
+    from scipy.fft import next_fast_len, rfft, rfftfreq
+
+    m = np.isfinite(w)
+    tt, ww = t[m], w[m]
+    dt = float(np.median(np.diff(tt)))
+    n = int((tt[-1] - tt[0]) / dt) + 1
+    if n < 16:
+        return float("nan")
+    x = np.interp(tt[0] + dt * np.arange(n), tt, ww)
+    x -= x.mean()
+    nfft = next_fast_len(4 * n)  # zero-padding: a finer grid for the peak
+    mag = np.abs(rfft(x * np.hanning(n), nfft))
+    f = rfftfreq(nfft, dt)
+    band = np.flatnonzero(f >= 2.0 / (n * dt))
+    if band.size < 3:
+        return float("nan")
+    k = band[np.argmax(mag[band])]
+    if 0 < k < mag.size - 1:
+        a, b, c = np.log(mag[k - 1:k + 2] + 1e-300)
+        den = a - 2 * b + c
+        shift = 0.5 * (a - c) / den if den != 0 else 0.0
+    else:
+        shift = 0.0
+    return 1.0 / ((k + shift) * (f[1] - f[0]))
+
+
+def window_metrics(t, wb, w0=None, wob=None, tb=None, *, stick_threshold=STICK_THRESHOLD,
+                   stable_tol=STABLE_TOL, spectral=True) -> dict:
+    """The severity metrics of one window of cleaned SI arrays (``w0``, ``wob`` [N], ``tb``
+    optional). Speeds come back in RPM, WOB in kN, torque in N·m."""
+    segs = segments(t)
+    fin = np.isfinite(wb)
+    if fin.sum() < 2:
+        raise InputError("the bit speed has fewer than 2 finite samples in the window")
+    top = w0 is not None and np.isfinite(w0).sum() >= 2
+    ref = time_mean(t, w0, segs) if top else time_mean(t, wb, segs)
+    d = {"sss": None, "sss_reference": "top_speed mean" if top else "bit_speed mean",
+         "reference_rpm": ref / RPM}
+    wmin, wmax = float(np.min(wb[fin])), float(np.max(wb[fin]))
+    if not ref > 0:
+        raise InputError(f"the mean {'top-drive' if top else 'bit'} speed in the window is "
+                         f"{ref / RPM:.3g} RPM; stick-slip severity needs a positive mean speed")
+    d["sss"] = metrics.sss(t[fin], wb[fin], ref, t[0])
+    d["stick_fraction"] = _stick_fraction(t, wb, stick_threshold * ref, segs)
+    cycle = d["sss"] >= stable_tol
+    period = crossing_period(t, wb, ref, 0.5 * (ref + wmin), segs) if cycle else float("nan")
+    d["period_s"] = period if np.isfinite(period) else None
+    d["frequency_hz"] = 1.0 / period if np.isfinite(period) else None
+    sp = spectral_period(t, wb) if (cycle and spectral) else float("nan")
+    d["spectral_period_s"] = sp if np.isfinite(sp) else None
+    d["bit_rpm_mean"] = time_mean(t, wb, segs) / RPM
+    d["bit_rpm_min"], d["bit_rpm_max"] = wmin / RPM, wmax / RPM
+    if top:
+        d["top_rpm_mean"] = ref / RPM
+    if wob is not None:
+        d["wob_kn_mean"] = time_mean(t, wob, segs) / 1e3
+    if tb is not None:
+        d["bit_torque_mean"] = time_mean(t, tb, segs)
+    d["samples"] = int(t.size)
+    d["t_start"], d["t_end"] = float(t[0]), float(t[-1])
+    d["duration_s"] = float(t[-1] - t[0])
+    d["gap_s"] = float(sum(t[i] - t[i - 1] for i, _ in segs[1:]))
+    return d
+
+
+def _stick_fraction(t, w, threshold, segs):
+    """metrics.stick_fraction on every gap-free segment, weighted by its duration."""
+    num = den = 0.0
+    for i, j in segs:
+        m = np.isfinite(w[i:j])
+        tt, ww = t[i:j][m], w[i:j][m]
+        if tt.size >= 2:
+            dur = tt[-1] - tt[0]
+            num += metrics.stick_fraction(tt, ww, threshold, tt[0]) * dur
+            den += dur
+    return num / den if den > 0 else float("nan")
+
+
+@dataclass
+class AnalysisResult:
+    """``summary`` (the whole window), ``windows`` (``every`` seconds each, or empty), the
+    analysed window ``log`` and the despiked speeds ``clean`` (for plots)."""
+
+    summary: dict
+    windows: list = field(default_factory=list)
+    log: Log | None = None
+    clean: dict = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+
+    def __getattr__(self, name):
+        s = self.__dict__.get("summary", {})
+        if name in s:
+            return s[name]
+        raise AttributeError(name)
+
+    def to_dict(self) -> dict:
+        d = dict(self.summary)
+        d["channels"] = self.log.channels_dict() if self.log is not None else {}
+        d.update(self.settings)
+        if self.windows:
+            d["windows"] = self.windows
+        return d
+
+    def plot(self, path=None):
+        from ..plot_logs import plot_analysis
+        return plot_analysis(self, path=path)
+
+    def to_csv(self, path):
+        """The windows (or the summary alone) as a table, units in the column names."""
+        from ..files import atomic_write_text
+        rows = self.windows or [self.summary]
+        keys = [k for k in rows[0] if k != "sss_reference"]
+        lines = [",".join(keys)]
+        for r in rows:
+            lines.append(",".join("" if r.get(k) is None else f"{r[k]:.9g}" for k in keys))
+        atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def parse_window(text):
+    """``A:B`` [s], either end may be empty (the record's start or end) -> (A|None, B|None)."""
+    if text is None:
+        return None, None
+    parts = str(text).split(":")
+    if len(parts) != 2:
+        raise InputError(f"window must be A:B [s] (either may be empty), got {text!r}")
+    try:
+        a, b = (float(p) if p.strip() else None for p in parts)
+    except ValueError:
+        raise InputError(f"window must be A:B with numbers A, B [s], got {text!r}") from None
+    return a, b
+
+
+def analyze(log: Log, window=None, every=None, *, despike_method="hampel",
+            stick_threshold=STICK_THRESHOLD, stable_tol=STABLE_TOL) -> AnalysisResult:
+    """Severity of ``log`` over ``window`` (``(A, B)`` [s] or ``"A:B"``; default the whole
+    record) and, with ``every`` [s], on consecutive windows of that length (the last one
+    may be shorter; one shorter than ``every / 2`` is dropped). Needs ``bit_speed``; uses
+    ``top_speed``, ``wob``, ``bit_torque`` when present."""
+    if not isinstance(log, Log):
+        raise InputError(f"log must be a Log, got {type(log).__name__}")
+    log.require("bit_speed", what="analyze")
+    choice("despike", despike_method, DESPIKE)
+    fraction("stick_threshold", stick_threshold, open_low=True, open_high=True)
+    positive("stable_tol", stable_tol)
+    a, b = parse_window(window) if isinstance(window, (str, type(None))) else window
+    w = log.window(a, b)
+    clean, removed = {}, {}
+    for ch in ("bit_speed", "top_speed"):
+        if w.has(ch):
+            clean[ch], removed[ch] = despike(w.data[ch], despike_method)
+    args = dict(w0=clean.get("top_speed"), wob=w.data.get("wob"), tb=w.data.get("bit_torque"),
+                stick_threshold=stick_threshold, stable_tol=stable_tol)
+    summary = window_metrics(w.t, clean["bit_speed"], **args)
+    windows = []
+    if every is not None:
+        step = positive("every", every, unit="s")
+        t0, t1 = w.t[0], w.t[-1]
+        edges = np.arange(t0, t1, step)
+        for s in edges:
+            e = min(s + step, t1)
+            i, j = np.searchsorted(w.t, s), np.searchsorted(w.t, e, "right")
+            if e - s < 0.5 * step or j - i < 2 or np.isfinite(clean["bit_speed"][i:j]).sum() < 2:
+                continue
+            sub = {k: (x[i:j] if x is not None else None) for k, x in args.items()
+                   if k in ("w0", "wob", "tb")}
+            try:
+                windows.append(window_metrics(w.t[i:j], clean["bit_speed"][i:j], **sub,
+                                              stick_threshold=stick_threshold,
+                                              stable_tol=stable_tol))
+            except InputError:  # e.g. a window with a zero mean speed: no severity there
+                continue
+    settings = {"despike": despike_method, "spikes_removed": removed,
+                "stick_threshold": stick_threshold, "stable_tol": stable_tol}
+    return AnalysisResult(summary=summary, windows=windows, log=w, clean=clean,
+                          settings=settings)

@@ -1,0 +1,136 @@
+"""Logs written by the model itself, with what real logs have: noise, spikes, irregular
+sampling, gaps, NaNs, and every supported file format and naming style.
+
+The project ships no measured log; these are the test data of :mod:`stickslip.analysis`
+(known parameters in, recovered parameters out) and the data of the README's example.
+"""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from ..models import RPM
+from ..parameters import Parameters
+from .logs import UNITS, KIND, Log
+
+#: naming styles: channel -> (column name, unit written)
+STYLES = {
+    "plain": {"time": ("time", "s"), "bit_speed": ("bit_speed", "rpm"),
+              "top_speed": ("top_speed", "rpm"), "bit_torque": ("bit_torque", "N.m"),
+              "top_torque": ("top_torque", "N.m"), "wob": ("wob", "kN")},
+    "field": {"time": ("Time", "s"), "bit_speed": ("BitSpeed_rpm", "rpm"),
+              "top_speed": ("Surface RPM", "rpm"), "bit_torque": ("TOB [kN.m]", "kN.m"),
+              "top_torque": ("Torque_kNm", "kN.m"), "wob": ("WOB (kN)", "kN")},
+    "si": {"time": ("time_ms", "ms"), "bit_speed": ("omegaBit_rad_s", "rad/s"),
+           "top_speed": ("omegaTop_rad_s", "rad/s"), "bit_torque": ("torqueOnBit_Nm", "N.m"),
+           "top_torque": ("surfaceTorque_Nm", "N.m"), "wob": ("weightOnBit_klbf", "klbf")},
+}
+
+
+def synthetic_log(rpm=100.0, wob=245.0, params: Parameters | None = None, *, control=None,
+                  duration=120.0, transient=100.0, sample_rate=100.0, jitter=0.0,
+                  noise_rpm=0.0, noise_torque=0.0, noise_wob=0.0, spikes=0, spike_rpm=300.0,
+                  gaps=(), nan_fraction=0.0, seed=0) -> Log:
+    """A log of the model at ``rpm`` [RPM], ``wob`` [kN] (imposed speed, or ``control``).
+
+    The first ``transient`` seconds are dropped; the log's time starts at 0. Samples are at
+    ``sample_rate`` [Hz], each moved by up to ``jitter`` times the interval (irregular
+    sampling; interpolated from a 2 ms recording). Gaussian noise of ``noise_rpm`` on both
+    speeds, ``noise_torque`` [N·m] on both torques, ``noise_wob`` [kN]; ``spikes`` single
+    samples of each speed jump by +-``spike_rpm``; ``gaps`` ``[(a, b), ...]`` [s] are cut
+    out; a share ``nan_fraction`` of each channel's samples is NaN.
+    """
+    from ..simulation import SimSettings, simulate
+
+    rng = np.random.default_rng(seed)
+    total = transient + duration
+    run = simulate(rpm, wob, params=params, control=control,
+                   settings=SimSettings(duration=total), sample_interval=0.002)
+    dt = 1.0 / sample_rate
+    t = np.arange(0.0, duration, dt)
+    t = t + jitter * dt * rng.uniform(-0.5, 0.5, t.size)
+    t = np.sort(np.clip(t, 0.0, duration))
+    t = t[np.concatenate([[True], np.diff(t) > 0])]
+    keep = np.ones(t.size, dtype=bool)
+    for a, b in gaps:
+        keep &= ~((t >= a) & (t < b))
+    t = t[keep]
+    s = run.series
+    data = {}
+    for ch, sigma in (("bit_speed", noise_rpm * RPM), ("top_speed", noise_rpm * RPM),
+                      ("bit_torque", noise_torque), ("top_torque", noise_torque),
+                      ("wob", noise_wob * 1e3)):
+        x = np.interp(t + transient, run.t, s[ch] * (1e3 if ch == "wob" else 1.0))
+        x = x + sigma * rng.standard_normal(t.size)
+        if spikes and ch.endswith("speed"):
+            i = rng.choice(t.size, spikes, replace=False)
+            x[i] += spike_rpm * RPM * rng.choice([-1.0, 1.0], spikes)
+        if nan_fraction:
+            x[rng.random(t.size) < nan_fraction] = np.nan
+        data[ch] = x
+    return Log.from_arrays(t, **data)
+
+
+def _mat_name(name):
+    return re.sub(r"_+$", "", re.sub(r"\W", "_", name)) or "x"
+
+
+def columns(log: Log, style="plain") -> dict:
+    """name -> array of ``log`` in ``style``'s names and units."""
+    out = {}
+    for ch, (name, unit) in STYLES[style].items():
+        if ch == "time":
+            out[name] = log.t / UNITS["time"][unit]
+        elif log.has(ch):
+            out[name] = log.data[ch] / UNITS[KIND[ch]][unit]
+    return out
+
+
+def write_log(log: Log, path, style="plain", *, mat_version="5", orientation="column",
+              delimiter=","):
+    """Write ``log`` to ``path`` (format from the suffix: .csv/.tsv/.txt, .mat, .nc/.h5) in
+    naming ``style``. ``.mat``: ``mat_version`` "5" (scipy) or "7.3" (HDF5 with MATLAB's
+    header), vectors as ``column`` (n x 1) or ``row`` (1 x n)."""
+    from pathlib import Path
+
+    cols = columns(log, style)
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix in (".csv", ".tsv", ".txt"):
+        import pandas as pd
+        sep = "\t" if suffix == ".tsv" else delimiter
+        pd.DataFrame(cols).to_csv(p, sep=sep, index=False, float_format="%.9g")
+    elif suffix == ".mat":
+        cols = {_mat_name(k): x for k, x in cols.items()}
+        shape = (lambda x: x[:, None]) if orientation == "column" else (lambda x: x[None, :])
+        if mat_version == "5":
+            from scipy.io import savemat
+            savemat(p, {k: shape(x) for k, x in cols.items()})
+        else:
+            _write_mat73(p, {k: shape(x) for k, x in cols.items()})
+    elif suffix in (".nc", ".h5"):
+        import xarray as xr
+        tname = STYLES[style]["time"][0]
+        units = {name: unit for name, unit in STYLES[style].values()}
+        ds = xr.Dataset({k: ((tname,), x, {"units": units[k]}) for k, x in cols.items()
+                         if k != tname},
+                        coords={tname: ((tname,), cols[tname], {"units": units[tname]})})
+        ds.to_netcdf(p, engine="h5netcdf")
+    else:
+        raise ValueError(f"unknown suffix {suffix}")
+    return p
+
+
+def _write_mat73(path, arrays):
+    """A MATLAB v7.3 file: HDF5 with a 512-byte header block; MATLAB stores arrays
+    transposed (column-major), so an n x 1 vector is a (1, n) dataset."""
+    import h5py
+
+    with h5py.File(path, "w", userblock_size=512) as f:
+        for k, x in arrays.items():
+            d = f.create_dataset(k, data=np.ascontiguousarray(x.T))
+            d.attrs["MATLAB_class"] = np.bytes_("double")
+    header = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: stickslip HDF5 schema 1.00 ."
+    with open(path, "r+b") as f:
+        f.write(header.ljust(116) + b"\x00" * 8 + b"\x00\x02IM")
