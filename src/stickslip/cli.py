@@ -261,6 +261,115 @@ def cmd_selfcheck(a) -> int:
     return 0 if all(r.passed for r in results) else 1
 
 
+def _pairs(items, flag) -> dict:
+    """``["bit_speed=COL", ...]`` -> {"bit_speed": "COL"}; each channel once."""
+    out = {}
+    for item in items or []:
+        key, sep, val = item.partition("=")
+        if not sep or not key.strip() or not val.strip():
+            raise v.InputError(f"{flag} must be CHANNEL=VALUE, got {item!r}")
+        if key.strip() in out:
+            raise v.InputError(f"{flag}: {key.strip()} is given twice")
+        out[key.strip()] = val.strip()
+    return out
+
+
+def _load_log(a):
+    """The log of FILE with --channel/--unit; the mapping used goes to stdout (stderr with
+    --json, so the JSON stays the only output)."""
+    from .analysis import Log
+    log = Log.load(a.file, channels=_pairs(a.channel, "--channel"),
+                   units=_pairs(a.unit, "--unit"))
+    out = sys.stderr if a.json else sys.stdout
+    for line in log.mapping_lines():
+        print(f"channel {line}", file=out)
+    return log
+
+
+def cmd_analyze(a) -> int:
+    from .analysis import analyze
+
+    check_outputs((a.plot, "--plot"), (a.csv, "--csv"))
+    log = _load_log(a)
+    r = analyze(log, a.window, every=a.every, despike_method=a.despike)
+    if a.json:
+        print_json(r.to_dict())
+    else:
+        d = r.to_dict()
+        f = lambda x, fmt: "-" if x is None else format(x, fmt)  # noqa: E731
+        print(f"window {d['t_start']:g} to {d['t_end']:g} s ({d['samples']} samples, "
+              f"gaps {d['gap_s']:.3g} s); despike {d['despike']}: "
+              + ", ".join(f"{k} {n}" for k, n in d["spikes_removed"].items()) + " replaced")
+        print(f"SSS = {d['sss']:.4f} (reference {d['reference_rpm']:.2f} RPM, "
+              f"{d['sss_reference']}), stick fraction {d['stick_fraction']:.3f}")
+        print(f"period {f(d['period_s'], '.3f')} s (crossings), "
+              f"{f(d['spectral_period_s'], '.3f')} s (spectrum)")
+        print(f"bit speed mean {d['bit_rpm_mean']:.1f}, min {d['bit_rpm_min']:.1f}, "
+              f"max {d['bit_rpm_max']:.1f} RPM")
+        for w in r.windows:
+            print(f"  {w['t_start']:9.2f}-{w['t_end']:9.2f} s  SSS {w['sss']:.4f}  stick "
+                  f"{w['stick_fraction']:.3f}  period {f(w['period_s'], '.3f')} s")
+    if a.csv:
+        r.to_csv(a.csv)
+    if a.plot:
+        r.plot(a.plot)
+    return 0
+
+
+def cmd_calibrate(a) -> int:
+    from .analysis import calibrate
+
+    check_outputs((a.out, "--out"), (a.plot, "--plot"))
+    params = load_params(a.config)
+    log = _load_log(a)
+    r = calibrate(log, a.window, law=a.law, wob=a.wob, params=params,
+                  despike_method=a.despike)
+    d = r.to_dict()
+    if a.json:
+        print_json(d)
+    else:
+        print(f"bit-rock law {d['bit_rock']['law']} at {d['wob_calibration_kn']:.4g} kN "
+              f"(RMSE {d['fit']['rmse']:.4g} N·m, R² {d['fit']['r2']:.4f}, "
+              f"{d['fit']['samples']} slip samples, {d['fit']['excluded']} stuck excluded):")
+        for k, x in d["bit_rock"].items():
+            if k != "law":
+                print(f"  {k} = {x['value']:.6g} ± {x['stderr']:.2g}")
+        s = d["string"]
+        print(f"string: inertia {s['inertia_bit']:.4g} kg·m², natural frequency "
+              f"{s['natural_frequency']:.4g} rad/s, damping ratio {s['damping_ratio']:.4g}")
+        m = d["match"]
+        fmt = lambda x: "-" if x is None else f"{x:.4g}"  # noqa: E731
+        print(f"match at {d['rpm']:.4g} RPM, {d['wob_kn']:.4g} kN: SSS {fmt(m['sss_measured'])} "
+              f"measured / {fmt(m['sss_model'])} model; period {fmt(m['period_measured_s'])} / "
+              f"{fmt(m['period_model_s'])} s ({m['candidates']} candidates simulated)")
+        for n in d["notes"]:
+            print(f"note: {n}")
+    if a.out:
+        r.write_toml(a.out)
+        if not a.json:
+            print(f"wrote {a.out}")
+    if a.plot:
+        r.plot(a.plot)
+    return 0
+
+
+def _log_options(p):
+    """FILE and the options every log-reading command shares."""
+    p.add_argument("file", metavar="FILE",
+                   help="log: .csv/.tsv/.txt (header row), .mat (v5 or v7.3) or .nc/.h5")
+    p.add_argument("--window", default=None, metavar="A:B",
+                   help="time window [s] of the log (either end may be empty; default all)")
+    p.add_argument("--channel", action="append", default=[], metavar="CHANNEL=COLUMN",
+                   help="use COLUMN for CHANNEL (time, bit_speed, top_speed, bit_torque, "
+                        "top_torque, wob); repeatable. Default: found by name")
+    p.add_argument("--unit", action="append", default=[], metavar="CHANNEL=UNIT",
+                   help="unit of a channel: speeds rpm|rad/s, torques N.m|kN.m, wob kN|N|klbf, "
+                        "time s|ms; repeatable. Default: from the name, else rpm, N.m, kN, s")
+    p.add_argument("--despike", default="hampel",
+                   help="spike removal: hampel (default: 7-sample running median, outliers "
+                        "only), median (every sample) or none")
+
+
 def _run_options(p, *, init=True):
     """Options every simulating command shares: initial state, horizon, window."""
     if init:
@@ -380,6 +489,39 @@ def build_parser() -> argparse.ArgumentParser:
     _config_option(r)
     _workers_option(r)
     r.set_defaults(func=cmd_reproduce)
+    an = sub.add_parser("analyze", help="stick-slip severity of a measured log",
+                        description="Measure the stick-slip of a log: SSS, stick fraction, "
+                                    "period (crossings and spectrum), mean speeds, WOB and "
+                                    "torque. Needs a time and a bit_speed channel; uses "
+                                    "top_speed (the SSS reference), wob and bit_torque when "
+                                    "present. " + UNITS)
+    _log_options(an)
+    an.add_argument("--every", type=float, default=None, metavar="SECONDS",
+                    help="also report the metrics on consecutive windows of SECONDS")
+    an.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    an.add_argument("--plot", default=None, metavar="FILE.png",
+                    help="write time series, severity over time and torque vs bit speed")
+    an.add_argument("--csv", default=None, metavar="FILE.csv",
+                    help="write the metrics (per window with --every) as CSV")
+    an.set_defaults(func=cmd_analyze)
+
+    ca = sub.add_parser("calibrate", help="fit the bit-rock law and the string to a log",
+                        description="Fit the model to a log: the bit-rock law to torque on bit "
+                                    "vs bit speed over the slip phases, the string by "
+                                    "regression of the bit equation and by simulation "
+                                    "matching of SSS and period. Needs time, bit_speed, "
+                                    "bit_torque and wob (or --wob); uses top_speed. " + UNITS)
+    _log_options(ca)
+    ca.add_argument("--law", default="tanh_rational", help="tanh_rational (or tanh; default) or viscous")
+    ca.add_argument("--wob", type=float, default=None,
+                    help="weight-on-bit [kN] when the log has no wob channel")
+    ca.add_argument("--out", default=None, metavar="FILE.toml",
+                    help="write the calibrated parameters (a --config file)")
+    ca.add_argument("--json", action="store_true", help="print the calibration as JSON")
+    ca.add_argument("--plot", default=None, metavar="FILE.png",
+                    help="write the fitted law over the data and the model beside the log")
+    _config_option(ca)
+    ca.set_defaults(func=cmd_calibrate)
     return p
 
 

@@ -11,7 +11,8 @@ agree: the twist of the pipe stays bounded). Measured data add three things:
   is counted across it and no period spans it; NaN samples are skipped;
 * noise: the period counts an upward crossing of ``w_ref`` only after the speed has been
   below the arming level ``(w_ref + w_min) / 2`` since the previous one (hysteresis), so
-  noise around ``w_ref`` does not add crossings. The spectral period is the peak of the
+  noise around ``w_ref`` does not add crossings, and only if the next sample is above
+  too (a lone spike that escaped despiking is no cycle). The spectral period is the peak of the
   Hann-windowed spectrum of the bit speed (resampled to its median interval).
 """
 from __future__ import annotations
@@ -95,8 +96,10 @@ def time_mean(t, x, segs=None):
 
 def crossing_times(t, w, level, arm):
     """Upward crossings of ``level`` by ``w``, each counted only once ``w`` has been below
-    ``arm`` (< level) since the previous counted one (linear interpolation in time)."""
-    c = np.flatnonzero((w[:-1] < level) & (w[1:] >= level)) + 1
+    ``arm`` (< level) since the previous counted one, and only if the sample after it is
+    still at or above ``level`` (linear interpolation in time)."""
+    # the sample after the crossing must be above too: a lone spike is not a cycle
+    c = np.flatnonzero((w[:-2] < level) & (w[1:-1] >= level) & (w[2:] >= level)) + 1
     if c.size == 0:
         return np.empty(0)
     idx = np.arange(w.size)

@@ -1,0 +1,239 @@
+"""Measured data: readers, channel detection, analyze and calibrate on logs the model wrote.
+
+Tolerances are set from the errors measured on seeds 0-2 (noted at each), at ~3x.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from stickslip.analysis import Log, analyze, calibrate
+from stickslip.analysis.logs import detect, tokens, unit_from_name
+from stickslip.analysis.synthetic import synthetic_log, write_log
+from stickslip.bitrock import TanhRationalLaw
+from stickslip.cli import main
+from stickslip.controllers import ControlLaw
+from stickslip.models import RPM
+from stickslip.parameters import Parameters
+from stickslip.simulation import SimSettings, simulate
+from stickslip.validation import InputError
+
+NOISY = dict(noise_rpm=1.0, noise_torque=100.0, spikes=20, jitter=0.5, gaps=[(50.0, 55.0)],
+             nan_fraction=0.001, sample_rate=50.0)
+
+
+@pytest.fixture(scope="module")
+def clean_log():
+    return synthetic_log()
+
+
+@pytest.fixture(scope="module")
+def noisy_log():
+    return synthetic_log(seed=0, **NOISY)
+
+
+@pytest.fixture(scope="module")
+def truth():
+    """The engine's own metrics over the log's span (t = 100..220 s of the run)."""
+    return simulate(100.0, 245.0, settings=SimSettings(duration=220.0, window_start=100.0))
+
+
+# --- readers and detection --------------------------------------------------------------
+@pytest.mark.parametrize("suffix,kw", [
+    (".csv", {}), (".tsv", {"style": "field"}), (".csv", {"style": "si", "delimiter": ";"}),
+    (".mat", {"style": "si"}), (".mat", {"style": "field", "orientation": "row"}),
+    (".mat", {"style": "field", "mat_version": "7.3"}),
+    (".mat", {"style": "si", "mat_version": "7.3", "orientation": "row"}),
+    (".nc", {"style": "si"}), (".h5", {"style": "field"})])
+def test_every_format_and_naming_style_reads_back(tmp_path, noisy_log, suffix, kw):
+    p = write_log(noisy_log, tmp_path / f"log{suffix}", **kw)
+    log = Log.load(p)
+    assert set(log.data) == set(noisy_log.data)
+    np.testing.assert_allclose(log.t, noisy_log.t, rtol=0, atol=1e-6)  # %.9g text
+    for ch, x in noisy_log.data.items():
+        np.testing.assert_allclose(log.data[ch], x, rtol=2e-8, atol=1e-9, equal_nan=True)
+    style = kw.get("style", "plain")
+    if style != "plain":  # units came from the names, not the defaults
+        assert {log.unit_from[c] for c in log.data} == {"name"}
+
+
+def test_tokens_and_units_from_names():
+    assert tokens("BitSpeed_rpm") == {"bit", "speed", "rpm"}
+    assert tokens("RPMBit") == {"rpm", "bit"}
+    assert unit_from_name("bit_torque", "TOB [kN.m]") == "kN.m"
+    assert unit_from_name("bit_speed", "w_bit_rad_s") == "rad/s"
+    assert unit_from_name("wob", "Weight on Bit (klbf)") == "klbf"
+    assert unit_from_name("time", "Time") is None
+    m = detect(["Time", "BitSpeed_rpm", "TOB", "Surface_RPM", "wob_kN", "Torque", "Depth"])
+    assert m == {"time": "Time", "bit_speed": "BitSpeed_rpm", "top_speed": "Surface_RPM",
+                 "bit_torque": "TOB", "top_torque": "Torque", "wob": "wob_kN"}
+
+
+def test_ambiguous_names_are_refused_with_candidates_and_override_wins():
+    names = ["time", "BitSpeed_rpm", "bit_rpm_raw", "TOB"]
+    with pytest.raises(InputError, match=r"bit_speed: ambiguous.*'BitSpeed_rpm', 'bit_rpm_raw'"):
+        detect(names)
+    assert detect(names, {"bit_speed": "bit_rpm_raw"})["bit_speed"] == "bit_rpm_raw"
+
+
+def test_unit_flag_overrides_name_and_converts(tmp_path, clean_log):
+    p = write_log(clean_log, tmp_path / "l.csv")  # plain names, speeds in RPM
+    log = Log.load(p, units={"bit_speed": "rad/s"})  # (wrongly) say rad/s: taken as given
+    np.testing.assert_allclose(log.data["bit_speed"], clean_log.data["bit_speed"] / RPM,
+                               rtol=1e-8)
+    assert log.unit_from["bit_speed"] == "flag"
+
+
+# --- analyze ------------------------------------------------------------------------------
+def test_analyze_clean_log_matches_engine_metrics(clean_log, truth):
+    s = analyze(clean_log).summary
+    # sampled at 100 Hz vs the engine's every step: measured errors 4e-6, 1e-6, 3e-4
+    assert s["sss"] == pytest.approx(truth.sss, abs=2e-4)
+    assert s["period_s"] == pytest.approx(truth.period_s, abs=1e-3)
+    assert s["spectral_period_s"] == pytest.approx(truth.period_s, abs=0.01)
+    assert s["stick_fraction"] == pytest.approx(truth.stick_fraction, abs=2e-3)
+    assert s["sss_reference"] == "top_speed mean"
+
+
+def test_analyze_noisy_log_with_spikes_gaps_irregular_sampling(noisy_log, truth):
+    s = analyze(noisy_log).summary
+    # measured over seeds 0-2: SSS +0.021..+0.026 (noise widens the extremes),
+    # period |err| <= 3e-4 s, spectral <= 0.016 s, stick fraction <= 0.004
+    assert s["sss"] == pytest.approx(truth.sss, abs=0.06)
+    assert s["period_s"] == pytest.approx(truth.period_s, abs=0.01)
+    assert s["spectral_period_s"] == pytest.approx(truth.period_s, abs=0.05)
+    assert s["stick_fraction"] == pytest.approx(truth.stick_fraction, abs=0.015)
+    assert s["gap_s"] == pytest.approx(5.0, abs=0.1)
+    # without despiking the 300 RPM spikes rule the extremes
+    assert analyze(noisy_log, despike_method="none").summary["sss"] > 2 * truth.sss
+
+
+def test_analyze_every_and_no_top_speed(clean_log):
+    r = analyze(clean_log, every=30.0)
+    assert len(r.windows) == 4
+    assert all(abs(w["period_s"] - r.summary["period_s"]) < 0.01 for w in r.windows)
+    no_top = Log.from_arrays(clean_log.t, bit_speed=clean_log.data["bit_speed"])
+    s = analyze(no_top).summary
+    assert s["sss_reference"] == "bit_speed mean"
+    assert s["reference_rpm"] == pytest.approx(r.summary["bit_rpm_mean"])
+
+
+def test_analyze_no_cycle_gives_null_period():
+    log = synthetic_log(rpm=300.0, wob=100.0, duration=60.0)  # a settled point
+    s = analyze(log).summary
+    assert s["sss"] < 0.1 and s["period_s"] is None and s["spectral_period_s"] is None
+
+
+# --- calibrate ------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def calibrated(noisy_log):
+    return calibrate(noisy_log)
+
+
+def test_calibrate_recovers_law_and_string_from_noisy_log(calibrated):
+    law, s = calibrated.params.bit_rock, calibrated.params.string
+    ref = TanhRationalLaw()
+    # measured over seeds 0-2: b0 0.06 %, b1 1.6 %, b2 3.6 %, b3 3.3 %, torque curve 1.5 %
+    assert law.b0 * 245.0 / law.wob_calibration == pytest.approx(ref.b0, rel=5e-3)
+    assert law.b1 == pytest.approx(ref.b1, rel=0.05)
+    assert law.b2 == pytest.approx(ref.b2, rel=0.10)
+    assert law.b3 == pytest.approx(ref.b3, rel=0.10)
+    w = np.linspace(0.5, 26.0, 200)
+    assert np.max(np.abs(law.torque(w, 245.0) / ref.torque(w, 245.0) - 1)) < 0.04
+    # string: measured I 0.2 %, wn 0.14 %, xi 1 %
+    assert s.inertia_bit == pytest.approx(383.0, rel=0.01)
+    assert s.natural_frequency == pytest.approx(0.85, rel=5e-3)
+    assert s.damping_ratio == pytest.approx(0.25, rel=0.03)
+    assert calibrated.law_fit["r2"] > 0.98
+
+
+def test_calibrated_toml_reproduces_period_and_sss(tmp_path, calibrated):
+    p = tmp_path / "cal.toml"
+    calibrated.write_toml(p)
+    params = Parameters.from_toml(p)
+    r = simulate(calibrated.rpm, calibrated.wob_kn, params=params,
+                 settings=SimSettings(duration=300.0))
+    m = calibrated.match
+    # measured: period 0.55-0.7 %, SSS 2.3-2.8 % (the log's SSS is widened by its noise)
+    assert r.period_s == pytest.approx(m["period_measured_s"], rel=0.02)
+    assert r.sss == pytest.approx(m["sss_measured"], rel=0.08)
+    assert r.sss == pytest.approx(m["sss_model"], rel=1e-3)
+
+
+def test_regression_handles_a_varying_top_drive_speed():
+    log = synthetic_log(control=ControlLaw(kP1=3000.0, kD1=300.0), seed=1,
+                        noise_rpm=1.0, noise_torque=100.0, sample_rate=50.0)
+    top = log.data["top_speed"]
+    assert np.std(top) / np.mean(top) > 0.05  # far from constant
+    c = calibrate(log, refine=False)
+    g = c.regression
+    # measured: I 0.4 %, wn 0.16 %, xi 1 %
+    assert g["inertia_bit"] == pytest.approx(383.0, rel=0.015)
+    assert g["natural_frequency"] == pytest.approx(0.85, rel=5e-3)
+    assert g["damping_ratio"] == pytest.approx(0.25, rel=0.03)
+    assert any("varies" in n for n in c.notes)
+
+
+def test_positive_torque_on_bit_is_read_as_magnitude(noisy_log):
+    flipped = Log.from_arrays(noisy_log.t, **{**noisy_log.data,
+                                              "bit_torque": -noisy_log.data["bit_torque"]})
+    c = calibrate(flipped, refine=False)
+    assert c.law_fit["torque_sign"].startswith("positive")
+    assert c.params.bit_rock.b0 == pytest.approx(5671.0, rel=5e-3)
+
+
+# --- the CLI and bad input --------------------------------------------------------------------
+def test_cli_analyze_and_calibrate_json(tmp_path, noisy_log, capsys):
+    import json
+    p = write_log(noisy_log, tmp_path / "log.tsv", style="field")
+    assert main(["analyze", str(p), "--json", "--every", "40"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["channels"]["bit_speed"] == {"column": "BitSpeed_rpm", "unit": "rpm",
+                                          "unit_from": "name"}
+    assert len(d["windows"]) == 3 and d["period_s"] == pytest.approx(8.2228, abs=0.01)
+    out = tmp_path / "cal.toml"
+    assert main(["calibrate", str(p), "--json", "--out", str(out)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert set(d) >= {"bit_rock", "string", "wob_calibration_kn", "rpm", "wob_kn", "fit",
+                      "match"}
+    assert set(d["match"]) >= {"sss_measured", "sss_model", "period_measured_s",
+                               "period_model_s"}
+    assert main(["simulate", "--config", str(out), "--rpm", "100", "--wob", "245"]) == 0
+
+
+def _bad_files(tmp, log):
+    from scipy.io import savemat
+    good = write_log(log, tmp / "good.csv")
+    trunc = tmp / "trunc.h5"
+    data = write_log(log, tmp / "full.h5").read_bytes()
+    trunc.write_bytes(data[: len(data) // 3])
+    empty = tmp / "empty.csv"
+    empty.write_text("time,bit_speed\n0,\n1,\n2,\n")
+    nobit = tmp / "nobit.csv"
+    nobit.write_text("time,top_speed\n0,100\n1,100\n2,100\n")
+    nonmono = tmp / "nonmono.csv"
+    nonmono.write_text("time,bit_speed\n0,100\n2,100\n1,100\n")
+    nonum = tmp / "nonum.mat"
+    savemat(nonum, {"label": "rig 7"})
+    garbage = tmp / "garbage.mat"
+    garbage.write_bytes(b"MATLAB 5.0 MAT-file" + b"\x00" * 40)
+    return {"missing file": ["analyze", str(tmp / "nope.csv")],
+            "truncated": ["analyze", str(trunc)],
+            "unreadable": ["analyze", str(garbage)],
+            "empty channel": ["analyze", str(empty)],
+            "window outside": ["analyze", str(good), "--window", "500:600"],
+            "no bit speed": ["analyze", str(nobit)],
+            "bad unit": ["analyze", str(good), "--unit", "bit_speed=furlong/s"],
+            "no numeric vector": ["analyze", str(nonum)],
+            "non-monotonic time": ["analyze", str(nonmono)],
+            "calibrate without torque": ["calibrate", str(nobit)]}
+
+
+def test_bad_input_one_line_exit_2_nothing_written(tmp_path, clean_log, capsys):
+    for what, argv in _bad_files(tmp_path, clean_log).items():
+        png = tmp_path / f"{what.replace(' ', '_')}.png"
+        code = main(argv + ["--plot", str(png)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2, what
+        assert len(err) == 1 and "Traceback" not in err[0] and "error:" in err[0], (what, err)
+        assert not png.exists(), what
