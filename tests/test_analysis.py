@@ -233,7 +233,9 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, clean_log, capsys):
     for what, argv in _bad_files(tmp_path, clean_log).items():
         png = tmp_path / f"{what.replace(' ', '_')}.png"
         code = main(argv + ["--plot", str(png)])
-        err = capsys.readouterr().err.strip().splitlines()
+        cap = capsys.readouterr()
+        err = cap.err.strip().splitlines()
+        assert cap.out == "", what
         assert code == 2, what
         assert len(err) == 1 and "Traceback" not in err[0] and "error:" in err[0], (what, err)
         assert not png.exists(), what

@@ -199,6 +199,9 @@ CASES = [
      "seed must be an integer >= 0"),
     ("reproduce-config", "reproduce", ["reproduce", "--quick", "--out", "{dir}/r", "--config",
                                        "{bad_syntax}"], "is not valid TOML"),
+    ("analyze-missing-log", "analyze", ["analyze", "/nonexistent/log.csv"], "log file not found"),
+    ("calibrate-missing-log", "calibrate", ["calibrate", "/nonexistent/log.mat"],
+     "log file not found"),
 ]
 
 

@@ -275,15 +275,18 @@ def _pairs(items, flag) -> dict:
 
 
 def _load_log(a):
-    """The log of FILE with --channel/--unit; the mapping used goes to stdout (stderr with
-    --json, so the JSON stays the only output)."""
+    """The log of FILE with --channel/--unit."""
     from .analysis import Log
-    log = Log.load(a.file, channels=_pairs(a.channel, "--channel"),
-                   units=_pairs(a.unit, "--unit"))
+    return Log.load(a.file, channels=_pairs(a.channel, "--channel"),
+                    units=_pairs(a.unit, "--unit"))
+
+
+def _print_mapping(log, a):
+    """The channel mapping used, once the command has succeeded (so bad input still gives
+    one line only): stdout, or stderr with --json so the JSON stays the only output."""
     out = sys.stderr if a.json else sys.stdout
     for line in log.mapping_lines():
         print(f"channel {line}", file=out)
-    return log
 
 
 def cmd_analyze(a) -> int:
@@ -292,6 +295,7 @@ def cmd_analyze(a) -> int:
     check_outputs((a.plot, "--plot"), (a.csv, "--csv"))
     log = _load_log(a)
     r = analyze(log, a.window, every=a.every, despike_method=a.despike)
+    _print_mapping(log, a)
     if a.json:
         print_json(r.to_dict())
     else:
@@ -324,6 +328,7 @@ def cmd_calibrate(a) -> int:
     log = _load_log(a)
     r = calibrate(log, a.window, law=a.law, wob=a.wob, params=params,
                   despike_method=a.despike)
+    _print_mapping(log, a)
     d = r.to_dict()
     if a.json:
         print_json(d)
