@@ -285,71 +285,6 @@ def test_unwritable_output_fails_before_running(tmp_path):
 
 
 # --- tuned maps: integration with tuning.tune_grid ---------------------------------------------
-def _fake_tuner(with_done=True, calls=None):
-    """A deterministic stand-in honouring the tune_grid contract. With the warm start every
-    point's gains depend on the previous point's in the serpentine sweep, so a resume that
-    did not seed from the finished points would give different numbers."""
-
-    def order(r, w):
-        rows = np.searchsorted(np.unique(w), w)
-        cols = np.searchsorted(np.unique(r), r)
-        return np.lexsort((np.arange(r.size), np.where(rows % 2 == 0, cols, -cols), rows))
-
-    def tune_grid(strategy, rpm_points, wob_points, *, params, settings, init, options,
-                  warm_start, seed, workers, executor, on_point, done=None):
-        done = done or {}
-        r, w = np.asarray(rpm_points, float), np.asarray(wob_points, float)
-        if calls is not None:
-            calls.append([int(p) for p in range(r.size) if p not in done])
-        names = get_strategy(strategy).gains
-        res = {"gains": {g: np.full(r.size, np.nan) for g in names},
-               **{k: np.full(r.size, np.nan) for k in ("cost", "sss", "stick_fraction", "period_s")},
-               "status": np.array(["?"] * r.size, dtype=object)}
-        prev = 0.0
-        for p in (order(r, w) if warm_start else range(r.size)):
-            p = int(p)
-            if p in done:
-                prev = done[p]["gains"][names[0]]
-                continue
-            base = r[p] * 10 + w[p] + seed
-            g0 = (prev + base) if warm_start else base
-            rec = {"gains": {g: g0 + i for i, g in enumerate(names)}, "cost": g0 / 1e3,
-                   "sss": r[p] / w[p], "status": "periodic", "stick_fraction": None,
-                   "period_s": 1.5}
-            for g in names:
-                res["gains"][g][p] = rec["gains"][g]
-            for k in ("cost", "sss", "period_s"):
-                res[k][p] = rec[k]
-            res["status"][p] = rec["status"]
-            prev = g0
-            if on_point is not None:
-                on_point(p, rec)
-        return res
-
-    if not with_done:
-        def tune_grid_nodone(strategy, rpm_points, wob_points, *, params, settings, init,
-                             options, warm_start, seed, workers, executor, on_point):
-            return tune_grid(strategy, rpm_points, wob_points, params=params,
-                             settings=settings, init=init, options=options,
-                             warm_start=warm_start, seed=seed, workers=workers,
-                             executor=executor, on_point=on_point)
-        return tune_grid_nodone
-    return tune_grid
-
-
-def _install_tuner(monkeypatch, fn):
-    import types
-    mod = types.ModuleType("stickslip.tuning")
-    mod.tune_grid = fn
-    monkeypatch.setitem(sys.modules, "stickslip.tuning", mod)
-
-
-def test_tuned_map_without_tuning_module_is_a_clear_input_error(monkeypatch):
-    monkeypatch.setitem(sys.modules, "stickslip.tuning", None)  # import fails
-    with pytest.raises(InputError, match="tuning module"):
-        run_map("s1", rpm=RPM3, wob=WOB4)
-
-
 def _interrupt_after(n):
     def cb(done, total):
         if done >= n:
@@ -357,50 +292,60 @@ def _interrupt_after(n):
     return cb
 
 
+#: a small tuned map with the real tuner: 6 points, short horizon, coarse step tolerance
+TUNED = dict(rpm=[60.0, 120.0], wob=[150.0, 220.0, 290.0], settings=SimSettings(duration=30.0),
+             tune_options={"xtol": 1 / 64}, seed=3)
+
+
 @pytest.mark.parametrize("warm", [False, True])
-def test_tuned_map_stores_gains_and_resumes_identically(monkeypatch, tmp_path, warm):
-    calls = []
-    _install_tuner(monkeypatch, _fake_tuner(calls=calls))
-    kw = dict(rpm=RPM3, wob=WOB4, warm_start=warm, seed=3)
-    ref = run_map("s2", **kw)
+def test_tuned_map_interrupted_midway_resumes_identically(tmp_path, warm):
+    """Ctrl-C after 3 of 6 points (real tuner), cold and warm start: the checkpoint keeps
+    them, the rerun tunes only the other 3 and equals the uninterrupted map bit for bit
+    (with the warm start the kept points seed the rest of the sweep)."""
+    ref = run_map("s2", **TUNED, warm_start=warm)
     assert ref.tuned and set(ref.gains) == {"kP", "kD", "kW"}
     assert ref.dataset["gain_kP"].attrs["units"] == "N·m/rad"
     assert ref.dataset["gain_kW"].attrs["units"] == "kN·s/rad"
     assert ref.dataset["cost"].attrs["units"] == "rad/s"
-    assert np.isnan(ref["stick_fraction"]).all()        # None from the tuner = not finite
     out = tmp_path / "t.nc"
     with pytest.raises(maps.MapInterrupted) as e:
-        run_map("s2", **kw, out=out, on_chunk=_interrupt_after(5))
-    assert e.value.done == 5 and e.value.total == 12 and "rerun" in str(e.value)
-    assert (tmp_path / "t.nc.ckpt").exists() and not out.exists()
-    calls.clear()
-    res = run_map("s2", **kw, out=out)
-    assert len(calls) == 1 and len(calls[0]) == 7        # only the unfinished points
+        run_map("s2", **TUNED, warm_start=warm, out=out, on_chunk=_interrupt_after(3))
+    assert e.value.done == 3 and e.value.total == 6 and "rerun" in str(e.value)
+    ck = tmp_path / "t.nc.ckpt"
+    assert len(json.loads(ck.read_text())["points"]) == 3 and not out.exists()
+    assert not (tmp_path / "t.nc.ckpt.lock").exists()   # the lock goes with the run
+    seen = []
+    res = run_map("s2", **TUNED, warm_start=warm, out=out,
+                  on_chunk=lambda done, total: seen.append(done))
+    assert seen == [4, 5, 6]                              # only the unfinished points
     assert res.identical(ref) and MapResult.load(out).identical(ref)
-    assert not (tmp_path / "t.nc.ckpt").exists()
+    assert not ck.exists()
     d = res.to_json_dict()
     assert set(d) == {"rpm", "wob", "sss", "cost", "gains"}
-    assert d["gains"]["kD"][1][2] == float(ref.dataset.gain_kD.sel(wob=WOB4[1], rpm=RPM3[2]))
+    assert d["gains"]["kD"][1][0] == float(ref.dataset.gain_kD.sel(wob=220.0, rpm=60.0))
 
 
-def test_tuned_map_resume_with_a_tuner_without_done(monkeypatch, tmp_path):
-    calls = []
-    _install_tuner(monkeypatch, _fake_tuner(with_done=False, calls=calls))
-    ref = run_map("s1", rpm=RPM3, wob=WOB4)
-    out = tmp_path / "t.nc"
-    with pytest.raises(maps.MapInterrupted):
-        run_map("s1", rpm=RPM3, wob=WOB4, out=out, on_chunk=_interrupt_after(4))
-    calls.clear()
-    # without the warm start each point is tuned on its own: the unfinished subset suffices
-    assert run_map("s1", rpm=RPM3, wob=WOB4, out=out).identical(ref)
-    assert len(calls[0]) == 8
-    # a warm-start sweep cannot resume through such a tuner: said, not silently wrong
-    with pytest.raises(maps.MapInterrupted):
-        run_map("s1", rpm=RPM3, wob=WOB4, out=out, warm_start=True,
-                on_chunk=_interrupt_after(4))
-    with pytest.raises(CheckpointError, match="cannot resume a warm-start"):
-        run_map("s1", rpm=RPM3, wob=WOB4, out=out, warm_start=True)
-    assert run_map("s1", rpm=RPM3, wob=WOB4, out=out, warm_start=True, restart=True).tuned
+def test_interrupt_while_the_map_is_written_is_held_until_it_is_in_place(tmp_path,
+                                                                          monkeypatch):
+    """Ctrl-C arriving while the complete map is being saved: the file is still written and
+    the checkpoint removed, and the interrupt then says the map is complete (not lost)."""
+    import os
+    import signal
+    real = MapResult.save
+
+    def save_with_ctrl_c(self, path):
+        os.kill(os.getpid(), signal.SIGINT)
+        return real(self, path)
+
+    monkeypatch.setattr(MapResult, "save", save_with_ctrl_c)
+    out = tmp_path / "m.nc"
+    with pytest.raises(maps.MapInterrupted) as e:
+        run_map(rpm=RPM3, wob=WOB4, settings=SHORT, out=out)
+    assert e.value.done == e.value.total == 12 and e.value.written == out
+    assert "complete" in str(e.value) and "interrupted" not in str(e.value)
+    monkeypatch.setattr(MapResult, "save", real)
+    assert MapResult.load(out).identical(run_map(rpm=RPM3, wob=WOB4, settings=SHORT))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.nc"]
 
 
 def test_tuned_map_with_the_real_tuner_matches_tune_grid():

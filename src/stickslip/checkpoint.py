@@ -195,9 +195,9 @@ class Checkpoint:
         f.close()
 
     def close(self):
-        """Release the lock, keeping the checkpoint (the map did not finish); the lock file
-        goes too if nothing was ever checkpointed (e.g. the run failed before its first chunk)."""
-        self._release_lock(delete=not self.path.exists())
+        """Release the lock and delete its file (it holds no data), keeping the checkpoint
+        (the map did not finish), so an interrupted run leaves only the checkpoint."""
+        self._release_lock(delete=True)
 
     def __enter__(self):
         return self

@@ -1,6 +1,7 @@
 """Command-line interface: a thin layer over the Python API.
 
-Bad input gives one line on stderr and exit status 2; an interrupt exits 130.
+Bad input gives one line on stderr and exit status 2; an interrupt exits 130 (Ctrl-C) or
+143 (SIGTERM, taken the same way: message, checkpoint kept, lock released).
 """
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ import sys
 import numpy as np
 
 from . import __version__
+from . import signals
 from . import validation as v
+from .signals import exit_status
 
 UNITS = "Units: top-drive speed in RPM, weight-on-bit in kN, time in s."
 
@@ -180,15 +183,20 @@ def cmd_map(a) -> int:
                          workers=workers_arg(a), warm_start=a.warm_start, seed=a.seed)
     except MapInterrupted as e:
         sys.stderr.write(f"stickslip map: {e}\n")
-        return 130
-    if a.plot:
-        result.plot(a.plot)
-    if a.json:
-        print_json(result.to_json_dict())
-    else:
-        _print_map_table(result)
-        if a.out:
-            print(f"wrote {a.out}")
+        return exit_status()
+    try:
+        if a.plot:
+            result.plot(a.plot)
+        if a.json:
+            print_json(result.to_json_dict())
+        else:
+            _print_map_table(result)
+            if a.out:
+                print(f"wrote {a.out}")
+    except KeyboardInterrupt:  # the map itself is complete (and written, with --out)
+        where = f"; it is written to {a.out}" if a.out else ""
+        sys.stderr.write(f"stickslip map: stopped after the map was complete{where}\n")
+        return exit_status()
     return 0
 
 
@@ -235,7 +243,7 @@ def cmd_reproduce(a) -> int:
         res = run_reproduce(a.out, quick=a.quick, seed=a.seed, params=params, workers=workers)
     except MapInterrupted as e:
         sys.stderr.write(f"stickslip reproduce: {e}\n")
-        return 130
+        return exit_status()
     print(f"wrote {res.out}/report.html, report.md, summary.json and "
           f"{len(res.figures)} figures in {sum(res.timings.values()):.0f} s")
     for key, d in res.summary["strategies"].items():
@@ -386,6 +394,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     a = parser.parse_args(argv)
+    with signals.terminate_as_interrupt():
+        return _run(a)
+
+
+def _run(a) -> int:
     try:
         return a.func(a)
     except v.InputError as e:
@@ -405,7 +418,7 @@ def main(argv=None) -> int:
         return 1
     except KeyboardInterrupt:
         sys.stderr.write(f"stickslip {a.command}: interrupted\n")
-        return 130
+        return exit_status()
 
 
 if __name__ == "__main__":

@@ -17,7 +17,6 @@ Interface units: RPM and kN; stored variables carry a ``units`` attribute.
 """
 from __future__ import annotations
 
-import inspect
 import json
 import math
 from dataclasses import dataclass
@@ -36,6 +35,7 @@ from .metrics import summarize
 from .models import RPM
 from .parameters import Parameters
 from .progress import ProgressBar, wants_bar
+from .signals import deferred_interrupts
 from .simulation import SimSettings, prepare
 
 #: the spec's default grid (§9): 10 x 10, both ends included
@@ -55,13 +55,20 @@ FLOAT_VARS = ("sss", "stick_fraction", "period_s")
 
 
 class MapInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a map. ``done`` of ``total`` points are kept in ``checkpoint`` (or lost
-    if there is none); running the same map again resumes from there."""
+    """Ctrl-C (or SIGTERM from the CLI) during a map. ``done`` of ``total`` points are kept
+    in ``checkpoint`` (or lost if there is none); running the same map again resumes from
+    there. An interrupt while the complete map is being written is held back until the
+    file is in place and the checkpoint removed; it then comes with ``done == total`` and
+    ``written``, the map's file (None without ``out``)."""
 
-    def __init__(self, done: int, total: int, checkpoint):
+    def __init__(self, done: int, total: int, checkpoint, written=None):
         self.done, self.total = done, total
         self.checkpoint = None if checkpoint is None else Path(checkpoint)
-        if self.checkpoint is None:
+        self.written = None if written is None else Path(written)
+        if done == total and checkpoint is None:  # the map was complete (and durable)
+            where = f"; it is written to {self.written}" if written is not None else ""
+            msg = f"stopped after the map was complete ({total} points){where}"
+        elif self.checkpoint is None:
             msg = f"interrupted after {done} of {total} points; no checkpoint, nothing kept"
         else:
             msg = (f"interrupted: {done} of {total} points kept in {self.checkpoint}; "
@@ -306,7 +313,8 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
             params: Parameters | None = None, settings: SimSettings | None = None,
             gains: dict | None = None, checkpoint=None, out=None, restart=False,
             progress=None, workers=None, executor=None, tune_options: dict | None = None,
-            warm_start=False, seed=0, chunk_size=None, on_chunk=None) -> MapResult:
+            warm_start=False, seed=0, chunk_size=None, on_chunk=None,
+            attrs=None) -> MapResult:
     """A stability map over ``rpm`` [RPM] x ``wob`` [kN] (default: the spec's 10 x 10 grid).
 
     strategy      ``imposed`` or ``s1``..``s4``; a controlled nonlinear map without ``gains``
@@ -324,6 +332,10 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
                   ``concurrent.futures`` executor (or dask client) receiving chunks instead
     chunk_size    points per checkpointed chunk (results never depend on it)
     on_chunk      ``callback(done, total)`` after each saved chunk (monitoring, tests)
+    attrs         extra global attributes of the dataset (a mapping, or a function returning
+                  one, called once the map is complete), written with it to ``out``:
+                  provenance that does not change the results (e.g. ``reproduce``'s stage
+                  fingerprint); not part of the checkpoint's fingerprint
 
     Raises :class:`InputError` on bad input, :class:`CheckpointError` for a corrupt or
     foreign checkpoint and :class:`MapInterrupted` (a KeyboardInterrupt) on Ctrl-C.
@@ -348,6 +360,8 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
 
     if req.method == "linear":  # milliseconds: nothing to checkpoint
         result = MapResult(_dataset(req, _linear_records(req)))
+        if attrs:
+            result.dataset.attrs.update(attrs() if callable(attrs) else attrs)
         if out is not None:
             result.save(out)
         return result
@@ -369,10 +383,18 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
         finally:
             bar.close()
         result = MapResult(_dataset(req, records))
-        if out is not None:
-            result.save(out)
-        if ck is not None:
-            ck.remove()
+        if attrs:
+            result.dataset.attrs.update(attrs() if callable(attrs) else attrs)
+        try:
+            # the file first (atomic, on disk), then the checkpoint goes: a kill between the
+            # two leaves both, and the rerun only rewrites the file from the checkpoint
+            with deferred_interrupts():
+                if out is not None:
+                    result.save(out)
+                if ck is not None:
+                    ck.remove()
+        except KeyboardInterrupt as e:
+            raise MapInterrupted(req.n, req.n, None, written=out) from e
     finally:
         if ck is not None:
             ck.close()
@@ -427,18 +449,6 @@ def _run_batch(req: _Request, records, ck, bar, on_chunk, workers, executor, chu
         _saved(ck, records, bar, on_chunk, idx.size, req.n)
 
 
-def _tuner():
-    try:
-        from .tuning import tune_grid
-    except ImportError as e:
-        if getattr(e, "name", None) in ("stickslip.tuning", None) or "tune_grid" in str(e):
-            raise v.InputError("tuned maps (a controlled strategy without fixed gains) need "
-                               "the tuning module, which is not available in this version; "
-                               "give fixed gains or use strategy imposed") from None
-        raise
-    return tune_grid
-
-
 def _num(x) -> float:
     """A tuner's number (None means not finite, as in TuneResult.to_dict) as a float."""
     return float("nan") if x is None else float(x)
@@ -454,78 +464,34 @@ def _tuner_record(record, names) -> dict:
     return rec
 
 
-def _tuner_kwargs(tune_grid, req: _Request, workers, executor, on_point) -> dict:
-    """Keyword arguments of ``tune_grid``. ``tune_options`` keys that are parameters of
-    ``tune_grid`` itself (e.g. ``starts``) are passed as such; the rest as ``options``."""
-    accepted = inspect.signature(tune_grid).parameters
-    options = dict(req.tune_options or {})
-    direct = {k: options.pop(k) for k in list(options)
-              if k in accepted and k not in _TUNER_FIXED}
-    return dict(params=req.params, settings=req.settings, init=req.init,
-                options=options or None, warm_start=req.warm_start, seed=req.seed,
-                workers=workers, executor=executor, on_point=on_point, **direct)
-
-
-_TUNER_FIXED = {"params", "settings", "init", "options", "warm_start", "seed", "workers",
-                "executor", "on_point", "done"}
-
-
 def _run_tuned(req: _Request, records, ck, bar, on_chunk, workers, executor):
-    """Tune every unfinished point through ``tuning.tune_grid``.
+    """Tune every unfinished point through :func:`stickslip.tuning.tune_grid`, the points
+    flattened row-major over (wob, rpm). Each point is checkpointed as soon as the tuner
+    reports it finished (``on_point``); on resume the finished points go in as ``done``,
+    so they are not tuned again and, with the warm start, seed the sweep exactly as in an
+    uninterrupted run."""
+    from .tuning import tune_grid
 
-    Contract: ``tune_grid(strategy, rpm_points, wob_points, *, params, settings, init,
-    options, warm_start, seed, workers, executor, on_point[, done])`` with flat arrays of
-    the points (here row-major over (wob, rpm)); returns ``{"gains": {name: array}, "cost",
-    "sss", "status", "stick_fraction", "period_s"}`` in the given order and calls
-    ``on_point(index, record)`` as each point finishes (record: ``gains`` dict, ``cost``,
-    ``sss``, ``status``, ``stick_fraction``, ``period_s``; None = not finite). Each finished
-    point is checkpointed at once. On resume, finished points go in as
-    ``done={index: record}`` if the tuner accepts it (it skips them and, with the warm
-    start, seeds from their gains). A tuner without ``done`` is given only the unfinished
-    points, which is exact without the warm start (each point is tuned on its own); a
-    warm-start sweep cannot resume with such a tuner and says so.
-    """
-    tune_grid = _tuner()
     names = get_strategy(req.strategy).gains
-    rpm, wob = req.points()
-    done_before = set(records)
-    todo = np.array([k for k in range(req.n) if k not in done_before], dtype=np.int64)
-    if todo.size == 0:
+    if len(records) == req.n:
         return
-    resumable = "done" in inspect.signature(tune_grid).parameters
-    subset = bool(done_before) and not resumable
-    if subset and req.warm_start:
-        raise v.CheckpointError(
-            f"checkpoint {ck.path}: the installed tuning module cannot resume a warm-start "
-            f"sweep (tune_grid has no 'done' argument); delete the checkpoint (or pass "
-            f"--restart / restart=True) to start over")
-    index = todo if subset else np.arange(req.n)  # tuner's position -> grid index
+    rpm, wob = req.points()
+    done_before = {k: records[k] for k in sorted(records)}
 
-    def keep(k, rec):
+    def on_point(k, record):
+        rec = _tuner_record(record, names)
         if ck is not None:
             ck.add(k, rec)
         records[k] = ck.records[k] if ck is not None else rec
+        _saved(ck, records, bar, on_chunk, 1, req.n)
 
-    def on_point(position, record):
-        k = int(index[int(position)])
-        if k in done_before:
-            return
-        fresh = k not in records
-        keep(k, _tuner_record(record, names))
-        _saved(ck, records, bar, on_chunk, 1 if fresh else 0, req.n)
-
-    kwargs = _tuner_kwargs(tune_grid, req, workers, executor, on_point)
-    if done_before and resumable:
-        kwargs["done"] = {k: records[k] for k in sorted(done_before)}
-    res = tune_grid(req.strategy, rpm[index], wob[index], **kwargs)
-    for pos, k in enumerate(index):
-        k = int(k)
-        if k not in done_before:
-            rec = {"gains": {g: res["gains"][g][pos] for g in names},
-                   **{key: res[key][pos] for key in ("cost", "status", *FLOAT_VARS)}}
-            if "evaluations" in res:
-                rec["evaluations"] = res["evaluations"][pos]
-            keep(k, _tuner_record(rec, names))
+    options = dict(req.tune_options or {})
+    # "starts" is a parameter of tune_grid itself; the other keys are its options
+    direct = {"starts": options.pop("starts")} if "starts" in options else {}
+    tune_grid(req.strategy, rpm, wob, params=req.params, settings=req.settings,
+              init=req.init, options=options or None, warm_start=req.warm_start,
+              seed=req.seed, workers=workers, executor=executor,
+              on_point=on_point, done=done_before or None, **direct)
 
 
 def _linear_records(req: _Request) -> dict:

@@ -10,7 +10,8 @@ Stages, each writing a PNG and the NetCDF behind it into the output folder:
  6. S1 tuned map, fixed initial guess    fig06a_s1;  and with warm start  fig06b_s1_warm
  7-9. S2, S3, S4 tuned maps              fig07_s2, fig08_s3, fig09_s4
 
-then ``summary.json`` (table 10), ``report.md`` and a self-contained ``report.html``.
+then ``summary.json`` (table 10, with each stage's fingerprint), ``report.md`` and a
+self-contained ``report.html``. One run at a time per output folder (``.reproduce.lock``).
 A stage whose NetCDF is already there with the same fingerprint (same parameters, grid,
 settings, seed, version) is reused, so an interrupted run resumes; a map interrupted midway
 resumes from its checkpoint. The summary holds no timings, so the same seed gives the same
@@ -19,9 +20,11 @@ resumes from its checkpoint. The summary holds no timings, so the same seed give
 from __future__ import annotations
 
 import json
+import os
 import platform
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +42,8 @@ from .simulation import SimSettings, simulate_batch
 
 TIME_SERIES_RPM = (60.0, 100.0, 140.0)
 TIME_SERIES_WOB = 245.0
+#: the lock file of a running reproduce, in its output folder
+LOCK_NAME = ".reproduce.lock"
 
 
 @dataclass(frozen=True)
@@ -180,11 +185,9 @@ class ReproduceResult:
 
 def run_reproduce(out="results", *, quick=False, seed=0, params: Parameters | None = None,
                   workers=None, progress=None) -> ReproduceResult:
-    """Run every stage into ``out`` and write summary.json, report.md and report.html."""
-    from . import plotting
-    from .report_study import build_report
-    from .report import to_html, to_markdown
-
+    """Run every stage into ``out`` and write summary.json, report.md and report.html.
+    The folder is locked for the whole run (a second run into it is refused), and the
+    summary and report are written only if every stage's file holds this run's data."""
     params = params or Parameters()
     settings = SimSettings()
     plan = Plan.make(bool(quick), seed)
@@ -195,6 +198,58 @@ def run_reproduce(out="results", *, quick=False, seed=0, params: Parameters | No
         raise v.InputError(f"--out: cannot create folder {out}: {e.strerror}") from None
     from .files import check_writable
     check_writable(out / "summary.json", "--out")
+    with _folder_lock(out):
+        return _run_all(out, params, settings, plan, workers, progress)
+
+
+@contextmanager
+def _folder_lock(out: Path):
+    """One run per output folder: a second ``reproduce`` into the same folder is refused at
+    once (it would overwrite the first one's stages under its summary). The lock is an
+    advisory ``flock`` on ``.reproduce.lock``, released (and the file removed) at the end."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock; the fingerprint check below still holds
+        yield
+        return
+    path = out / LOCK_NAME
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise v.InputError(f"--out: folder {out} is in use by another running stickslip "
+                           f"reproduce; wait for it to finish or choose another --out") from None
+    try:
+        yield
+    finally:
+        try:
+            os.unlink(path)
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+
+
+def _check_stage_files(all_stages, fingerprints: dict, out: Path):
+    """Every stage's NetCDF in ``out`` still holds the data this run describes (its
+    fingerprint), checked just before the summary and the report are written."""
+    for st in all_stages:
+        nc = out / f"{st.figure}.nc"
+        try:
+            with xr.open_dataset(nc, engine="h5netcdf") as ds:
+                got = ds.attrs.get("reproduce_fingerprint")
+        except Exception:  # missing or unreadable
+            got = None
+        if got != fingerprints[st.key]:
+            raise v.InputError(f"--out: {nc} no longer holds the data of this run (another "
+                               f"run wrote it?); the summary and report were not written; "
+                               f"run again")
+
+
+def _run_all(out: Path, params, settings, plan: Plan, workers, progress) -> ReproduceResult:
+    from . import plotting
+    from .report_study import build_report
+    from .report import to_html, to_markdown
 
     timings, reused, figures, maps = {}, [], {}, {}
     all_stages = stages(plan)
@@ -227,13 +282,15 @@ def run_reproduce(out="results", *, quick=False, seed=0, params: Parameters | No
                                title=f"Bit speed vs time, imposed top-drive speed, "
                                      f"{TIME_SERIES_WOB:g} kN, from rest")
 
+    fingerprints = {st.key: _stage_fingerprint(st, params, settings) for st in all_stages}
+    _check_stage_files(all_stages, fingerprints, out)
     summary = {"strategies": {k: map_summary(m) for k, m in maps.items()},
                "stable_tol": settings.stable_tol, "seed": plan.seed, "quick": plan.quick,
-               "version": __version__}
+               "version": __version__, "fingerprints": fingerprints}
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, sort_keys=True) + "\n")
     prov = {"version": __version__, "seed": plan.seed, "quick": plan.quick,
             "python": platform.python_version(), "machine": platform.machine(),
-            "timings_s": timings, "reused": reused}
+            "timings_s": timings, "reused": reused, "fingerprints": fingerprints}
     atomic_write_text(out / "provenance.json", json.dumps(prov, indent=2) + "\n")
     report = build_report(params, settings, plan, data, maps, summary, figures, prov)
     atomic_write_text(out / "report.md", to_markdown(report))
@@ -251,20 +308,20 @@ def _run_stage(st: Stage, params, settings, out: Path, workers, progress):
     ds = _reusable(nc, fp)
     if ds is not None:
         return ds, float(ds.attrs.get("compute_seconds", 0.0)), True
-    ds = _compute(st, params, settings, out, workers, progress)
-    ds.attrs["reproduce_fingerprint"] = fp
-    ds.attrs["compute_seconds"] = time.perf_counter() - t0
-    _save_dataset(ds, nc)
+
+    def provenance():
+        return {"reproduce_fingerprint": fp, "compute_seconds": time.perf_counter() - t0}
+
+    if st.kind == "map":
+        # run_map writes the NetCDF (with the fingerprint) before it removes the checkpoint
+        m = run_map(params=params, settings=settings, checkpoint=out / f"{st.figure}.nc.ckpt",
+                    out=nc, attrs=provenance, progress=progress, workers=workers,
+                    **st.map_args)
+        ds = m.dataset
+    else:
+        ds = (_bit_rock_data(params) if st.kind == "bit_rock"
+              else _time_series_data(params, settings, workers))
+        ds.attrs.update(provenance())
+        _save_dataset(ds, nc)
     return ds, ds.attrs["compute_seconds"], False
-
-
-def _compute(st: Stage, params, settings, out: Path, workers, progress) -> xr.Dataset:
-    if st.kind == "bit_rock":
-        return _bit_rock_data(params)
-    if st.kind == "time_series":
-        return _time_series_data(params, settings, workers)
-    args = dict(st.map_args)
-    m = run_map(params=params, settings=settings, checkpoint=out / f"{st.figure}.nc.ckpt",
-                progress=progress, workers=workers, **args)
-    return m.dataset
 

@@ -104,6 +104,11 @@ from .simulation import SimSettings, prepare
 #: engine's divergence limit (1e9 rad/s), so its RMS and bit range are below 2e9 + w_ref.
 PENALTY = 1e10
 
+#: points a cold :func:`tune_grid` searches at once (more join as they finish). Results do
+#: not depend on it; it bounds the time of one engine call, hence how soon Ctrl-C is seen,
+#: and sets how often finished points reach a map's checkpoint (measured, docs/choices.md)
+POINTS_AT_ONCE = 8
+
 #: more starts than this is a mistake (each costs a full local search per point)
 MAX_STARTS = 1000
 
@@ -332,45 +337,43 @@ class _Search:
         self.point, self.x, self.f, self.h, self.active = point, x, f, h, True
 
 
-def _pattern_search(cost: CostFunction, groups, opts, on_done=None):
+def _pattern_search(cost: CostFunction, groups, opts, on_done=None, window=None):
     """Lockstep compass searches. ``groups``: {point: (X0 (K, n), h0 (K,))}.
 
-    Returns {point: (best u, best cost, history)}; calls ``on_done(point, best)`` as each
-    point's searches have all stopped.
+    At most ``window`` points (default all) are searched at once, in the order of
+    ``groups``: as one finishes, the next joins, its starts evaluated in the same engine call
+    as the others' polls. Each point's search depends only on its own evaluations (its own
+    cache entries, round count and evaluation budget), so its result does not depend on
+    ``window`` nor on which points share its engine calls; a small window bounds the time of
+    one call (an interrupt is seen between calls) and lets points finish, and be
+    checkpointed, one after another. Returns {point: (best u, best cost, history)}; calls
+    ``on_done(point, best)`` as each point's searches have all stopped.
     """
     n = cost.span.size
-    # evaluate every start in one call
-    pts = np.concatenate([np.full(len(X), p) for p, (X, _) in groups.items()])
-    allX = np.concatenate([X for X, _ in groups.values()])
-    f0 = cost(pts, allX)
+    queue = list(groups)
+    window = len(queue) if window is None else max(1, int(window))
     searches: dict[int, list[_Search]] = {}
-    i = 0
-    for p, (X, h0) in groups.items():
-        searches[p] = [_Search(p, X[k].copy(), f0[i + k], h0[k]) for k in range(len(X))]
-        i += len(X)
-    history = {p: [float(min(s.f for s in ss))] for p, ss in searches.items()}
-    done = set()
-    rounds = 0
-
+    rounds: dict[int, int] = {}
+    history: dict[int, list] = {}
     out = {}
 
     def finish(p):
-        done.add(p)
-        for s in searches[p]:
+        ss = searches.pop(p)
+        for s in ss:
             s.active = False
-        s = min(searches[p], key=lambda s: s.f)  # first of equals: deterministic
+        s = min(ss, key=lambda s: s.f)  # first of equals: deterministic
         out[p] = (s.x, s.f, history[p])
         if on_done is not None:
             on_done(p, out[p])
 
-    for p in list(searches):
-        if not any(s.active for s in searches[p]):
-            finish(p)
-    while len(done) < len(searches):
-        rounds += 1
+    while queue or searches:
+        joining = queue[:max(0, window - len(searches))]
+        del queue[:len(joining)]
         polls_p, polls_u, owners = [], [], []
-        for p, _, running in _running(searches, done):
-            for s in running:
+        for p, ss in searches.items():
+            for s in ss:
+                if not s.active:
+                    continue
                 for d in range(n):
                     for sign in (1.0, -1.0):
                         y = s.x.copy()
@@ -379,16 +382,27 @@ def _pattern_search(cost: CostFunction, groups, opts, on_done=None):
                             polls_p.append(p)
                             polls_u.append(y)
                             owners.append(s)
-        # a poll matters only if it beats its start's cost: runs may stop once they cannot
-        cut = [o.f for o in owners] if opts["cutoff"] else None
-        fy = cost(np.array(polls_p), np.array(polls_u), cut) if polls_u else np.zeros(0)
+        # a poll matters only if it beats its start's cost: runs may stop once they cannot;
+        # the starts of joining points are evaluated in full
+        cut = [o.f for o in owners] if opts["cutoff"] else [np.inf] * len(owners)
+        for p in joining:
+            X = groups[p][0]
+            polls_p.extend([p] * len(X))
+            polls_u.extend(X)
+            cut.extend([np.inf] * len(X))
+        fy = (cost(np.array(polls_p), np.array(polls_u), np.array(cut)) if polls_u
+              else np.zeros(0))
         best: dict[int, tuple] = {}
         for s, y, f in zip(owners, polls_u, fy):
             b = best.get(id(s))
             if b is None or f < b[1]:
                 best[id(s)] = (y, f)
-        for p, ss, running in _running(searches, done):
-            for s in running:
+        for p in list(searches):
+            ss = searches[p]
+            rounds[p] += 1
+            for s in ss:
+                if not s.active:
+                    continue
                 b = best.get(id(s))
                 if b is not None and b[1] < s.f:
                     s.x, s.f = b[0], b[1]
@@ -398,17 +412,20 @@ def _pattern_search(cost: CostFunction, groups, opts, on_done=None):
                 if s.h < opts["xtol"]:
                     s.active = False
             _merge(ss)
-            if rounds % opts["prune_every"] == 0:
+            if rounds[p] % opts["prune_every"] == 0:
                 _halve(ss)
             history[p].append(float(min(s.f for s in ss)))
             if not any(s.active for s in ss) or cost.evaluations[p] >= opts["max_evals"]:
                 finish(p)
+        f0 = fy[len(owners):]
+        i = 0
+        for p in joining:
+            X, h0 = groups[p]
+            searches[p] = [_Search(p, X[k].copy(), f0[i + k], h0[k]) for k in range(len(X))]
+            i += len(X)
+            rounds[p] = 0
+            history[p] = [float(min(s.f for s in searches[p]))]
     return out
-
-
-def _running(searches, done):
-    """(point, its starts, those still running) for each point not finished."""
-    return [(p, ss, [s for s in ss if s.active]) for p, ss in searches.items() if p not in done]
 
 
 def _merge(ss):
@@ -567,7 +584,7 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
         todo = [p for p in range(r.size) if results[p] is None]
         if todo:
             groups = _groups_for(cost, todo, starts, seed, opts, {})
-            _pattern_search(cost, groups, opts, on_done=report)
+            _pattern_search(cost, groups, opts, on_done=report, window=POINTS_AT_ONCE)
     return _grid_arrays(s, results)
 
 
