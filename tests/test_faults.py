@@ -287,3 +287,92 @@ def test_output_killed_before_rename_never_looks_finished(tmp_path):
                        timeout=120)
     assert p.returncode == 0, p.stderr
     assert MapResult.load(out).shape == (4, 3) and not ckpt_of(out).exists()
+
+
+# --- signals, tuned maps, reproduce's stage hand-over (issue 15) ----------------------------------
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_ctrl_c_and_sigterm_keep_the_checkpoint_and_remove_the_lock(tmp_path, sig, status):
+    out = tmp_path / "m.nc"
+    proc = subprocess.Popen(map_cmd(out, "--workers", "1"), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and points_in(ckpt_of(out)) == 0 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert proc.poll() is None, "the map finished before it could be interrupted"
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == status, err
+    assert err.startswith("stickslip map: interrupted: ") and "kept in" in err, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert points_in(ckpt_of(out)) > 0 and not out.exists()
+    assert not Path(str(ckpt_of(out)) + ".lock").exists()
+
+
+TUNED_CLI = ["--strategy", "s2", "--rpm", "40:160:4", "--wob", "100:300:4", "--duration", "60"]
+
+
+def test_tuned_map_without_warm_start_killed_midway_resumes_equal(tmp_path):
+    """A cold tuned map keeps finished points as it goes: SIGKILL once points are
+    checkpointed leaves some (not all) of them, and the resumed map equals an uninterrupted
+    one."""
+    ref_out, out = tmp_path / "ref.nc", tmp_path / "m.nc"
+    p = subprocess.run(CMD + ["map", *TUNED_CLI, "--out", str(ref_out)], capture_output=True,
+                       text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    proc = subprocess.Popen(CMD + ["map", *TUNED_CLI, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while proc.poll() is None and points_in(ckpt_of(out)) == 0 and time.monotonic() < deadline:
+            time.sleep(0.002)
+        assert proc.poll() is None, "the map finished before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    kept = points_in(ckpt_of(out))
+    print("points kept after the kill:", kept, "of 16")
+    assert 0 < kept < 16 and not out.exists()
+    p = subprocess.run(CMD + ["map", *TUNED_CLI, "--out", str(out)], capture_output=True,
+                       text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert MapResult.load(out).identical(MapResult.load(ref_out))
+
+
+def test_reproduce_killed_as_a_stage_hands_over_loses_nothing(tmp_path):
+    """SIGKILL right after the first tuned stage's checkpoint is removed: its data file is
+    already in place (with its fingerprint), so the rerun reuses the stage."""
+    from stickslip.reproduce import Plan, _stage_fingerprint, stages
+    from stickslip.parameters import Parameters
+    import xarray as xr
+    script = (
+        "import os, signal, sys\n"
+        "import stickslip.checkpoint as c\n"
+        "real = c.Checkpoint.remove\n"
+        "def remove(self):\n"
+        "    real(self)\n"
+        "    if 'fig06a' in self.path.name:\n"
+        "        os.kill(os.getpid(), signal.SIGKILL)\n"
+        "c.Checkpoint.remove = remove\n"
+        "from stickslip.cli import main\n"
+        "sys.exit(main(sys.argv[1:]))\n")
+    p = subprocess.run([sys.executable, "-c", script, "reproduce", "--quick", "--out",
+                        str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert p.returncode == -signal.SIGKILL, p.stderr
+    st = next(s for s in stages(Plan.make(True, 0)) if s.key == "s1")
+    with xr.open_dataset(tmp_path / "fig06a_s1.nc", engine="h5netcdf") as ds:
+        fp = ds.attrs["reproduce_fingerprint"]
+    from stickslip.simulation import SimSettings as S
+    assert fp == _stage_fingerprint(st, Parameters(), S())
+    p = subprocess.run(CMD + ["reproduce", "--quick", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    prov = json.loads((tmp_path / "provenance.json").read_text())
+    assert "s1" in prov["reused"] and not (tmp_path / ".reproduce.lock").exists()

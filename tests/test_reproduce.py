@@ -115,3 +115,42 @@ def test_bad_input_is_one_line(tmp_path):
                            capture_output=True, text=True, timeout=120)
         assert p.returncode == 2, (args, p.stderr)
         assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+
+
+def test_a_second_run_into_the_same_folder_is_refused(tmp_path, capsys):
+    from stickslip import cli
+    from stickslip.reproduce import _folder_lock
+    with _folder_lock(tmp_path):  # as a running reproduce holds it
+        code = cli.main(["reproduce", "--quick", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 2 and "in use by another running stickslip reproduce" in err, err
+    assert len(err.splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing written, lock gone
+
+
+def test_summary_is_not_written_over_data_another_run_replaced(quick_run, tmp_path,
+                                                               monkeypatch):
+    """A stage file replaced during the run (another run's data, another fingerprint): the
+    summary and report are refused, not written over data they do not describe."""
+    import shutil
+    from stickslip import reproduce as R
+    from stickslip.validation import InputError
+    out = tmp_path / "r"
+    shutil.copytree(quick_run[0], out)
+    for name in ("summary.json", "report.md", "report.html"):
+        (out / name).unlink()
+    real = R._run_stage
+
+    def run_stage(st, *a):
+        res = real(st, *a)
+        if st.key == "s4":  # the last stage: replace fig03's data as a --quick/full mix would
+            ds = xr.load_dataset(out / "fig03_imposed.nc", engine="h5netcdf")
+            ds.attrs["reproduce_fingerprint"] = "another run"
+            R._save_dataset(ds, out / "fig03_imposed.nc")
+        return res
+
+    monkeypatch.setattr(R, "_run_stage", run_stage)
+    with pytest.raises(InputError, match="fig03_imposed.nc no longer holds"):
+        R.run_reproduce(out, quick=True, progress=False)
+    assert not any((out / n).exists() for n in ("summary.json", "report.md", "report.html"))
+    assert json.loads((quick_run[0] / "summary.json").read_text())["fingerprints"]["s4"]

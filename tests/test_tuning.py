@@ -337,3 +337,35 @@ def test_starts_is_bounded():
     from stickslip.validation import InputError
     with pytest.raises(InputError, match="starts"):
         tune("s1", 60.0, 245.0, starts=MAX_STARTS + 1)
+
+
+def test_cold_grid_reports_points_as_they_finish_with_unchanged_results(monkeypatch):
+    """A cold grid searches POINTS_AT_ONCE points at a time, the next joining as one
+    finishes: points are reported (and a map checkpoints them) while most of the work is
+    still to do. Each point's search is its own, so every result (gains, cost, evaluations)
+    is the same as with all points searched at once."""
+    rpm = np.tile([50.0, 90.0, 130.0, 170.0], 3)
+    wob = np.repeat([120.0, 210.0, 300.0], 4)
+    kw = dict(settings=SHORT, starts=3, seed=1, options={"xtol": 1 / 64})
+    sims = []
+    real = E.run_arrays
+
+    def counted(fp, *a, **k):
+        sims.append(len(fp))
+        return real(fp, *a, **k)
+
+    monkeypatch.setattr(E, "run_arrays", counted)
+    monkeypatch.setattr(T, "POINTS_AT_ONCE", 3)
+    marks = []
+    g = T.tune_grid("s2", rpm, wob, on_point=lambda i, rec: marks.append(sum(sims)), **kw)
+    share = np.array(marks) / sum(sims)  # share of the simulations run at each report
+    print("simulations run at each report:", np.round(share, 2))
+    assert np.sum(share <= 0.5) >= 4  # a third of the points kept by half-way
+    monkeypatch.setattr(T, "POINTS_AT_ONCE", rpm.size)
+    sims.clear()
+    marks.clear()
+    ref = T.tune_grid("s2", rpm, wob, on_point=lambda i, rec: marks.append(sum(sims)), **kw)
+    for k in ("cost", "sss", "status", "stick_fraction", "period_s", "evaluations"):
+        np.testing.assert_array_equal(g[k], ref[k])
+    for name in ("kP", "kD", "kW"):
+        np.testing.assert_array_equal(g["gains"][name], ref["gains"][name])
