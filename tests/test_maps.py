@@ -20,7 +20,7 @@ from stickslip.maps import DEFAULT_RPM, DEFAULT_WOB, MapResult, run_map
 from stickslip.models import RPM, ImposedSpeed, TwoDOF, fill_rows
 from stickslip.parameters import Parameters
 from stickslip.simulation import SimSettings, simulate
-from stickslip.validation import CheckpointError, InputError
+from stickslip.validation import InputError
 
 RPM3 = [60.0, 100.0, 140.0]          # a small grid: 3 rpm x 4 wob
 WOB4 = [120.0, 180.0, 240.0, 300.0]
