@@ -152,6 +152,15 @@ def test_axis_values():
             v.axis_values("rpm", bad, unit="RPM")
     with raises("> 0"):
         v.axis_values("rpm", [0, 1], unit="RPM", strictly_positive=True)
+    np.testing.assert_array_equal(v.axis_values("rpm", 5, unit="RPM"), [5.0])
+
+
+@pytest.mark.parametrize("bad", [[[40.0, 60.0], [80.0, 100.0]], [[40.0, 60.0, 80.0]],
+                                 np.ones((2, 1, 3))])
+def test_axis_values_refuses_2d(bad):
+    """A table of values is not an axis: refused, not flattened (issue 15, item 13)."""
+    with raises(r"^rpm must be a 1-D list of values \(RPM\), got an array of shape"):
+        v.axis_values("rpm", bad, unit="RPM")
 
 
 # --- DrillString / Parameters -----------------------------------------------------------------

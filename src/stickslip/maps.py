@@ -297,8 +297,30 @@ def _request(strategy, rpm, wob, init, method, params, settings, gains, tune_opt
         if not isinstance(tune_options, dict):
             raise v.InputError("tune_options must be a mapping")
         tune_options = dict(tune_options)
-    return _Request(strategy, rpm, wob, init, method, params, settings, gains, tune_options,
-                    warm_start, seed)
+    req = _Request(strategy, rpm, wob, init, method, params, settings, gains, tune_options,
+                   warm_start, seed)
+    _check_budget(req)
+    return req
+
+
+def _check_budget(req: _Request) -> None:
+    """Refuse a grid that cannot fit in memory before anything is allocated (see budget.py;
+    a tuned map's tuner checks its own, larger share in ``tune_grid``)."""
+    from . import budget
+
+    def work():  # rough, from the step of the grid's corners, with no early exit
+        r, w = req.rpm[[0, -1, 0, -1]], req.wob[[0, 0, -1, -1]]
+        fp, _, _ = prepare(r, w, control=req.control, params=req.params, init=req.init,
+                           settings=req.settings)
+        steps = float(np.mean(req.settings.duration / fp[:, E.F_DT]))
+        threads = E._resolve_workers(None)
+        return (f"roughly {budget.fmt_seconds(budget.run_seconds(req.n, steps, threads))} "
+                f"of computing on {threads} thread(s)")
+
+    kind = "linear" if req.method == "linear" else "map"
+    budget.check_memory("rpm x wob", f"a {req.method} map of {req.wob.size} wob x "
+                        f"{req.rpm.size} rpm", req.n, budget.BYTES_PER_POINT[kind],
+                        work=None if req.method == "linear" or req.tuned else work)
 
 
 # --- running ------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ Interface units: top-drive speed in RPM, weight-on-bit in kN, time in s.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -237,18 +238,12 @@ def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters 
     workers = v.workers(workers, numba.config.NUMBA_NUM_THREADS)
     if not isinstance(record, (bool, np.bool_)):
         raise v.InputError(f"record must be True or False, got {record!r}")
+    _check_budget(rpm, wob, settings, record, sample_interval, workers)
     fp, ip, z0 = prepare(rpm, wob, control=control, controls=controls, params=params,
                          init=init, settings=settings)
     t = None
     n_record = 0
     if record:
-        si = v.positive("sample_interval", sample_interval, unit="s")
-        samples = np.ceil(settings.duration / si) + 1
-        if samples * fp.shape[0] * E.NCH * 8 > MAX_RECORD_BYTES:
-            raise v.InputError(
-                f"sample_interval: recording {fp.shape[0]} run(s) of {samples:.3g} samples needs "
-                f"more than {MAX_RECORD_BYTES / 1e9:g} GB; use a larger sample_interval, a shorter "
-                "duration or fewer runs")
         t, m = record_layout(settings, fp, sample_interval)
         ip[:, E.I_REC] = m
         n_record = t.size
@@ -260,6 +255,35 @@ def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters 
     points = _check_points(rpm, wob)
     return BatchResult.from_engine(fp, out, status, rec, t, params=params, settings=settings,
                                    init=init, controls=controls, control=control, points=points)
+
+
+def _check_budget(rpm, wob, settings, record, sample_interval, workers):
+    """Refuse a batch that cannot fit in memory before preparing it (see budget.py); a
+    recording also has its own limit, MAX_RECORD_BYTES."""
+    from . import budget
+
+    try:
+        n = int(np.prod(np.broadcast_shapes(np.shape(rpm), np.shape(wob))))
+    except ValueError:  # ragged or mismatched: prepare() says what is wrong
+        return
+    if not isinstance(settings, SimSettings):  # likewise
+        return
+    per_point = budget.BYTES_PER_POINT["batch"]
+    if record:
+        si = v.positive("sample_interval", sample_interval, unit="s")
+        samples = math.ceil(settings.duration / si) + 1
+        if samples * n * E.NCH * 8 > MAX_RECORD_BYTES:
+            raise v.InputError(
+                f"sample_interval: recording {n} run(s) of {samples:.3g} samples needs "
+                f"more than {MAX_RECORD_BYTES / 1e9:g} GB; use a larger sample_interval, a shorter "
+                "duration or fewer runs")
+        per_point += samples * E.NCH * 8
+    threads = E._resolve_workers(workers)
+    steps = settings.duration / settings.dt_max  # the least a case can take
+    budget.check_memory(
+        "rpm, wob", "a recorded batch" if record else "a batch", n, per_point,
+        work=lambda: (f"at least {budget.fmt_seconds(budget.run_seconds(n, steps, threads))} "
+                      f"of computing on {threads} thread(s)"))
 
 
 def simulate(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",

@@ -93,6 +93,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import budget
 from . import engine as E
 from . import validation as v
 from .controllers import Strategy, get_strategy
@@ -534,11 +535,16 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
     if r.size != w.size:
         raise v.InputError(f"rpm and wob points must have one entry per point, got {r.size} "
                            f"and {w.size}")
+    opts = _check_options(options)
+    # before anything per point: the cost cache keeps every simulation of every point until
+    # the sweep ends, up to max_evals of them
+    budget.check_memory("rpm, wob", f"tuning {s.name}", r.size,
+                        opts["max_evals"] * budget.BYTES_PER_EVALUATION,
+                        work=lambda: f"up to {r.size * opts['max_evals']:.3g} simulations")
     for x in r:
         v.positive("rpm", x, unit="RPM")
     for x in w:
         v.positive("wob", x, unit="kN", allow_zero=True)
-    opts = _check_options(options)
     cost = CostFunction(s, r, w, params=params, settings=settings, init=init,
                         workers=workers, executor=executor)
     results: list[TuneResult | None] = [None] * r.size

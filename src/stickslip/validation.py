@@ -149,13 +149,19 @@ def grid_range(name: str, text: str, *, unit: str, minimum: float | None = None,
 
 
 def axis_values(name: str, values, *, unit: str, strictly_positive: bool = False) -> np.ndarray:
-    """A 1-D, finite, strictly increasing array of grid values."""
+    """A 1-D, finite, strictly increasing array of grid values (a single number is an axis
+    of one value). A 2-D or deeper array is refused, not flattened: an axis is a list, and
+    flattening a table would silently make a grid of its cells."""
     try:
-        arr = np.asarray(values, dtype=float).ravel()
+        arr = np.asarray(values, dtype=float)
     except OverflowError:  # an int beyond the float range
         raise InputError(f"{name} must be finite ({unit})") from None
     except (TypeError, ValueError):
         raise InputError(f"{name} must be numbers ({unit}), got {_show(values)}") from None
+    if arr.ndim > 1:
+        raise InputError(f"{name} must be a 1-D list of values ({unit}), got an array of "
+                         f"shape {arr.shape}")
+    arr = arr.ravel()
     if arr.size < 1:
         raise InputError(f"{name} must hold at least one value ({unit})")
     if not np.all(np.isfinite(arr)):
