@@ -21,8 +21,10 @@ def test_cli_selfcheck_json_all_pass():
     names = [c["name"] for c in data["checks"]]
     assert names == list(selfcheck.CHECK_NAMES)
     for c in data["checks"]:
-        assert set(c) == {"name", "value", "threshold", "passed", "description"}
+        assert set(c) == {"name", "value", "threshold", "passed", "status", "reason",
+                          "description"}
         assert c["passed"] is True and math.isfinite(c["value"])
+        assert c["status"] == "passed" and c["reason"] is None
     by = {c["name"]: c for c in data["checks"]}
     assert 3.5 <= by["rk4_order"]["value"] <= 4.5
     assert by["rk4_order"]["threshold"] == [3.5, 4.5]
@@ -81,3 +83,67 @@ def test_scipy_solution_reproduces_the_steady_rotation():
     assert thbd == pytest.approx(w, rel=1e-6) and th0d == pytest.approx(w, rel=1e-6)
     k = params.string.stiffness
     assert th0 - thb == pytest.approx(-params.bit_rock.torque(w, 200.0) / k, rel=1e-6)
+
+
+# --- issue 15, item 11: a stiff case is bounded, and what cannot be evaluated says so ----------
+def test_tiny_top_drive_inertia_runs_every_check(tmp_path, capsys):
+    """inertia_top = 0.001 used to hang in DOP853 for more than 10 minutes (scipy_s2: a stable
+    step ~2e-5 s over 200 s) and step_bound stopped the command on the MAX_STEPS guard. Now the
+    reference is LSODA and agrees with the engine to ~1.4e-9; every check passes."""
+    cfg = tmp_path / "stiff.toml"
+    cfg.write_text("[string]\ninertia_top = 0.001\n")
+    assert cli.main(["selfcheck", "--config", str(cfg), "--json"]) == 0
+    by = {c["name"]: c for c in json.loads(capsys.readouterr().out)["checks"]}
+    assert list(by) == list(selfcheck.CHECK_NAMES)
+    assert all(c["status"] == "passed" for c in by.values())
+    assert "scipy LSODA" in by["scipy_s2"]["description"]
+    assert by["scipy_s2"]["value"] < 1e-8
+    assert "scipy DOP853" in by["scipy_imposed"]["description"]  # not stiff: unchanged
+
+
+def test_default_reference_is_dop853():
+    params = Parameters()
+    from stickslip.controllers import ControlLaw
+    g = ControlLaw(kP1=1e4, kD1=100.0, kW=10.0, wob_source="top")
+    # the default s2 case: ~7e4 evaluations at the stability limit, far below a minute
+    assert selfcheck.reference_method(params, 60.0, 245.0, g, 200.0, 30e-6) == "DOP853"
+    stiff = params.with_string(inertia_top=0.001)
+    assert selfcheck.reference_method(stiff, 60.0, 245.0, g, 200.0, 30e-6) == "LSODA"
+
+
+def test_reference_past_its_time_bound_is_skipped_with_the_reason():
+    from stickslip.controllers import ControlLaw
+    g = ControlLaw(kP1=1e4, kD1=100.0, kW=10.0, wob_source="top")
+    r = selfcheck.scipy_agreement("scipy_s2", 60.0, 245.0, g, max_seconds=0.05)
+    assert r.status == "skipped" and not r.passed and math.isnan(r.value)
+    assert r.skipped.startswith("scipy LSODA reference did not reach 200 s within 0.05 s "
+                                "of wall time (stopped at t = ")
+    d = r.to_dict()
+    assert d["status"] == "skipped" and d["reason"] == r.skipped and d["passed"] is False
+
+
+def test_step_bound_does_not_trip_the_run_time_guard():
+    """At inertia_top = 0.001 the upper-gain S1 step (~1.3e-6 s) would need more than
+    MAX_STEPS steps over 200 s; step_bound runs nothing, so the guard does not apply."""
+    r = selfcheck.step_bound(Parameters().with_string(inertia_top=0.001))
+    assert r.status == "passed" and r.value <= 1.01
+
+
+def test_a_check_the_engine_refuses_is_skipped(monkeypatch, capsys):
+    from stickslip.validation import InputError
+
+    def refused(params):
+        raise InputError("case rpm=40, wob=300 kN: the stable step needs 1.55e+08 steps")
+    monkeypatch.setattr(selfcheck, "CHECKS", (refused,))
+    monkeypatch.setattr(selfcheck, "CHECK_NAMES", ("refused",))
+    [r] = selfcheck.run_all()
+    assert r.status == "skipped" and "the engine refuses the case: case rpm=40" in r.skipped
+    assert cli.main(["selfcheck"]) == 1
+    out = capsys.readouterr().out
+    assert out.startswith("SKIP  refused") and "skipped: the engine refuses the case" in out
+
+
+def test_run_all_rejects_what_is_not_parameters():
+    from stickslip.validation import InputError
+    with pytest.raises(InputError, match="^params must be a Parameters object"):
+        selfcheck.run_all({"inertia_top": 1.0})

@@ -254,6 +254,9 @@ def cmd_selfcheck(a) -> int:
                     "checks": [r.to_dict() for r in results]})
     else:
         for r in results:
+            if r.skipped:
+                print(f"SKIP  {r.name:<20} skipped: {v.one_line(r.skipped)}")
+                continue
             th = (f"in [{r.threshold[0]:g}, {r.threshold[1]:g}]" if isinstance(r.threshold, tuple)
                   else f"<= {r.threshold:.3g}")
             print(f"{'PASS' if r.passed else 'FAIL'}  {r.name:<20} {r.value:11.4g}  ({th})  "
@@ -360,11 +363,14 @@ def build_parser() -> argparse.ArgumentParser:
                                    "of a stick-slip run, agreement with scipy DOP853 at rtol "
                                    "1e-10 (SSS within 1e-3), linearized eigenvalues against "
                                    "the 1-DOF closed form, and the pre-run step bound for S1-S4 "
-                                   "at their upper gains. Exit 0 when all pass, 1 otherwise. "
+                                   "at their upper gains. A check that cannot be evaluated "
+                                   "within its bound is reported SKIP with the reason. Exit 0 "
+                                   "when all pass, 1 otherwise (a failed or skipped check). "
                                    + UNITS)
     c.add_argument("--json", action="store_true",
                    help='print {"passed": bool, "checks": [{"name", "value", "threshold", '
-                        '"passed", "description"}]}')
+                        '"passed", "status", "reason", "description"}]} (status: passed, '
+                        'failed or skipped; reason: why skipped, else null)')
     _config_option(c)
     c.set_defaults(func=cmd_selfcheck)
 

@@ -8,17 +8,22 @@ Each check measures one number and compares it with a threshold:
                        the work in, for a stick-slip run (imposed, 60 RPM, 245 kN, 60 s)
 * ``scipy_imposed``, ``scipy_s2``
                        |SSS_engine - SSS_scipy| against scipy's DOP853 at rtol 1e-10 on the
-                       spec's equations written out here in absolute coordinates (200 s)
+                       spec's equations written out here in absolute coordinates (200 s);
+                       LSODA where DOP853's stability limit would make it too slow (a stiff
+                       case, e.g. a tiny top-drive inertia), and at most REFERENCE_SECONDS
 * ``linear_closed_form`` largest |Re lambda| difference between the linearized map and the
                        1-DOF closed form ``I s² + (c - dT/dw) s + k = 0`` over the default grid
 * ``step_bound``       the step chosen before running bounds |lambda dt| by the Courant number
                        at sampled states, for the imposed model and S1-S4 at their upper gains
 
-The thresholds are the project's accuracy bars, not tuned to the measured values.
+The thresholds are the project's accuracy bars, not tuned to the measured values. A check
+that cannot be evaluated (its reference exceeds its time bound, or the engine refuses the case)
+is reported ``skipped`` with the reason, never left to hang; it does not count as passed.
 """
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,18 +37,34 @@ from .simulation import SimSettings, simulate
 
 @dataclass(frozen=True)
 class CheckResult:
-    """One check: ``value`` against ``threshold`` (an upper bound, or a ``(lo, hi)`` range)."""
+    """One check: ``value`` against ``threshold`` (an upper bound, or a ``(lo, hi)`` range).
+
+    ``skipped`` is the reason a check could not be evaluated (its reference did not finish
+    within its bound, or the engine refuses the case); such a check has no value (NaN) and
+    is not passed: it verified nothing.
+    """
 
     name: str
     value: float
     threshold: float | tuple[float, float]
     passed: bool
     description: str
+    skipped: str = ""
+
+    @property
+    def status(self) -> str:
+        """``passed``, ``failed`` or ``skipped``."""
+        return "skipped" if self.skipped else ("passed" if self.passed else "failed")
 
     def to_dict(self) -> dict:
         th = list(self.threshold) if isinstance(self.threshold, tuple) else self.threshold
         return {"name": self.name, "value": float(self.value), "threshold": th,
-                "passed": bool(self.passed), "description": self.description}
+                "passed": bool(self.passed), "status": self.status,
+                "reason": self.skipped or None, "description": self.description}
+
+
+def _skipped(name, threshold, description, reason) -> CheckResult:
+    return CheckResult(name, float("nan"), threshold, False, description, skipped=reason)
 
 
 def _upper(name, value, threshold, description):
@@ -79,12 +100,56 @@ def energy_balance(params: Parameters | None = None) -> CheckResult:
 
 
 # --- 3. agreement with a tight-tolerance scipy solution ---------------------------------------
+#: wall-time bound of one scipy reference [s]; the default cases take ~4 s (DOP853)
+REFERENCE_SECONDS = 60.0
+#: DOP853's stability interval on the negative real axis is about [-6, 0] (Hairer, Norsett &
+#: Wanner, Solving ODEs I, §II.10): no step can exceed ~6 / spectral radius, however smooth
+DOP853_STABILITY = 6.0
+
+
+class ReferenceSkipped(Exception):
+    """The scipy reference could not be computed within its bound; the message says why."""
+
+
+def _deadline_rhs(f, seconds, method, duration):
+    """``f`` raising ReferenceSkipped once ``seconds`` of wall time have passed: solve_ivp
+    has no time limit of its own, and a stiff case can otherwise run for hours."""
+    end = time.monotonic() + seconds
+
+    def bounded(t, y):
+        if time.monotonic() > end:
+            raise ReferenceSkipped(f"scipy {method} reference did not reach {duration:g} s "
+                                   f"within {seconds:g} s of wall time (stopped at t = {t:.3g} s)")
+        return f(t, y)
+    return bounded
+
+
+def reference_method(params: Parameters, rpm, wob, control, duration, seconds_per_rhs,
+                     max_seconds=REFERENCE_SECONDS) -> str:
+    """``DOP853``, unless its stability limit alone would make it exceed ``max_seconds``;
+    then ``LSODA`` (switches to BDF where the problem is stiff, e.g. a tiny top-drive
+    inertia). The stiffness is the engine's bound of the spectral radius, courant / dt (its
+    step is chosen from it before running); the rate of 12 evaluations per step is DOP853's."""
+    from . import engine as E
+    from .simulation import prepare
+
+    settings = SimSettings(duration=1.0)  # the step does not depend on the horizon
+    fp, _, _ = prepare(rpm, wob, control=control, params=params, settings=settings)
+    rho = settings.courant / fp[0, E.F_DT]
+    evaluations = 12.0 * duration * rho / DOP853_STABILITY
+    return "LSODA" if evaluations * seconds_per_rhs > max_seconds else "DOP853"
+
+
 def scipy_solution(params: Parameters, rpm, wob, control: ControlLaw | None = None,
-                   init="rest", duration=200.0, rtol=1e-10):
-    """The spec's equations (§2, §5, §7) in absolute coordinates, solved by DOP853.
+                   init="rest", duration=200.0, rtol=1e-10, method=None,
+                   max_seconds=REFERENCE_SECONDS):
+    """The spec's equations (§2, §5, §7) in absolute coordinates, solved by scipy.
 
     Returns the dense solution ``sol(t) -> (th0, thb, th0', thb')``. Written independently of
-    the engine's kernel; only the bit-rock law's NumPy torque is shared.
+    the engine's kernel; only the bit-rock law's NumPy torque is shared. ``method`` None:
+    :func:`reference_method` (DOP853, or LSODA for a stiff case). At most ``max_seconds`` of
+    wall time; beyond, or if the solver fails, :class:`ReferenceSkipped`. ``sol.method``
+    names the solver used.
     """
     from scipy.integrate import solve_ivp
 
@@ -114,10 +179,17 @@ def scipy_solution(params: Parameters, rpm, wob, control: ControlLaw | None = No
     if init != "rest":
         raise ValueError("scipy_solution supports init='rest' only")
     y0 = [0.0, 0.0, w if control is None else 0.0, 0.0]
-    r = solve_ivp(f, (0.0, duration), y0, method="DOP853", rtol=rtol, atol=rtol,
-                  dense_output=True)
+    if method is None:
+        t0 = time.perf_counter()
+        for _ in range(200):
+            f(0.0, y0)
+        method = reference_method(params, rpm, wob, control, duration,
+                                  (time.perf_counter() - t0) / 200, max_seconds)
+    r = solve_ivp(_deadline_rhs(f, max_seconds, method, duration), (0.0, duration), y0,
+                  method=method, rtol=rtol, atol=rtol, dense_output=True)
     if not r.success:
-        raise RuntimeError(f"scipy reference failed: {r.message}")
+        raise ReferenceSkipped(f"scipy {method} reference failed: {r.message}")
+    r.sol.method = method
     return r.sol
 
 
@@ -127,16 +199,23 @@ def scipy_sss(sol, w_ref, t0, t1, step=1e-3):
     return float((wb.max() - wb.min()) / (2.0 * w_ref))
 
 
-def scipy_agreement(name, rpm, wob, control=None, params: Parameters | None = None) -> CheckResult:
+def scipy_agreement(name, rpm, wob, control=None, params: Parameters | None = None,
+                    max_seconds=REFERENCE_SECONDS) -> CheckResult:
     params = params or Parameters()
     settings = SimSettings()
-    run = simulate(rpm, wob, control=control, params=params, settings=settings, record=False)
-    sol = scipy_solution(params, rpm, wob, control, duration=settings.duration)
-    ref = scipy_sss(sol, rpm * RPM, settings.window, settings.duration)
     what = "imposed speed" if control is None else "controlled"
-    return _upper(name, abs(run.sss - ref), 1e-3,
-                  f"|SSS engine - SSS scipy DOP853 rtol 1e-10|, {what}, {rpm:g} RPM, {wob:g} kN, "
-                  f"SSS = {ref:.4f}")
+    tol = 1e-3
+    about = f"|SSS engine - SSS scipy rtol 1e-10|, {what}, {rpm:g} RPM, {wob:g} kN"
+    run = simulate(rpm, wob, control=control, params=params, settings=settings, record=False)
+    try:
+        sol = scipy_solution(params, rpm, wob, control, duration=settings.duration,
+                             max_seconds=max_seconds)
+    except ReferenceSkipped as e:
+        return _skipped(name, tol, about, str(e))
+    ref = scipy_sss(sol, rpm * RPM, settings.window, settings.duration)
+    return _upper(name, abs(run.sss - ref), tol,
+                  f"|SSS engine - SSS scipy {sol.method} rtol 1e-10|, {what}, {rpm:g} RPM, "
+                  f"{wob:g} kN, SSS = {ref:.4f}")
 
 
 # --- 4. linearized eigenvalues vs the 1-DOF closed form ---------------------------------------
@@ -203,7 +282,9 @@ def step_bound(params: Parameters | None = None) -> CheckResult:
     from .simulation import prepare
 
     params = params or Parameters()
-    settings = SimSettings()
+    # the step does not depend on the horizon; a short one keeps the run-time guard
+    # (MAX_STEPS, about running a case) out of a check that runs nothing
+    settings = SimSettings(duration=1.0)
     worst = 0.0
     for control in (None, *UPPER_GAINS.values()):
         for rpm, wob in ((40.0, 300.0), (100.0, 245.0), (160.0, 100.0)):
@@ -239,16 +320,21 @@ CHECK_NAMES = ("rk4_order", "energy_balance", "scipy_imposed", "scipy_s2",
 
 
 def run_all(params: Parameters | None = None) -> list[CheckResult]:
-    """Every check; one that raises (other than for bad input) is reported as failed."""
+    """Every check. One the engine refuses to run (an InputError from a guard such as
+    MAX_STEPS: the parameters themselves were validated on loading) is reported skipped with
+    the reason; one that raises otherwise is reported failed."""
     from .validation import InputError
 
-    params = params or Parameters()
+    params = Parameters() if params is None else params
+    if not isinstance(params, Parameters):
+        raise InputError(f"params must be a Parameters object, got {type(params).__name__}")
     results = []
     for name, check in zip(CHECK_NAMES, CHECKS):
         try:
             results.append(check(params))
-        except InputError:
-            raise
+        except InputError as e:
+            results.append(_skipped(name, float("nan"), "not run",
+                                    f"the engine refuses the case: {e}"))
         except Exception as e:  # a broken check is a failed check, not a traceback
             results.append(CheckResult(name, float("nan"), float("nan"), False,
                                        f"raised {type(e).__name__}: {e}"))
