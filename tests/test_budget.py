@@ -67,9 +67,9 @@ def test_simulate_batch_counts_broadcast_points_before_preparing(memory):
 
 
 def test_simulate_batch_refuses_a_recording_that_cannot_fit(memory):
-    memory(10 ** 6)
-    # 1 run recorded at 0.01 s over 5 s: 501 samples x 8 channels... plus 600 B
+    memory(10 ** 6)  # 0.5 MB usable: 600 B a run unrecorded fits
     simulate_batch([100.0], [200.0], settings=SHORT, record=False)
+    # 10 runs of 5001 samples (5 s at 1 ms) of every channel, 8 B each, do not
     with pytest.raises(InputError, match=r"^rpm, wob: a recorded batch \(10 points\)"):
         simulate_batch(np.full(10, 100.0), 200.0, settings=SHORT, record=True,
                        sample_interval=1e-3)
