@@ -3,7 +3,8 @@
 Immutable and validated on construction. ``k`` and ``c`` are derived from
 ``(I, wn, xi)`` as ``k = I wn²`` and ``c = 2 xi wn I`` unless given directly.
 A TOML file with sections ``[string]`` and ``[bit_rock]`` (see README) loads the same object;
-unknown sections and keys are rejected by name.
+unknown sections and keys are rejected by name. A ``[string]`` table with ``[[string.section]]``
+entries builds a :class:`~stickslip.strings.GeometryString` instead (docs/model.md §12).
 """
 from __future__ import annotations
 
@@ -15,6 +16,8 @@ from pathlib import Path
 
 from . import validation as v
 from .bitrock import LAWS, BitRockLaw, TanhRationalLaw
+from .strings import (DAMPING_KINDS, INCH, MATERIALS, Damping, GeometryString, Section,
+                      lumped_only_message)
 from .validation import ConfigError
 
 
@@ -55,18 +58,37 @@ class DrillString:
 
 @dataclass(frozen=True)
 class Parameters:
-    """The string and the bit-rock law. ``Parameters()`` is the study's calibration."""
+    """The string and the bit-rock law. ``Parameters()`` is the study's calibration.
 
-    string: DrillString = field(default_factory=DrillString)
+    ``string`` is the lumped :class:`DrillString` or a :class:`GeometryString`; only
+    ``stickslip modes`` handles the latter in this version (:meth:`require_lumped`).
+    """
+
+    string: DrillString | GeometryString = field(default_factory=DrillString)
     bit_rock: BitRockLaw = field(default_factory=TanhRationalLaw)
 
     def __post_init__(self):
-        if not isinstance(self.string, DrillString):
-            raise v.InputError(f"string must be a DrillString, got {type(self.string).__name__}")
+        if not isinstance(self.string, (DrillString, GeometryString)):
+            raise v.InputError("string must be a DrillString or a GeometryString, "
+                               f"got {type(self.string).__name__}")
         if not isinstance(self.bit_rock, BitRockLaw):
             raise v.InputError(f"bit_rock must be a BitRockLaw, got {type(self.bit_rock).__name__}")
 
+    def require_lumped(self) -> "Parameters":
+        """Self, if the string is the lumped one; else InputError (what simulation needs)."""
+        if not isinstance(self.string, DrillString):
+            raise v.InputError(lumped_only_message())
+        return self
+
+    def chain(self):
+        """The string as a :class:`~stickslip.strings.Chain` (N = 1 for the lumped one)."""
+        from .strings import Chain
+        if isinstance(self.string, DrillString):
+            return Chain.from_lumped(self.string)
+        return self.string.chain()
+
     def with_string(self, **changes) -> "Parameters":
+        self.require_lumped()
         allowed = [f.name for f in fields(DrillString)]
         unknown = sorted(set(changes) - set(allowed))
         if unknown:
@@ -75,6 +97,8 @@ class Parameters:
 
     def to_dict(self) -> dict:
         s = self.string
+        if isinstance(s, GeometryString):
+            return {"string": s.to_dict(), "bit_rock": self.bit_rock.to_dict()}
         return {"string": {"inertia_bit": s.inertia_bit, "inertia_top": s.inertia_top,
                            "stiffness": s.stiffness, "damping": s.damping},
                 "bit_rock": self.bit_rock.to_dict()}
@@ -130,7 +154,15 @@ def _check_table(table, section: str, allowed: set[str], source: str) -> dict:
     return table
 
 
-def _string_from(table, source) -> DrillString:
+def _string_from(table, source) -> DrillString | GeometryString:
+    if isinstance(table, dict) and "section" in table:
+        return _geometry_from(table, source)
+    if isinstance(table, dict):
+        geometry_only = sorted(set(table) & (_GEOMETRY_KEYS - _STRING_KEYS), key=str)
+        if geometry_only:
+            raise ConfigError(f"{source}: string.{geometry_only[0]} belongs to a string from "
+                              "geometry: add [[string.section]] entries, or use the lumped keys "
+                              f"{', '.join(sorted(_STRING_KEYS))}")
     t = _check_table(table, "string", _STRING_KEYS, source)
     if "natural_frequency" in t and "stiffness" in t:
         raise ConfigError(f"{source}: give natural_frequency or stiffness in [string], not both")
@@ -164,3 +196,76 @@ def _law_from(table, source) -> BitRockLaw:
     for key, val in kwargs.items():  # ... and any law's coefficients must be finite numbers
         v.number(f"bit_rock.{key}", val)
     return law
+
+
+# --- a string from geometry (docs/model.md §12) ---------------------------------------------
+_GEOMETRY_KEYS = {"top_drive_inertia", "bit_inertia", "max_element_length", "damping", "section"}
+_SECTION_KEYS = {"length", "od", "id", "diameter_unit", "material", "shear_modulus", "density",
+                 "tool_joint_factor", "elements", "rigid"}
+_DIAMETER_UNITS = {"m": 1.0, "in": INCH}
+_MAX_OD = 1.0  # m: larger than any drill pipe or casing; catches inches given as metres
+
+
+def _geometry_from(t: dict, source: str) -> GeometryString:
+    t = _check_table(t, "string", _GEOMETRY_KEYS, source)
+    if "top_drive_inertia" not in t:
+        raise ConfigError(f"{source}: string.top_drive_inertia is required with "
+                          "[[string.section]] (kg·m², the top-drive's inertia on node 0)")
+    secs = t["section"]
+    if not isinstance(secs, list) or not secs or not all(isinstance(x, dict) for x in secs):
+        raise ConfigError(f"{source}: string.section must be one or more [[string.section]] tables")
+    sections = tuple(_section_from(x, f"string.section[{i}]", source)
+                     for i, x in enumerate(secs, start=1))
+    return GeometryString(sections=sections, top_drive_inertia=t["top_drive_inertia"],
+                          bit_inertia=t.get("bit_inertia", 0.0),
+                          max_element_length=t.get("max_element_length"),
+                          damping=_damping_from(t.get("damping"), source))
+
+
+def _section_from(t: dict, key: str, source: str) -> Section:
+    t = _check_table(t, key, _SECTION_KEYS, source)
+    for name in ("length", "od", "id"):
+        if name not in t:
+            raise ConfigError(f"{source}: {key}.{name} is required (m)")
+    unit = t.get("diameter_unit", "m")
+    if not isinstance(unit, str) or unit not in _DIAMETER_UNITS:
+        raise ConfigError(f"{source}: {key}.diameter_unit must be one of "
+                          f"{', '.join(_DIAMETER_UNITS)}; got {unit!r}")
+    scale = _DIAMETER_UNITS[unit]
+    od = v.positive(f"{key}.od", t["od"], unit=unit) * scale
+    id_ = v.positive(f"{key}.id", t["id"], unit=unit, allow_zero=True) * scale
+    if unit == "m" and od > _MAX_OD:
+        raise ConfigError(f"{source}: {key}.od = {od:g} m is larger than any pipe "
+                          f"(<= {_MAX_OD:g} m); for inches set {key}.diameter_unit = \"in\"")
+    explicit = [k for k in ("shear_modulus", "density") if k in t]
+    if "material" in t and explicit:
+        raise ConfigError(f"{source}: give {key}.material or {key}.{explicit[0]}, not both")
+    if len(explicit) == 1:
+        other = ({"shear_modulus", "density"} - set(explicit)).pop()
+        raise ConfigError(f"{source}: {key}.{explicit[0]} needs {key}.{other} too")
+    if explicit:
+        g, rho = t["shear_modulus"], t["density"]
+    else:
+        mat = t.get("material", "steel")
+        if not isinstance(mat, str) or mat not in MATERIALS:
+            raise ConfigError(f"{source}: {key}.material must be one of {', '.join(MATERIALS)}; "
+                              f"got {mat!r}")
+        g, rho = MATERIALS[mat]
+    return Section(length=t["length"], od=od, id=id_, shear_modulus=g, density=rho,
+                   tool_joint_factor=t.get("tool_joint_factor", 1.0),
+                   elements=t.get("elements"), rigid=t.get("rigid", False), name=key)
+
+
+def _damping_from(t, source: str) -> Damping:
+    if t is None:
+        return Damping()
+    kinds = set(DAMPING_KINDS)
+    t = _check_table(t, "string.damping", kinds, source)
+    if len(t) != 1:
+        raise ConfigError(f"{source}: [string.damping] needs exactly one of "
+                          f"{', '.join(sorted(kinds))}; got {len(t)}")
+    (kind, value), = t.items()
+    if kind == "rayleigh" and not (isinstance(value, list) and len(value) == 2):
+        raise ConfigError(f"{source}: string.damping.rayleigh must be [alpha (1/s), beta (s)], "
+                          f"got {value!r}")
+    return Damping(kind=kind, value=value)

@@ -165,3 +165,23 @@ def _edges(x):
         return np.array([x[0] - 0.5, x[0] + 0.5]) if x[0] != 0 else np.array([-0.5, 0.5])
     mid = 0.5 * (x[1:] + x[:-1])
     return np.concatenate([[2 * x[0] - mid[0]], mid, [2 * x[-1] - mid[-1]]])
+
+
+def plot_modes(result, path=None, title=None):
+    """Mode shapes (node angle, largest |value| = 1) against depth [m], frequencies in the
+    legend. The lumped string (no depth) is drawn against the node index."""
+    depth = result.chain.depth
+    lumped = not np.all(np.isfinite(depth))
+    y = np.arange(depth.size) if lumped else depth
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(5.5, 6.0))
+        for j in range(result.shapes.shape[1]):
+            ax.plot(result.shapes[:, j], y, marker="." if y.size <= 60 else None,
+                    label=f"mode {j + 1}: {result.frequencies_hz[j]:.4g} Hz")
+        ax.axvline(0.0, color="0.5", lw=0.8)
+        ax.invert_yaxis()
+        ax.set_xlabel("mode shape (node angle, largest = 1)")
+        ax.set_ylabel("node (0 = top-drive)" if lumped else "depth [m]")
+        ax.set_title(title or f"Torsional modes, {result.top} top, {result.chain.elements} elements")
+        ax.legend(fontsize=8, loc="best")
+    return _save(fig, path)
