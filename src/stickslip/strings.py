@@ -28,7 +28,7 @@ MATERIALS = {
 #: Default discretisation: the flexible length is split into elements no longer than
 #: L_flex / DEFAULT_ELEMENTS (docs/model.md §12.4: the first 5 fixed-top frequencies of any
 #: uniform pipe with a tip inertia are then within 0.1 % of the continuum).
-DEFAULT_ELEMENTS = 120
+DEFAULT_ELEMENTS = 100
 
 #: The modal analysis works on dense (N+1)² matrices (scipy.linalg.eigh); this bounds them.
 MAX_ELEMENTS = 5000
