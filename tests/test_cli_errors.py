@@ -51,6 +51,13 @@ def files(tmp: Path) -> dict:
         "bad_both": "[string]\nnatural_frequency = 1.0\nstiffness = 2.0\n",
         "bad_table": "string = 5\n",
         "bad_eval": '[string]\ninertia_bit = "__import__(\'os\').getcwd()"\n',
+        # a string from geometry (issue 11): only `stickslip modes` takes it in this version
+        "geometry": "[string]\ntop_drive_inertia = 2900.0\n[[string.section]]\n"
+                    "length = 5000.0\nod = 0.127\nid = 0.10861\n",
+        "geometry_bad_id": "[string]\ntop_drive_inertia = 2900.0\n[[string.section]]\n"
+                           "length = 5000.0\nod = 0.127\nid = 0.127\n",
+        "geometry_huge": "[string]\ntop_drive_inertia = 1.0\nmax_element_length = 0.005\n"
+                         "[[string.section]]\nlength = 5000.0\nod = 0.127\nid = 0.1\n",
     }.items():
         f[name] = tmp / f"{name}.toml"
         f[name].write_text(text)
@@ -199,6 +206,25 @@ CASES = [
      "seed must be an integer >= 0"),
     ("reproduce-config", "reproduce", ["reproduce", "--quick", "--out", "{dir}/r", "--config",
                                        "{bad_syntax}"], "is not valid TOML"),
+    # strings from geometry (issue 11): refused by every simulating command, read by `modes`
+    ("simulate-geometry", "simulate", SIM + ["--config", "{geometry}"], "a string from geometry"),
+    ("map-geometry", "map", ["map", "--config", "{geometry}"], "a string from geometry"),
+    ("tune-geometry", "tune", ["tune", "--strategy", "s1", "--rpm", "100", "--wob", "245",
+                               "--config", "{geometry}"], "a string from geometry"),
+    ("reproduce-geometry", "reproduce", ["reproduce", "--quick", "--out", "{dir}/r", "--config",
+                                         "{geometry}"], "a string from geometry"),
+    ("selfcheck-geometry", "selfcheck", ["selfcheck", "--config", "{geometry}"],
+     "a string from geometry"),
+    ("modes-top", "modes", ["modes", "--top", "pinned"], "--top must be one of fixed, free"),
+    ("modes-count-zero", "modes", ["modes", "--count", "0"], "--count must be an integer >= 1"),
+    ("modes-count-big", "modes", ["modes", "--config", "{geometry}", "--count", "101"],
+     "--count must be <= 100"),
+    ("modes-id", "modes", ["modes", "--config", "{geometry_bad_id}"],
+     "string.section[1].id must be < string.section[1].od"),
+    ("modes-huge", "modes", ["modes", "--config", "{geometry_huge}"],
+     "would have 1000000 elements"),
+    ("modes-config", "modes", ["modes", "--config", "{bad_key}"], "unknown key 'inertia'"),
+    ("modes-plot-dir", "modes", ["modes", "--plot", "{dir}"], "--plot"),
 ]
 
 
@@ -211,7 +237,8 @@ def _run(argv):
 #: cases also run as real subprocesses (~0.5-1 s each: imports): one per kind of failure
 SUBPROCESS = ("no-subcommand", "unknown-option", "rpm-text", "rpm-zero", "wob-nan",
               "gain-unknown", "config-syntax", "config-string-b0", "plot-unwritable",
-              "map-reversed", "map-out-dir", "tune-starts", "reproduce-workers")
+              "map-reversed", "map-out-dir", "tune-starts", "reproduce-workers",
+              "simulate-geometry", "modes-id")
 
 
 @pytest.fixture(scope="module")

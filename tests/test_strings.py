@@ -274,3 +274,36 @@ def test_simulation_refuses_a_geometry_string_in_the_api(tmp_path):
         p.with_string(inertia_top=3.0)
     with pytest.raises(InputError, match="string from geometry"):
         simulate_batch([100.0], [245.0], params=p)
+
+
+# --- `stickslip modes` -------------------------------------------------------------------
+
+def test_modes_cli_json_matches_the_api(tmp_path, capsys):
+    import json
+
+    from stickslip import cli
+    cfg = EXAMPLES / "land_well_5km.toml"
+    png = tmp_path / "m.png"
+    assert cli.main(["modes", "--config", str(cfg), "--json", "--count", "3", "--plot", str(png)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    s = Parameters.from_toml(cfg).string
+    w = natural_frequencies(s.chain(), "fixed", 3)
+    assert d["top"] == "fixed" and d["elements"] == 104
+    np.testing.assert_allclose(d["frequencies_hz"], w / (2 * np.pi), rtol=1e-12)
+    assert d["frequencies_hz"][0] == pytest.approx(0.12916, abs=5e-6)
+    assert [x["impedance"] for x in d["sections"]] == [x.impedance for x in s.sections]
+    assert d["sections"][0]["wave_speed"] == pytest.approx(3178.35, abs=0.01)
+    assert len(d["mode_shapes"]) == 3 and len(d["mode_shapes"][0]) == 105
+    assert d["mode_shapes"][0][0] == 0.0  # the held top
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert cli.main(["modes", "--config", str(cfg), "--top", "free", "--json"]) == 0
+    free = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(free["frequencies_hz"],
+                               natural_frequencies(s.chain(), "free", 5) / (2 * np.pi), rtol=1e-12)
+
+
+def test_modes_cli_on_the_lumped_study(capsys):
+    from stickslip import cli
+    assert cli.main(["modes"]) == 0
+    out = capsys.readouterr().out
+    assert "1 element;" in out and "0.13528" in out  # 0.85 rad/s
