@@ -107,7 +107,8 @@ def _end_mismatch(s: GeometryString, top: str, omega: float) -> float:
     return the bottom boundary condition T(L) − ω² I_tip θ(L), zero at a natural frequency.
 
     Harmonic θ(x) e^{iωt} in a section: θ'' = −(ω/c)² θ, T = G J θ'; across length L,
-    θ₂ = θ₁ cos κL + T₁ sin κL / (ωζ), T₂ = −ωζ θ₁ sin κL + T₁ cos κL (κ = ω/c, ζ = J√(Gρ)).
+    θ₂ = θ₁ cos κL + T₁ sin κL / (ωζ),  T₂ = −ωζ θ₁ sin κL + T₁ cos κL,
+    with κ = ω/c and ζ = J√(Gρ).
     """
     theta, torque = (0.0, 1.0) if top == "fixed" else (1.0, -omega ** 2 * s.top_drive_inertia)
     tip = s.bit_inertia

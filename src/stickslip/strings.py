@@ -141,8 +141,8 @@ class Damping:
         vals = tuple(self.value) if isinstance(self.value, (tuple, list)) else (self.value,)
         want = 2 if kind == "rayleigh" else 1
         if len(vals) != want:
-            raise InputError(f"string.damping.{kind} must be {'[alpha, beta]' if want == 2 else 'one number'}, "
-                             f"got {self.value!r}")
+            shape = "[alpha, beta]" if want == 2 else "one number"
+            raise InputError(f"string.damping.{kind} must be {shape}, got {self.value!r}")
         units = {"modal_ratio": ("",), "rayleigh": ("1/s", "s"),
                  "viscous_per_metre": ("N·m·s/rad per m",)}[kind]
         checked = tuple(v.positive(f"string.damping.{kind}", x, unit=u, allow_zero=True)
@@ -176,7 +176,8 @@ class GeometryString:
     def __post_init__(self):
         secs = tuple(self.sections)
         if not secs or not all(isinstance(s, Section) for s in secs):
-            raise InputError("string.section: give at least one [[string.section]] (Section objects)")
+            raise InputError("string.section: give at least one [[string.section]] "
+                             "(Section objects)")
         object.__setattr__(self, "sections", secs)
         object.__setattr__(self, "top_drive_inertia", v.positive(
             "string.top_drive_inertia", self.top_drive_inertia, unit="kg·m²", allow_zero=True))
