@@ -1,0 +1,542 @@
+#!/usr/bin/env python3
+"""Mutation check of the core: do the tests fail when the physics, the tuner or the summary
+is made subtly wrong?
+
+Each entry of :data:`MUTATIONS` is one meaningful mutation of the source -- an exact
+snippet of a file under ``src/stickslip`` and its replacement -- with the tests that must
+catch it. For each mutation the script copies the repository (everything but ``.git``,
+``.venv`` and caches) into a temporary directory, applies the replacement there, and runs
+the named tests with this project's Python, ``PYTHONPATH`` pointing at the copy's ``src``
+(it checks in a subprocess that ``stickslip`` is imported from the copy, not from the
+editable install). The mutation is
+
+* ``caught``   the tests fail (pytest exit status 1),
+* ``survived`` the tests pass: the suite cannot see this bug,
+* ``error``    anything else (collection error, unknown test id, timeout),
+* ``no-tests`` the entry names no test yet (a gap recorded on purpose, see its text).
+
+Why a script and not mutmut: the engine is numba-compiled, so a mutation only counts once
+the compiled code is rebuilt from the mutated source; numba's cache does not see a change
+in another file (``compiled_torque`` is inlined into the engine), so copies of a mutation
+in a file holding ``@njit`` code start with no compiled cache at all, while mutations in
+pure-Python files reuse the cache the baseline run compiled (the cache is keyed by the
+hash of each unchanged source file, so that is exact). ``NUMBA_CACHE_DIR`` is removed from
+the environment so each copy caches in its own ``__pycache__``.
+
+Before any mutation, the union of the selected mutations' tests runs once on an unmutated
+copy (the baseline): if it fails, the check aborts (status 2), since a failing test would
+"catch" every mutation. A snippet that is not found exactly once in its file also aborts,
+naming the mutation, the file and the snippet, so the list is re-synced with the code.
+
+Usage (from the repository root, with the project's venv)::
+
+    .venv/bin/python scripts/mutation_check.py              # every mutation
+    .venv/bin/python scripts/mutation_check.py --list       # the list, no runs
+    .venv/bin/python scripts/mutation_check.py --check      # only verify the snippets
+    .venv/bin/python scripts/mutation_check.py --only engine-damping --only tuner-xtol
+    .venv/bin/python scripts/mutation_check.py --jobs 2 --json mutation.json
+
+Exit status: 0 only if every selected mutation is caught; 1 if any survived, errored or has
+no test; 2 if the list does not match the source or the baseline fails.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PKG = Path("src") / "stickslip"
+TIMEOUT = 1200  # s per pytest run; a mutation that hangs the tests counts as an error
+NEEDS_H5 = "needs a test (issue 16; the table of mutations the suite missed)"
+
+
+@dataclass(frozen=True)
+class Mutation:
+    id: str
+    file: str            # relative to src/stickslip
+    snippet: str         # exact text, found exactly once in the file
+    replacement: str
+    tests: tuple         # pytest node ids that must fail on the mutant
+    description: str
+    note: str = ""       # why there is no test yet, for entries with tests=()
+
+
+def M(id, file, snippet, replacement, tests, description, note=""):
+    return Mutation(id, file, snippet, replacement, tuple(tests), description, note)
+
+
+T_ACC = "tests/test_accuracy.py"
+T_AN = "tests/test_analytic.py"
+T_BR = "tests/test_bitrock.py"
+T_CK = "tests/test_checkpoint.py"
+T_CT = "tests/test_controllers.py"
+T_EE = "tests/test_early_exit.py"
+T_MAP = "tests/test_maps.py"
+T_MET = "tests/test_metrics.py"
+T_REP = "tests/test_reproduce.py"
+T_TUN = "tests/test_tuning.py"
+
+MUTATIONS: list[Mutation] = [
+    # --- engine ---------------------------------------------------------------------------
+    M("engine-rk4-weights", "engine.py",
+      "y3 = z3 + h / 6.0 * (d3 + 2 * a3 + 2 * b3 + c3)",
+      "y3 = z3 + h / 6.0 * (d3 + 3 * a3 + 1 * b3 + c3)",
+      [f"{T_AN}::test_imposed_linear_oscillator"],
+      "RK4 weights of the bit speed 1-3-1-1 instead of 1-2-2-1 (consistent, lower order)"),
+    M("engine-damping", "engine.py",
+      "spring = fp[F_K] * (phi0 - z1) + fp[F_C] * (w0 - z3)",
+      "spring = fp[F_K] * (phi0 - z1) + 1.0002 * fp[F_C] * (w0 - z3)",
+      [f"{T_AN}::test_imposed_linear_oscillator"],
+      "pipe damping x1.0002 in the engine"),
+    M("engine-bit-torque", "engine.py",
+      "tb = compiled_torque(ip[I_LAW], coef, z3, wob)",
+      "tb = 1.0003 * compiled_torque(ip[I_LAW], coef, z3, wob)",
+      [f"{T_AN}::test_steady_state_twist_balances_the_bit_torque",
+       f"{T_AN}::test_imposed_linear_oscillator"],
+      "bit torque x1.0003 in the engine"),
+    M("engine-kd2-sign", "engine.py",
+      "fp[F_KD2] * (wr - z3))",
+      "fp[F_KD2] * (z3 - wr))",
+      [f"{T_CT}::test_closed_loop_jacobian_matches_finite_differences",
+       f"{T_AN}::test_two_dof_linear_oscillator_from_rest"],
+      "sign of the bit-speed derivative gain kD2 flipped"),
+    M("engine-wob-saturation", "engine.py",
+      "wob = min(max(wob, lo), hi)  # actuator saturation",
+      "wob = max(wob, lo)  # actuator saturation",
+      [f"{T_CT}::test_weight_on_bit_is_the_saturated_law",
+       f"{T_CT}::test_saturated_loop_matches_the_independent_reference"],
+      "weight-on-bit command not saturated at (1 + f) W_ref"),
+    M("engine-wob-source", "engine.py",
+      "wob = wob + fp[F_KW] * (z3 - wr)",
+      "wob = wob + fp[F_KW] * (z2 - wr)",
+      [f"{T_CT}::test_saturated_loop_matches_the_independent_reference",
+       f"{T_CT}::test_closed_loop_jacobian_matches_finite_differences"],
+      "weight-on-bit feedback from the bit speed uses the top-drive speed"),
+    M("engine-substeps", "engine.py",
+      "if wsrc != 0 and _wob_switches(fp, wsrc, z2, z3, y2, y3):",
+      "if False and _wob_switches(fp, wsrc, z2, z3, y2, y3):",
+      [f"{T_ACC}::test_weight_on_bit_saturation_switch_is_resolved"],
+      "steps across a saturation switch are not split into substeps"),
+    M("engine-cost-quadrature", "engine.py",
+      "de2 = h / 6.0 * (e1 * e1 + 2 * e2s * e2s + 2 * e3s * e3s + e4s * e4s)",
+      "de2 = h * e1 * e1",
+      [f"{T_TUN}::test_cost_is_the_spec_formula_on_the_recorded_series",
+       f"{T_MET}::test_online_metrics_equal_the_recorded_series_metrics"],
+      "integral of the top-drive speed error by the rectangle rule instead of RK4's stages"),
+    M("engine-window-start", "engine.py",
+      "in_win = t_new >= t_win - 1e-9 * dt",
+      "in_win = t_new >= 0.9 * t_win",
+      [f"{T_MET}::test_online_metrics_equal_the_recorded_series_metrics",
+       f"{T_MET}::test_custom_window_and_threshold_are_used"],
+      "steady-state window starts at 0.9 of its start time"),
+    M("engine-hermite", "engine.py",
+      "(s3 - 2 * s2 + s) * h * f0",
+      "(s3 - 2 * s2 + s) * f0",
+      [f"{T_MET}::test_online_metrics_equal_the_recorded_series_metrics"],
+      "Hermite interpolant of the Poincare crossing without the step in its slope term"),
+    M("engine-period", "engine.py",
+      "(t_last_win - t_first_win) / (n_cross_win - 1)",
+      "(t_last_win - t_first_win) / n_cross_win",
+      [f"{T_MET}::test_online_metrics_equal_the_recorded_series_metrics"],
+      "mean period over n crossings instead of n - 1 intervals"),
+    M("engine-periodic-state", "engine.py",
+      "if diff <= cycle_tol and same_period:",
+      "if same_period:",
+      [f"{T_EE}::test_a_decaying_oscillation_is_not_called_periodic",
+       f"{T_ACC}::test_early_exit_matches_full_runs_on_the_default_grid"],
+      "periodic criterion ignores the state at the Poincare section (period alone)"),
+    M("engine-periodic-skip", "engine.py",
+      "n_skip = math.floor((t_end - t_new) / period)",
+      "n_skip = math.ceil((t_end - t_new) / period)",
+      [f"{T_EE}::test_a_limit_cycle_is_periodic_and_skipping_it_is_exact"],
+      "skipping periods runs past the horizon (ceil instead of floor)"),
+    M("engine-settle-widen", "engine.py",
+      "wmin = min(wmin, wr - dev * wr)",
+      "wmin = min(wmin, wr)",
+      [f"{T_EE}::test_settled_bound_covers_the_rest_of_the_run"],
+      "a settled run's bit-speed minimum not widened by its bound"),
+    M("engine-settle-kappa", "engine.py",
+      "dev = kappa * math.sqrt(",
+      "dev = math.sqrt(",
+      [],
+      "settle bound without the eigenvector condition number kappa", NEEDS_H5),
+    M("engine-divergence-guard", "engine.py",
+      "and math.isfinite(y3)) or abs(y3) > 1e9 or abs(y2) > 1e9:",
+      "and math.isfinite(y3)) and False:",
+      [],
+      "divergence guard removed (non-finite or huge states are integrated on)", NEEDS_H5),
+    M("engine-cutoff-bound", "engine.py",
+      "if math.sqrt(e2 / t_end) + rng > jcut:",
+      "if math.sqrt(e2 / t_end) + rng > 0.9 * jcut:",
+      [f"{T_TUN}::test_cost_cutoff_stops_a_run_only_once_its_cost_provably_exceeds_it",
+       f"{T_TUN}::test_engine_cutoff_stops_later_for_a_higher_cutoff_and_bounds_the_cost"],
+      "cost cutoff stops a run before its cost provably exceeds the cutoff"),
+    M("engine-step-bound", "engine.py",
+      "return min(dt_max, courant / jacobian_radius)",
+      "return min(dt_max, 2.0 * courant / jacobian_radius)",
+      [f"{T_AN}::test_imposed_linear_oscillator",
+       f"{T_AN}::test_two_dof_linear_oscillator_from_rest"],
+      "RK4 step twice the stability bound courant / spectral radius"),
+    # --- bit-rock laws --------------------------------------------------------------------
+    M("bitrock-rational", "bitrock.py",
+      "coef[2] * w / (1.0 + coef[3] * w * w)",
+      "coef[2] * w / (1.0 + coef[3] * w)",
+      [f"{T_BR}::test_compiled_torque_equals_numpy_torque"],
+      "compiled law: b3 w instead of b3 w^2 in the rational term"),
+    M("bitrock-tanh", "bitrock.py",
+      "math.copysign(1.0 - 2.0 / (math.exp(2.0 * abs(x)) + 1.0), x)",
+      "math.copysign(1.0 - 2.0 / (math.exp(2.01 * abs(x)) + 1.0), x)",
+      [f"{T_BR}::test_engine_tanh_is_within_a_few_1e_16_of_numpy_everywhere"],
+      "the engine's fast tanh with exp(2.01 |x|)"),
+    M("bitrock-numpy-law", "bitrock.py",
+      "np.tanh(self.b1 * w) + self.b2 * w / (1.0 + self._u(w)))",
+      "np.tanh(self.b1 * w) + self.b2 * w / (1.0 + self.b3 * w))",
+      [f"{T_BR}::test_default_law_is_the_spec_formula"],
+      "NumPy law: b3 w instead of b3 w^2"),
+    M("bitrock-slope", "bitrock.py",
+      "d = self.b1 * 4.0 * e / (1.0 + e) ** 2",
+      "d = self.b1 * 2.0 * e / (1.0 + e) ** 2",
+      [f"{T_BR}::test_slope_matches_central_differences"],
+      "slope: sech^2 with a factor 2 instead of 4"),
+    M("bitrock-max-slope", "bitrock.py",
+      "return self.b0 * (wob / self.wob_calibration) * (self.b1 + self.b2)",
+      "return self.b0 * (wob / self.wob_calibration) * (self.b1 + 0.9 * self.b2)",
+      [f"{T_BR}::test_max_abs_slope_is_a_true_and_tight_bound"],
+      "the slope bound used for the step size is 10 % too small in its rational term"),
+    M("bitrock-coefficients", "bitrock.py",
+      "c[:5] = self.b0, self.b1, self.b2, self.b3, self.wob_calibration * 1e3",
+      "c[:5] = self.b0, self.b1, self.b3, self.b2, self.wob_calibration * 1e3",
+      [f"{T_BR}::test_compiled_torque_equals_numpy_torque"],
+      "b2 and b3 swapped in the engine's coefficient vector"),
+    # --- metrics --------------------------------------------------------------------------
+    M("metrics-sss", "metrics.py",
+      "s = np.where(ok, (wmax - wmin) / (2.0 * w_ref), np.nan)",
+      "s = np.where(ok, 1.0003 * (wmax - wmin) / (2.0 * w_ref), np.nan)",
+      [f"{T_MET}::test_online_metrics_equal_the_recorded_series_metrics"],
+      "SSS of the engine's extremes x1.0003"),
+    M("metrics-sss-series", "metrics.py",
+      "return (ww.max() - ww.min()) / (2.0 * w_ref)",
+      "return (ww.max() - ww.min()) / w_ref",
+      [f"{T_MET}::test_sss_of_a_sine_is_amplitude_over_w_ref"],
+      "SSS of a recorded series without the factor 2"),
+    M("metrics-period-limit-cycle", "metrics.py",
+      "period = np.where(ok & (s >= stable_tol), out[:, E.O_PERIOD], np.nan)",
+      "period = np.where(ok, out[:, E.O_PERIOD], np.nan)",
+      [f"{T_MET}::test_stick_slip_run_has_a_limit_cycle_and_a_stable_one_does_not"],
+      "a period reported for stable runs too"),
+    M("metrics-rms-horizon", "metrics.py",
+      "rms = np.where(ok, np.sqrt(out[:, E.O_E2] / fp[:, E.F_T]), np.nan)",
+      "rms = np.where(ok, np.sqrt(out[:, E.O_E2] / out[:, E.O_WINDOW]), np.nan)",
+      [f"{T_TUN}::test_cost_is_the_spec_formula_on_the_recorded_series"],
+      "RMS of the top-drive error over the window's length instead of the horizon"),
+    M("metrics-stick-threshold-default", "simulation.py",
+      "stick_threshold: float = 0.05",
+      "stick_threshold: float = 0.08",
+      [],
+      "default stick threshold 0.05 -> 0.08 of w_ref", NEEDS_H5),
+    # --- linearisation --------------------------------------------------------------------
+    M("linear-imposed-slope", "linear.py",
+      "J[..., 1, 1] = (-c + sl) / i",
+      "J[..., 1, 1] = (-c - sl) / i",
+      [f"{T_MAP}::test_jacobian_imposed_against_finite_differences",
+       f"{T_MAP}::test_linear_map_matches_closed_form_eigenvalues"],
+      "imposed-speed Jacobian with the bit-rock slope's sign flipped"),
+    M("linear-bit-feedback", "linear.py",
+      'J[..., 3, 3] = (-c + sl + (dtw if control.wob_source == "bit" else 0.0)) / i',
+      "J[..., 3, 3] = (-c + sl) / i",
+      [f"{T_MAP}::test_jacobian_two_dof_with_wob_feedback_against_finite_differences",
+       f"{T_CT}::test_closed_loop_jacobian_matches_finite_differences"],
+      "2-DOF Jacobian without the weight-on-bit loop from the bit speed"),
+    M("linear-top-stiffness", "linear.py",
+      "J[..., 2, 1] = (-control.kP2 + k) / i0",
+      "J[..., 2, 1] = (-control.kP2 - k) / i0",
+      [f"{T_CT}::test_closed_loop_jacobian_matches_finite_differences"],
+      "2-DOF Jacobian: sign of the spring's pull on the top drive"),
+    M("linear-eigenvalue", "linear.py",
+      "return np.linalg.eigvals(J).real.max(axis=-1)",
+      "return np.linalg.eigvals(J).real.min(axis=-1)",
+      [f"{T_MAP}::test_linear_map_matches_closed_form_eigenvalues"],
+      "stability from the smallest instead of the largest real part"),
+    M("linear-kappa-scaling", "linear.py",
+      "Js = J * d[:, None] / d[None, :]  # D J D^-1",
+      "Js = J  # D J D^-1",
+      [],
+      "kappa from the unscaled Jacobian (the settle bound's coordinates)", NEEDS_H5),
+    # --- controllers ----------------------------------------------------------------------
+    M("controllers-kd-column", "controllers.py",
+      'return ("kP", None, "kD", None, "kW" if "kW" in self.gains else None)',
+      'return ("kP", None, None, "kD", "kW" if "kW" in self.gains else None)',
+      [f"{T_CT}::test_law_batch_rows_equal_per_law_rows"],
+      "S1-S3 batches feed kD to the bit-speed gain kD2"),
+    M("controllers-s3-source", "controllers.py",
+      'Strategy("s3", ("kP", "kD", "kW"), "bit", "top_rms_bit_range",',
+      'Strategy("s3", ("kP", "kD", "kW"), "top", "top_rms_bit_range",',
+      [f"{T_CT}::test_strategy_gains_and_sources_follow_the_spec"],
+      "S3's weight-on-bit feedback from the top-drive speed"),
+    # --- tuner ----------------------------------------------------------------------------
+    M("tuner-poll-plus-only", "tuning.py",
+      "for sign in (1.0, -1.0):",
+      "for sign in (1.0,):",
+      [],
+      "the tuner polls only +h, so a gain can never decrease", NEEDS_H5),
+    M("tuner-warm-start-off", "tuning.py",
+      "x0 = None if prev is None else prev.gains",
+      "x0 = None",
+      [],
+      "warm start switched off (every point starts from the spec's guess)", NEEDS_H5),
+    M("tuner-xtol", "tuning.py",
+      '"xtol": 1.0 / 512,',
+      '"xtol": 1.0 / 16,',
+      [],
+      "the search stops at a step of 1/16 instead of 1/512", NEEDS_H5),
+    M("tuner-no-expand", "tuning.py",
+      's.h = min(s.h * opts["expand"], 0.5)',
+      "s.h = min(s.h, 0.5)",
+      [],
+      "no step expansion after a successful poll", NEEDS_H5),
+    M("tuner-no-halving", "tuning.py",
+      'if rounds % opts["prune_every"] == 0:',
+      "if False:",
+      [],
+      "no successive halving of the starts", NEEDS_H5),
+    M("tuner-cutoff", "tuning.py",
+      'cut = [o.f for o in owners] if opts["cutoff"] else None',
+      'cut = [0.9 * o.f for o in owners] if opts["cutoff"] else None',
+      [f"{T_TUN}::test_tuning_with_the_cutoff_equals_tuning_without_it"],
+      "polls cut off below their start's cost (improvements lost)"),
+    M("tuner-penalty", "tuning.py",
+      "j = np.where(np.isfinite(j), j, PENALTY)",
+      "j = np.where(np.isfinite(j), j, 0.0)",
+      [f"{T_TUN}::test_diverged_run_costs_a_finite_penalty"],
+      "a diverged run costs nothing instead of the penalty"),
+    M("tuner-cost-bit-term", "tuning.py",
+      'j = s["rms_top_error"] + (s["bit_range"] if self.with_bit else 0.0)',
+      'j = s["rms_top_error"] + (0.5 * s["bit_range"] if self.with_bit else 0.0)',
+      [f"{T_TUN}::test_cost_is_the_spec_formula_on_the_recorded_series"],
+      "S3/S4 cost with half the bit-speed range"),
+    M("tuner-unit-cube", "tuning.py",
+      "return np.where(U >= 1.0, self.lo + self.span, self.lo + U * self.span)",
+      "return self.lo + U * self.span * (1.0 - 1e-12)",
+      [f"{T_TUN}::test_unit_cube_maps_exactly_onto_the_bounds"],
+      "the unit cube's upper face misses the gain bounds"),
+    # --- maps -----------------------------------------------------------------------------
+    M("maps-stable-threshold", "maps.py",
+      "return np.isfinite(s) & (s < tol)",
+      "return np.isfinite(s) & (s < 1.5 * tol)",
+      [f"{T_MAP}::test_json_layout_and_stable_fraction"],
+      "stable() with a threshold 1.5x the stability tolerance"),
+    M("maps-grid-order", "maps.py",
+      "R, W = np.meshgrid(self.rpm, self.wob)",
+      "W, R = np.meshgrid(self.wob, self.rpm)",
+      [f"{T_MAP}::test_map_equals_point_by_point_simulate"],
+      "points flattened column-major: results land on the wrong grid cells"),
+    M("maps-resume-recomputes", "maps.py",
+      "todo = np.array([k for k in range(req.n) if k not in records], dtype=np.int64)",
+      "todo = np.arange(req.n, dtype=np.int64)",
+      [f"{T_CK}::test_finished_checkpoint_without_output_needs_no_engine",
+       f"{T_CK}::test_resume_after_ctrl_c_equals_uninterrupted"],
+      "a resumed map recomputes the points its checkpoint already holds"),
+    # --- checkpoint -----------------------------------------------------------------------
+    M("checkpoint-checksum", "checkpoint.py",
+      "if checksum != _checksum(doc):",
+      "if checksum is None:",
+      [f"{T_CK}::test_edited_checkpoint_fails_its_checksum"],
+      "an edited checkpoint is accepted (the checksum is not compared)"),
+    M("checkpoint-fingerprint-floats", "checkpoint.py",
+      "return float.hex(obj)",
+      "return round(obj, 6)",
+      [f"{T_CK}::test_fingerprint_is_stable_and_sees_every_ingredient"],
+      "the fingerprint rounds floats: grids differing in the 7th digit collide"),
+    # --- summary of a reproduce run -------------------------------------------------------
+    M("summary-gain-range-median", "reproduce.py",
+      "[float(np.nanmin(a)), float(np.nanmax(a))]",
+      "[float(np.nanmin(a)), float(np.nanmedian(a))]",
+      [],
+      "the summary's gain-range upper end from the median instead of the max", NEEDS_H5),
+    M("summary-stable-fraction", "reproduce.py",
+      '"stable_fraction": m.stable_fraction(), "points": int(s.size),',
+      '"stable_fraction": m.stable_fraction(tol=0.2), "points": int(s.size),',
+      [f"{T_REP}::test_summary_matches_the_maps_on_disk"],
+      "the summary's stable fraction at twice the stability tolerance"),
+]
+
+
+# --- running -------------------------------------------------------------------------------
+
+def _ignore(dirpath, names):
+    skip = {".git", ".venv", ".pytest_cache", ".hypothesis", "results", "build", "dist"}
+    return [n for n in names if n in skip or n.endswith(".egg-info")]
+
+
+def _check_snippets(mutations) -> list[str]:
+    """One message per mutation whose snippet is not in its file exactly once."""
+    bad = []
+    for m in mutations:
+        path = ROOT / PKG / m.file
+        text = path.read_text(encoding="utf-8") if path.is_file() else None
+        n = -1 if text is None else text.count(m.snippet)
+        if n != 1:
+            where = "file not found" if n < 0 else f"found {n} times, expected once"
+            bad.append(f"mutation {m.id}: snippet not in src/stickslip/{m.file} exactly once "
+                       f"({where}):\n    {m.snippet!r}")
+    return bad
+
+
+def _has_njit(text: str) -> bool:
+    return "@njit" in text or "numba.njit" in text
+
+
+def _env(copy: Path) -> dict:
+    env = dict(os.environ)
+    env.pop("NUMBA_CACHE_DIR", None)  # cache in the copy's own __pycache__
+    env["PYTHONPATH"] = str(copy / "src")
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
+def _check_import(copy: Path):
+    out = subprocess.run([sys.executable, "-c", "import stickslip; print(stickslip.__file__)"],
+                         cwd=copy, env=_env(copy), capture_output=True, text=True, timeout=300)
+    got = Path(out.stdout.strip()).resolve() if out.returncode == 0 else None
+    want = (copy / PKG / "__init__.py").resolve()
+    if got != want:
+        raise RuntimeError(f"the copy's package is not the one imported: got {got} "
+                           f"({out.stderr.strip()[-300:]}), expected {want}")
+
+
+def _pytest(copy: Path, tests) -> tuple[int, str]:
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+           "-o", "addopts=", *tests]
+    try:
+        p = subprocess.run(cmd, cwd=copy, env=_env(copy), capture_output=True, text=True,
+                           timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        return -1, f"timeout after {TIMEOUT} s"
+    tail = "\n".join((p.stdout + p.stderr).strip().splitlines()[-15:])
+    return p.returncode, tail
+
+
+def _copy(base: Path, dest: Path, drop_numba_cache: bool):
+    shutil.copytree(base, dest, ignore=_ignore, symlinks=True)
+    if drop_numba_cache:
+        for f in (dest / PKG / "__pycache__").glob("*.nb[ic]"):
+            f.unlink()
+
+
+def run_one(m: Mutation, base: Path, work: Path) -> dict:
+    rec = {"id": m.id, "file": m.file, "description": m.description, "tests": list(m.tests)}
+    if not m.tests:
+        return {**rec, "result": "no-tests", "seconds": 0.0, "note": m.note}
+    t0 = time.perf_counter()
+    copy = work / m.id
+    path = copy / PKG / m.file
+    text = (base / PKG / m.file).read_text(encoding="utf-8")
+    _copy(base, copy, drop_numba_cache=_has_njit(text))
+    try:
+        path.write_text(text.replace(m.snippet, m.replacement, 1), encoding="utf-8")
+        _check_import(copy)
+        code, tail = _pytest(copy, m.tests)
+    except Exception as e:  # noqa: BLE001 - reported as this mutation's error
+        code, tail = -2, f"{type(e).__name__}: {e}"
+    finally:
+        shutil.rmtree(copy, ignore_errors=True)
+    result = {1: "caught", 0: "survived"}.get(code, "error")
+    return {**rec, "result": result, "seconds": round(time.perf_counter() - t0, 1),
+            "pytest_status": code, "output": tail if result != "caught" else ""}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--list", action="store_true", help="print the mutations and exit")
+    ap.add_argument("--check", action="store_true",
+                    help="only check that every snippet is found exactly once")
+    ap.add_argument("--only", action="append", metavar="ID", help="run only this mutation "
+                    "(repeatable; a trailing * matches a prefix, e.g. 'engine-*')")
+    ap.add_argument("--jobs", type=int, default=1, help="mutations run at once (default 1)")
+    ap.add_argument("--json", metavar="PATH", help="write the results as JSON here")
+    a = ap.parse_args(argv)
+    if a.jobs < 1:
+        ap.error("--jobs must be at least 1")
+
+    sel = MUTATIONS
+    if a.only:
+        def wanted(m):
+            return any(m.id == o or (o.endswith("*") and m.id.startswith(o[:-1])) for o in a.only)
+        sel = [m for m in MUTATIONS if wanted(m)]
+        unknown = [o for o in a.only if not any(m.id == o or (o.endswith("*") and
+                                                              m.id.startswith(o[:-1]))
+                                                for m in MUTATIONS)]
+        if unknown:
+            ap.error(f"unknown mutation id {unknown[0]!r} (see --list)")
+    ids = [m.id for m in MUTATIONS]
+    assert len(ids) == len(set(ids)), "duplicate mutation ids"
+
+    if a.list:
+        for m in sel:
+            tests = ", ".join(t.split("/")[-1] for t in m.tests) or f"NONE: {m.note}"
+            print(f"{m.id:34s} {m.file:15s} {m.description}\n{'':34s} tests: {tests}")
+        return 0
+    bad = _check_snippets(sel)
+    if bad:
+        print("the mutation list does not match the source:", *bad, sep="\n", file=sys.stderr)
+        return 2
+    if a.check:
+        print(f"all {len(sel)} snippets found exactly once")
+        return 0
+
+    t_start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="stickslip-mutation-") as tmp:
+        work = Path(tmp)
+        base = work / "_baseline"
+        shutil.copytree(ROOT, base, ignore=_ignore, symlinks=True)
+        for f in (base / PKG / "__pycache__").glob("*.nb[ic]"):
+            f.unlink()  # compile from this tree's source, never from a stale cache
+        union = list(dict.fromkeys(t for m in sel for t in m.tests))
+        if union:
+            _check_import(base)
+            t0 = time.perf_counter()
+            code, tail = _pytest(base, union)
+            print(f"baseline: {len(union)} test ids, pytest status {code}, "
+                  f"{time.perf_counter() - t0:.0f} s", flush=True)
+            if code != 0:
+                print("the baseline (no mutation) fails; fix the tests first:\n" + tail,
+                      file=sys.stderr)
+                return 2
+        results = []
+
+        def report(r):
+            results.append(r)
+            print(f"{r['result']:9s} {r['seconds']:7.1f} s  {r['id']}", flush=True)
+            if r["result"] in ("survived", "error"):
+                print("    " + r["output"].replace("\n", "\n    "), flush=True)
+            return r
+
+        with ThreadPoolExecutor(max_workers=a.jobs) as ex:
+            futs = [ex.submit(run_one, m, base, work) for m in sel]
+            for f in futs:
+                report(f.result())
+    total = time.perf_counter() - t_start
+    counts = {k: sum(r["result"] == k for r in results)
+              for k in ("caught", "survived", "error", "no-tests")}
+    print(f"\nscore: {counts['caught']}/{len(results)} caught, {counts['survived']} survived, "
+          f"{counts['error']} errors, {counts['no-tests']} without a test; {total / 60:.1f} min")
+    for r in results:
+        if r["result"] == "no-tests":
+            print(f"  no test yet: {r['id']}: {r['description']}")
+    if a.json:
+        Path(a.json).write_text(json.dumps({"counts": counts, "seconds": round(total, 1),
+                                            "results": results}, indent=1) + "\n")
+    return 0 if counts["caught"] == len(results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
