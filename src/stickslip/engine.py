@@ -25,6 +25,11 @@ record a time series; and it ends a case early once it has provably settled:
   tuning cost's running lower bound ``sqrt(e2(t) / T) + F_JBIT * (bit range so far in the
   window)`` passed ``F_JCUT``. Both terms only grow with t, so the finished run's cost would
   exceed the cutoff too; the case stops, its other outputs are partial.
+* ``stalled``: a run that ended ``ok`` or ``periodic`` whose bit's mean speed over the
+  steady-state window is below the stick threshold (``F_STICK``): the bit hardly turns. The
+  mean is exact from the deviation angle, ``w_ref + (z1(T) - z1(t_w)) / (T - t_w)``, with
+  ``t_w`` the window's first step point; a skipped whole period returns ``z1`` to its value
+  (the section test compares it), so skips add time but no angle.
 
 Everything here is SI: rad, rad/s, N·m, N, kg·m².
 """
@@ -59,9 +64,10 @@ EXIT_SETTLE, EXIT_CYCLE = 1, 2
 
 # --- outputs ---------------------------------------------------------------------------------
 O_WMIN, O_WMAX, O_STICK, O_WINDOW, O_E2, O_PERIOD, O_TSTOP, O_STEPS, O_BITRANGE_T = range(9)
-NO = 9
-ST_OK, ST_SETTLED, ST_PERIODIC, ST_DIVERGED, ST_EXCEEDED = 0, 1, 2, 3, 4
-STATUS_NAMES = ("ok", "settled", "periodic", "diverged", "exceeded")
+O_WMEAN = 9  # mean bit speed over the steady-state window [rad/s]
+NO = 10
+ST_OK, ST_SETTLED, ST_PERIODIC, ST_DIVERGED, ST_EXCEEDED, ST_STALLED = 0, 1, 2, 3, 4, 5
+STATUS_NAMES = ("ok", "settled", "periodic", "diverged", "exceeded", "stalled")
 
 #: recorded channels: top-drive speed, bit speed [rad/s], twist th0 - thb [rad],
 #: top-drive torque [N·m], weight-on-bit [N], bit torque [N·m]
@@ -191,6 +197,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
     cyc_e2, cyc_stick, cyc_t = 0.0, 0.0, 0.0
     cyc_lo, cyc_hi = np.inf, -np.inf  # bit-speed range of the current cycle
     t_settled = -1.0
+    have_w, zw1, tw = False, 0.0, 0.0  # deviation angle and time at the window's start
 
     t = 0.0
     step = 0
@@ -205,6 +212,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
     if t >= t_win:
         wmin = min(wmin, z3)
         wmax = max(wmax, z3)
+        have_w, zw1, tw = True, z1, t
     while t < t_end - 1e-9 * dt:
         h = min(dt, t_end - t)
         # classical RK4; d* already holds the first stage f(z)
@@ -240,6 +248,8 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
             window += h
             if stuck:
                 stick += h
+            if not have_w:
+                have_w, zw1, tw = True, y1, t_new
         cyc_e2 += de2
         cyc_t += h
         if stuck:
@@ -348,6 +358,17 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                 status = ST_EXCEEDED
                 break
 
+    # mean bit speed over the window: after a settled exit the angle stays where it is
+    t_stop = t_end if status == ST_SETTLED else t
+    if not have_w:
+        wmean = wr if status == ST_SETTLED else np.nan
+    elif t_stop > tw:
+        wmean = wr + (z1 - zw1) / (t_stop - tw)
+    else:
+        wmean = z3
+    if (status == ST_OK or status == ST_PERIODIC) and wmean < thr:
+        status = ST_STALLED
+    out[O_WMEAN] = wmean
     out[O_WMIN] = wmin
     out[O_WMAX] = wmax
     out[O_STICK] = stick

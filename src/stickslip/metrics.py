@@ -3,7 +3,9 @@
 ``SSS = (w_max - w_min) / (2 w_ref)`` over the steady-state window; the stick fraction is
 the share of the window with ``|thb'| < stick_threshold * w_ref``; the period is the mean
 interval between upward crossings of ``w_ref`` by the bit speed in the window, reported only
-for a limit cycle (SSS at or above the stability tolerance).
+for a limit cycle (SSS at or above the stability tolerance). A run is ``stalled`` when the
+bit's mean speed over the window is below the stick threshold (it hardly turns); its SSS
+is small, but it is the worst case, not a stable one (:func:`is_stable`).
 
 The engine computes these on the fly; the functions below compute them from a recorded time
 series, for users' own data and as an independent check of the engine.
@@ -63,10 +65,18 @@ def summarize(fp, out, status, stable_tol):
         "period_s": period,
         "bit_rpm_min": np.where(ok, wmin / E.np.pi * 30.0, np.nan),
         "bit_rpm_max": np.where(ok, wmax / E.np.pi * 30.0, np.nan),
+        "bit_rpm_mean": np.where(ok, out[:, E.O_WMEAN] / E.np.pi * 30.0, np.nan),
         "rms_top_error": rms,            # rad/s, RMS of (w_ref - th0') over the horizon
         "bit_range": np.where(ok, wmax - wmin, np.nan),  # rad/s, over the window
         "status": np.array([E.STATUS_NAMES[k] for k in status]),
     }
+
+
+def is_stable(sss, status, stable_tol):
+    """Stable: SSS below ``stable_tol`` and the bit turning (not ``stalled``); NaN (diverged)
+    is not stable. Arrays of SSS and status names broadcast."""
+    s = np.asarray(sss, dtype=float)
+    return np.isfinite(s) & (s < stable_tol) & (np.asarray(status) != "stalled")
 
 
 def energy_terms(run, params) -> dict:

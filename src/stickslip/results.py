@@ -16,7 +16,7 @@ from .metrics import summarize
 from .models import RPM
 
 SCALAR_KEYS = ("sss", "status", "stick_fraction", "period_s", "bit_rpm_min", "bit_rpm_max",
-               "rms_top_error", "bit_range")
+               "bit_rpm_mean", "rms_top_error", "bit_range")
 
 
 @dataclass

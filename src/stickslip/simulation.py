@@ -239,8 +239,12 @@ def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters 
         raise v.InputError(f"record must be True or False, got {record!r}")
     fp, ip, z0 = prepare(rpm, wob, control=control, controls=controls, params=params,
                          init=init, settings=settings)
-    t = None
-    n_record = 0
+    # the metrics come from the run as it is without recording (its step, its early exits),
+    # so keeping a time series never changes them; the series is a second, full-length run
+    # on the sample grid (docs/choices.md, "Recorded runs")
+    run = dict(settle_tol=settings.settle_tol, settle_hold=settings.settle_hold,
+               cycle_tol=settings.cycle_tol, workers=workers, executor=executor)
+    t, rec = None, None
     if record:
         si = v.positive("sample_interval", sample_interval, unit="s")
         samples = np.ceil(settings.duration / si) + 1
@@ -249,13 +253,11 @@ def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters 
                 f"sample_interval: recording {fp.shape[0]} run(s) of {samples:.3g} samples needs "
                 f"more than {MAX_RECORD_BYTES / 1e9:g} GB; use a larger sample_interval, a shorter "
                 "duration or fewer runs")
-        t, m = record_layout(settings, fp, sample_interval)
-        ip[:, E.I_REC] = m
-        n_record = t.size
-    out, status, rec = E.run_arrays(fp, ip, z0, settle_tol=settings.settle_tol,
-                                    settle_hold=settings.settle_hold,
-                                    cycle_tol=settings.cycle_tol, n_record=n_record,
-                                    workers=workers, executor=executor)
+        fp_rec, ip_rec = fp.copy(), ip.copy()
+        t, m = record_layout(settings, fp_rec, sample_interval)
+        ip_rec[:, E.I_REC] = m
+        _, _, rec = E.run_arrays(fp_rec, ip_rec, z0, n_record=t.size, **run)
+    out, status, _ = E.run_arrays(fp, ip, z0, **run)
     # report the points exactly as given, not as converted back from rad/s and N
     points = _check_points(rpm, wob)
     return BatchResult.from_engine(fp, out, status, rec, t, params=params, settings=settings,
