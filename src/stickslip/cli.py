@@ -147,10 +147,12 @@ def _print_map_table(result):
     what = "largest real eigenvalue part [1/s]" if linear else "SSS"
     print(f"{what}; rows: weight-on-bit [kN], columns: top-drive speed [RPM]")
     print(f"{'':>8}" + "".join(f"{r:>9.1f}" for r in result.rpm))
+    stalled = np.zeros(z.shape, bool) if linear else result.status == "stalled"
     for i, w in enumerate(result.wob):
-        cells = ("-" if not np.isfinite(x) else f"{x:.4f}" for x in z[i])
+        cells = ("stalled" if st else "-" if not np.isfinite(x) else f"{x:.4f}"
+                 for x, st in zip(z[i], stalled[i]))
         print(f"{w:>8.1f}" + "".join(f"{c:>9}" for c in cells))
-    kind = "max Re(eig) < 0" if linear else f"SSS < {result.stable_tol:g}"
+    kind = "max Re(eig) < 0" if linear else f"SSS < {result.stable_tol:g}, not stalled"
     print(f"stable fraction ({kind}): {result.stable_fraction():.3f}")
 
 
@@ -218,7 +220,8 @@ def cmd_tune(a) -> int:
     if STRATEGIES[r.strategy].cost == "top_rms_bit_range":
         terms += f" + bit speed range {r.bit_range:.4g} rad/s"
     print(f"  cost J = {r.cost:.6g} rad/s ({terms})")
-    stable = "stable" if r.sss < settings.stable_tol else "stick-slip"
+    stable = ("stalled" if r.status == "stalled" else
+              "stable" if r.sss < settings.stable_tol else "stick-slip")
     print(f"  SSS = {r.sss:.4g} ({stable}; stable below {settings.stable_tol:g}), "
           f"run status {r.status}, {r.evaluations} simulations")
     return 0

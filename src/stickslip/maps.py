@@ -32,7 +32,7 @@ from . import validation as v
 from .checkpoint import Checkpoint, fingerprint
 from .controllers import STRATEGIES, get_strategy, gain_bounds
 from .linear import max_real_eigenvalue
-from .metrics import summarize
+from .metrics import is_stable, summarize
 from .models import RPM
 from .parameters import Parameters
 from .progress import ProgressBar, wants_bar
@@ -47,7 +47,8 @@ METHODS = ("nonlinear", "linear")
 #: per-point variables of a nonlinear map: (units, long name)
 POINT_VARS = {
     "sss": ("1", "stick-slip severity (w_bit,max - w_bit,min) / (2 w_ref) over the window"),
-    "status": ("", "how the run ended: ok, settled, periodic (early exit) or diverged"),
+    "status": ("", "how the run ended: ok, settled, periodic (early exit), diverged, or "
+                   "stalled (the bit's mean speed over the window below the stick threshold)"),
     "stick_fraction": ("1", "share of the window with the bit nearly stopped"),
     "period_s": ("s", "stick-slip period (limit cycles only)"),
 }
@@ -140,13 +141,13 @@ class MapResult:
                 if k.startswith("gain_")}
 
     def stable(self, tol: float | None = None) -> np.ndarray:
-        """Boolean (wob, rpm): SSS < tol (default the settings' stable_tol), or for a linear
-        map max_real_eig < 0. Diverged points (NaN) count as not stable."""
+        """Boolean (wob, rpm): SSS < tol (default the settings' stable_tol) with the bit
+        turning, or for a linear map max_real_eig < 0. Diverged (NaN) and stalled points
+        count as not stable (:func:`stickslip.metrics.is_stable`)."""
         if self.method == "linear":
             return np.asarray(self.max_real_eig < 0)
         tol = self.stable_tol if tol is None else v.positive("tol", tol)
-        s = self.sss
-        return np.isfinite(s) & (s < tol)
+        return is_stable(self.sss, self.status, tol)
 
     def stable_fraction(self, tol: float | None = None) -> float:
         return float(np.mean(self.stable(tol)))
@@ -164,13 +165,15 @@ class MapResult:
                 f"{self.shape[0]} wob x {self.shape[1]} rpm>")
 
     def to_json_dict(self) -> dict:
-        """``{"rpm": [...], "wob": [...], "sss": [[...]]}``, ``sss[i][j]`` at ``wob[i]``,
-        ``rpm[j]`` (linear: ``max_real_eig``; tuned: also ``cost`` and ``gains``). NaN -> None."""
+        """``{"rpm": [...], "wob": [...], "sss": [[...]], "status": [[...]]}``, ``sss[i][j]``
+        and ``status[i][j]`` at ``wob[i]``, ``rpm[j]`` (linear: ``max_real_eig``; tuned: also
+        ``cost`` and ``gains``). NaN -> None."""
         d = {"rpm": _json_list(self.rpm), "wob": _json_list(self.wob)}
         if self.method == "linear":
             d["max_real_eig"] = _json_list(self.max_real_eig)
             return d
         d["sss"] = _json_list(self.sss)
+        d["status"] = _json_list(np.asarray(self.status, dtype=str))
         if self.tuned:
             d["cost"] = _json_list(self["cost"])
             d["gains"] = {k: _json_list(a) for k, a in self.gains.items()}

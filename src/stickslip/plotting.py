@@ -77,7 +77,8 @@ def plot_map(result, path=None, title=None, sss_max=None):
     """A stability map (:class:`stickslip.maps.MapResult`) in the study's style.
 
     Nonlinear: filled contour of SSS, the stable region (SSS < stable_tol) in the darkest
-    colour, with a colour bar. Linear: two colours, stable / unstable, from the sign of the
+    colour, with a colour bar; stalled points are left unfilled and marked (black squares),
+    diverged ones red crosses. Linear: two colours, stable / unstable, from the sign of the
     largest real eigenvalue part. Top-drive speed [RPM] across, weight-on-bit [kN] up.
     """
     rpm, wob = result.rpm, result.wob
@@ -89,7 +90,10 @@ def plot_map(result, path=None, title=None, sss_max=None):
         if linear:
             _linear_panel(fig, ax, rpm, wob, z, gridded)
         else:
-            _sss_panel(fig, ax, rpm, wob, z, result.stable_tol, gridded, sss_max)
+            # a stalled bit is the worst case: never drawn in the stable colour
+            stalled = np.asarray(result.status == "stalled", dtype=bool)
+            _sss_panel(fig, ax, rpm, wob, np.where(stalled, np.nan, z), result.stable_tol,
+                       gridded, sss_max, stalled)
         ax.set_xlabel("top-drive speed [RPM]")
         ax.set_ylabel("weight-on-bit [kN]")
         ax.set_title(title or _map_title(result))
@@ -107,7 +111,7 @@ def _map_title(result):
     return f"Stability map (SSS), {who}{tuned}{warm}, init = {result.init}"
 
 
-def _sss_panel(fig, ax, rpm, wob, z, tol, gridded, sss_max=None):
+def _sss_panel(fig, ax, rpm, wob, z, tol, gridded, sss_max=None, stalled=None):
     zmax = np.nanmax(z) if np.isfinite(z).any() else 0.0
     from matplotlib.colors import BoundaryNorm
     from matplotlib.ticker import MaxNLocator
@@ -125,17 +129,21 @@ def _sss_panel(fig, ax, rpm, wob, z, tol, gridded, sss_max=None):
     norm = BoundaryNorm(levels, cmap.N)
     if gridded:
         cs = ax.contourf(rpm, wob, z, levels=levels, cmap=cmap, norm=norm, extend="neither")
-        if np.nanmin(z) < tol < zmax:
+        if np.isfinite(z).any() and np.nanmin(z) < tol < zmax:
             ax.contour(rpm, wob, z, levels=[tol], colors="white", linewidths=1.0)
     else:
         cs = ax.pcolormesh(_edges(rpm), _edges(wob), z, cmap=cmap, norm=norm)
     cb = fig.colorbar(cs, ax=ax, ticks=levels)
     cb.ax.set_yticklabels([f"{x:.3g}" for x in levels])
     cb.set_label(f"stick-slip severity SSS [-]  (stable: SSS < {tol:g}, darkest)")
+    stalled = np.zeros(z.shape, bool) if stalled is None else stalled
     if not np.all(np.isfinite(z)):
-        bad = ~np.isfinite(z)
         R, W = np.meshgrid(rpm, wob)
-        ax.plot(R[bad], W[bad], "rx", ms=6, label="diverged")
+        bad = ~np.isfinite(z) & ~stalled
+        if bad.any():
+            ax.plot(R[bad], W[bad], "rx", ms=6, label="diverged")
+        if stalled.any():
+            ax.plot(R[stalled], W[stalled], "ks", ms=6, mfc="none", label="stalled")
         ax.legend(loc="upper right", fontsize=8)
 
 

@@ -38,8 +38,12 @@ def _map_paragraph(key, m, tol) -> str:
         s = m.sss
         i, j = np.unravel_index(np.nanargmax(s), s.shape)
         text = (f"{int(stable.sum())} of {n} grid points ({100 * frac:.0f} %) are stable "
-                f"(SSS < {tol:g}); the largest severity, SSS = {s[i, j]:.3g}, is at "
-                f"{m.rpm[j]:g} RPM and {m.wob[i]:g} kN.")
+                f"(SSS < {tol:g}, the bit turning); the largest severity, SSS = {s[i, j]:.3g}, "
+                f"is at {m.rpm[j]:g} RPM and {m.wob[i]:g} kN.")
+        stalled = int(np.sum(m.status == "stalled"))
+        if stalled:
+            text += (f" At {stalled} point(s) the bit stalled (mean speed over the window "
+                     "below the stick threshold): not stable, the worst case.")
     lows = _stable_speeds(m, stable)
     parts = [f"{W:.4g} kN: {'none' if r is None else f'{r:.4g} RPM'}" for W, r in
              (lows[0], lows[len(lows) // 2], lows[-1])]

@@ -162,7 +162,8 @@ def map_summary(m: MapResult) -> dict:
     s = m.sss
     d = {"max_sss": float(np.nanmax(s)) if np.isfinite(s).any() else None,
          "stable_fraction": m.stable_fraction(), "points": int(s.size),
-         "diverged": int(np.sum(m.status == "diverged"))}
+         "diverged": int(np.sum(m.status == "diverged")),
+         "stalled": int(np.sum(m.status == "stalled"))}
     if m.tuned:
         d["gain_ranges"] = {k: [float(np.nanmin(a)), float(np.nanmax(a))] for k, a in m.gains.items()}
         d["max_cost"] = float(np.nanmax(m["cost"]))

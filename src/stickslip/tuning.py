@@ -9,7 +9,9 @@ For an operating point ``(w_ref, W_ref)`` the free gains of a strategy minimise
 every term in rad/s, within the gain bounds of spec §7. The engine measures both terms on
 the fly (``rms_top_error`` and ``bit_range`` of :func:`stickslip.metrics.summarize`). A run
 that diverges costs :data:`PENALTY`, a finite number above any cost a finite run can have;
-with ``init="steady"`` so does a candidate without a proportional gain (no equilibrium).
+so does a ``stalled`` run (the bit's mean speed below the stick threshold: not drilling, yet
+its J can be low, having no bit-speed range), and with ``init="steady"`` a candidate
+without a proportional gain (no equilibrium).
 
 Method: batched lockstep multi-start pattern search
 ---------------------------------------------------
@@ -129,9 +131,10 @@ class TuneResult:
     rpm: float
     wob: float
     gains: dict
-    cost: float           # J [rad/s] (PENALTY for a diverged run)
+    cost: float           # J [rad/s] (PENALTY for a diverged or stalled run)
     sss: float
-    status: str           # engine status of the best run: ok, settled, periodic, diverged
+    status: str           # engine status of the best run: ok, settled, periodic, diverged,
+    #                       stalled
     evaluations: int      # simulations run (cache hits not counted)
     stick_fraction: float = float("nan")
     period_s: float = float("nan")
@@ -238,7 +241,11 @@ class CostFunction:
                                       workers=self.workers, executor=self.executor)
             s = summarize(fp, out, st, self.settings.stable_tol)
             j = s["rms_top_error"] + (s["bit_range"] if self.with_bit else 0.0)
-            j = np.where(np.isfinite(j), j, PENALTY)
+            # a stalled bit (it hardly turns) is a failure like a diverged run, though its
+            # J can be low (no bit-speed range): it costs the penalty, never an optimum.
+            # With a cutoff it may stop 'exceeded' first; both are above any finite cutoff,
+            # so the search decides the same either way
+            j = np.where(np.isfinite(j) & (st != E.ST_STALLED), j, PENALTY)
             for k in _RECORD[1:]:
                 rec[k][idx] = s[k]
             stopped = st == E.ST_EXCEEDED
