@@ -10,7 +10,9 @@ from stickslip import engine as E
 from stickslip import metrics as M
 from stickslip.controllers import ControlLaw
 from stickslip.models import RPM
-from stickslip.simulation import SimSettings, prepare, simulate
+from stickslip.parameters import Parameters
+from stickslip.results import BatchResult
+from stickslip.simulation import SimSettings, prepare, record_layout
 
 
 # --- synthetic signals ---------------------------------------------------------------------
@@ -64,11 +66,17 @@ def test_period_of_a_sine():
 
 # --- the engine's online metrics against its own recording ----------------------------------
 def recorded(rpm, wob, control=None, settings=None):
-    """A run recorded at every RK4 step (sample interval = the case's step)."""
+    """The kernel's metrics of a recorded run at every RK4 step (sample interval = the
+    case's step), with that run's own series. (``simulate`` reports the metrics of the
+    unrecorded run instead, which recording must not change; see test_early_exit.)"""
     settings = settings or SimSettings()
-    dt = prepare(rpm, wob, control=control, settings=settings)[0][0, E.F_DT]
-    r = simulate(rpm, wob, control=control, settings=settings, sample_interval=dt)
-    assert r.t[1] - r.t[0] <= dt * (1 + 1e-12)
+    fp, ip, z0 = prepare(rpm, wob, control=control, settings=settings)
+    t, m = record_layout(settings, fp, fp[0, E.F_DT])
+    ip[:, E.I_REC] = m
+    out, status, rec = E.run_arrays(fp, ip, z0, n_record=t.size)
+    r = BatchResult.from_engine(fp, out, status, rec, t, params=Parameters(), settings=settings,
+                                init="rest", controls=None, control=control)[0]
+    assert r.t[1] - r.t[0] <= fp[0, E.F_DT] * (1 + 1e-12)
     return r, settings
 
 
