@@ -15,11 +15,12 @@ RK4 step shrinks (a controlled run may already use a step below the recording in
 """
 import pytest
 
+from stickslip import engine as E
 from stickslip.controllers import ControlLaw
 from stickslip.metrics import energy_residual
 from stickslip.metrics import energy_terms as metrics_energy_terms
 from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate
+from stickslip.simulation import SimSettings, prepare, record_layout, simulate
 
 PARAMS = Parameters()
 SETTINGS = SimSettings(duration=60.0)
@@ -46,7 +47,10 @@ def test_energy_balance_of_a_stick_slip_run(control, rpm, wob):
         run = simulate(rpm, wob, control=control, settings=SETTINGS, sample_interval=si)
         terms = energy_terms(run)
         res[si] = residual(terms)
-        step[si] = SETTINGS.duration / run.steps     # the RK4 step actually used
+        # the RK4 step of the recorded run (run.steps counts the unrecorded metrics run)
+        fp = prepare(rpm, wob, control=control, settings=SETTINGS)[0]
+        record_layout(SETTINGS, fp, si)
+        step[si] = fp[0, E.F_DT]
         if si == 0.01:
             assert run.sss > 1.0                     # a stick-slip run
             coarse_terms = terms
