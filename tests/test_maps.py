@@ -233,7 +233,7 @@ def test_load_rejects_missing_and_foreign_files(tmp_path):
 def test_json_layout_and_stable_fraction():
     m = run_map(rpm=RPM3, wob=WOB4, settings=SHORT)
     d = m.to_json_dict()
-    assert set(d) == {"rpm", "wob", "sss"}
+    assert set(d) == {"rpm", "wob", "sss", "status"}
     assert d["rpm"] == RPM3 and d["wob"] == WOB4
     assert len(d["sss"]) == len(WOB4) and all(len(row) == len(RPM3) for row in d["sss"])
     for i, w in enumerate(WOB4):
@@ -379,7 +379,7 @@ def test_tuned_map_stores_gains_and_resumes_identically(monkeypatch, tmp_path, w
     assert res.identical(ref) and MapResult.load(out).identical(ref)
     assert not (tmp_path / "t.nc.ckpt").exists()
     d = res.to_json_dict()
-    assert set(d) == {"rpm", "wob", "sss", "cost", "gains"}
+    assert set(d) == {"rpm", "wob", "sss", "status", "cost", "gains"}
     assert d["gains"]["kD"][1][2] == float(ref.dataset.gain_kD.sel(wob=WOB4[1], rpm=RPM3[2]))
 
 
