@@ -113,7 +113,7 @@ def test_a_blow_up_is_reported_as_diverged():
     assert run.status == "diverged" and np.isnan(run.sss) and np.isnan(run.stick_fraction)
     # a diverged case does not spoil its batch
     b = simulate_batch([100.0, 100.0], [245.0, 245.0], controls=[UNSTABLE, S3A])
-    assert list(b.metrics["status"]) == ["diverged", "ok"] or b.metrics["status"][1] != "diverged"
+    assert b.metrics["status"][0] == "diverged" and b.metrics["status"][1] != "diverged"
     assert b.metrics["sss"][1] == simulate(100.0, 245.0, control=S3A, record=False).sss
 
 

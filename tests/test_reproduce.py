@@ -68,6 +68,67 @@ def test_summary_matches_the_maps_on_disk(quick_run):
             assert m.shape == (10, 10)
 
 
+def test_summary_values_computed_independently_from_the_map_data(quick_run):
+    """Each number of summary.json recomputed here from the NetCDF variables with plain numpy,
+    not by the function that wrote the summary."""
+    out, _ = quick_run
+    summary = json.loads((out / "summary.json").read_text())["strategies"]
+    tol = json.loads((out / "summary.json").read_text())["stable_tol"]
+    for st in stages(Plan.make(True, 0)):
+        if st.kind != "map":
+            continue
+        ds = xr.load_dataset(out / f"{st.figure}.nc", engine="h5netcdf")
+        d = summary[st.key]
+        if st.key == "linear":
+            e = np.asarray(ds["max_real_eig"].values, float)
+            assert d["max_real_eig"] == np.nanmax(e) and d["points"] == e.size
+            assert d["stable_fraction"] == pytest.approx(np.mean(e < 0), abs=1e-15)
+            continue
+        sss = np.asarray(ds["sss"].values, float)
+        status = np.asarray(ds["status"].values).astype(str)
+        assert d["points"] == sss.size and d["diverged"] == int(np.sum(status == "diverged"))
+        assert d["max_sss"] == np.nanmax(sss)
+        assert d["stable_fraction"] == pytest.approx(np.mean(sss < tol), abs=1e-15)
+        if st.key.startswith("s"):
+            assert d["max_cost"] == np.nanmax(np.asarray(ds["cost"].values, float))
+            gains = [k[5:] for k in ds.data_vars if k.startswith("gain_")]
+            assert sorted(d["gain_ranges"]) == sorted(gains) and gains
+            for g in gains:
+                a = np.asarray(ds[f"gain_{g}"].values, float)
+                assert d["gain_ranges"][g] == [np.nanmin(a), np.nanmax(a)], g
+
+
+def _assert_same(got, want, path="summary"):
+    """Equal structure and values; floats to rel 1e-9 (the runs are deterministic: they
+    agree exactly on one machine, and to round-off across machines)."""
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and sorted(got) == sorted(want), path
+        for k in want:
+            _assert_same(got[k], want[k], f"{path}.{k}")
+    elif isinstance(want, list):
+        assert isinstance(got, list) and len(got) == len(want), path
+        for i, (a, b) in enumerate(zip(got, want)):
+            _assert_same(a, b, f"{path}[{i}]")
+    elif isinstance(want, float) and not isinstance(want, bool):
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-300), path
+    else:
+        assert got == want, path
+
+
+def test_fresh_run_reproduces_the_stored_summary(quick_run):
+    """The module's first run computed every stage in an empty folder (nothing reused); its
+    summary equals tests/data/quick_summary.json, stored from the code as committed.
+    Regenerate that file with ``python tests/data/make_quick_summary.py`` when a change is
+    meant to move the results."""
+    out, _ = quick_run
+    prov = json.loads((out / "provenance.json").read_text())
+    assert prov["reused"] == []
+    stored = json.loads((Path(__file__).parent / "data" / "quick_summary.json").read_text())
+    got = json.loads((out / "summary.json").read_text())
+    got.pop("version"), stored.pop("version")
+    _assert_same(got, stored)
+
+
 def test_report_is_self_contained(quick_run):
     out, _ = quick_run
     html = (out / "report.html").read_text()
