@@ -20,7 +20,7 @@ from stickslip.simulation import SimSettings, simulate, simulate_batch
 from stickslip.validation import InputError
 
 SRC = Path(stickslip.__file__).parent
-MODULES = sorted(p for p in SRC.glob("*.py"))
+MODULES = sorted(p for p in SRC.rglob("*.py"))  # subpackages too
 EXE = shutil.which("stickslip", path=str(Path(sys.executable).parent))
 CMD = [EXE] if EXE else [sys.executable, "-m", "stickslip.cli"]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -108,10 +108,11 @@ def test_check_writable_leaves_no_probe(tmp_path):
 #: calls that create files; their target must be the temporary path of `with atomic_path`
 PATH_METHODS = {"write_text", "write_bytes"}                   # target.write_text(...)
 PATH_ARG_CALLS = {"savefig", "to_netcdf", "to_csv", "to_json", "to_zarr", "tofile", "imsave",
-                  "dump"}  # f(target, ...)
+                  "dump", "savemat"}  # f(target, ...)
 NUMPY_SAVERS = {"save", "savez", "savez_compressed", "savetxt"}  # np.save(target, ...)
 #: open() for writing that is not an output, by (module, reason)
-OPEN_ALLOWED = {"checkpoint.py": "the lock file beside a checkpoint (holds no data)"}
+OPEN_ALLOWED = {"checkpoint.py": "the lock file beside a checkpoint (holds no data)",
+                "synthetic.py": "the MAT v7.3 header, written into the atomic_path temporary"}
 
 
 def _with_atomic_names(tree) -> set[str]:

@@ -331,7 +331,7 @@ def cmd_analyze(a) -> int:
             print(f"  {w['t_start']:9.2f}-{w['t_end']:9.2f} s  SSS {w['sss']:.4f}  stick "
                   f"{w['stick_fraction']:.3f}  period {f(w['period_s'], '.3f')} s")
     if a.csv:
-        r.to_csv(a.csv)
+        r.write_csv(a.csv)
     if a.plot:
         r.plot(a.plot)
     return 0

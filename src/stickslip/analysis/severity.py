@@ -235,7 +235,7 @@ class AnalysisResult:
         from ..plot_logs import plot_analysis
         return plot_analysis(self, path=path)
 
-    def to_csv(self, path):
+    def write_csv(self, path):
         """The windows (or the summary alone) as a table, units in the column names."""
         from ..files import atomic_write_text
         rows = self.windows or [self.summary]

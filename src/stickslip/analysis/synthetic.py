@@ -94,32 +94,40 @@ def write_log(log: Log, path, style="plain", *, mat_version="5", orientation="co
     header), vectors as ``column`` (n x 1) or ``row`` (1 x n)."""
     from pathlib import Path
 
+    from ..files import atomic_path
+
     cols = columns(log, style)
     p = Path(path)
     suffix = p.suffix.lower()
+    if suffix not in (".csv", ".tsv", ".txt", ".mat", ".nc", ".h5"):
+        raise ValueError(f"unknown suffix {suffix}")
+    with atomic_path(p, "log") as tmp:
+        _write(tmp, suffix, cols, style, mat_version, orientation, delimiter)
+    return p
+
+
+def _write(tmp, suffix, cols, style, mat_version, orientation, delimiter):
+    """Write the columns into ``tmp``, the atomic_path temporary of write_log."""
     if suffix in (".csv", ".tsv", ".txt"):
         import pandas as pd
         sep = "\t" if suffix == ".tsv" else delimiter
-        pd.DataFrame(cols).to_csv(p, sep=sep, index=False, float_format="%.9g")
+        pd.DataFrame(cols).to_csv(tmp, sep=sep, index=False, float_format="%.9g")
     elif suffix == ".mat":
         cols = {_mat_name(k): x for k, x in cols.items()}
         shape = (lambda x: x[:, None]) if orientation == "column" else (lambda x: x[None, :])
         if mat_version == "5":
             from scipy.io import savemat
-            savemat(p, {k: shape(x) for k, x in cols.items()})
+            savemat(tmp, {k: shape(x) for k, x in cols.items()})
         else:
-            _write_mat73(p, {k: shape(x) for k, x in cols.items()})
-    elif suffix in (".nc", ".h5"):
+            _write_mat73(tmp, {k: shape(x) for k, x in cols.items()})
+    else:
         import xarray as xr
         tname = STYLES[style]["time"][0]
         units = {name: unit for name, unit in STYLES[style].values()}
         ds = xr.Dataset({k: ((tname,), x, {"units": units[k]}) for k, x in cols.items()
                          if k != tname},
                         coords={tname: ((tname,), cols[tname], {"units": units[tname]})})
-        ds.to_netcdf(p, engine="h5netcdf")
-    else:
-        raise ValueError(f"unknown suffix {suffix}")
-    return p
+        ds.to_netcdf(tmp, engine="h5netcdf")
 
 
 def _write_mat73(path, arrays):
