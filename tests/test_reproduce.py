@@ -125,7 +125,8 @@ def test_fresh_run_reproduces_the_stored_summary(quick_run):
     assert prov["reused"] == []
     stored = json.loads((Path(__file__).parent / "data" / "quick_summary.json").read_text())
     got = json.loads((out / "summary.json").read_text())
-    got.pop("version"), stored.pop("version")
+    for key in ("version", "fingerprints"):  # identity hashes (they include the version)
+        got.pop(key, None), stored.pop(key, None)
     _assert_same(got, stored)
 
 
