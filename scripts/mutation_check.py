@@ -56,7 +56,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 PKG = Path("src") / "stickslip"
 TIMEOUT = 1200  # s per pytest run; a mutation that hangs the tests counts as an error
-NEEDS_H5 = "needs a test (issue 16; the table of mutations the suite missed)"
 
 
 @dataclass(frozen=True)
@@ -82,8 +81,10 @@ T_CT = "tests/test_controllers.py"
 T_EE = "tests/test_early_exit.py"
 T_MAP = "tests/test_maps.py"
 T_MET = "tests/test_metrics.py"
+T_PG = "tests/test_physics_guards.py"
 T_REP = "tests/test_reproduce.py"
 T_TUN = "tests/test_tuning.py"
+T_TS = "tests/test_tuning_search.py"
 
 MUTATIONS: list[Mutation] = [
     # --- engine ---------------------------------------------------------------------------
@@ -167,13 +168,14 @@ MUTATIONS: list[Mutation] = [
     M("engine-settle-kappa", "engine.py",
       "dev = kappa * math.sqrt(",
       "dev = math.sqrt(",
-      [],
-      "settle bound without the eigenvector condition number kappa", NEEDS_H5),
+      [f"{T_PG}::test_settled_exit_bounds_the_full_runs_sss_from_above"],
+      "settle bound without the eigenvector condition number kappa"),
     M("engine-divergence-guard", "engine.py",
       "and math.isfinite(y3)) or abs(y3) > 1e9 or abs(y2) > 1e9:",
       "and math.isfinite(y3)) and False:",
-      [],
-      "divergence guard removed (non-finite or huge states are integrated on)", NEEDS_H5),
+      [f"{T_PG}::test_a_blow_up_is_reported_as_diverged",
+       f"{T_PG}::test_tuning_cost_of_a_real_divergence_is_the_penalty"],
+      "divergence guard removed (non-finite or huge states are integrated on)"),
     M("engine-cutoff-bound", "engine.py",
       "if math.sqrt(e2 / t_end) + rng > jcut:",
       "if math.sqrt(e2 / t_end) + rng > 0.9 * jcut:",
@@ -240,8 +242,9 @@ MUTATIONS: list[Mutation] = [
     M("metrics-stick-threshold-default", "simulation.py",
       "stick_threshold: float = 0.05",
       "stick_threshold: float = 0.08",
-      [],
-      "default stick threshold 0.05 -> 0.08 of w_ref", NEEDS_H5),
+      [f"{T_PG}::test_stick_slip_sss_period_and_stick_fraction_match_reference[imposed-60]",
+       f"{T_PG}::test_stick_slip_sss_period_and_stick_fraction_match_reference[s3b]"],
+      "default stick threshold 0.05 -> 0.08 of w_ref"),
     # --- linearisation --------------------------------------------------------------------
     M("linear-imposed-slope", "linear.py",
       "J[..., 1, 1] = (-c + sl) / i",
@@ -270,8 +273,8 @@ MUTATIONS: list[Mutation] = [
     M("linear-kappa-scaling", "linear.py",
       "Js = J * d[:, None] / d[None, :]  # D J D^-1",
       "Js = J  # D J D^-1",
-      [],
-      "kappa from the unscaled Jacobian (the settle bound's coordinates)", NEEDS_H5),
+      [f"{T_PG}::test_transient_bound_bounds_the_linear_growth_in_scaled_coordinates[10.0]"],
+      "kappa from the unscaled Jacobian (the settle bound's coordinates)"),
     # --- controllers ----------------------------------------------------------------------
     M("controllers-kd-column", "controllers.py",
       'return ("kP", None, "kD", None, "kW" if "kW" in self.gains else None)',
@@ -287,36 +290,44 @@ MUTATIONS: list[Mutation] = [
     M("tuner-poll-plus-only", "tuning.py",
       "for sign in (1.0, -1.0):",
       "for sign in (1.0,):",
-      [],
-      "the tuner polls only +h, so a gain can never decrease", NEEDS_H5),
+      [f"{T_TS}::test_search_converges_to_within_xtol_of_an_interior_minimum",
+       f"{T_TS}::test_search_halves_its_starts_every_prune_every_rounds",
+       f"{T_TS}::test_tuned_cost_reaches_the_differential_evolution_optimum[s1-140]",
+       f"{T_TS}::test_s4_tuned_point_beats_a_scan_of_every_gain"],
+      "the tuner polls only +h, so a gain can never decrease"),
     M("tuner-warm-start-off", "tuning.py",
       "x0 = None if prev is None else prev.gains",
       "x0 = None",
-      [],
-      "warm start switched off (every point starts from the spec's guess)", NEEDS_H5),
+      [f"{T_TS}::test_warm_started_map_seeds_each_point_with_its_predecessors_optimum",
+       f"{T_TS}::test_warm_start_never_loses_to_its_start_and_carries_a_basin_the_cold_"
+       "search_misses"],
+      "warm start switched off (every point starts from the spec's guess)"),
     M("tuner-xtol", "tuning.py",
       '"xtol": 1.0 / 512,',
       '"xtol": 1.0 / 16,',
-      [],
-      "the search stops at a step of 1/16 instead of 1/512", NEEDS_H5),
+      [f"{T_TS}::test_search_converges_to_within_xtol_of_an_interior_minimum",
+       f"{T_TS}::test_tuned_cost_reaches_the_differential_evolution_optimum[s1-140]",
+       f"{T_TS}::test_s4_tuned_point_beats_a_scan_of_every_gain"],
+      "the search stops at a step of 1/16 instead of 1/512"),
     M("tuner-no-expand", "tuning.py",
       's.h = min(s.h * opts["expand"], 0.5)',
       "s.h = min(s.h, 0.5)",
-      [],
-      "no step expansion after a successful poll", NEEDS_H5),
+      [f"{T_TS}::test_search_expands_its_step_after_a_success"],
+      "no step expansion after a successful poll"),
     M("tuner-no-halving", "tuning.py",
-      'if rounds % opts["prune_every"] == 0:',
+      'if rounds[p] % opts["prune_every"] == 0:',
       "if False:",
-      [],
-      "no successive halving of the starts", NEEDS_H5),
+      [f"{T_TS}::test_search_halves_its_starts_every_prune_every_rounds"],
+      "no successive halving of the starts"),
     M("tuner-cutoff", "tuning.py",
-      'cut = [o.f for o in owners] if opts["cutoff"] else None',
-      'cut = [0.9 * o.f for o in owners] if opts["cutoff"] else None',
+      'cut = [o.f for o in owners] if opts["cutoff"] else [np.inf] * len(owners)',
+      'cut = [0.9 * o.f for o in owners] if opts["cutoff"] else [np.inf] * len(owners)',
       [f"{T_TUN}::test_tuning_with_the_cutoff_equals_tuning_without_it"],
       "polls cut off below their start's cost (improvements lost)"),
     M("tuner-penalty", "tuning.py",
-      "j = np.where(np.isfinite(j), j, PENALTY)",
-      "j = np.where(np.isfinite(j), j, 0.0)",
+      "j = np.where(np.isfinite(j) & (st != E.ST_STALLED), j, PENALTY)",
+      "j = np.where(np.isfinite(j), np.where(st != E.ST_STALLED, j, PENALTY), 0.0)",
+      # (a stalled run keeps its penalty: only the diverged one is mutated)
       [f"{T_TUN}::test_diverged_run_costs_a_finite_penalty"],
       "a diverged run costs nothing instead of the penalty"),
     M("tuner-cost-bit-term", "tuning.py",
@@ -330,13 +341,11 @@ MUTATIONS: list[Mutation] = [
       [f"{T_TUN}::test_unit_cube_maps_exactly_onto_the_bounds"],
       "the unit cube's upper face misses the gain bounds"),
     # --- maps -----------------------------------------------------------------------------
-    M("maps-stable-threshold", "maps.py",
-      "return np.isfinite(s) & (s < tol)",
-      "return np.isfinite(s) & (s < 1.5 * tol)",
-      [],
-      "stable() with a threshold 1.5x the stability tolerance",
-      "needs a test with a map point whose SSS lies in [tol, 1.5 tol) (the quick maps of "
-      "test_maps have none)"),
+    M("maps-stable-threshold", "metrics.py",
+      'return np.isfinite(s) & (s < stable_tol) & (np.asarray(status) != "stalled")',
+      'return np.isfinite(s) & (s < 1.5 * stable_tol) & (np.asarray(status) != "stalled")',
+      [f"{T_MAP}::test_stable_is_sss_below_the_tolerance_at_every_threshold"],
+      "stable() (metrics.is_stable) with a threshold 1.5x the stability tolerance"),
     M("maps-stable-tol-ignored", "maps.py",
       'tol = self.stable_tol if tol is None else v.positive("tol", tol)',
       "tol = self.stable_tol",
@@ -368,8 +377,9 @@ MUTATIONS: list[Mutation] = [
     M("summary-gain-range-median", "reproduce.py",
       "[float(np.nanmin(a)), float(np.nanmax(a))]",
       "[float(np.nanmin(a)), float(np.nanmedian(a))]",
-      [],
-      "the summary's gain-range upper end from the median instead of the max", NEEDS_H5),
+      [f"{T_REP}::test_summary_values_computed_independently_from_the_map_data",
+       f"{T_REP}::test_fresh_run_reproduces_the_stored_summary"],
+      "the summary's gain-range upper end from the median instead of the max"),
     M("summary-stable-fraction", "reproduce.py",
       '"stable_fraction": m.stable_fraction(), "points": int(s.size),',
       '"stable_fraction": m.stable_fraction(tol=0.2), "points": int(s.size),',

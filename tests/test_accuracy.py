@@ -6,8 +6,9 @@ absolute coordinates), at the spec's default horizon (200 s) and window (second 
 * recorded time series close to the reference;
 * early exit (settled / periodic) against full-length runs.
 
-Measured on the development machine: SSS errors ~1e-5 (imposed) and <= 1e-5 (2-DOF); the
-spec's bar, asserted here, is 1e-3.
+The spec's bar is SSS within 1e-3; the tolerances asserted here are tighter, each 3-5x the
+largest error measured on the development machine for the cases it guards (quoted beside
+it). The early-exit comparisons assert the bound stated once in tests/test_early_exit.py.
 """
 import functools
 
@@ -15,11 +16,21 @@ import numpy as np
 import pytest
 
 import reference as ref
+from test_early_exit import EARLY_EXIT_SSS_BOUND
 from stickslip.controllers import ControlLaw
 from stickslip.parameters import Parameters
 from stickslip.simulation import SimSettings, simulate, simulate_batch
 
-SSS_TOL = 1e-3                                   # issue 2: SSS within 1e-3 of solve_ivp
+#: SSS vs the reference, imposed speed (stick-slip and stable points, both inits);
+#: measured <= 1.4e-5 (40 RPM / 100 kN from rest)
+SSS_TOL_IMPOSED = 5e-5
+#: 2-DOF runs that stick-slip (reference SSS > 0.5); measured <= 6.4e-6 (S1, 60 RPM / 245 kN)
+SSS_TOL_STICK_SLIP = 2.5e-5
+#: 2-DOF runs that settle or decay (reference SSS < 1e-3); measured <= 9.4e-9 (S3 at its
+#: bounds, a full-length run at 60 RPM / 245 kN)
+SSS_TOL_STABLE = 3e-8
+#: across weight-on-bit saturation switches (kW = 1e3); measured 3.1e-5
+SSS_TOL_SWITCH = 1e-4
 GRID_RPM = np.linspace(40.0, 160.0, 10)          # the spec's default grid (§9)
 GRID_WOB = np.linspace(100.0, 300.0, 10)
 PARAMS = Parameters()
@@ -43,7 +54,7 @@ def test_imposed_sss_matches_reference(init):
     got = simulate_batch(rpm, wob, init=init).metrics["sss"]
     want = np.array([reference(None, r, w, init).sss() for r, w in zip(rpm, wob)])
     err = np.abs(got - want)
-    assert np.all(err < SSS_TOL), list(zip(rpm, wob, got, want))
+    assert np.all(err < SSS_TOL_IMPOSED), list(zip(rpm, wob, got, want, err))
     # the selection really covers both regimes
     assert (want > 1.0).sum() >= 2 and (want < 0.1).sum() >= 2
 
@@ -72,7 +83,9 @@ def test_two_dof_sss_matches_reference(law, rpm, wob, init):
     got = simulate(rpm, wob, control=law, init=init, record=False)
     assert got.status != "diverged"
     want = reference(law, rpm, wob, init).sss()
-    assert abs(got.sss - want) < SSS_TOL, (got.sss, want)
+    tol = SSS_TOL_STICK_SLIP if want > 0.5 else SSS_TOL_STABLE
+    assert want > 0.5 or want < 1e-3  # each case is clearly one or the other
+    assert abs(got.sss - want) < tol, (got.sss, want)
 
 
 def test_weight_on_bit_saturation_switch_is_resolved():
@@ -80,26 +93,27 @@ def test_weight_on_bit_saturation_switch_is_resolved():
     feedback kP2 = 1e5: the top-drive swings by ~150 rad/s and crosses the unsaturated band
     (+-0.06 rad/s) in ~1e-4 s, far less than one step, so the saturation acts like a jump.
     A single RK4 step across it is first order (SSS error 1.3e-3 before the engine resolved
-    such steps with substeps; 8e-6 after)."""
+    such steps with substeps; 3.1e-5 after)."""
     law = ControlLaw(kP2=1e5, kD1=1e3, kW=1e3, wob_source="top")
     settings = SimSettings(duration=100.0)
     got = simulate(40.0, 300.0, control=law, settings=settings, record=False)
     want = ref.solve(ref.model_from(PARAMS, law), 40.0, 300.0, duration=100.0).sss()
     assert want > 1.0
-    assert abs(got.sss - want) < SSS_TOL, (got.sss, want)
+    assert abs(got.sss - want) < SSS_TOL_SWITCH, (got.sss, want)
 
 
 def assert_series_close(run, sol, channels):
     """Max error over the whole horizon, relative to each channel's largest magnitude.
 
-    Speeds within 1e-3 and the twist within 1e-4 (measured: <= 7e-5 and <= 1e-5). Torques and
-    the weight-on-bit get 2e-2: in the stick phase the bit torque's slope is ~5e4 N·m·s/rad,
-    so a 1e-3 rad/s speed difference is already ~50 N·m (measured: <= 6e-3), and a
-    saturation switch a fraction of a step earlier or later moves the weight-on-bit.
+    Measured over the cases below: top-drive speed <= 4.9e-4 (S4 at its bounds: its stiff
+    loop turns the bit's small errors into top-drive ones), bit speed <= 5.1e-5 (imposed,
+    67 RPM / 233 kN), twist <= 5.3e-6, top torque <= 6.2e-4, bit torque <= 3.5e-3 (in the
+    stick phase its slope is ~5e4 N·m·s/rad, magnifying speed errors), weight-on-bit <=
+    1.7e-3 (S2 at its bounds: a saturation switch a fraction of a step earlier or later).
     """
     want = sol.series(run.t)
-    tol = {"top_speed": 1e-3, "bit_speed": 1e-3, "twist": 1e-4,
-           "top_torque": 2e-2, "bit_torque": 2e-2, "wob": 2e-2}
+    tol = {"top_speed": 1.5e-3, "bit_speed": 2e-4, "twist": 2e-5,
+           "top_torque": 2.5e-3, "bit_torque": 1.5e-2, "wob": 6e-3}
     for ch in channels:
         scale = np.abs(want[ch]).max()
         err = np.abs(run.series[ch] - want[ch]).max()
@@ -134,17 +148,19 @@ def test_early_exit_matches_full_runs_on_the_default_grid(init):
     r, w = np.meshgrid(GRID_RPM, GRID_WOB)
     fast = simulate_batch(r, w, init=init)
     full = simulate_batch(r, w, init=init, settings=FULL)
-    assert np.abs(fast.metrics["sss"] - full.metrics["sss"]).max() < SSS_TOL
+    # measured <= 3.3e-5
+    assert np.abs(fast.metrics["sss"] - full.metrics["sss"]).max() <= EARLY_EXIT_SSS_BOUND
     status = set(fast.metrics["status"])
     assert {"settled", "periodic"} <= status        # both exits were exercised
     assert set(full.metrics["status"]) == {"ok"}
     assert fast.steps.sum() < 0.7 * full.steps.sum()
     # the stick time is counted in whole steps: entering and leaving the stick phase each
-    # quantise it by one step per cycle, i.e. ~2 h / period = 2e-3 (h ~ 0.01 s, period ~ 10 s)
+    # quantise it by one step per cycle, i.e. ~2 h / period = 2e-3 (h ~ 0.01 s, period ~ 10 s;
+    # measured <= 2.4e-3)
     stick = np.nan_to_num(fast.metrics["stick_fraction"] - full.metrics["stick_fraction"])
     assert np.abs(stick).max() < 5e-3
     period = fast.metrics["period_s"] - full.metrics["period_s"]
-    assert np.nanmax(np.abs(period)) < 1e-3
+    assert np.nanmax(np.abs(period)) < 3e-7  # s; measured <= 8.6e-8
     assert np.array_equal(np.isnan(fast.metrics["period_s"]), np.isnan(full.metrics["period_s"]))
 
 
@@ -155,6 +171,7 @@ def test_early_exit_matches_full_runs_two_dof(law):
     for init in ("rest", "steady"):
         fast = simulate_batch(r, w, control=law, init=init)
         full = simulate_batch(r, w, control=law, init=init, settings=FULL)
-        assert np.abs(fast.metrics["sss"] - full.metrics["sss"]).max() < SSS_TOL
-        assert np.abs(fast.metrics["rms_top_error"] - full.metrics["rms_top_error"]).max() < 1e-3
+        # measured: SSS <= 2.4e-5, RMS error <= 2.6e-5 rad/s (S1 from rest)
+        assert np.abs(fast.metrics["sss"] - full.metrics["sss"]).max() <= EARLY_EXIT_SSS_BOUND
+        assert np.abs(fast.metrics["rms_top_error"] - full.metrics["rms_top_error"]).max() < 1e-4
         assert set(fast.metrics["status"]) - {"ok"}, "no early exit happened"

@@ -21,6 +21,7 @@ from stickslip.models import RPM, ImposedSpeed, TwoDOF, fill_rows
 from stickslip.parameters import Parameters
 from stickslip.simulation import SimSettings, simulate
 from stickslip.validation import InputError
+from test_early_exit import EARLY_EXIT_SSS_BOUND
 
 RPM3 = [60.0, 100.0, 140.0]          # a small grid: 3 rpm x 4 wob
 WOB4 = [120.0, 180.0, 240.0, 300.0]
@@ -66,15 +67,16 @@ def test_fixed_gain_controlled_map_equals_simulate():
 
 
 @pytest.mark.parametrize("init", ["rest", "steady"])
-def test_early_exit_moves_sss_by_less_than_1e3_over_the_spec_map(init):
-    """Spec defaults (200 s horizon, second half as window) over the spec's 10 x 10 grid."""
+def test_early_exit_moves_sss_within_the_stated_bound_over_the_spec_map(init):
+    """Spec defaults (200 s horizon, second half as window) over the spec's 10 x 10 grid,
+    against the bound stated in tests/test_early_exit.py (measured here <= 3.3e-5)."""
     fast = run_map(init=init)
     full = run_map(init=init, settings=SimSettings(early_exit=False))
     assert set(np.unique(full.status)) == {"ok"}
     exited = np.isin(fast.status, ["settled", "periodic"])
     assert exited.mean() > 0.5          # the early exit really ended most cases early
     assert np.all(np.isfinite(fast.sss)) and np.all(np.isfinite(full.sss))
-    assert np.max(np.abs(fast.sss - full.sss)) <= 1e-3
+    assert np.max(np.abs(fast.sss - full.sss)) <= EARLY_EXIT_SSS_BOUND
     # and it never flips a point across the stability tolerance
     np.testing.assert_array_equal(fast.stable(), full.stable())
 
@@ -245,6 +247,29 @@ def test_json_layout_and_stable_fraction():
     assert m.stable_fraction(tol=10.0) == 1.0
     lin = run_map(rpm=RPM3, wob=WOB4, method="linear").to_json_dict()
     assert set(lin) == {"rpm", "wob", "max_real_eig"} and len(lin["max_real_eig"]) == 4
+
+
+
+def test_stable_is_sss_below_the_tolerance_at_every_threshold():
+    """stable(tol) against the map's own SSS and status, for a tolerance just below each
+    point's SSS (that point is then just unstable: SSS in [tol, 1.5 tol)) and just above it,
+    and for a map whose settings' stable_tol lies between two of its points' SSS."""
+    m = run_map(rpm=RPM3, wob=WOB4, settings=SHORT)
+    s = np.asarray(m.sss)
+    finite = np.sort(np.unique(s[np.isfinite(s)]))
+    assert finite.size >= 6 and finite[0] < 0.1 < finite[-1]  # stable and stick-slip points
+    for x in finite[finite > 0]:
+        for tol in (x * (1 - 1e-9), x * (1 + 1e-9)):
+            want = np.isfinite(s) & (s < tol) & (np.asarray(m.status) != "stalled")
+            np.testing.assert_array_equal(m.stable(tol), want)
+            assert m.stable_fraction(tol) == want.mean()
+    # the default tolerance: between two stick-slip points' SSS, closer to the lower one
+    hi = finite[finite > 0.2]
+    tol = float(hi[0] + 0.1 * (hi[1] - hi[0]))
+    m2 = run_map(rpm=RPM3, wob=WOB4, settings=SimSettings(duration=60.0, stable_tol=tol))
+    np.testing.assert_array_equal(m2.sss, m.sss)
+    np.testing.assert_array_equal(m2.stable(), np.isfinite(s) & (s < tol))
+    assert ((s >= tol) & (s < 1.5 * tol)).any()  # points a threshold of 1.5 tol would flip
 
 
 # --- validation at the boundary ----------------------------------------------------------------

@@ -150,6 +150,41 @@ def test_settled_exit_bounds_the_full_runs_sss_from_above():
         assert d.max() <= 2 * SimSettings().settle_tol  # and the widening is that small
 
 
+
+#: the laws of the transient-bound check: imposed speed, S1-like, S3-like, stiff S4
+KAPPA_LAWS = [None, ControlLaw(kP1=1e4, kD1=10.0), ControlLaw(kP1=1e4, kD1=100.0, kW=100.0,
+                                                             wob_source="bit"),
+              ControlLaw(kP1=1e5, kP2=1e5, kD1=100.0, kD2=100.0, kW=100.0, wob_source="bit")]
+
+
+@pytest.mark.parametrize("lam", [1.0, 10.0, 0.1])
+def test_transient_bound_bounds_the_linear_growth_in_scaled_coordinates(lam):
+    """kappa (linear.transient_bound) bounds |d(t)| / |d(0)| for the linearization in the
+    engine's coordinates (wn * angles, speeds): max over t of ||D exp(J t) D^-1||_2 <= kappa,
+    computed here by scipy's expm on the unscaled Jacobian. The time-scaled strings (wn 0.085
+    and 8.5 rad/s) make the scaling matter: at wn = 0.085 the condition number of the
+    unscaled eigenvectors (3.9-82) is below the measured growth (23-256)."""
+    from scipy.linalg import expm
+
+    from stickslip import linear as L
+    p, _ = scaled_time(lam)
+    wn = p.string.natural_frequency
+    w_ref, wob = np.array([100.0 * RPM / lam]), np.array([200.0])
+    for law in KAPPA_LAWS:
+        if law is not None:
+            law = ControlLaw(kP1=law.kP1, kP2=law.kP2, kD1=law.kD1 * min(lam, 1.0),
+                             kD2=law.kD2 * min(lam, 1.0), kW=law.kW * min(lam, 1.0),
+                             wob_source=law.wob_source)
+        J = L.jacobian_rows(p, law, w_ref, wob)[0]
+        assert np.linalg.eigvals(J).real.max() < 0  # a stable equilibrium
+        D = np.diag([wn, 1.0] if len(J) == 2 else [wn, wn, 1.0, 1.0])
+        slowest = -np.linalg.eigvals(J).real.max()
+        ts = np.geomspace(1e-4 * lam, 20.0 / slowest, 300)
+        growth = max(np.linalg.norm(D @ expm(J * t) @ np.linalg.inv(D), 2) for t in ts)
+        kappa = L.transient_bound(p, law, w_ref, wob)[0]
+        assert growth <= kappa * (1 + 1e-9), (law, growth, kappa)
+
+
 # --- invariances --------------------------------------------------------------------------
 
 def scaled_time(lam):

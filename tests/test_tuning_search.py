@@ -157,3 +157,31 @@ def test_warm_started_map_seeds_each_point_with_its_predecessors_optimum():
         t = T.tune("s2", r[p], w[p], x0=x0, **kw)
         assert warm["cost"][p] == t.cost and warm["sss"][p] == t.sss
     assert np.abs(warm["cost"] / cold["cost"] - 1).max() > 1e-3
+
+
+def test_warm_start_never_loses_to_its_start_and_carries_a_basin_the_cold_search_misses():
+    """S3 at 40 s, one start per point, along 100-140 RPM at 150 kN. At 40 s the low-kW basin
+    (kW ~ 16-22 kN·s/rad) is narrow: the cold search from the spec's guess ends on the upper
+    face kW = 1e3, 2.3-2.8 % worse (measured). The sweep resumes after its first point, which
+    was tuned from a start in that basin (``done``, as after an interrupt); from there:
+
+    * the warm sweep's cost at each point is <= the cost there of the gains it started from
+      (the previous point's optimum): the search only accepts improvements;
+    * ``tune`` started from the cold optimum never ends above the cold cost;
+    * the warm sweep carries the basin on: strictly below the cold map at both points."""
+    r, w = np.array([100.0, 120.0, 140.0]), np.full(3, 150.0)
+    kw = dict(settings=SHORT, starts=1, seed=0)
+    first = T.tune("s3", r[0], w[0], x0={"kP": 1e5, "kD": 1e3, "kW": 20.0}, **kw)
+    cold = T.tune_grid("s3", r, w, **kw)
+    assert first.cost < cold["cost"][0] and first.gains["kW"] < 100.0
+    warm = T.tune_grid("s3", r, w, warm_start=True, done={0: first.to_dict()}, **kw)
+    c = T.CostFunction(get_strategy("s3"), r, w, params=Parameters(), settings=SHORT,
+                       init="rest")
+    names = c.strategy.gains
+    for p in (1, 2):
+        start = c.unit([[warm["gains"][g][p - 1] for g in names]])
+        assert warm["cost"][p] <= c([p], start)[0]
+        again = T.tune("s3", r[p], w[p], x0={g: cold["gains"][g][p] for g in names}, **kw)
+        assert again.cost <= cold["cost"][p]
+        assert warm["cost"][p] < cold["cost"][p] * (1 - 0.01), (warm["cost"][p], cold["cost"][p])
+        assert warm["gains"]["kW"][p] < 100.0
