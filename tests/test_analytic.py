@@ -48,12 +48,14 @@ def test_imposed_linear_oscillator(params, cv_per_kn, init):
         x0, v0 = 0.0, 0.05 * w                  # the equilibrium, bit speed +5 %
     run = simulate(rpm, wob, params=params, init=init, settings=SHORT)
     x, v = oscillator(run.t, s.inertia_bit, s.damping + cv, s.stiffness, x0, v0)
-    np.testing.assert_allclose(run.series["bit_speed"], w + v, rtol=0, atol=1e-7 * w)
-    np.testing.assert_allclose(run.series["twist"], -(x + x_eq), rtol=0, atol=1e-7)
+    # measured over the four cases: bit speed <= 6.5e-11 w, twist <= 6.3e-10 rad, top
+    # torque <= 1.8e-7 N·m (from rest, no bit torque)
+    np.testing.assert_allclose(run.series["bit_speed"], w + v, rtol=0, atol=3e-10 * w)
+    np.testing.assert_allclose(run.series["twist"], -(x + x_eq), rtol=0, atol=3e-9)
     np.testing.assert_allclose(run.series["top_speed"], w, rtol=1e-15)
     # the motor torque that holds w_ref is the spring-damper torque
     spring = s.stiffness * -(x + x_eq) + s.damping * (-v)
-    np.testing.assert_allclose(run.series["top_torque"], spring, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(run.series["top_torque"], spring, rtol=0, atol=8e-7)
 
 
 # --- 2-DOF: xi' = A xi with xi = (th0 - w t, thb - w t, th0' - w, thb' - w) - xi_eq --------
@@ -88,7 +90,8 @@ def test_two_dof_linear_oscillator_from_rest(law, params, cv_per_kn):
     the top-drive's start-up transient at high gains (tens of ms, |lambda| ~ 100 /s at
     kP = 1e5) is resolved only to ~1 % of w_ref; once it has decayed (t >= 1 s) the series
     is exact to ~1e-9 relative. Halving the step four times over shrinks the transient error
-    like h^4 (RK4).
+    like h^4 (RK4). Measured over the eight cases: early <= 1.04e-2 (kP = 1e5), late <=
+    3.5e-9; at the 4x smaller step late <= 1.2e-11 and early 272-368x smaller.
     """
     rpm, wob = 100.0, 245.0
     w = rpm * RPM
@@ -115,10 +118,10 @@ def test_two_dof_linear_oscillator_from_rest(law, params, cv_per_kn):
         return e[:, ~late].max(), e[:, late].max()
 
     early, late = errors(0.01)
-    assert late < 1e-7
+    assert late < 1.5e-8
     assert early < 2e-2
     early_fine, late_fine = errors(0.0025)
-    assert late_fine < 1e-7
+    assert late_fine < 5e-11
     assert early_fine < max(early / 100.0, 1e-9)   # 4x smaller step: ~256x smaller error
 
 

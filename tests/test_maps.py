@@ -133,7 +133,8 @@ def test_linear_map_matches_closed_form_eigenvalues():
     m = run_map(method="linear")
     R, W = np.meshgrid(m.rpm, m.wob)
     expect = _closed_form_max_real(params, R * RPM, W)
-    np.testing.assert_allclose(m.max_real_eig, expect, rtol=1e-10, atol=1e-12)
+    # round-off only: measured <= 1.7e-16 1/s (|max Re| <= 0.44 1/s)
+    np.testing.assert_allclose(m.max_real_eig, expect, rtol=0, atol=1e-15)
     # both signs occur on the spec grid, so the sign map is not trivially one colour
     assert (m.max_real_eig > 0).any() and (m.max_real_eig < 0).any()
     np.testing.assert_array_equal(m.status == "stable", expect < 0)
