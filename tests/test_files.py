@@ -124,6 +124,12 @@ def _with_atomic_names(tree) -> set[str]:
                     getattr(getattr(f, "func", None), "id", None)
                 if fname == "atomic_path" and isinstance(item.optional_vars, ast.Name):
                     names.add(item.optional_vars.id)
+        # an in-memory buffer (buf = io.BytesIO()) creates no file; its bytes then go to
+        # atomic_write_bytes
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Call):
+            f = node.value.func
+            if getattr(f, "attr", None) == "BytesIO" or getattr(f, "id", None) == "BytesIO":
+                names.update(t.id for t in node.targets if isinstance(t, ast.Name))
     return names
 
 
@@ -266,7 +272,8 @@ def test_every_writer_survives_a_crash_at_the_rename(run, tmp_path, monkeypatch)
     for name, write in writers.items():
         folder = tmp_path / name
         folder.mkdir()
-        target = folder / f"out.{name}"
+        ext = "png" if name.endswith("png") else name  # a figure's extension is its format
+        target = folder / f"out.{ext}"
         write(target)  # works normally
         assert target.stat().st_size > 0
         good = target.read_bytes()
@@ -278,7 +285,7 @@ def test_every_writer_survives_a_crash_at_the_rename(run, tmp_path, monkeypatch)
             write(target)
         monkeypatch.setattr(files.os, "replace", real_replace)
         assert target.read_bytes() == good, name  # the old, complete file is untouched
-        fresh = folder / f"new.{name}"
+        fresh = folder / f"new.{ext}"
         monkeypatch.setattr(files.os, "replace", crash)
         with pytest.raises(OSError):
             write(fresh)

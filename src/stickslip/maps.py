@@ -178,11 +178,9 @@ class MapResult:
 
     def save(self, path):
         """Write NetCDF (h5netcdf) atomically: the file is complete or absent."""
-        from .files import atomic_path, check_writable
+        from .files import write_netcdf
 
-        check_writable(path, "map output")
-        with atomic_path(path) as tmp:
-            self.dataset.to_netcdf(tmp, engine="h5netcdf")
+        write_netcdf(self.dataset, path, "map output")
         return Path(path)
 
     @classmethod

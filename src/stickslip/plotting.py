@@ -17,11 +17,21 @@ STYLE = {"figure.dpi": 110, "axes.grid": True, "grid.alpha": 0.3, "font.size": 1
 
 
 def _save(fig, path):
+    """Write the figure in the format its extension names (.png, .pdf, .svg). It is rendered
+    in memory first, so a full disk fails in the plain write (an OSError) and the
+    bytes go through :func:`stickslip.files.atomic_write_bytes` like every output."""
     if path is not None:
-        from .files import atomic_path
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", bbox_inches="tight")
-        plt.close(fig)
+        import io
+
+        from .files import atomic_write_bytes, check_writable, figure_format
+        fmt = figure_format(path, "plot")
+        check_writable(path, "plot")
+        buf = io.BytesIO()
+        try:
+            fig.savefig(buf, format=fmt, bbox_inches="tight")
+        finally:
+            plt.close(fig)
+        atomic_write_bytes(path, buf.getbuffer(), "plot")
     return fig
 
 

@@ -31,7 +31,7 @@ import xarray as xr
 from . import __version__
 from . import validation as v
 from .checkpoint import fingerprint
-from .files import atomic_path, atomic_write_text
+from .files import atomic_write_text, write_netcdf
 from .maps import MapResult, run_map
 from .parameters import Parameters
 from .progress import wants_bar
@@ -100,8 +100,7 @@ def _stage_fingerprint(stage: Stage, params: Parameters, settings: SimSettings) 
 
 
 def _save_dataset(ds: xr.Dataset, path: Path):
-    with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
+    write_netcdf(ds, path)
 
 
 def _reusable(path: Path, fp: str):
