@@ -20,13 +20,18 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 from pathlib import Path
 
-from .files import atomic_write_text, check_writable
+from .files import NotReadable, atomic_write_text, check_writable, read_regular
 from .validation import CheckpointError
 
 FORMAT = "stickslip.map-checkpoint"
 FORMAT_VERSION = 1
+#: size cap of a checkpoint file: a point's record is ~200 bytes (tuned maps), so this leaves
+#: ample room while refusing, e.g., /dev/zero-like growth before it exhausts memory
+BASE_BYTES = 1 << 20
+BYTES_PER_POINT = 4096
 
 
 def _canonical(obj) -> str:
@@ -82,16 +87,26 @@ class Checkpoint:
     """Finished points of one map, persisted at ``path``.
 
     ``restart=True`` discards an existing checkpoint (of any kind) instead of resuming.
+    ``validate(index, record)`` checks each stored record against the map's schema and
+    raises ``ValueError`` saying what is wrong; a record that fails is never reused.
     Use as a context manager to hold the lock while the map runs.
     """
 
-    def __init__(self, path, fingerprint: str, n_points: int, *, restart: bool = False):
+    def __init__(self, path, fingerprint: str, n_points: int, *, restart: bool = False,
+                 validate=None):
         self.path = Path(path)
         self.fingerprint = fingerprint
         self.n_points = int(n_points)
+        self.validate = validate
         self.records: dict[int, dict] = {}
         self._lock = None
         check_writable(self.path, "checkpoint")
+        if self.path.is_symlink():  # our own file: a link here was planted, never follow it
+            raise CheckpointError(f"checkpoint {self.path} is a symbolic link; remove it "
+                                  f"(the checkpoint is always a plain file)")
+        if self.path.exists() and not self.path.is_file():
+            raise CheckpointError(f"checkpoint {self.path} is not a regular file; remove it "
+                                  f"or choose another output")
         self._acquire_lock()
         try:
             if restart:
@@ -107,22 +122,37 @@ class Checkpoint:
         return CheckpointError(f"checkpoint {self.path} {why}; delete it (or pass --restart / "
                                f"restart=True) to start the map over")
 
+    @property
+    def size_limit(self) -> int:
+        return BASE_BYTES + BYTES_PER_POINT * self.n_points
+
     def _read(self) -> dict[int, dict]:
         try:
-            text = self.path.read_text(encoding="utf-8")
+            text = read_regular(self.path, self.size_limit).decode("utf-8")
+        except NotReadable as e:
+            raise self._bad(str(e)) from None
         except (OSError, UnicodeDecodeError) as e:
             raise self._bad(f"cannot be read ({e.__class__.__name__})") from None
         try:
             doc = json.loads(text)
         except json.JSONDecodeError:
             raise self._bad("is truncated or corrupt (not valid JSON)") from None
+        except RecursionError:
+            raise self._bad("is corrupt (nested too deeply)") from None
+        except ValueError as e:  # e.g. an integer with more digits than Python converts
+            raise self._bad(f"is corrupt ({e.__class__.__name__}: "
+                            f"{str(e).split(':')[0]})") from None
         if not isinstance(doc, dict) or doc.get("format") != FORMAT:
             raise self._bad("is not a stickslip map checkpoint")
         if doc.get("format_version") != FORMAT_VERSION:
             raise self._bad(f"has format version {doc.get('format_version')!r}, "
                             f"expected {FORMAT_VERSION}")
         checksum = doc.pop("checksum", None)
-        if checksum != _checksum(doc):
+        try:
+            expected = _checksum(doc)
+        except (RecursionError, ValueError, TypeError):
+            raise self._bad("is corrupt (nested too deeply)") from None
+        if checksum != expected:
             raise self._bad("is corrupt (checksum mismatch)")
         if doc.get("fingerprint") != self.fingerprint:
             raise CheckpointError(
@@ -137,6 +167,13 @@ class Checkpoint:
             if (not isinstance(item, list) or len(item) != 2 or not isinstance(item[0], int)
                     or not 0 <= item[0] < self.n_points or not isinstance(item[1], dict)):
                 raise self._bad("has a malformed point entry")
+            if item[0] in records:
+                raise self._bad(f"has point {item[0]} twice")
+            if self.validate is not None:
+                try:
+                    self.validate(item[0], item[1])
+                except (ValueError, TypeError, KeyError) as e:
+                    raise self._bad(f"has an invalid record for point {item[0]} ({e})") from None
             records[item[0]] = item[1]
         return records
 
@@ -173,7 +210,7 @@ class Checkpoint:
         except ImportError:  # not POSIX: no lock, atomic writes still prevent corruption
             return
         lock_path = self.path.with_name(self.path.name + ".lock")
-        f = open(lock_path, "a")
+        f = _open_lock(lock_path)
         try:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -205,3 +242,23 @@ class Checkpoint:
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+def _open_lock(lock_path: Path):
+    """Open (creating) the lock file without ever following a symbolic link: a link planted
+    at the lock's name would otherwise create or touch a file at its target. A FIFO or
+    device there is refused too (O_NONBLOCK keeps the open from hanging on a FIFO)."""
+    flags = (os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+             | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
+    try:
+        fd = os.open(lock_path, flags, 0o666)
+    except OSError as e:
+        if lock_path.is_symlink():
+            raise CheckpointError(f"lock file {lock_path} is a symbolic link; remove it (a "
+                                  f"lock file is always a plain file)") from None
+        raise CheckpointError(f"cannot create the lock file {lock_path} "
+                              f"({e.strerror or e})") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise CheckpointError(f"lock file {lock_path} is not a regular file; remove it")
+    return os.fdopen(fd, "r+b", buffering=0)

@@ -89,17 +89,25 @@ def workers_arg(a):
     return v.workers(a.workers, numba.config.NUMBA_NUM_THREADS)
 
 
-def check_outputs(*pairs):
-    """Check every (path, option) output before a run starts: writable, and no two the same."""
+def check_outputs(*pairs, inputs=()):
+    """Check every (path, option) output before a run starts: writable, no two the same, and
+    none of them an input (``inputs``: (path, option) pairs, e.g. the --config file).
+    ``--csv`` may be ``-`` (standard output); a ``--plot`` extension must name its format."""
     import os
 
-    from .files import check_writable
+    from .files import STDOUT, check_writable, figure_format, same_file
     seen = {}
     for path, name in pairs:
         if path is None:
             continue
-        check_writable(path, name)
-        key = os.path.realpath(path)
+        check_writable(path, name, allow_stdout=name == "--csv")
+        if name == "--plot":
+            figure_format(path, name)
+        for src, src_name in inputs:
+            if src is not None and path != STDOUT and same_file(path, src):
+                raise v.InputError(f"{name} must not be the input {src_name} ({src}): it "
+                                   f"would be overwritten")
+        key = "<stdout>" if path == STDOUT else os.path.realpath(path)
         if key in seen:
             raise v.InputError(f"{name} and {seen[key]} must be different files, both are {path}")
         seen[key] = name
@@ -110,7 +118,10 @@ def cmd_simulate(a) -> int:
 
     params = load_params(a.config)
     control = control_from_args(a.strategy, a.gains)
-    check_outputs((a.plot, "--plot"), (a.csv, "--csv"))
+    check_outputs((a.plot, "--plot"), (a.csv, "--csv"), inputs=[(a.config, "--config")])
+    csv_to_stdout = a.csv == "-"
+    if csv_to_stdout and a.json:
+        raise v.InputError("--csv - and --json both write to standard output; choose one")
     settings = SimSettings(duration=a.duration, window_start=a.window_start)
     rpms = a.rpm or [100.0]
     batch = simulate_batch(rpms, [a.wob] * len(rpms), control=control, params=params,
@@ -120,7 +131,7 @@ def cmd_simulate(a) -> int:
     if a.json:
         objs = [r.to_dict() for r in runs]
         print_json(objs[0] if len(objs) == 1 else objs)
-    else:
+    elif not csv_to_stdout:  # with --csv - standard output holds the CSV only
         print(f"{'RPM':>7} {'WOB kN':>7} {'SSS':>8} {'status':>9} {'stick':>6} "
               f"{'period s':>9} {'bit RPM min':>11} {'bit RPM max':>11}")
         for r in runs:
@@ -166,7 +177,7 @@ def cmd_map(a) -> int:
     gains = parse_gains(a.gains)
     if a.strategy == "imposed" and gains:
         raise v.InputError("--gains is not allowed with --strategy imposed (it has no controller)")
-    check_outputs((a.out, "--out"), (a.plot, "--plot"))
+    check_outputs((a.out, "--out"), (a.plot, "--plot"), inputs=[(a.config, "--config")])
     from .maps import MapInterrupted, run_map
     from .simulation import SimSettings
 
@@ -294,8 +305,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gains", default=None,
                    help="controller gains, e.g. kP=1e4,kD=100,kW=10 (kP N·m/rad, kD N·m·s/rad, kW kN·s/rad)")
     s.add_argument("--json", action="store_true", help="print JSON (one object per run, a list for several)")
-    s.add_argument("--plot", default=None, metavar="FILE.png", help="write a plot of bit speed [RPM] vs time [s]")
-    s.add_argument("--csv", default=None, metavar="FILE.csv", help="write the time series (units in column names)")
+    s.add_argument("--plot", default=None, metavar="FILE.png",
+                   help="write a plot of bit speed [RPM] vs time [s]; .png, .pdf or .svg")
+    s.add_argument("--csv", default=None, metavar="FILE.csv",
+                   help="write the time series (units in column names); - for standard output")
     _run_options(s)
     _config_option(s)
     _workers_option(s)
@@ -327,7 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--restart", action="store_true",
                    help="discard an existing checkpoint and start the map over")
     m.add_argument("--plot", default=None, metavar="FILE.png",
-                   help="write the map as a filled contour plot (linear: stable/unstable)")
+                   help="write the map as a filled contour plot (linear: stable/unstable); "
+                        ".png, .pdf or .svg")
     m.add_argument("--json", action="store_true",
                    help='print {"rpm": [...], "wob": [...], "sss": [[...]]}, sss[i][j] at '
                         'wob[i], rpm[j] (linear: max_real_eig)')

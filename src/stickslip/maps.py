@@ -351,7 +351,8 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
         return result
 
     ckpt_path = _checkpoint_path(checkpoint, out)
-    ck = (Checkpoint(ckpt_path, fingerprint(req.identity()), req.n, restart=bool(restart))
+    ck = (Checkpoint(ckpt_path, fingerprint(req.identity()), req.n, restart=bool(restart),
+                     validate=_record_validator(req))
           if ckpt_path is not None else None)
     records = ck.records if ck is not None else {}
     bar = ProgressBar(req.n, f"map {req.strategy}", enabled=wants_bar(progress),
@@ -385,8 +386,69 @@ def _checkpoint_path(checkpoint, out):
             if checkpoint is True:
                 raise v.InputError("checkpoint=True needs out (the checkpoint goes beside it)")
             return None
+        from .files import is_regular_target
+        if not is_regular_target(out):
+            # a device, FIFO or stdout has no folder to keep a checkpoint in
+            if checkpoint is True:
+                raise v.InputError(f"checkpoint=True needs out to be a file; {out} is not")
+            return None
         return Path(str(out) + ".ckpt")
     return Path(checkpoint)
+
+
+def _is_float(x) -> bool:
+    return isinstance(x, float)  # JSON floats only: not bool, not int, not str
+
+
+def _record_validator(req: _Request):
+    """A checker of one checkpointed record of this map (the layout ``_run_batch`` and
+    ``_tuner_record`` write), by schema: exactly the expected keys, each of its type and
+    range. The checksum only detects accidental damage (anyone can recompute it), so this
+    is what keeps an impossible value out of a resumed map."""
+    tuned = req.tuned
+    keys = {"sss", "stick_fraction", "period_s", "status"} | ({"cost", "gains"} if tuned else set())
+    gain_names = set(get_strategy(req.strategy).gains) if tuned else set()
+
+    def finite_or_nan(rec, key, lo=0.0, hi=math.inf, *, open_lo=False):
+        x = rec[key]
+        if not _is_float(x):
+            raise ValueError(f"{key} must be a float, got {type(x).__name__}")
+        if math.isnan(x):
+            return x
+        if not (math.isfinite(x) and (lo < x if open_lo else lo <= x) and x <= hi):
+            raise ValueError(f"{key} = {x!r} is out of range")
+        return x
+
+    def check(k, rec):
+        have = set(rec)
+        optional = {"evaluations"} if tuned else set()
+        if not keys <= have or have - keys - optional:
+            missing, extra = sorted(keys - have), sorted(have - keys - optional)
+            raise ValueError("missing " + ", ".join(missing) if missing
+                             else "unexpected " + ", ".join(extra))
+        status = rec["status"]
+        if not isinstance(status, str) or status not in E.STATUS_NAMES:
+            raise ValueError(f"status must be one of {', '.join(E.STATUS_NAMES)}, got "
+                             f"{v._show(status)}")
+        sss = finite_or_nan(rec, "sss")
+        if math.isnan(sss) != (status == "diverged"):
+            raise ValueError("sss is NaN exactly when the run diverged")
+        finite_or_nan(rec, "stick_fraction", 0.0, 1.0)
+        finite_or_nan(rec, "period_s", open_lo=True)
+        if not tuned:
+            return
+        finite_or_nan(rec, "cost")
+        gains = rec["gains"]
+        if not isinstance(gains, dict) or set(gains) != gain_names:
+            raise ValueError(f"gains must have exactly {', '.join(sorted(gain_names))}")
+        for g, x in gains.items():
+            if not (_is_float(x) and math.isfinite(x)):
+                raise ValueError(f"gain {g} must be a finite float")
+        n = rec.get("evaluations", 1)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError("evaluations must be a positive integer")
+
+    return check
 
 
 def _saved(ck, records, bar, on_chunk, n_new, total):

@@ -98,23 +98,33 @@ class Parameters:
     @classmethod
     def from_toml(cls, path) -> "Parameters":
         """Load a TOML file (parsed as data only, with :mod:`tomllib`)."""
-        if not isinstance(path, (str, os.PathLike)):
+        from .files import NotReadable, read_regular
+
+        if not isinstance(path, (str, os.PathLike)) or os.fspath(path) in ("", b""):
             raise ConfigError(f"config must be a file path, got {path!r}")
         p = Path(path)
         try:
-            text = p.read_bytes().decode("utf-8")
+            text = read_regular(p, CONFIG_MAX_BYTES).decode("utf-8")
         except FileNotFoundError:
             raise ConfigError(f"config: file not found: {p}") from None
+        except NotReadable as e:
+            raise ConfigError(f"config: {p} {e}") from None
         except UnicodeDecodeError:
             raise ConfigError(f"config: {p} is not UTF-8 text") from None
-        except OSError as e:
-            raise ConfigError(f"config: cannot read {p}: {e.strerror or e.__class__.__name__}") from None
+        # a UTF-8 byte-order mark (written by some Windows editors) is not TOML but carries
+        # no meaning in UTF-8: drop it rather than report "invalid statement at line 1"
+        text = text.removeprefix("\ufeff")
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"config: {p} is not valid TOML: {e}") from None
+        except RecursionError:
+            raise ConfigError(f"config: {p} is nested too deeply to be a parameter file") from None
         return cls.from_dict(data, source=f"config {p.name}")
 
+
+#: a parameter file is a few hundred bytes; anything beyond this is not one
+CONFIG_MAX_BYTES = 1 << 20
 
 _STRING_KEYS = {"inertia_bit", "inertia_top", "natural_frequency", "stiffness",
                 "damping_ratio", "damping"}

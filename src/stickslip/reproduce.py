@@ -19,6 +19,7 @@ resumes from its checkpoint. The summary holds no timings, so the same seed give
 from __future__ import annotations
 
 import json
+import os
 import platform
 import sys
 import time
@@ -187,6 +188,9 @@ def run_reproduce(out="results", *, quick=False, seed=0, params: Parameters | No
     params = params or Parameters()
     settings = SimSettings()
     plan = Plan.make(bool(quick), seed)
+    if not isinstance(out, (str, os.PathLike)) or os.fspath(out) == "":
+        # Path("") is the current folder: an empty --out must not write there unasked
+        raise v.InputError(f"--out must be a folder path, got {out!r}")
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)

@@ -121,12 +121,13 @@ def _check_recorded(runs, what):
 
 
 def runs_to_csv(runs, path):
-    """Write recorded runs as one long table; units in the column names."""
+    """Write recorded runs as one long table; units in the column names. ``path`` may be
+    ``-`` (standard output), a device or a FIFO (written through), or a file (atomically)."""
     from .files import atomic_write_text, check_writable
 
     runs = list(runs)
     _check_recorded(runs, "runs_to_csv")
-    check_writable(path, "csv")
+    check_writable(path, "csv", allow_stdout=True)
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow([c for c, _ in CSV_COLUMNS])
@@ -138,4 +139,4 @@ def runs_to_csv(runs, path):
             cols.append(x / RPM if name.endswith("_rpm") else x)
         for row in zip(*cols):
             w.writerow([f"{x:.9g}" for x in row])
-    atomic_write_text(path, buf.getvalue())
+    atomic_write_text(path, buf.getvalue(), "csv", allow_stdout=True)
