@@ -100,10 +100,10 @@ class Checkpoint:
         self.validate = validate
         self.records: dict[int, dict] = {}
         self._lock = None
-        check_writable(self.path, "checkpoint")
         if self.path.is_symlink():  # our own file: a link here was planted, never follow it
             raise CheckpointError(f"checkpoint {self.path} is a symbolic link; remove it "
                                   f"(the checkpoint is always a plain file)")
+        check_writable(self.path, "checkpoint")
         if self.path.exists() and not self.path.is_file():
             raise CheckpointError(f"checkpoint {self.path} is not a regular file; remove it "
                                   f"or choose another output")

@@ -120,7 +120,9 @@ def _target(path, name, allow_stdout=False) -> _Target:
         st = None
     except OSError as e:
         if e.errno == errno.ENAMETOOLONG:
-            raise InputError(f"{name}: path too long: {p}") from None
+            _check_name_length(p, name)
+            raise InputError(f"{name}: path too long ({len(os.fsencode(text))} bytes): "
+                             f"{text[:60]}...") from None
         if e.errno in (errno.ENOTDIR, errno.ELOOP):
             raise InputError(f"{name}: {p}: {e.strerror}") from None
         raise InputError(f"{name}: cannot reach {p} ({e.strerror or e})") from None
@@ -154,14 +156,22 @@ def _temp_affixes(p: Path, max_len: int) -> tuple[str, str]:
     return f".{name}.", suffix
 
 
+def _check_name_length(p: Path, name) -> int:
+    """The folder's limit on a file name; raise if ``p``'s name is longer."""
+    parent = _folder(p)
+    limit = _name_max(parent if parent.is_dir() else ".")
+    size = len(os.fsencode(p.name))
+    if size > limit:
+        raise InputError(f"{name}: file name too long ({size} bytes; at most {limit} here): "
+                         f"{p.name[:40]}...")
+    return limit
+
+
 def _check_file_target(t: _Target, name):
     parent = _folder(t.path)
     if not parent.is_dir():
         raise InputError(f"{name}: folder {parent} does not exist")
-    limit = _name_max(parent)
-    if len(os.fsencode(t.path.name)) > limit:
-        raise InputError(f"{name}: file name too long ({len(os.fsencode(t.path.name))} bytes; "
-                         f"at most {limit} here): {t.path.name[:40]}...")
+    limit = _check_name_length(t.path, name)
     # writability is probed by creating (and removing) a temporary file there, which also
     # catches read-only filesystems and works for root
     prefix, _ = _temp_affixes(t.path, limit)
