@@ -244,7 +244,7 @@ def test_from_dict_round_trip_and_derivation():
 def test_from_toml_errors(tmp_path):
     with raises("^config: file not found", ConfigError):
         Parameters.from_toml(tmp_path / "missing.toml")
-    with raises("^config: cannot read .*: Is a directory", ConfigError):
+    with raises("^config: .* is a directory, not a file", ConfigError):
         Parameters.from_toml(tmp_path)
     with raises("^config must be a file path", ConfigError):
         Parameters.from_toml(None)
