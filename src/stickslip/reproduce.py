@@ -34,7 +34,7 @@ import xarray as xr
 from . import __version__
 from . import validation as v
 from .checkpoint import fingerprint
-from .files import atomic_path, atomic_write_text
+from .files import atomic_write_text, write_netcdf
 from .maps import MapResult, run_map
 from .parameters import Parameters
 from .progress import wants_bar
@@ -105,8 +105,7 @@ def _stage_fingerprint(stage: Stage, params: Parameters, settings: SimSettings) 
 
 
 def _save_dataset(ds: xr.Dataset, path: Path):
-    with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
+    write_netcdf(ds, path)
 
 
 def _reusable(path: Path, fp: str):
@@ -192,6 +191,9 @@ def run_reproduce(out="results", *, quick=False, seed=0, params: Parameters | No
     params = params or Parameters()
     settings = SimSettings()
     plan = Plan.make(bool(quick), seed)
+    if not isinstance(out, (str, os.PathLike)) or os.fspath(out) == "":
+        # Path("") is the current folder: an empty --out must not write there unasked
+        raise v.InputError(f"--out must be a folder path, got {out!r}")
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
