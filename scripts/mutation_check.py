@@ -364,7 +364,7 @@ MUTATIONS: list[Mutation] = [
       "a resumed map recomputes the points its checkpoint already holds"),
     # --- checkpoint -----------------------------------------------------------------------
     M("checkpoint-checksum", "checkpoint.py",
-      "if checksum != _checksum(doc):",
+      "if checksum != expected:",
       "if checksum is None:",
       [f"{T_CK}::test_edited_checkpoint_fails_its_checksum"],
       "an edited checkpoint is accepted (the checksum is not compared)"),
