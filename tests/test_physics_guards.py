@@ -150,7 +150,6 @@ def test_settled_exit_bounds_the_full_runs_sss_from_above():
         assert d.max() <= 2 * SimSettings().settle_tol  # and the widening is that small
 
 
-
 #: the laws of the transient-bound check: imposed speed, S1-like, S3-like, stiff S4
 KAPPA_LAWS = [None, ControlLaw(kP1=1e4, kD1=10.0), ControlLaw(kP1=1e4, kD1=100.0, kW=100.0,
                                                              wob_source="bit"),
@@ -161,9 +160,11 @@ KAPPA_LAWS = [None, ControlLaw(kP1=1e4, kD1=10.0), ControlLaw(kP1=1e4, kD1=100.0
 def test_transient_bound_bounds_the_linear_growth_in_scaled_coordinates(lam):
     """kappa (linear.transient_bound) bounds |d(t)| / |d(0)| for the linearization in the
     engine's coordinates (wn * angles, speeds): max over t of ||D exp(J t) D^-1||_2 <= kappa,
-    computed here by scipy's expm on the unscaled Jacobian. The time-scaled strings (wn 0.085
-    and 8.5 rad/s) make the scaling matter: at wn = 0.085 the condition number of the
-    unscaled eigenvectors (3.9-82) is below the measured growth (23-256)."""
+    computed here by scipy's expm on the unscaled Jacobian. Measured growth 1-149, kappa
+    1.1-208, at most 1.9x the growth (a looser kappa would only delay settled exits). The
+    time-scaled strings (wn 0.085 and 8.5 rad/s) make the scaling matter: at wn = 0.085 the
+    condition number of the unscaled eigenvectors of the controlled laws (12-15) is below
+    their growth (27-149), at 8.5 it is 8-13x their growth."""
     from scipy.linalg import expm
 
     from stickslip import linear as L
@@ -171,7 +172,7 @@ def test_transient_bound_bounds_the_linear_growth_in_scaled_coordinates(lam):
     wn = p.string.natural_frequency
     w_ref, wob = np.array([100.0 * RPM / lam]), np.array([200.0])
     for law in KAPPA_LAWS:
-        if law is not None:
+        if law is not None:  # derivative gains x lam where that stays within their bounds
             law = ControlLaw(kP1=law.kP1, kP2=law.kP2, kD1=law.kD1 * min(lam, 1.0),
                              kD2=law.kD2 * min(lam, 1.0), kW=law.kW * min(lam, 1.0),
                              wob_source=law.wob_source)
@@ -183,6 +184,7 @@ def test_transient_bound_bounds_the_linear_growth_in_scaled_coordinates(lam):
         growth = max(np.linalg.norm(D @ expm(J * t) @ np.linalg.inv(D), 2) for t in ts)
         kappa = L.transient_bound(p, law, w_ref, wob)[0]
         assert growth <= kappa * (1 + 1e-9), (law, growth, kappa)
+        assert kappa <= 2.5 * growth, (law, growth, kappa)
 
 
 # --- invariances --------------------------------------------------------------------------
