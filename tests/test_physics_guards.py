@@ -164,7 +164,7 @@ def test_transient_bound_bounds_the_linear_growth_in_scaled_coordinates(lam):
     1.1-208, at most 1.9x the growth (a looser kappa would only delay settled exits). The
     time-scaled strings (wn 0.085 and 8.5 rad/s) make the scaling matter: at wn = 0.085 the
     condition number of the unscaled eigenvectors of the controlled laws (12-15) is below
-    their growth (27-149), at 8.5 it is 8-13x their growth."""
+    their growth (27-149), at 8.5 it is 8.6-16x the growth."""
     from scipy.linalg import expm
 
     from stickslip import linear as L
