@@ -220,7 +220,7 @@ def test_mixed_controls_keep_their_order():
 
 def test_law_batch_validation():
     with pytest.raises(v.InputError, match="kP1 must be in"):
-        LawBatch(kP1=[1.0, 2e5], kP2=0, kD1=0, kD2=0, kW=0)
+        LawBatch(kP1=[1.0, 2e7], kP2=0, kD1=0, kD2=0, kW=0)  # above the physical ceiling
     with pytest.raises(v.InputError, match="kD2 must be in"):
         LawBatch(kP1=1.0, kP2=0, kD1=0, kD2=[np.nan], kW=0)
     with pytest.raises(v.InputError, match="needs wob_source"):
@@ -271,7 +271,7 @@ def test_cli_simulate_controlled(tmp_path):
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout)
     assert d["control"] == {"kP1": 1e4, "kP2": 0.0, "kD1": 100.0, "kD2": 0.0, "kW": 10.0,
-                            "wob_source": "bit", "wob_limit": 0.2}
+                            "wob_source": "bit", "wob_limit": 0.2, "wob_limit_mode": "saturate"}
     api = simulate(100, 245, control=law("s3", kP=1e4, kD=100.0, kW=10.0),
                    settings=SimSettings(duration=20.0), record=True)  # --plot records too
     assert d["sss"] == pytest.approx(api.sss, rel=1e-12)
@@ -290,7 +290,7 @@ def test_cli_simulate_bad_control_input(args, needle):
     assert len(p.stderr.splitlines()) == 1 and needle in p.stderr and "Traceback" not in p.stderr
 
 
-@pytest.mark.parametrize("bad", [["x"], [10 ** 400], [float("nan")], [2e5]])
+@pytest.mark.parametrize("bad", [["x"], [10 ** 400], [float("nan")], [2e7]])
 def test_law_batch_names_a_bad_gain(bad):
     from stickslip.controllers import LawBatch
     from stickslip.validation import InputError

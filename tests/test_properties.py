@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from stickslip import cli
 from stickslip import validation as v
-from stickslip.controllers import GAIN_BOUNDS, STRATEGIES, ControlLaw, get_strategy
+from stickslip.controllers import GAIN_BOUNDS, GAIN_LIMITS, STRATEGIES, ControlLaw, get_strategy
 from stickslip.engine import STATUS_NAMES
 from stickslip.parameters import DrillString, Parameters
 from stickslip.simulation import SimSettings, simulate, simulate_batch
@@ -232,8 +232,7 @@ def test_control_law_accepts_within_bounds_only(kw, src, lim):
         one_line(e)
         return
     for g, x in kw.items():
-        lo, hi, _ = GAIN_BOUNDS[g[:2]]
-        assert getattr(law, g) == float(x) and lo <= float(x) <= hi
+        assert getattr(law, g) == float(x) and 0.0 <= float(x) <= GAIN_LIMITS[g[:2]]
     assert law.wob_limit == float(lim) and 0 <= law.wob_limit <= 1
     assert law.wob_source in ("none", "top", "bit")
 

@@ -286,9 +286,11 @@ def test_study_toml_loads_to_defaults():
 
 
 # --- ControlLaw / Strategy --------------------------------------------------------------------
-@pytest.mark.parametrize("gain,hi", [("kP1", 1e5), ("kP2", 1e5), ("kD1", 1e3), ("kD2", 1e3),
-                                     ("kW", 1e3)])
+@pytest.mark.parametrize("gain,hi", [("kP1", 1e7), ("kP2", 1e7), ("kD1", 1e5), ("kD2", 1e5),
+                                     ("kW", 1e5)])
 def test_control_law_gain_bounds(gain, hi):
+    """A ControlLaw accepts gains up to the physical ceilings (GAIN_LIMITS), which a user's
+    tuning bounds may reach; the study's bounds are the tuner's defaults (test_bounds.py)."""
     extra = {"wob_source": "bit"} if gain == "kW" else {}
     assert getattr(ControlLaw(**{gain: hi}, **extra), gain) == hi
     for bad in (-1e-9, hi * (1 + 1e-12), math.nan, "1", None):

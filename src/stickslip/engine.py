@@ -30,6 +30,17 @@ record a time series; and it ends a case early once it has provably settled:
   mean is exact from the deviation angle, ``w_ref + (z1(T) - z1(t_w)) / (T - t_w)``, with
   ``t_w`` the window's first step point; a skipped whole period returns ``z1`` to its value
   (the section test compares it), so skips add time but no angle.
+* ``infeasible`` (only with ``I_WMODE = WMODE_CONSTRAIN``, the weight-on-bit limit read as
+  a constraint, and not recording): the command left ``(1 +- f) W_ref``. That is final once
+  seen, so the run stops there; its other outputs are partial.
+
+Per case the engine also reports ``wob_excursion`` (``O_WEXC``), the largest
+``|W - W_ref| / W_ref`` over the whole run: the maximum over the integrator's step points
+(the states the run computes; a peak between two of them is not bounded), from t = 0. A
+periodic exit skips only repeats of the last full cycle, whose step points were seen, so it
+is exact there; after a settled exit the rest of the run is within ``kW * dev * w_ref`` of
+``W_ref`` (the linearization's bound above), which is added: an upper bound. For an
+``infeasible`` run it is the first excursion seen above ``f`` (a lower bound of the run's).
 
 Everything here is SI: rad, rad/s, N·m, N, kg·m².
 """
@@ -57,17 +68,25 @@ F_JBIT = F_KAPPA + 2
 NF = F_KAPPA + 3
 
 I_MODEL, I_WSRC, I_LAW, I_SETTLE, I_EXIT, I_REC, I_CUT = range(7)
-NI = 7
+I_WMODE = 7  # how the weight-on-bit limit is read: WMODE_SATURATE or WMODE_CONSTRAIN
+NI = 8
 
 MODEL_IMPOSED, MODEL_TWO_DOF = 0, 1
 EXIT_SETTLE, EXIT_CYCLE = 1, 2
+#: ``wob_limit_mode`` "saturate": the command is clipped to (1 +- f) W_ref (an actuator limit);
+#: "constrain": no clipping (only at W = 0: the bit cannot pull), and a run whose command
+#: leaves (1 +- f) W_ref is infeasible (a constraint of the tuning, docs/model.md §7)
+WMODE_SATURATE, WMODE_CONSTRAIN = 0, 1
+WOB_LIMIT_MODES = ("saturate", "constrain")
 
 # --- outputs ---------------------------------------------------------------------------------
 O_WMIN, O_WMAX, O_STICK, O_WINDOW, O_E2, O_PERIOD, O_TSTOP, O_STEPS, O_BITRANGE_T = range(9)
 O_WMEAN = 9  # mean bit speed over the steady-state window [rad/s]
-NO = 10
+O_WEXC = 10  # wob_excursion: largest |W - W_ref| / W_ref over the run (see _excursion)
+NO = 11
 ST_OK, ST_SETTLED, ST_PERIODIC, ST_DIVERGED, ST_EXCEEDED, ST_STALLED = 0, 1, 2, 3, 4, 5
-STATUS_NAMES = ("ok", "settled", "periodic", "diverged", "exceeded", "stalled")
+ST_INFEASIBLE = 6  # constraint reading: the weight-on-bit left the band (tuning: infeasible)
+STATUS_NAMES = ("ok", "settled", "periodic", "diverged", "exceeded", "stalled", "infeasible")
 
 #: recorded channels: top-drive speed, bit speed [rad/s], twist th0 - thb [rad],
 #: top-drive torque [N·m], weight-on-bit [N], bit torque [N·m]
@@ -93,9 +112,12 @@ def _rhs(fp, ip, coef, z0, z1, z2, z3):
         wob = wob + fp[F_KW] * (w0 - wr)
     elif src == 2:
         wob = wob + fp[F_KW] * (z3 - wr)
-    lo = (1.0 - fp[F_WLIM]) * fp[F_WOB]
-    hi = (1.0 + fp[F_WLIM]) * fp[F_WOB]
-    wob = min(max(wob, lo), hi)  # actuator saturation (spec §7)
+    if ip[I_WMODE] == WMODE_CONSTRAIN:
+        wob = max(wob, 0.0)  # the bit cannot pull; the band is a constraint, not a clip
+    else:
+        lo = (1.0 - fp[F_WLIM]) * fp[F_WOB]
+        hi = (1.0 + fp[F_WLIM]) * fp[F_WOB]
+        wob = min(max(wob, lo), hi)  # actuator saturation (spec §7)
     tb = compiled_torque(ip[I_LAW], coef, z3, wob)
     if imposed:
         ttop = spring  # the torque the motor must give to hold w_ref exactly
@@ -149,14 +171,36 @@ def _rk4(fp, ip, coef, z0, z1, z2, z3, d0, d1, d2, d3, h):
 
 
 @njit(cache=True, inline="always")
-def _wob_switches(fp, wsrc, z2, z3, y2, y3):
+def _wob_switches(fp, wsrc, wmode, z2, z3, y2, y3):
     """Whether the unsaturated weight-on-bit command crosses a saturation bound between the
-    step's start (z) and end (y); ``wsrc`` 1: top-drive speed feedback, 2: bit speed."""
+    step's start (z) and end (y); ``wsrc`` 1: top-drive speed feedback, 2: bit speed. Read as
+    a constraint (``wmode``), the only kink is at W = 0."""
     wr = fp[F_WREF]
     u0 = fp[F_KW] * ((z2 if wsrc == 1 else z3) - wr)
     u1 = fp[F_KW] * ((y2 if wsrc == 1 else y3) - wr)
+    if wmode == WMODE_CONSTRAIN:
+        w0 = fp[F_WOB]
+        return (u0 + w0) * (u1 + w0) < 0.0
     band = fp[F_WLIM] * fp[F_WOB]
     return (u0 - band) * (u1 - band) < 0.0 or (u0 + band) * (u1 + band) < 0.0
+
+
+@njit(cache=True, inline="always")
+def _excursion(fp, ip, z2, z3):
+    """``|W - W_ref| / W_ref`` of the weight-on-bit at one state: of the clipped command
+    when saturating (so at most f), of the unclipped command when the limit is a constraint
+    (its clip at W = 0 lies beyond any band f <= 1). 0 without feedback; inf for W_ref = 0
+    with a non-zero command."""
+    src = ip[I_WSRC]
+    if src == 0 or fp[F_KW] == 0.0:
+        return 0.0
+    u = fp[F_KW] * ((z2 if src == 1 else z3) - fp[F_WREF])
+    if ip[I_WMODE] != WMODE_CONSTRAIN:
+        band = fp[F_WLIM] * fp[F_WOB]
+        u = min(max(u, -band), band)
+    if u == 0.0:
+        return 0.0
+    return abs(u) / fp[F_WOB] if fp[F_WOB] > 0 else np.inf
 
 
 @njit(cache=True)
@@ -176,6 +220,11 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
     wsrc = ip[I_WSRC] if fp[F_KW] > 0 and fp[F_WLIM] > 0 and fp[F_WOB] > 0 else 0
     cut = ip[I_CUT] == 1 and rec_every == 0
     jcut, jbit = fp[F_JCUT], fp[F_JBIT]
+    wmode = ip[I_WMODE]
+    # a run leaving the band under the constraint reading is infeasible, and that is final
+    # once seen: it stops (a recorded run goes on, so its series shows the excursion)
+    wstop = wmode == WMODE_CONSTRAIN and rec_every == 0
+    wlim = fp[F_WLIM]
 
     z0, z1, z2, z3 = z_init[0], z_init[1], z_init[2], z_init[3]
     if not two_dof:
@@ -202,6 +251,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
     t = 0.0
     step = 0
     d0, d1, d2, d3, ttop, wob, tb = _rhs(fp, ip, coef, z0, z1, z2, z3)
+    wexc = _excursion(fp, ip, z2, z3)
     if rec_every > 0:
         rec[0, 0] = z2
         rec[0, 1] = z3
@@ -218,7 +268,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
         # classical RK4; d* already holds the first stage f(z)
         k10, k11, k12, k13 = d0, d1, d2, d3
         y0, y1, y2, y3, de2 = _rk4(fp, ip, coef, z0, z1, z2, z3, d0, d1, d2, d3, h)
-        if wsrc != 0 and _wob_switches(fp, wsrc, z2, z3, y2, y3):
+        if wsrc != 0 and _wob_switches(fp, wsrc, wmode, z2, z3, y2, y3):
             # the weight-on-bit command hits or leaves its saturation inside this step; the
             # kink (near a jump when the feedback speed sweeps the narrow unsaturated band
             # within the step) drops a single RK4 step to first order, so resolve it with
@@ -237,6 +287,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
         step += 1
         e2 += de2
         nd0, nd1, nd2, nd3, ttop, wob, tb = _rhs(fp, ip, coef, y0, y1, y2, y3)
+        wexc = max(wexc, _excursion(fp, ip, y2, y3))
 
         in_win = t_new >= t_win - 1e-9 * dt
         stuck = abs(y3) < thr
@@ -347,10 +398,22 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                         wmin = min(wmin, wr - dev * wr)
                         wmax = max(wmax, wr + dev * wr)
                     window = max(t_end - t_win, 0.0)
+                    # the feedback speed stays within dev * w_ref of w_ref: so does the
+                    # command, within kW dev w_ref of W_ref (an upper bound, as for SSS)
+                    if ip[I_WSRC] != 0 and fp[F_KW] > 0:
+                        du = fp[F_KW] * dev * wr
+                        if wmode != WMODE_CONSTRAIN:
+                            du = min(du, wlim * fp[F_WOB])
+                        if du > 0.0:
+                            wexc = max(wexc, du / fp[F_WOB] if fp[F_WOB] > 0 else np.inf)
                     status = ST_SETTLED
                     break
             else:
                 t_settled = -1.0
+
+        if wstop and wexc > wlim:
+            status = ST_INFEASIBLE
+            break
 
         if cut:
             rng = jbit * (wmax - wmin) if wmax >= wmin else 0.0
@@ -369,6 +432,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
     if (status == ST_OK or status == ST_PERIODIC) and wmean < thr:
         status = ST_STALLED
     out[O_WMEAN] = wmean
+    out[O_WEXC] = wexc
     out[O_WMIN] = wmin
     out[O_WMAX] = wmax
     out[O_STICK] = stick

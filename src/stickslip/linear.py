@@ -34,7 +34,9 @@ def jacobian_rows(params: Parameters, control, w_ref, wob, slope=None, dtw=None)
         J[..., 1, 1] = (-c + sl) / i
         return J
     i0 = s.inertia_top
-    kw = control.kW if control.wob_limit > 0 else 0.0
+    # saturating with a zero band cuts the loop; read as a constraint, nothing clips it
+    kw = (control.kW if control.wob_limit > 0 or control.wob_limit_mode == "constrain"
+          else 0.0)
     if dtw is None:  # N·m per rad/s of feedback speed (``dtw`` overrides, for bounds)
         dtw = law.dtorque_dwob(w_ref, wob) * kw
     J = np.zeros(w_ref.shape + (4, 4))
@@ -67,6 +69,11 @@ def spectral_radius_bound(params: Parameters, control, w_ref, wob) -> np.ndarray
     loop's unsaturated band ``|w - w_ref| < f W_ref / kW`` with slope and loop together (the
     loop is inactive outside that band). Feedback from the top-drive speed can be unsaturated
     whatever the bit does, so there the steepest slope meets the loop's largest gain.
+
+    With the limit read as a constraint (``wob_limit_mode="constrain"``) nothing clips the
+    command, but a run whose weight-on-bit leaves the band stops there (infeasible), so the
+    states it integrates are those above, the loop linear over the whole band: the same
+    cases bound them. (A recorded run goes on past the band; there the step is not covered.)
     """
     law = params.bit_rock
     w_ref = np.asarray(w_ref, dtype=float)

@@ -53,7 +53,8 @@ def summarize(fp, out, status, stable_tol):
     """Per-case metrics from the engine's outputs (arrays, SI except where named)."""
     w_ref = fp[:, E.F_WREF]
     wmin, wmax = out[:, E.O_WMIN], out[:, E.O_WMAX]
-    ok = status != E.ST_DIVERGED
+    # an infeasible run (the weight-on-bit constraint broken) stopped early: no metrics
+    ok = (status != E.ST_DIVERGED) & (status != E.ST_INFEASIBLE)
     s = np.where(ok, (wmax - wmin) / (2.0 * w_ref), np.nan)
     window = out[:, E.O_WINDOW]
     stick = np.where(ok & (window > 0), out[:, E.O_STICK] / np.where(window > 0, window, 1), np.nan)
@@ -68,15 +69,18 @@ def summarize(fp, out, status, stable_tol):
         "bit_rpm_mean": np.where(ok, out[:, E.O_WMEAN] / E.np.pi * 30.0, np.nan),
         "rms_top_error": rms,            # rad/s, RMS of (w_ref - th0') over the horizon
         "bit_range": np.where(ok, wmax - wmin, np.nan),  # rad/s, over the window
+        "wob_excursion": out[:, E.O_WEXC],  # max |W - W_ref| / W_ref over the run (engine)
         "status": np.array([E.STATUS_NAMES[k] for k in status]),
     }
 
 
 def is_stable(sss, status, stable_tol):
     """Stable: SSS below ``stable_tol`` and the bit turning (not ``stalled``); NaN (diverged)
-    is not stable. Arrays of SSS and status names broadcast."""
+    and ``infeasible`` (weight-on-bit constraint broken) are not stable. Arrays of SSS and
+    status names broadcast."""
     s = np.asarray(sss, dtype=float)
-    return np.isfinite(s) & (s < stable_tol) & (np.asarray(status) != "stalled")
+    st = np.asarray(status)
+    return np.isfinite(s) & (s < stable_tol) & (st != "stalled") & (st != "infeasible")
 
 
 def energy_terms(run, params) -> dict:

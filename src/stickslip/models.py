@@ -151,6 +151,7 @@ def _rows(control, params: Parameters, w_ref, wob, settings):
     fp[:, E.F_WN] = s.natural_frequency
     ip[:, E.I_MODEL] = E.MODEL_IMPOSED if control is None else E.MODEL_TWO_DOF
     ip[:, E.I_WSRC] = ("none", "top", "bit").index(c.wob_source)
+    ip[:, E.I_WMODE] = E.WOB_LIMIT_MODES.index(c.wob_limit_mode)
     ip[:, E.I_LAW] = law.law_id
 
     settings.fill(fp, ip, w_ref)

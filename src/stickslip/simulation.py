@@ -184,7 +184,7 @@ def _law_groups(controls):
     laws = [make_model(c).control for c in controls]
     groups: dict = {}
     for i, c in enumerate(laws):
-        key = None if c is None else (c.wob_source, c.wob_limit)
+        key = None if c is None else (c.wob_source, c.wob_limit, c.wob_limit_mode)
         groups.setdefault(key, []).append(i)
     return [(np.array(idx), None if key is None else LawBatch.from_laws([laws[i] for i in idx]))
             for key, idx in groups.items()]

@@ -6,12 +6,17 @@ For an operating point ``(w_ref, W_ref)`` the free gains of a strategy minimise
 * S3, S4:  ``J = RMS(w_ref - th0') + (w_bit_max - w_bit_min)``, the RMS over the whole
   horizon, the bit-speed extremes over the steady-state window,
 
-every term in rad/s, within the gain bounds of spec §7. The engine measures both terms on
+every term in rad/s, within the gain bounds of spec §7 (or the caller's ``bounds``,
+:func:`stickslip.controllers.check_bounds`). The engine measures both terms on
 the fly (``rms_top_error`` and ``bit_range`` of :func:`stickslip.metrics.summarize`). A run
 that diverges costs :data:`PENALTY`, a finite number above any cost a finite run can have;
 so does a ``stalled`` run (the bit's mean speed below the stick threshold: not drilling, yet
 its J can be low, having no bit-speed range), and with ``init="steady"`` a candidate
-without a proportional gain (no equilibrium).
+without a proportional gain (no equilibrium). With ``wob_limit_mode="constrain"`` (the
+weight-on-bit limit read as a constraint, docs/model.md §7) so does a candidate whose
+weight-on-bit leaves ``(1 +- f) W_ref`` at any time of the run (engine status
+``infeasible``): its run stops as soon as that is seen, which is exact, since no later
+part of the run can undo it.
 
 Method: batched lockstep multi-start pattern search
 ---------------------------------------------------
@@ -98,7 +103,7 @@ import numpy as np
 from . import budget
 from . import engine as E
 from . import validation as v
-from .controllers import Strategy, get_strategy
+from .controllers import WOB_LIMIT_MODES, Strategy, bounds_dict, get_strategy
 from .metrics import summarize
 from .parameters import Parameters
 from .simulation import SimSettings, prepare
@@ -146,10 +151,13 @@ class TuneResult:
     period_s: float = float("nan")
     rms_top_error: float = float("nan")  # rad/s
     bit_range: float = float("nan")      # rad/s, over the steady-state window
+    wob_excursion: float = float("nan")  # max |W - W_ref| / W_ref over the run
     init: str = "rest"
     seed: int = 0
     starts: int = 0
     history: list = field(default_factory=list, repr=False)  # best cost after each round
+    bounds: dict | None = None           # {gain: [lo, hi]} searched; None: the study's
+    wob_limit_mode: str = "saturate"
 
     def to_dict(self) -> dict:
         f = lambda x: None if not np.isfinite(x) else float(x)  # noqa: E731
@@ -159,12 +167,15 @@ class TuneResult:
                 "evaluations": int(self.evaluations),
                 "stick_fraction": f(self.stick_fraction), "period_s": f(self.period_s),
                 "rms_top_error": f(self.rms_top_error), "bit_range": f(self.bit_range),
-                "init": self.init, "seed": self.seed, "starts": self.starts}
+                "wob_excursion": f(self.wob_excursion),
+                "init": self.init, "seed": self.seed, "starts": self.starts,
+                "bounds": self.bounds, "wob_limit_mode": self.wob_limit_mode}
 
 
 # --- the cost --------------------------------------------------------------------------------
 
-_RECORD = ("cost", "sss", "stick_fraction", "period_s", "rms_top_error", "bit_range")
+_RECORD = ("cost", "sss", "stick_fraction", "period_s", "rms_top_error", "bit_range",
+           "wob_excursion")
 
 
 class CostFunction:
@@ -172,18 +183,23 @@ class CostFunction:
 
     ``cost(points, U, cutoff)`` takes point indices (m,) and unit-cube gains U (m, n) and runs
     all uncached cases in one engine call. Every evaluation is cached with its metrics.
+    The unit cube spans ``bounds`` (validated, :func:`stickslip.controllers.check_bounds`;
+    default the study's); ``wob_limit_mode`` is how the weight-on-bit limit is read.
     """
 
     def __init__(self, strategy: Strategy, rpm, wob, *, params: Parameters, settings: SimSettings,
-                 init: str, workers=None, executor=None):
+                 init: str, workers=None, executor=None, bounds=None,
+                 wob_limit_mode: str = "saturate"):
         self.strategy = strategy
         self.rpm = np.atleast_1d(np.asarray(rpm, float))
         self.wob = np.atleast_1d(np.asarray(wob, float))
         self.params, self.settings, self.init = params, settings, init
         self.workers, self.executor = workers, executor
-        b = np.array(strategy.bounds(), dtype=float)
+        b = np.array(strategy.bounds(bounds), dtype=float)
         self.lo, self.span = b[:, 0], b[:, 1] - b[:, 0]
+        self.wob_limit_mode = v.choice("wob_limit_mode", wob_limit_mode, WOB_LIMIT_MODES)
         self.with_bit = strategy.cost == "top_rms_bit_range"
+        self.bounds = bounds
         self.cache: dict = {}
         self.evaluations = np.zeros(self.rpm.size, dtype=np.int64)
         self.calls = 0
@@ -194,7 +210,9 @@ class CostFunction:
         return np.where(U >= 1.0, self.lo + self.span, self.lo + U * self.span)
 
     def unit(self, gains) -> np.ndarray:
-        return (np.asarray(gains, float) - self.lo) / self.span
+        # a gain whose bounds meet (lo == hi) is fixed: every unit coordinate maps to it
+        span = np.where(self.span > 0, self.span, 1.0)
+        return np.clip((np.asarray(gains, float) - self.lo) / span, 0.0, 1.0)
 
     def __call__(self, points, U, cutoff=None) -> np.ndarray:
         """Costs of the cases; with ``cutoff`` (m,), case i only needs its cost when that is
@@ -224,7 +242,7 @@ class CostFunction:
 
     def _run(self, points, U, keys, cutoff):
         G = self.gains(U)
-        laws = self.strategy.law_batch(G)
+        laws = self.strategy.law_batch(G, wob_limit_mode=self.wob_limit_mode)
         m = len(keys)
         rec = {k: np.full(m, np.nan) for k in _RECORD}
         rec["cost"][:] = PENALTY
@@ -279,7 +297,8 @@ class CostFunction:
 def _subset(laws, idx):
     from .controllers import LAW_GAINS, LawBatch
     return LawBatch(**{g: getattr(laws, g)[idx] for g in LAW_GAINS},
-                    wob_source=laws.wob_source, wob_limit=laws.wob_limit)
+                    wob_source=laws.wob_source, wob_limit=laws.wob_limit,
+                    wob_limit_mode=laws.wob_limit_mode)
 
 
 # --- starts --------------------------------------------------------------------------------
@@ -484,7 +503,9 @@ def _result(cost: CostFunction, point, u, f, hist, *, init, seed, starts) -> Tun
                       evaluations=int(cost.evaluations[point]),
                       stick_fraction=r["stick_fraction"], period_s=r["period_s"],
                       rms_top_error=r["rms_top_error"], bit_range=r["bit_range"],
-                      init=init, seed=seed, starts=starts, history=list(hist))
+                      wob_excursion=r["wob_excursion"], init=init, seed=seed, starts=starts,
+                      history=list(hist), bounds=bounds_dict(cost.strategy, cost.bounds),
+                      wob_limit_mode=cost.wob_limit_mode)
 
 
 def _groups_for(cost, points, starts, seed, opts, x0s):
@@ -498,12 +519,16 @@ def _groups_for(cost, points, starts, seed, opts, x0s):
 def tune(strategy, rpm, wob, *, params: Parameters | None = None,
          settings: SimSettings | None = None, init: str = "rest", starts: int = 8,
          seed: int = 0, options: dict | None = None, x0: dict | None = None, workers=None,
-         executor=None) -> TuneResult:
+         executor=None, bounds: dict | None = None,
+         wob_limit_mode: str = "saturate") -> TuneResult:
     """Tune ``strategy`` (s1..s4) at ``rpm`` [RPM], ``wob`` [kN]; see the module docstring.
 
     ``starts``: starting points in all, the initial guess and ``starts - 1`` seeded others;
-    ``x0``: the initial guess {gain: value} (default: the spec's, :func:`initial_guess`);
-    ``options``: see :data:`DEFAULT_OPTIONS`.
+    ``x0``: the initial guess {gain: value} (default: the spec's, :func:`initial_guess`;
+    clipped into ``bounds``); ``options``: see :data:`DEFAULT_OPTIONS`;
+    ``bounds``: ``{gain: (lo, hi)}`` replacing the study's bounds of those gains (units as
+    the gains'; :func:`stickslip.controllers.check_bounds`); ``wob_limit_mode``:
+    ``"saturate"`` (default) or ``"constrain"`` (docs/model.md §7).
     """
     s, params, settings, starts, seed, workers = _common(strategy, params, settings, init,
                                                          starts, seed, workers)
@@ -512,9 +537,10 @@ def tune(strategy, rpm, wob, *, params: Parameters | None = None,
     rpm = v.positive("rpm", rpm, unit="RPM")
     wob = v.positive("wob", wob, unit="kN", allow_zero=True)
     opts = _check_options(options)
-    x0 = s.check_gains(x0) if x0 is not None else None
+    x0 = s.check_gains(x0, bounds) if x0 is not None else None
     cost = CostFunction(s, [rpm], [wob], params=params, settings=settings, init=init,
-                        workers=workers, executor=executor)
+                        workers=workers, executor=executor, bounds=bounds,
+                        wob_limit_mode=wob_limit_mode)
     groups = _groups_for(cost, [0], starts, seed, opts, {0: x0} if x0 else {})
     u, f, hist = _pattern_search(cost, groups, opts)[0]
     return _result(cost, 0, u, f, hist, init=init, seed=seed, starts=starts)
@@ -535,7 +561,8 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
               settings: SimSettings | None = None, init: str = "rest",
               options: dict | None = None, warm_start: bool = False, starts: int = 8,
               seed: int = 0, workers=None, executor=None, on_point=None,
-              done: dict | None = None) -> dict:
+              done: dict | None = None, bounds: dict | None = None,
+              wob_limit_mode: str = "saturate") -> dict:
     """Tune every point (flat arrays rpm [RPM], wob [kN], one entry per point).
 
     Returns {"gains": {name: array}, "cost", "sss", "status", "stick_fraction", "period_s",
@@ -548,7 +575,8 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
     ``done`` = {index: record} (records as given to ``on_point``; None for a non-finite
     number) are points already tuned, e.g. restored from a checkpoint: they are not tuned
     again nor reported, their records are returned as given, and in a warm-start sweep
-    their gains seed the next point exactly as in an uninterrupted sweep.
+    their gains seed the next point exactly as in an uninterrupted sweep. ``bounds`` and
+    ``wob_limit_mode`` as in :func:`tune`.
     """
     s, params, settings, starts, seed, workers = _common(strategy, params, settings, init,
                                                          starts, seed, workers)
@@ -570,11 +598,14 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
     for x in w:
         v.positive("wob", x, unit="kN", allow_zero=True)
     cost = CostFunction(s, r, w, params=params, settings=settings, init=init,
-                        workers=workers, executor=executor)
+                        workers=workers, executor=executor, bounds=bounds,
+                        wob_limit_mode=wob_limit_mode)
     results: list[TuneResult | None] = [None] * r.size
     kw = dict(init=init, seed=seed, starts=starts)
-    for p, rec in _check_done(done, s, r, w).items():
+    for p, rec in _check_done(done, s, r, w, bounds).items():
         results[p] = _from_record(s, r[p], w[p], rec, **kw)
+        results[p].bounds = bounds_dict(s, bounds)
+        results[p].wob_limit_mode = cost.wob_limit_mode
 
     def report(p, found):
         u, f, hist = found
@@ -601,7 +632,7 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
     return _grid_arrays(s, results)
 
 
-def _check_done(done, s: Strategy, r, w) -> dict:
+def _check_done(done, s: Strategy, r, w, bounds=None) -> dict:
     if done is None:
         return {}
     if not isinstance(done, dict):
@@ -612,7 +643,7 @@ def _check_done(done, s: Strategy, r, w) -> dict:
             raise v.InputError(f"done: index {k!r} is not a point index in [0, {r.size})")
         if not isinstance(rec, dict) or "gains" not in rec or "cost" not in rec:
             raise v.InputError(f"done[{k}] must be a record with 'gains' and 'cost'")
-        s.check_gains(rec["gains"])
+        s.check_gains(rec["gains"], bounds)
         out[int(k)] = rec
     return out
 
@@ -627,7 +658,9 @@ def _from_record(s: Strategy, rpm, wob, rec, *, init, seed, starts) -> TuneResul
                       stick_fraction=num(rec.get("stick_fraction")),
                       period_s=num(rec.get("period_s")),
                       rms_top_error=num(rec.get("rms_top_error")),
-                      bit_range=num(rec.get("bit_range")), init=init, seed=seed, starts=starts)
+                      bit_range=num(rec.get("bit_range")),
+                      wob_excursion=num(rec.get("wob_excursion")), init=init, seed=seed,
+                      starts=starts)
 
 
 def _grid_arrays(s: Strategy, results) -> dict:
