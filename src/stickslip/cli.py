@@ -66,6 +66,43 @@ def parse_gains(text: str | None) -> dict:
     return gains
 
 
+def parse_bounds(items) -> dict:
+    """``["kW=0:200", ...]`` (``--bounds``, repeatable) -> {"kW": (0.0, 200.0)}; the values
+    are checked against the strategy later (:func:`stickslip.controllers.check_bounds`)."""
+    out = {}
+    for item in items or []:
+        name, sep, rng = item.partition("=")
+        lo, sep2, hi = rng.partition(":")
+        name = name.strip()
+        if not sep or not sep2 or not name:
+            raise v.InputError(f"--bounds must be NAME=LO:HI (e.g. kW=0:200), got {item!r}")
+        if name in out:
+            raise v.InputError(f"--bounds: {name} is given twice")
+        try:
+            out[name] = (float(lo), float(hi))
+        except ValueError:
+            raise v.InputError(f"--bounds: {name} needs numbers LO:HI, got {rng!r}") from None
+    return out
+
+
+def tuning_choices(a, strategy=None) -> tuple[dict, str]:
+    """(bounds, wob_limit_mode) from the config's [tuning] table and --bounds/--wob-limit
+    (the command line wins, gain by gain). With ``strategy``, the config's bounds of gains
+    that strategy lacks are left out (a config serves every strategy); --bounds are not."""
+    from .controllers import WOB_LIMIT_MODES, get_strategy
+    from .parameters import tuning_from_toml
+    cli = parse_bounds(a.bounds)
+    if a.wob_limit is not None:
+        v.choice("--wob-limit", a.wob_limit, WOB_LIMIT_MODES)
+    cfg = tuning_from_toml(a.config)
+    conf = cfg["bounds"]
+    if strategy is not None:
+        gains = get_strategy(strategy).gains
+        conf = {g: x for g, x in conf.items() if g in gains}
+    mode = a.wob_limit or cfg["wob_limit"] or "saturate"
+    return {**conf, **cli}, mode
+
+
 def load_params(path, lumped=True):
     """The config's parameters; ``lumped``: refuse a string from geometry (the engine
     simulates the lumped string only in this version)."""
@@ -179,13 +216,18 @@ def cmd_map(a) -> int:
     from .simulation import SimSettings
 
     params = load_params(a.config)
+    tuned = a.strategy != "imposed" and a.method == "nonlinear" and not gains
+    bounds, mode = tuning_choices(a, a.strategy if a.strategy != "imposed" else None)
+    if not tuned and not a.bounds:  # the config's bounds serve tuned maps only
+        bounds = {}
     settings = SimSettings(duration=a.duration, window_start=a.window_start)
     try:
         # the checkpoint goes beside --out (FILE.nc.ckpt); without --out there is none
         result = run_map(a.strategy, rpm, wob, init=a.init, method=a.method, params=params,
                          settings=settings, gains=gains or None, out=a.out,
                          restart=a.restart, progress=False if a.json else None,
-                         workers=workers_arg(a), warm_start=a.warm_start, seed=a.seed)
+                         workers=workers_arg(a), warm_start=a.warm_start, seed=a.seed,
+                         bounds=bounds or None, wob_limit_mode=mode)
     except MapInterrupted as e:
         sys.stderr.write(f"stickslip map: {e}\n")
         return exit_status()
@@ -216,15 +258,22 @@ def cmd_tune(a) -> int:
     v.choice("--strategy", a.strategy, tuple(STRATEGIES))
     v.choice("--init", a.init, ("rest", "steady"))
     params = load_params(a.config)
+    bounds, mode = tuning_choices(a, a.strategy)
     settings = SimSettings(duration=a.duration, window_start=a.window_start)
     r = tune(a.strategy, a.rpm, a.wob, params=params, settings=settings, init=a.init,
-             starts=a.starts, seed=a.seed, workers=a.workers)
+             starts=a.starts, seed=a.seed, workers=a.workers, bounds=bounds or None,
+             wob_limit_mode=mode)
+    searched = dict(zip(STRATEGIES[r.strategy].gains, STRATEGIES[r.strategy].bounds(bounds)))
     if a.json:
         d = r.to_dict()
-        print_json({k: d[k] for k in TUNE_KEYS})
+        out = {k: d[k] for k in TUNE_KEYS}
+        out["bounds"] = {g: list(x) for g, x in searched.items()}
+        out["wob_limit_mode"] = mode
+        print_json(out)
         return 0
     print(f"strategy {r.strategy} at {r.rpm:g} RPM, {r.wob:g} kN (init {r.init}, "
-          f"{r.starts} starts, seed {r.seed})")
+          f"{r.starts} starts, seed {r.seed}; weight-on-bit limit: {mode})")
+    print("  bounds " + ", ".join(f"{g} {lo:g}…{hi:g}" for g, (lo, hi) in searched.items()))
     for g, x in r.gains.items():
         print(f"  {g:<4} = {x:12.6g} {gain_bounds(g)[2]}")
     terms = f"RMS top-drive speed error {r.rms_top_error:.4g} rad/s"
@@ -233,6 +282,8 @@ def cmd_tune(a) -> int:
     print(f"  cost J = {r.cost:.6g} rad/s ({terms})")
     stable = ("stalled" if r.status == "stalled" else
               "stable" if r.sss < settings.stable_tol else "stick-slip")
+    if r.status == "infeasible":
+        stable = "infeasible"
     print(f"  SSS = {r.sss:.4g} ({stable}; stable below {settings.stable_tol:g}), "
           f"run status {r.status}, {r.evaluations} simulations")
     return 0
@@ -242,11 +293,16 @@ def cmd_reproduce(a) -> int:
     from .maps import MapInterrupted
     from .reproduce import run_reproduce
 
+    from .reproduce import check_plan_bounds
+
     params = load_params(a.config)
     v.integer("seed", a.seed, minimum=0)  # before --out is created
+    bounds, mode = tuning_choices(a)
+    check_plan_bounds(bounds)
     workers = workers_arg(a)
     try:
-        res = run_reproduce(a.out, quick=a.quick, seed=a.seed, params=params, workers=workers)
+        res = run_reproduce(a.out, quick=a.quick, seed=a.seed, params=params, workers=workers,
+                            bounds=bounds or None, wob_limit_mode=mode)
     except MapInterrupted as e:
         sys.stderr.write(f"stickslip reproduce: {e}\n")
         return exit_status()
@@ -432,6 +488,19 @@ def _run_options(p, *, init=True):
                    help="start of the steady-state window for SSS [s] (default: half the horizon)")
 
 
+def _tuning_options(p):
+    """The study's unstated choices as inputs (docs/model.md §7, §8)."""
+    p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
+                   help="tuning bounds of a gain, e.g. kW=0:200 (kP N·m/rad, kD N·m·s/rad, kW "
+                        "kN·s/rad; 0 <= LO <= HI <= 100x the study's bound); repeatable; "
+                        "overrides [tuning.bounds] of --config. Default: the study's kP <= "
+                        "1e5, kD <= 1e3, kW <= 1e3")
+    p.add_argument("--wob-limit", default=None, metavar="MODE",
+                   help="the ±20 %% weight-on-bit limit read as: saturate (default: the command "
+                        "is clipped) or constrain (no clipping; a run leaving the band is "
+                        "infeasible)")
+
+
 def _config_option(p):
     p.add_argument("--config", default=None, help="TOML file with [string] and [bit_rock] parameters")
 
@@ -494,6 +563,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help='print {"rpm": [...], "wob": [...], "sss": [[...]]}, sss[i][j] at '
                         'wob[i], rpm[j] (linear: max_real_eig)')
     _run_options(m)
+    _tuning_options(m)
     _config_option(m)
     _workers_option(m)
     m.set_defaults(func=cmd_map)
@@ -513,6 +583,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help='print {"strategy", "gains": {name: value}, "cost" [rad/s], "sss", '
                         '"status", "evaluations"}')
     _run_options(t)
+    _tuning_options(t)
     _config_option(t)
     _workers_option(t)
     t.set_defaults(func=cmd_tune)
@@ -542,6 +613,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quick", action="store_true",
                    help="coarser tuned maps (4 x 4) and fewer starts: about a minute")
     r.add_argument("--seed", type=int, default=0, help="seed of the tuning starts (default 0)")
+    _tuning_options(r)
     _config_option(r)
     _workers_option(r)
     r.set_defaults(func=cmd_reproduce)

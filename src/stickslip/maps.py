@@ -29,7 +29,8 @@ from . import __version__
 from . import engine as E
 from . import validation as v
 from .checkpoint import Checkpoint, fingerprint
-from .controllers import STRATEGIES, get_strategy, gain_bounds
+from .controllers import (STRATEGIES, WOB_LIMIT_MODES, bounds_dict, check_bounds, gain_bounds,
+                          get_strategy)
 from .linear import max_real_eigenvalue
 from .metrics import is_stable, summarize
 from .models import RPM
@@ -47,12 +48,14 @@ METHODS = ("nonlinear", "linear")
 #: per-point variables of a nonlinear map: (units, long name)
 POINT_VARS = {
     "sss": ("1", "stick-slip severity (w_bit,max - w_bit,min) / (2 w_ref) over the window"),
-    "status": ("", "how the run ended: ok, settled, periodic (early exit), diverged, or "
-                   "stalled (the bit's mean speed over the window below the stick threshold)"),
+    "status": ("", "how the run ended: ok, settled, periodic (early exit), diverged, "
+                   "stalled (the bit's mean speed over the window below the stick threshold), "
+                   "or infeasible (wob_limit_mode constrain: the weight-on-bit left its band)"),
     "stick_fraction": ("1", "share of the window with the bit nearly stopped"),
     "period_s": ("s", "stick-slip period (limit cycles only)"),
+    "wob_excursion": ("1", "largest |W - W_ref| / W_ref over the run (engine.O_WEXC)"),
 }
-FLOAT_VARS = ("sss", "stick_fraction", "period_s")
+FLOAT_VARS = ("sss", "stick_fraction", "period_s", "wob_excursion")
 
 
 class MapInterrupted(KeyboardInterrupt):
@@ -238,6 +241,8 @@ class _Request:
     tune_options: dict | None
     warm_start: bool
     seed: int
+    bounds: dict | None = None          # {gain: [lo, hi]} of a tuned map; None: the study's
+    wob_limit_mode: str = "saturate"
 
     @property
     def tuned(self) -> bool:
@@ -247,7 +252,7 @@ class _Request:
     def control(self):
         if self.strategy == "imposed":
             return None
-        return get_strategy(self.strategy).law(self.gains)
+        return get_strategy(self.strategy).law(self.gains, wob_limit_mode=self.wob_limit_mode)
 
     @property
     def n(self) -> int:
@@ -265,11 +270,12 @@ class _Request:
                 "settings": self.settings.to_dict(), "gains": self.gains,
                 "tune_options": self.tune_options if self.tuned else None,
                 "warm_start": self.warm_start, "seed": self.seed if self.tuned else None,
+                "bounds": self.bounds, "wob_limit_mode": self.wob_limit_mode,
                 "version": __version__}
 
 
 def _request(strategy, rpm, wob, init, method, params, settings, gains, tune_options,
-             warm_start, seed) -> _Request:
+             warm_start, seed, bounds=None, wob_limit_mode="saturate") -> _Request:
     strategy = v.choice("strategy", strategy, STRATEGY_NAMES)
     method = v.choice("method", method, METHODS)
     init = v.choice("init", init, ("rest", "steady"))
@@ -307,8 +313,14 @@ def _request(strategy, rpm, wob, init, method, params, settings, gains, tune_opt
         if not isinstance(tune_options, dict):
             raise v.InputError("tune_options must be a mapping")
         tune_options = dict(tune_options)
+    wob_limit_mode = v.choice("wob_limit_mode", wob_limit_mode, WOB_LIMIT_MODES)
+    if bounds is not None:
+        if not tuned:
+            raise v.InputError("bounds apply to tuned maps only (a controlled strategy, method "
+                               "nonlinear, no fixed gains)")
+        bounds = bounds_dict(get_strategy(strategy), bounds)
     req = _Request(strategy, rpm, wob, init, method, params, settings, gains, tune_options,
-                   warm_start, seed)
+                   warm_start, seed, bounds, wob_limit_mode)
     _check_budget(req)
     return req
 
@@ -339,7 +351,8 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
             gains: dict | None = None, checkpoint=None, out=None, restart=False,
             progress=None, workers=None, executor=None, tune_options: dict | None = None,
             warm_start=False, seed=0, chunk_size=None, on_chunk=None,
-            attrs=None) -> MapResult:
+            attrs=None, bounds: dict | None = None,
+            wob_limit_mode: str = "saturate") -> MapResult:
     """A stability map over ``rpm`` [RPM] x ``wob`` [kN] (default: the spec's 10 x 10 grid).
 
     strategy      ``imposed`` or ``s1``..``s4``; a controlled nonlinear map without ``gains``
@@ -361,6 +374,10 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
                   one, called once the map is complete), written with it to ``out``:
                   provenance that does not change the results (e.g. ``reproduce``'s stage
                   fingerprint); not part of the checkpoint's fingerprint
+    bounds        tuned maps: ``{gain: (lo, hi)}`` replacing the study's bounds of those gains
+                  (:func:`stickslip.controllers.check_bounds`)
+    wob_limit_mode  ``"saturate"`` (default) or ``"constrain"``: how the weight-on-bit limit
+                  is read (docs/model.md §7)
 
     Raises :class:`InputError` on bad input, :class:`CheckpointError` for a corrupt or
     foreign checkpoint and :class:`MapInterrupted` (a KeyboardInterrupt) on Ctrl-C.
@@ -368,7 +385,7 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
     from .files import check_writable
 
     req = _request(strategy, rpm, wob, init, method, params, settings, gains, tune_options,
-                   warm_start, seed)
+                   warm_start, seed, bounds, wob_limit_mode)
     if workers is not None:
         import numba
         workers = v.workers(workers, numba.config.NUMBA_NUM_THREADS)
@@ -516,7 +533,8 @@ def _run_tuned(req: _Request, records, ck, bar, on_chunk, workers, executor):
     tune_grid(req.strategy, rpm, wob, params=req.params, settings=req.settings,
               init=req.init, options=options or None, warm_start=req.warm_start,
               seed=req.seed, workers=workers, executor=executor,
-              on_point=on_point, done=done_before or None, **direct)
+              on_point=on_point, done=done_before or None, bounds=req.bounds,
+              wob_limit_mode=req.wob_limit_mode, **direct)
 
 
 def _linear_records(req: _Request) -> dict:
@@ -534,6 +552,15 @@ def _versions() -> dict:
     import scipy
     return {"stickslip": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
             "numba": numba.__version__, "xarray": xr.__version__}
+
+
+def _bounds_record(req: _Request):
+    """The gain bounds a tuned map searched, ``{gain: [lo, hi]}`` (the study's when not
+    given), for its metadata; None for an untuned map."""
+    if not req.tuned:
+        return None
+    b = check_bounds(get_strategy(req.strategy), req.bounds)
+    return {g: [float(lo), float(hi)] for g, (lo, hi) in b.items()}
 
 
 def _dataset(req: _Request, records: dict) -> xr.Dataset:
@@ -555,7 +582,7 @@ def _dataset(req: _Request, records: dict) -> xr.Dataset:
                           {"long_name": "linear stability of the steady rotation"})
     else:
         for name, (units, long_name) in POINT_VARS.items():
-            arr = grid(lambda r, n=name: r[n], object if name == "status" else float)
+            arr = grid(lambda r, n=name: r.get(n, np.nan), object if name == "status" else float)
             attrs = {"long_name": long_name}
             if units:
                 attrs["units"] = units
@@ -584,6 +611,8 @@ def _dataset(req: _Request, records: dict) -> xr.Dataset:
         "gains": json.dumps(req.gains, sort_keys=True),
         "tune_options": json.dumps(req.tune_options, sort_keys=True, default=repr),
         "warm_start": int(req.warm_start), "seed": int(req.seed),
+        "bounds": json.dumps(_bounds_record(req), sort_keys=True),
+        "wob_limit_mode": req.wob_limit_mode,
         "stable_tol": float(req.settings.stable_tol),
         "units": "top-drive speed rpm [RPM], weight-on-bit wob [kN]",
         "versions": json.dumps(_versions(), sort_keys=True),

@@ -107,10 +107,11 @@ class Parameters:
     def from_dict(cls, data: dict, source: str = "config") -> "Parameters":
         if not isinstance(data, dict):
             raise ConfigError(f"{source}: expected a table with [string] and [bit_rock]")
-        unknown = set(data) - {"string", "bit_rock"}
+        unknown = set(data) - {"string", "bit_rock", "tuning"}
         if unknown:
             raise ConfigError(f"{source}: unknown section [{sorted(unknown, key=str)[0]}]; "
-                              "allowed: [string], [bit_rock]")
+                              "allowed: [string], [bit_rock], [tuning]")
+        tuning_from_dict(data, source)  # checked here too: a bad [tuning] never loads
         try:
             return cls(string=_string_from(data.get("string", {}), source),
                        bit_rock=_law_from(data.get("bit_rock", {}), source))
@@ -138,6 +139,42 @@ class Parameters:
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"config: {p} is not valid TOML: {e}") from None
         return cls.from_dict(data, source=f"config {p.name}")
+
+
+def tuning_from_dict(data: dict, source: str = "config") -> dict:
+    """The config's ``[tuning]`` table: ``{"bounds": {gain: (lo, hi)}, "wob_limit": mode}``.
+
+    ``[tuning.bounds]`` holds ``GAIN = [LO, HI]`` (units of the gain: kP N·m/rad, kD
+    N·m·s/rad, kW kN·s/rad), each applied to every strategy having that gain; ``wob_limit``
+    is ``"saturate"`` or ``"constrain"`` (docs/model.md §7). Missing entries: ``{}`` and
+    None (the command line's or the study's)."""
+    from .controllers import STRATEGIES, WOB_LIMIT_MODES, check_bounds
+    t = _check_table(data.get("tuning", {}), "tuning", {"bounds", "wob_limit"}, source)
+    b = _check_table(t.get("bounds", {}), "tuning.bounds",
+                     {g for s in STRATEGIES.values() for g in s.gains}, source)
+    bounds = {}
+    for g, pair in b.items():
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise ConfigError(f"{source}: [tuning.bounds] {g} must be [LO, HI], got {pair!r}")
+        s = next(s for s in STRATEGIES.values() if g in s.gains)
+        try:
+            bounds[g] = check_bounds(s, {g: tuple(pair)})[g]
+        except v.InputError as e:
+            raise ConfigError(f"{source}: [tuning.bounds] {e}") from None
+    mode = t.get("wob_limit")
+    if mode is not None and mode not in WOB_LIMIT_MODES:
+        raise ConfigError(f"{source}: [tuning] wob_limit must be one of "
+                          f"{', '.join(WOB_LIMIT_MODES)}, got {mode!r}")
+    return {"bounds": bounds, "wob_limit": mode}
+
+
+def tuning_from_toml(path) -> dict:
+    """:func:`tuning_from_dict` of a TOML config file (None: no file, nothing set)."""
+    if path is None:
+        return {"bounds": {}, "wob_limit": None}
+    Parameters.from_toml(path)  # the whole file valid, with its one-line errors
+    data = tomllib.loads(Path(path).read_bytes().decode("utf-8"))
+    return tuning_from_dict(data, source=f"config {Path(path).name}")
 
 
 _STRING_KEYS = {"inertia_bit", "inertia_top", "natural_frequency", "stiffness",

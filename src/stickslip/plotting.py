@@ -193,3 +193,34 @@ def plot_modes(result, path=None, title=None):
         ax.set_title(title or f"Torsional modes, {result.top} top, {result.chain.elements} elements")
         ax.legend(fontsize=8, loc="best")
     return _save(fig, path)
+
+
+def plot_sensitivity(ds, path=None, title=None):
+    """Stable fraction and largest SSS of the tuned S2 and S3 against the kW upper bound,
+    one line per strategy and reading of the weight-on-bit limit (reproduce, stage 10)."""
+    with plt.rc_context(STYLE):
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+        kw = ds["kw_bound"].values
+        styles = {"saturate": "-o", "constrain": "--s"}
+        for si, name in enumerate(ds["strategy"].values):
+            for mi, mode in enumerate(ds["wob_limit_mode"].values):
+                lab = f"{str(name).upper()}, {mode}"
+                color = f"C{si}"
+                a1.plot(kw, 100 * ds["stable_fraction"].values[si, mi], styles[str(mode)],
+                        color=color, label=lab)
+                a2.plot(kw, ds["max_sss"].values[si, mi], styles[str(mode)], color=color,
+                        label=lab)
+        s1 = ds.attrs["s1_stable_fraction"]
+        a1.axhline(100 * s1, color="0.5", lw=1, label="S1 (same grid)")
+        for ax, lab in ((a1, "stable fraction [%]"), (a2, "largest SSS [–]")):
+            ax.set_xscale("log")
+            ax.set_xlabel("upper bound of kW [kN·s/rad]")
+            ax.set_ylabel(lab)
+        a1.set_ylim(-3, 103)
+        a1.legend(fontsize=8)
+        n = ds["rpm"].size * ds["wob"].size
+        fig.suptitle(title or f"Tuned S2 and S3 against the kW bound, weight-on-bit limit "
+                              f"±{100 * ds.attrs['wob_limit']:g} % saturated or a constraint "
+                              f"({ds['rpm'].size} × {ds['wob'].size} = {n} points)")
+        fig.tight_layout()
+    return _save(fig, path)

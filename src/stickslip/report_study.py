@@ -146,6 +146,9 @@ def build_report(params, settings, plan, data, maps, summary, figures, prov) -> 
                 caption="Table 1. Per strategy: largest SSS over the map, stable fraction "
                         "(linear: all eigenvalues in the left half-plane), range of each tuned gain."))
 
+    if "sensitivity" in data:
+        _sensitivity_section(r, data["sensitivity"], figures["sensitivity"], tol)
+
     r.add(Heading("Provenance"))
     tm = prov["timings_s"]
     r.add(Para(f"stickslip {prov['version']}, Python {prov['python']} on {prov['machine']}; seed "
@@ -158,3 +161,82 @@ def build_report(params, settings, plan, data, maps, summary, figures, prov) -> 
                  for k, t in tm.items()] + [["total", f"{sum(tm.values()):.1f}", ""]],
                 caption="Time taken per stage on this machine"))
     return r
+
+
+def _sensitivity_section(r: Report, ds, figure, tol):
+    """Section 5: S2 and S3 against the kW bound under both readings of the limit."""
+    kws = ds["kw_bound"].values
+    strats = [str(x) for x in ds["strategy"].values]
+    modes = [str(x) for x in ds["wob_limit_mode"].values]
+    frac, mx, kwm = (ds[k].values for k in ("stable_fraction", "max_sss", "max_tuned_kw"))
+    f = 100 * ds.attrs["wob_limit"]
+    n = ds["rpm"].size * ds["wob"].size
+    rows = []
+    for si, name in enumerate(strats):
+        for mi, mode in enumerate(modes):
+            for q, kw in enumerate(kws):
+                rows.append([name.upper(), mode, f"{kw:g}", f"{100 * frac[si, mi, q]:.0f} %",
+                             _fmt(mx[si, mi, q]), _fmt(kwm[si, mi, q])])
+    r.add(Heading("5. The study's unstated choices: the kW bound and the weight-on-bit limit"))
+    r.add(Para(f"The study bounds kP and kD, but says of kW only that it \"is limited so that "
+               f"the actual weight-on-bit variations are smaller than 20 %\". This project reads "
+               f"that by default as a saturation of the commanded weight-on-bit at ±{f:g} % of "
+               f"W_ref with kW ≤ 1e3 kN·s/rad (docs/model.md §7). Below, S2 and S3 are tuned "
+               f"again on every other speed and weight-on-bit of the tuned grid ({n} points) for "
+               f"kW upper bounds {', '.join(f'{x:g}' for x in kws)} kN·s/rad, under that "
+               f"reading (saturate) and under the other one (constrain: no clipping, a gain set "
+               f"whose weight-on-bit leaves ±{f:g} % at any time of the run is infeasible)."),
+          Figure(figure, "Figure 10. Stable fraction and largest SSS of tuned S2 and S3 against "
+                         "the kW bound, both readings of the weight-on-bit limit; grey: S1 on "
+                         "the same points."),
+          Table(["strategy", "reading", "kW bound [kN·s/rad]", "stable fraction", "max SSS",
+                 "largest tuned kW [kN·s/rad]"], rows,
+                caption=f"Table 2. Sensitivity of S2 and S3 to the kW bound and the reading of "
+                        f"the limit ({n} points; stable: SSS < {tol:g})."),
+          Para(_sensitivity_paragraph(ds)))
+
+
+def _sensitivity_paragraph(ds) -> str:
+    """What the measured numbers mean for the study's S2-vs-S3 comparison (every number
+    read from the data; the wording follows what the numbers show)."""
+    kws = ds["kw_bound"].values
+    frac = ds["stable_fraction"].values
+    kwm = ds["max_tuned_kw"].values
+    strats = [str(x) for x in ds["strategy"].values]
+    modes = [str(x) for x in ds["wob_limit_mode"].values]
+    s1 = ds.attrs["s1_stable_fraction"]
+    i2, i3 = strats.index("s2"), strats.index("s3")
+    ms, mc = modes.index("saturate"), modes.index("constrain")
+    pc = lambda x: f"{100 * x:.0f} %"  # noqa: E731
+    seq = lambda si, mi: " → ".join(pc(x) for x in frac[si, mi])  # noqa: E731
+    text = (f"With the limit saturated, S2's stable fraction goes {seq(i2, ms)} as the kW bound "
+            f"rises from {kws[0]:g} to {kws[-1]:g} kN·s/rad (S1 on the same points: {pc(s1)}), "
+            f"S3's {seq(i3, ms)}. Read as a constraint, S2 gives {seq(i2, mc)} and S3 "
+            f"{seq(i3, mc)}; the tuned kW then never exceeds {np.nanmax(kwm[:, mc]):.3g} "
+            "kN·s/rad whatever the bound, because the run starts from rest: the feedback speed "
+            "starts at zero, so the command starts at W_ref − kW w_ref and kW w_ref must stay "
+            "within the band. ")
+    s2_gain = frac[i2, ms, -1] - frac[i2, ms, 0]
+    s2_con = np.nanmax(frac[i2, mc]) - s1
+    if s2_gain > 0.1 and s2_con <= 0.05:
+        text += ("S2's advantage over S1 is therefore a product of the reading: it exists only "
+                 "when a large kW is allowed and the weight-on-bit is clipped, i.e. when the "
+                 "feedback acts as a bang-bang switch of ±20 % of the weight-on-bit. ")
+    elif s2_gain > 0.1:
+        text += "S2 gains from a larger kW bound under both readings. "
+    else:
+        text += "S2 hardly depends on the kW bound. "
+    best3 = np.nanmin(frac[i3] - frac[i2])  # S3's smallest lead over S2, cell by cell
+    if np.all(frac[i3] >= frac[i2] - 1e-12):
+        text += ("S3 stabilises at least as many points as S2 at every bound under both "
+                 "readings, so the study's ranking of S3 above S2 does not rest on the "
+                 "unstated choices")
+        text += (f" (its smallest lead, at equal bound and reading, is {100 * best3:.0f} "
+                 "percentage points)."
+                 if best3 > 0 else "; how far ahead it is does.")
+    else:
+        worse = [f"{kws[q]:g} ({modes[mi]})" for mi in range(len(modes))
+                 for q in range(len(kws)) if frac[i3, mi, q] < frac[i2, mi, q]]
+        text += ("S3 is behind S2 at kW bound(s) " + ", ".join(worse) + ", so the ranking of "
+                 "the two strategies depends on the unstated choices.")
+    return text

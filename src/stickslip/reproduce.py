@@ -9,6 +9,8 @@ Stages, each writing a PNG and the NetCDF behind it into the output folder:
  5. linearized imposed-speed map         fig05_linear
  6. S1 tuned map, fixed initial guess    fig06a_s1;  and with warm start  fig06b_s1_warm
  7-9. S2, S3, S4 tuned maps              fig07_s2, fig08_s3, fig09_s4
+10. S2 and S3 against the kW bound and the reading of the weight-on-bit limit
+                                         fig10_sensitivity
 
 then ``summary.json`` (table 10, with each stage's fingerprint), ``report.md`` and a
 self-contained ``report.html``. One run at a time per output folder (``.reproduce.lock``).
@@ -35,11 +37,15 @@ from . import __version__
 from . import validation as v
 from .checkpoint import fingerprint
 from .files import atomic_path, atomic_write_text
+from .controllers import STRATEGIES, WOB_LIMIT_MODES, check_bounds, get_strategy
 from .maps import MapResult, run_map
 from .parameters import Parameters
 from .progress import wants_bar
 from .simulation import SimSettings, simulate_batch
 
+#: kW upper bounds [kN·s/rad] of the sensitivity stage: 1 ... 1e3, the last the study's
+SENSITIVITY_KW = (1.0, 10.0, 100.0, 1000.0)
+SENSITIVITY_STRATEGIES = ("s2", "s3")
 TIME_SERIES_RPM = (60.0, 100.0, 140.0)
 TIME_SERIES_WOB = 245.0
 #: the lock file of a running reproduce, in its output folder
@@ -58,14 +64,59 @@ class Plan:
     tuned_rpm: tuple = tuple(np.linspace(40.0, 160.0, 10))
     tuned_wob: tuple = tuple(np.linspace(100.0, 300.0, 10))
     tune_options: dict = field(default_factory=dict)
+    #: the user's tuning bounds {gain: (lo, hi)}, applied to every strategy with that gain
+    bounds: dict = field(default_factory=dict)
+    wob_limit_mode: str = "saturate"
+    #: the sensitivity stage: kW upper bounds [kN·s/rad], and every SENSITIVITY_STEP-th
+    #: speed and weight-on-bit of the tuned grid (a subset, so the tuned maps' own points
+    #: are reused where the bound and the reading are theirs)
+    sensitivity_kw: tuple = SENSITIVITY_KW
+    sensitivity_step: int = 2
 
     @classmethod
-    def make(cls, quick: bool, seed: int) -> "Plan":
+    def make(cls, quick: bool, seed: int, bounds=None, wob_limit_mode="saturate") -> "Plan":
         seed = v.integer("seed", seed, minimum=0)
+        b = check_plan_bounds(bounds)
+        mode = v.choice("wob_limit_mode", wob_limit_mode, WOB_LIMIT_MODES)
         if not quick:
-            return cls(seed=seed)
+            return cls(seed=seed, bounds=b, wob_limit_mode=mode)
         return cls(quick=True, seed=seed, tuned_rpm=tuple(np.linspace(40.0, 160.0, 4)),
-                   tuned_wob=tuple(np.linspace(100.0, 300.0, 4)), tune_options={"starts": 2})
+                   tuned_wob=tuple(np.linspace(100.0, 300.0, 4)), tune_options={"starts": 2},
+                   bounds=b, wob_limit_mode=mode)
+
+    def strategy_bounds(self, name: str, **extra) -> dict | None:
+        """The user's bounds of the gains ``name`` has (and ``extra``), or None if none."""
+        gains = get_strategy(name).gains
+        b = {g: tuple(x) for g, x in {**self.bounds, **extra}.items() if g in gains}
+        return b or None
+
+    def map_extra(self, name: str) -> dict:
+        """Tuned-map arguments beyond the study's defaults (none by default, so the stage
+        fingerprints of a default run do not change)."""
+        d = {}
+        b = self.strategy_bounds(name)
+        if b:
+            d["bounds"] = b
+        if self.wob_limit_mode != "saturate":
+            d["wob_limit_mode"] = self.wob_limit_mode
+        return d
+
+
+def check_plan_bounds(bounds) -> dict:
+    """``{gain: (lo, hi)}`` for a whole study: every name a gain of some strategy, each pair
+    valid for every strategy that has it (:func:`stickslip.controllers.check_bounds`)."""
+    if bounds is None:
+        return {}
+    if not isinstance(bounds, dict):
+        raise v.InputError("bounds must be a mapping {gain: (lo, hi)}")
+    known = sorted({g for s in STRATEGIES.values() for g in s.gains})
+    out = {}
+    for name, pair in bounds.items():
+        if name not in known:
+            raise v.InputError(f"bounds: unknown gain {name!r}; allowed: {', '.join(known)}")
+        s = next(s for s in STRATEGIES.values() if name in s.gains)
+        out[name] = tuple(float(x) for x in check_bounds(s, {name: pair})[name])
+    return out
 
 
 @dataclass
@@ -93,10 +144,27 @@ def stages(plan: Plan) -> list[Stage]:
                  dict(strategy="s1", warm_start=False, **t)),
            Stage("s1_warm", "fig06b_s1_warm", "S1 tuned with warm start", "map",
                  dict(strategy="s1", warm_start=True, **t))]
+    for st in out:
+        if st.kind == "map" and st.map_args["strategy"] != "imposed":
+            st.map_args.update(plan.map_extra(st.map_args["strategy"]))
     for i, s in enumerate(("s2", "s3", "s4")):
         out.append(Stage(s, f"fig0{7 + i}_{s}", f"{s.upper()} tuned", "map",
-                         dict(strategy=s, warm_start=False, **t)))
+                         dict(strategy=s, warm_start=False, **t, **plan.map_extra(s))))
+    out.append(Stage("sensitivity", "fig10_sensitivity",
+                     "S2 and S3 against the kW bound and the reading of the limit",
+                     "sensitivity", dict(sensitivity_args(plan), seed=plan.seed,
+                                         tune_options=t["tune_options"],
+                                         tuned_rpm=t["rpm"], tuned_wob=t["wob"])))
     return out
+
+
+def sensitivity_args(plan: Plan) -> dict:
+    """What the sensitivity stage computes: the coarse grid, the kW bounds, the readings."""
+    k = plan.sensitivity_step
+    return {"rpm": np.array(plan.tuned_rpm)[::k], "wob": np.array(plan.tuned_wob)[::k],
+            "kw_bounds": np.array(plan.sensitivity_kw), "modes": list(WOB_LIMIT_MODES),
+            "strategies": list(SENSITIVITY_STRATEGIES),
+            "bounds": {g: list(x) for g, x in plan.bounds.items()}}
 
 
 def _stage_fingerprint(stage: Stage, params: Parameters, settings: SimSettings) -> str:
@@ -175,6 +243,87 @@ def map_summary(m: MapResult) -> dict:
     return d
 
 
+def _map_numbers(m_sss, m_status, tol) -> tuple[float, float | None]:
+    from .metrics import is_stable
+    st = is_stable(m_sss, m_status, tol)
+    mx = float(np.nanmax(m_sss)) if np.isfinite(m_sss).any() else None
+    return float(np.mean(st)), mx
+
+
+def _sensitivity_data(plan: Plan, params, settings, maps, workers) -> xr.Dataset:
+    """S2 and S3 tuned on the coarse grid for every kW upper bound under both readings of
+    the weight-on-bit limit. Points of a tuned map are tuned independently (cold, no warm
+    start), so where the bound and the reading are the tuned map's own, its values at the
+    coarse grid's points are exactly what a fresh run would give: they are reused."""
+    a = sensitivity_args(plan)
+    k = plan.sensitivity_step
+    kws, modes, strats = a["kw_bounds"], a["modes"], a["strategies"]
+    shape = (len(strats), len(modes), len(kws))
+    frac, mx, kw_max = np.full(shape, np.nan), np.full(shape, np.nan), np.full(shape, np.nan)
+    reused = np.zeros(shape, dtype=np.int64)
+    tol = settings.stable_tol
+    for i, name in enumerate(strats):
+        strat = get_strategy(name)
+        main = maps[name].dataset.isel(rpm=slice(None, None, k), wob=slice(None, None, k))
+        main_b = check_bounds(strat, plan.strategy_bounds(name))
+        lo = plan.bounds.get("kW", (0.0, None))[0]
+        for j, mode in enumerate(modes):
+            for q, hi in enumerate(kws):
+                b = plan.strategy_bounds(name, kW=(min(lo, float(hi)), float(hi)))
+                if mode == plan.wob_limit_mode and check_bounds(strat, b) == main_b:
+                    sss, status, kw = (main["sss"].values, main["status"].values,
+                                       main["gain_kW"].values)
+                    reused[i, j, q] = 1
+                else:
+                    m = run_map(name, a["rpm"], a["wob"], params=params, settings=settings,
+                                seed=plan.seed, tune_options=dict(plan.tune_options) or None,
+                                bounds=b, wob_limit_mode=mode, checkpoint=False,
+                                progress=False, workers=workers)
+                    sss, status, kw = m.sss, m.status, m.gains["kW"]
+                f, x = _map_numbers(sss, status, tol)
+                frac[i, j, q] = f
+                mx[i, j, q] = np.nan if x is None else x
+                kw_max[i, j, q] = float(np.max(kw))
+    s1 = maps["s1"].dataset.isel(rpm=slice(None, None, k), wob=slice(None, None, k))
+    s1_frac, s1_max = _map_numbers(s1["sss"].values, s1["status"].values, tol)
+    dims = ("strategy", "wob_limit_mode", "kw_bound")
+    return xr.Dataset(
+        {"stable_fraction": (dims, frac, {"units": "1", "long_name": "stable fraction of "
+                                          "the coarse grid (SSS < stable_tol, not stalled or "
+                                          "infeasible)"}),
+         "max_sss": (dims, mx, {"units": "1", "long_name": "largest SSS on the coarse grid"}),
+         "max_tuned_kw": (dims, kw_max, {"units": "kN·s/rad",
+                                         "long_name": "largest tuned kW on the coarse grid"}),
+         "reused": (dims, reused, {"long_name": "1: the tuned map's own points, reused"})},
+        coords={"strategy": ("strategy", np.array(strats, dtype=object)),
+                "wob_limit_mode": ("wob_limit_mode", np.array(modes, dtype=object)),
+                "kw_bound": ("kw_bound", np.asarray(kws, float),
+                             {"units": "kN·s/rad", "long_name": "upper bound of kW"}),
+                "rpm": ("rpm", np.asarray(a["rpm"], float), {"units": "RPM"}),
+                "wob": ("wob", np.asarray(a["wob"], float), {"units": "kN"})},
+        attrs={"s1_stable_fraction": s1_frac,
+               "s1_max_sss": np.nan if s1_max is None else s1_max,
+               "wob_limit": 0.2, "main_wob_limit_mode": plan.wob_limit_mode})
+
+
+def sensitivity_summary(ds: xr.Dataset) -> dict:
+    """The summary's ``sensitivity`` block from the stage's dataset."""
+    num = lambda x: None if not np.isfinite(x) else float(x)  # noqa: E731
+    out = {"kw_bounds": [float(x) for x in ds["kw_bound"].values],
+           "grid": {"rpm": [float(x) for x in ds["rpm"].values],
+                    "wob": [float(x) for x in ds["wob"].values]},
+           "s1": {"stable_fraction": num(ds.attrs["s1_stable_fraction"]),
+                  "max_sss": num(ds.attrs["s1_max_sss"])}}
+    for si, name in enumerate(ds["strategy"].values):
+        out[str(name)] = {
+            str(mode): {key: [num(x) for x in ds[var].values[si, mi]]
+                        for key, var in (("stable_fraction", "stable_fraction"),
+                                         ("max_sss", "max_sss"),
+                                         ("max_tuned_kw", "max_tuned_kw"))}
+            for mi, mode in enumerate(ds["wob_limit_mode"].values)}
+    return out
+
+
 @dataclass
 class ReproduceResult:
     out: Path
@@ -185,13 +334,16 @@ class ReproduceResult:
 
 
 def run_reproduce(out="results", *, quick=False, seed=0, params: Parameters | None = None,
-                  workers=None, progress=None) -> ReproduceResult:
+                  workers=None, progress=None, bounds: dict | None = None,
+                  wob_limit_mode: str = "saturate") -> ReproduceResult:
     """Run every stage into ``out`` and write summary.json, report.md and report.html.
     The folder is locked for the whole run (a second run into it is refused), and the
-    summary and report are written only if every stage's file holds this run's data."""
+    summary and report are written only if every stage's file holds this run's data.
+    ``bounds`` ``{gain: (lo, hi)}`` apply to every tuned strategy with that gain;
+    ``wob_limit_mode`` is the reading of the weight-on-bit limit of the tuned maps."""
     params = params or Parameters()
     settings = SimSettings()
-    plan = Plan.make(bool(quick), seed)
+    plan = Plan.make(bool(quick), seed, bounds, wob_limit_mode)
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -259,7 +411,8 @@ def _run_all(out: Path, params, settings, plan: Plan, workers, progress) -> Repr
     for i, st in enumerate(all_stages, 1):
         if show:  # one line per stage; a map draws its own point bar beneath it
             sys.stderr.write(f"[{i}/{len(all_stages)}] {st.figure}: {st.title}\n")
-        ds, seconds, was_reused = _run_stage(st, params, settings, out, workers, progress)
+        ds, seconds, was_reused = _run_stage(st, params, settings, out, workers, progress,
+                                             plan, maps)
         data[st.key] = ds
         if st.kind == "map":
             maps[st.key] = MapResult(ds)
@@ -278,6 +431,8 @@ def _run_all(out: Path, params, settings, plan: Plan, workers, progress) -> Repr
             maps[st.key].plot(png, title=st.title, sss_max=top)
         elif st.kind == "bit_rock":
             plotting.plot_bit_rock(params.bit_rock, path=png)
+        elif st.kind == "sensitivity":
+            plotting.plot_sensitivity(data[st.key], path=png)
         else:
             plotting.plot_runs(_runs_from_dataset(data[st.key]), path=png,
                                title=f"Bit speed vs time, imposed top-drive speed, "
@@ -287,7 +442,11 @@ def _run_all(out: Path, params, settings, plan: Plan, workers, progress) -> Repr
     _check_stage_files(all_stages, fingerprints, out)
     summary = {"strategies": {k: map_summary(m) for k, m in maps.items()},
                "stable_tol": settings.stable_tol, "seed": plan.seed, "quick": plan.quick,
-               "version": __version__, "fingerprints": fingerprints}
+               "version": __version__, "fingerprints": fingerprints,
+               "sensitivity": sensitivity_summary(data["sensitivity"])}
+    if plan.bounds or plan.wob_limit_mode != "saturate":  # recorded only when not the study's
+        summary["bounds"] = {g: list(x) for g, x in plan.bounds.items()}
+        summary["wob_limit_mode"] = plan.wob_limit_mode
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, sort_keys=True) + "\n")
     prov = {"version": __version__, "seed": plan.seed, "quick": plan.quick,
             "python": platform.python_version(), "machine": platform.machine(),
@@ -300,7 +459,7 @@ def _run_all(out: Path, params, settings, plan: Plan, workers, progress) -> Repr
                            figures=figures)
 
 
-def _run_stage(st: Stage, params, settings, out: Path, workers, progress):
+def _run_stage(st: Stage, params, settings, out: Path, workers, progress, plan, maps):
     """The stage's dataset, its compute time [s] and whether it was reused from ``out``.
     A reused stage reports the time it took when it was computed."""
     t0 = time.perf_counter()
@@ -321,6 +480,8 @@ def _run_stage(st: Stage, params, settings, out: Path, workers, progress):
         ds = m.dataset
     else:
         ds = (_bit_rock_data(params) if st.kind == "bit_rock"
+              else _sensitivity_data(plan, params, settings, maps, workers)
+              if st.kind == "sensitivity"
               else _time_series_data(params, settings, workers))
         ds.attrs.update(provenance())
         _save_dataset(ds, nc)
