@@ -215,3 +215,26 @@ def test_summary_is_not_written_over_data_another_run_replaced(quick_run, tmp_pa
         R.run_reproduce(out, quick=True, progress=False)
     assert not any((out / n).exists() for n in ("summary.json", "report.md", "report.html"))
     assert json.loads((quick_run[0] / "summary.json").read_text())["fingerprints"]["s4"]
+
+
+def test_sensitivity_block_matches_maps_computed_directly(quick_run):
+    """The summary's sensitivity numbers equal tuned maps run directly on its grid: one that
+    the stage computed (S2, constrain, kW <= 10) and one it reused from the S3 map
+    (saturate, kW <= 1e3, the study's reading and bound)."""
+    from stickslip.maps import run_map
+    out, _ = quick_run
+    sens = json.loads((out / "summary.json").read_text())["sensitivity"]
+    plan = Plan.make(True, 0)
+    assert sens["kw_bounds"] == [1.0, 10.0, 100.0, 1000.0]
+    assert sens["grid"]["rpm"] == list(np.array(plan.tuned_rpm)[::2])
+    for strategy, mode, kw in [("s2", "constrain", 10.0), ("s3", "saturate", 1000.0)]:
+        m = run_map(strategy, sens["grid"]["rpm"], sens["grid"]["wob"],
+                    tune_options=dict(plan.tune_options), bounds={"kW": (0.0, kw)},
+                    wob_limit_mode=mode, checkpoint=False, progress=False)
+        q = sens["kw_bounds"].index(kw)
+        block = sens[strategy][mode]
+        assert block["stable_fraction"][q] == m.stable_fraction()
+        assert block["max_sss"][q] == float(np.nanmax(m.sss))
+        assert block["max_tuned_kw"][q] == float(m.gains["kW"].max())
+    ds = xr.load_dataset(out / "fig10_sensitivity.nc", engine="h5netcdf")
+    assert ds["reused"].values.sum() == 2  # S2 and S3 at the study's bound and reading

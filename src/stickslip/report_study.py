@@ -213,9 +213,15 @@ def _sensitivity_paragraph(ds) -> str:
             f"rises from {kws[0]:g} to {kws[-1]:g} kN·s/rad (S1 on the same points: {pc(s1)}), "
             f"S3's {seq(i3, ms)}. Read as a constraint, S2 gives {seq(i2, mc)} and S3 "
             f"{seq(i3, mc)}; the tuned kW then never exceeds {np.nanmax(kwm[:, mc]):.3g} "
-            "kN·s/rad whatever the bound, because the run starts from rest: the feedback speed "
-            "starts at zero, so the command starts at W_ref − kW w_ref and kW w_ref must stay "
-            "within the band. ")
+            "kN·s/rad whatever the bound. ")
+    # from rest the feedback speed starts at zero: the command starts at W_ref − kW w_ref,
+    # so a feasible kW is at most f W_ref / w_ref, whose largest value on the grid is this
+    f_lim = ds.attrs["wob_limit"]
+    start_cap = f_lim * float(ds["wob"].max()) / (float(ds["rpm"].min()) * RPM)
+    if np.nanmax(kwm[:, mc]) <= start_cap * (1 + 1e-9):
+        text += (f"That is the start from rest: the feedback speed starts at zero, so the "
+                 f"command starts at W_ref − kW w_ref, and kW w_ref ≤ {100 * f_lim:g} % of W_ref "
+                 f"allows at most {start_cap:.3g} kN·s/rad on this grid. ")
     s2_gain = frac[i2, ms, -1] - frac[i2, ms, 0]
     s2_con = np.nanmax(frac[i2, mc]) - s1
     if s2_gain > 0.1 and s2_con <= 0.05:
