@@ -133,11 +133,11 @@ def test_report_is_self_contained(quick_run):
     out, _ = quick_run
     html = (out / "report.html").read_text()
     md = (out / "report.md").read_text()
-    assert html.count("data:image/png;base64,") == 10
+    assert html.count("data:image/png;base64,") == 11  # figures 1-10 (6a and 6b) with fig. 10 the sensitivity
     # nothing fetched from elsewhere: every src is an embedded image
     assert all(s.startswith("data:") for s in re.findall(r'src="([^"]*)"', html))
     assert "<link" not in html and "<script" not in html
-    for name in ("Provenance", "Summary", "Model and parameters"):
+    for name in ("Provenance", "Summary", "Model and parameters", "unstated choices"):
         assert name in md and name in html
     # every figure the Markdown points to exists beside it
     for path in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md):
