@@ -327,7 +327,8 @@ def test_crafted_checkpoint_text_is_a_clean_error(tmp_path, text, match):
     one_line_error(r, 2, "checkpoint", match)
 
 
-GOOD = {"sss": 0.5, "status": "periodic", "stick_fraction": 0.25, "period_s": 3.0}
+GOOD = {"sss": 0.5, "status": "periodic", "stick_fraction": 0.25, "period_s": 3.0,
+        "wob_excursion": 0.0}
 
 
 def _write_checkpoint(path, fp, records):
@@ -344,6 +345,7 @@ def _write_checkpoint(path, fp, records):
     ({"sss": "0.5"}, "sss must be a float"),
     ({"sss": -0.1}, "out of range"),
     ({"sss": float("nan")}, "NaN exactly when the run diverged"),
+    ({"wob_excursion": -1.0}, "wob_excursion = -1.0 is out of range"),
     ({"status": "bogus"}, "status must be one of"),
     ({"status": 3}, "status must be one of"),
     ({"stick_fraction": 1.5}, "stick_fraction"),
@@ -369,7 +371,7 @@ def test_a_possible_record_with_a_recomputed_checksum_is_reused(tmp_path, case_c
     recs = {k: dict(GOOD) for k in range(4)}
     recs[2]["sss"] = 123.0
     recs[3] = {"sss": float("nan"), "status": "diverged", "stick_fraction": float("nan"),
-               "period_s": float("nan")}
+               "period_s": float("nan"), "wob_excursion": float("nan")}
     _write_checkpoint(ckpt, fp, recs)
     m = run_map("imposed", RPM2, WOB2, settings=SHORT, checkpoint=ckpt, progress=False)
     assert case_counter == [] and m.sss[1, 0] == 123.0 and math.isnan(m.sss[1, 1])

@@ -470,7 +470,7 @@ def _record_validator(req: _Request):
     range. The checksum only detects accidental damage (anyone can recompute it), so this
     is what keeps an impossible value out of a resumed map."""
     tuned = req.tuned
-    keys = {"sss", "stick_fraction", "period_s", "status"} | ({"cost", "gains"} if tuned else set())
+    keys = {*FLOAT_VARS, "status"} | ({"cost", "gains"} if tuned else set())
     gain_names = set(get_strategy(req.strategy).gains) if tuned else set()
 
     def finite_or_nan(rec, key, lo=0.0, hi=math.inf, *, open_lo=False):
@@ -495,10 +495,11 @@ def _record_validator(req: _Request):
             raise ValueError(f"status must be one of {', '.join(E.STATUS_NAMES)}, got "
                              f"{v._show(status)}")
         sss = finite_or_nan(rec, "sss")
-        if math.isnan(sss) != (status == "diverged"):
-            raise ValueError("sss is NaN exactly when the run diverged")
+        if math.isnan(sss) != (status in ("diverged", "infeasible")):
+            raise ValueError("sss is NaN exactly when the run diverged or was infeasible")
         finite_or_nan(rec, "stick_fraction", 0.0, 1.0)
         finite_or_nan(rec, "period_s", open_lo=True)
+        finite_or_nan(rec, "wob_excursion")
         if not tuned:
             return
         finite_or_nan(rec, "cost")
