@@ -311,7 +311,11 @@ def test_cli_tune_json_matches_the_api():
                        stdin=subprocess.DEVNULL)
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout)
-    assert set(d) == {"strategy", "gains", "cost", "sss", "status", "evaluations"}
+    assert set(d) == {"strategy", "gains", "cost", "sss", "status", "evaluations", "bounds",
+                      "wob_limit_mode"}
+    # the study's bounds and reading unless --bounds / --wob-limit say otherwise
+    assert d["bounds"] == {"kP": [0.0, 1e5], "kD": [0.0, 1e3], "kW": [0.0, 1e3]}
+    assert d["wob_limit_mode"] == "saturate"
     r = T.tune("s3", 100, 245, starts=2, seed=3, settings=SHORT)
     assert d["strategy"] == "s3" and d["gains"] == r.gains and d["cost"] == r.cost
     assert d["sss"] == r.sss and d["status"] == r.status and d["evaluations"] == r.evaluations

@@ -595,7 +595,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0, help="seed of the extra starts (default 0)")
     t.add_argument("--json", action="store_true",
                    help='print {"strategy", "gains": {name: value}, "cost" [rad/s], "sss", '
-                        '"status", "evaluations"}')
+                        '"status", "evaluations", "bounds": {name: [lo, hi]} (the box '
+                        'searched), "wob_limit_mode"}')
     _run_options(t)
     _tuning_options(t)
     _config_option(t)
