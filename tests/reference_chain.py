@@ -42,6 +42,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.integrate import solve_ivp, simpson
 
+from stickslip.strings import INCH, Damping, GeometryString, Section
+
 from reference import _refined  # the parabola-refined extremum of the 2-DOF reference
 
 RPM = math.pi / 30.0  # rad/s per RPM
@@ -347,3 +349,44 @@ def first_exceedance(t, w, threshold):
     if i == 0:
         return float(t[0])
     return float(t[i - 1] + (threshold - w[i - 1]) / (w[i] - w[i - 1]) * (t[i] - t[i - 1]))
+
+
+# --- the strings the tests use -------------------------------------------------------------------
+def short_string(elements=8):
+    """3000 m of 5" x 4.276" steel pipe over 200 m of rigid 6 1/2" x 2 13/16" collars,
+    modal_ratio 0.1: about the study's string (k ~ 314 N·m/rad, ~400 kg·m² of inertia), with
+    stick-slip at 60 RPM, 245 kN."""
+    pipe = Section(3000.0, 5 * INCH, 4.276 * INCH, elements=elements)
+    collars = Section(200.0, 6.5 * INCH, 2.8125 * INCH, rigid=True)
+    return GeometryString((pipe, collars), top_drive_inertia=2900.0,
+                          damping=Damping("modal_ratio", (0.1,)))
+
+
+def ten_element_string():
+    pipe = Section(3000.0, 5 * INCH, 4.276 * INCH, elements=10)
+    collars = Section(200.0, 6.5 * INCH, 2.8125 * INCH, rigid=True)
+    # Rayleigh damping: β K on the twist rates and α M on every node's absolute speed
+    return GeometryString((pipe, collars), top_drive_inertia=2900.0,
+                          damping=Damping("rayleigh", (0.02, 0.05))).chain()
+
+
+def uniform_string(elements=100, length=5000.0):
+    """5" x 4.276" steel pipe, no collars, no bit inertia, no damping."""
+    pipe = Section(length, 5 * INCH, 4.276 * INCH, elements=elements)
+    g = GeometryString((pipe,), top_drive_inertia=2900.0, damping=Damping("modal_ratio", (0.0,)))
+    return g, pipe.wave_speed
+
+
+def front_arrival(t, bit_speed, w_ref):
+    """(first time the bit reaches 2/3 w_ref, first time it reaches 1e-3 w_ref).
+
+    The top starts at w_ref from rest, a step in speed. In a lumped chain the step's front is
+    an Airy function (dispersion of the lattice) centred at t = x/c, where it has reached 1/3 of
+    the step; the free bit end doubles it. So the bit speed passes 2/3 w_ref at L/c (measured
+    −0.02 element travel times at N = 100, −0.04 at N = 25), while a small threshold is met
+    early by the Airy precursor, by ~ N^(1/3) element times (1e-3 w_ref: −9 at N = 100): no
+    small threshold is "within one element's travel time" of L/c for a lumped chain."""
+    return (first_exceedance(t, bit_speed, 2.0 / 3.0 * w_ref),
+            first_exceedance(t, bit_speed, 1e-3 * w_ref))
+
+

@@ -23,7 +23,6 @@ from stickslip.bitrock import NoTorqueLaw, TanhRationalLaw
 from stickslip.controllers import ControlLaw
 from stickslip.parameters import Parameters
 from stickslip.simulation import SimSettings, simulate
-from stickslip.strings import INCH, Damping, GeometryString, Section
 
 PARAMS = Parameters()
 DURATION = 100.0
@@ -63,17 +62,9 @@ def test_n1_reference_matches_the_two_dof_engine(name):
         assert np.isclose(ref["wob"].max(), 1.2 * 245.0) and np.isclose(ref["wob"].min(), 0.8 * 245.0)
 
 
-def ten_element_string():
-    pipe = Section(3000.0, 5 * INCH, 4.276 * INCH, elements=10)
-    collars = Section(200.0, 6.5 * INCH, 2.8125 * INCH, rigid=True)
-    # Rayleigh damping: β K on the twist rates and α M on every node's absolute speed
-    return GeometryString((pipe, collars), top_drive_inertia=2900.0,
-                          damping=Damping("rayleigh", (0.02, 0.05))).chain()
-
-
 @pytest.mark.parametrize("control", [None, S1], ids=["imposed", "s1"])
 def test_energy_balance_of_a_ten_element_string(control):
-    chain = ten_element_string()
+    chain = rc.ten_element_string()
     assert chain.elements == 10 and chain.absolute_damping.min() > 0
     sol = rc.solve(rc.model_from_chain(chain, TanhRationalLaw(), control), 60.0, 245.0,
                    duration=50.0)
@@ -84,28 +75,8 @@ def test_energy_balance_of_a_ten_element_string(control):
     assert abs(residual) < 2e-11 * e["w_in"], e       # measured 5e-12
 
 
-def uniform_string(elements=100, length=5000.0):
-    """5" x 4.276" steel pipe, no collars, no bit inertia, no damping."""
-    pipe = Section(length, 5 * INCH, 4.276 * INCH, elements=elements)
-    g = GeometryString((pipe,), top_drive_inertia=2900.0, damping=Damping("modal_ratio", (0.0,)))
-    return g, pipe.wave_speed
-
-
-def front_arrival(t, bit_speed, w_ref):
-    """(first time the bit reaches 2/3 w_ref, first time it reaches 1e-3 w_ref).
-
-    The top starts at w_ref from rest, a step in speed. In a lumped chain the step's front is
-    an Airy function (dispersion of the lattice) centred at t = x/c, where it has reached 1/3 of
-    the step; the free bit end doubles it. So the bit speed passes 2/3 w_ref at L/c (measured
-    −0.02 element travel times at N = 100, −0.04 at N = 25), while a small threshold is met
-    early by the Airy precursor, by ~ N^(1/3) element times (1e-3 w_ref: −9 at N = 100): no
-    small threshold is "within one element's travel time" of L/c for a lumped chain."""
-    return (rc.first_exceedance(t, bit_speed, 2.0 / 3.0 * w_ref),
-            rc.first_exceedance(t, bit_speed, 1e-3 * w_ref))
-
-
 def test_wave_front_reaches_the_bit_after_L_over_c():
-    g, c = uniform_string()
+    g, c = rc.uniform_string()
     chain = g.chain()
     t_wave = 5000.0 / c
     t_elem = t_wave / chain.elements
@@ -113,7 +84,7 @@ def test_wave_front_reaches_the_bit_after_L_over_c():
                    duration=1.5 * t_wave, rtol=1e-9, atol=1e-12)
     t = np.linspace(0.0, 1.5 * t_wave, 30001)
     w_ref = 60.0 * math.pi / 30.0
-    arrival, first_signal = front_arrival(t, sol.bit_speed(t), w_ref)
+    arrival, first_signal = rc.front_arrival(t, sol.bit_speed(t), w_ref)
     assert abs(arrival - t_wave) < t_elem, (arrival, t_wave, t_elem)
     # causality: nothing reaches the bit long before the front (measured 0.91 L/c)
     assert first_signal > 0.8 * t_wave

@@ -1,0 +1,146 @@
+"""Benchmark: the N-node engine on a 100-element string against scipy solve_ivp (issue 11;
+targets: <= 50 ms per run on one core, >= 100x scipy).
+
+string      examples/land_well_5km.toml (5000 m of 5" pipe over 200 m of 6 1/2" collars,
+            modal_ratio 0.05) with max_element_length = 52.1 m: 96 + 4 = 100 elements, 101
+            nodes (the file's own 50 m gives 104).
+case        imposed top-drive speed 60 RPM, 245 kN, from rest, 200 s, SSS over the second half.
+stickslip   ``simulate_batch([60], [245], workers=1, record=False)``, median of --repeats after
+            one warm-up (JIT compile excluded). Skipped, with a note, while the engine refuses a
+            string from geometry.
+scipy       what a Python user would write: the free nodes' M θ'' + C θ' + K θ = τ with the
+            dense (M, K, C) of ``Chain.matrices()`` (node 0 prescribed at w_ref t), a numpy
+            right-hand side, SSS from the bit speed every 0.01 s of the window (t_eval):
+            * BDF, rtol 1e-6 (scipy's default atol), with the banded ``jac_sparsity`` pattern
+              (the stiff solver a user would pick for a stiff chain),
+            * LSODA, rtol 1e-6 (automatic stiffness switching, finite-difference Jacobian),
+            * RK45, rtol 1e-6 (the default method; --rk45, slow: the stuck bit is stiff).
+            One core (OMP/OPENBLAS threads 1); median of --repeats.
+accuracy    each method's SSS against BDF at rtol = atol = 1e-9 (not timed).
+
+    python benchmarks/bench_chain.py                 # BDF and LSODA, 3 repeats
+    python benchmarks/bench_chain.py --repeats 1 --rk45
+"""
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy  # noqa: E402
+import scipy.sparse as sp  # noqa: E402
+from scipy.integrate import solve_ivp  # noqa: E402
+
+from stickslip.parameters import Parameters  # noqa: E402
+from stickslip.validation import InputError  # noqa: E402
+
+RPM_60, WOB, DURATION, ELEMENT_LENGTH = 60.0, 245.0, 200.0, 52.1
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "land_well_5km.toml"
+
+
+def params_100():
+    p = Parameters.from_toml(EXAMPLE)
+    p = replace(p, string=replace(p.string, max_element_length=ELEMENT_LENGTH))
+    assert p.chain().elements == 100, p.chain().elements
+    return p
+
+
+def user_problem(params, w_ref, wob):
+    """rhs(t, u), u0, jac_sparsity of the free nodes 1..N, u = (θ_1..N, θ'_1..N)."""
+    M, K, C = params.chain().matrices()
+    n = K.shape[0] - 1
+    inv_m = 1.0 / np.diag(M)[1:]
+    kff, cff = K[1:, 1:], C[1:, 1:]
+    k0, c0 = K[1:, 0], C[1:, 0]
+    law = params.bit_rock
+
+    def rhs(t, u):
+        th, om = u[:n], u[n:]
+        tau = -(kff @ th) - (cff @ om) - k0 * (w_ref * t) - c0 * w_ref
+        tau[-1] += law.torque(om[-1], wob)
+        return np.concatenate([om, tau * inv_m])
+
+    band = sp.diags([1, 1, 1], [-1, 0, 1], shape=(n, n))
+    sparsity = sp.bmat([[None, sp.identity(n)], [band, band]]).toarray() != 0
+    return rhs, np.zeros(2 * n), sparsity
+
+
+def scipy_run(params, method, rtol, atol=1e-6):
+    w_ref = RPM_60 * math.pi / 30.0
+    rhs, u0, sparsity = user_problem(params, w_ref, WOB)
+    n = u0.size // 2
+    t_eval = np.linspace(DURATION / 2, DURATION, int(round(DURATION / 2 / 0.01)) + 1)
+    kw = {"jac_sparsity": sparsity} if method == "BDF" else {}
+    t0 = time.perf_counter()
+    r = solve_ivp(rhs, (0.0, DURATION), u0, method=method, rtol=rtol, atol=atol,
+                  t_eval=t_eval, **kw)
+    el = time.perf_counter() - t0
+    if not r.success:
+        raise RuntimeError(f"{method}: {r.message}")
+    w = r.y[2 * n - 1]
+    return el, (w.max() - w.min()) / (2 * w_ref), r.nfev
+
+
+def engine_runs(params, repeats):
+    from stickslip.simulation import SimSettings, simulate_batch
+    settings = SimSettings(duration=DURATION)
+    go = lambda: simulate_batch([RPM_60], [WOB], params=params, settings=settings,  # noqa: E731
+                                record=False, workers=1)
+    try:
+        go()  # warm-up: JIT compile
+    except InputError as e:
+        if "a string from geometry" in str(e):
+            return None
+        raise
+    times, res = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = go()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), float(res.metrics["sss"][0]), str(res.metrics["status"][0])
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--rk45", action="store_true", help="also time RK45 (slow)")
+    a = ap.parse_args()
+    params = params_100()
+    print(f"python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
+          f"{platform.processor() or platform.machine()}")
+    print(f"string: {EXAMPLE.name}, max_element_length {ELEMENT_LENGTH} m -> "
+          f"{params.chain().elements} elements; imposed {RPM_60:g} RPM, {WOB:g} kN, "
+          f"{DURATION:g} s from rest")
+    _, sss_ref, nfev = scipy_run(params, "BDF", 1e-9, 1e-9)
+    print(f"reference SSS (BDF rtol=atol=1e-9, untimed): {sss_ref:.8f} ({nfev} evaluations)")
+    methods = [("BDF", 1e-6), ("LSODA", 1e-6)] + ([("RK45", 1e-6)] if a.rk45 else [])
+    best = math.inf
+    for method, rtol in methods:
+        runs = [scipy_run(params, method, rtol) for _ in range(a.repeats)]
+        t = statistics.median(r[0] for r in runs)
+        best = min(best, t)
+        print(f"scipy {method:5s} rtol {rtol:g}: {t * 1e3:9.1f} ms/run  SSS {runs[0][1]:.6f} "
+              f"(|err| {abs(runs[0][1] - sss_ref):.1e}), {runs[0][2]} evaluations")
+    eng = engine_runs(params, a.repeats)
+    if eng is None:
+        print("stickslip engine: unavailable (simulate refuses a string from geometry until "
+              "the N-node engine of issue 11 is merged)")
+        return
+    t, sss, status = eng
+    print(f"stickslip engine (1 thread): {t * 1e3:.2f} ms/run  SSS {sss:.6f} "
+          f"(|err| {abs(sss - sss_ref):.1e}), status {status}; target <= 50 ms")
+    print(f"speed-up against the fastest scipy method above: {best / t:.0f}x (target >= 100x)")
+
+
+if __name__ == "__main__":
+    main()
