@@ -70,7 +70,7 @@ def user_problem(params, w_ref, wob):
         tau[-1] += law.torque(om[-1], wob)
         return np.concatenate([om, tau * inv_m])
 
-    band = sp.diags([1, 1, 1], [-1, 0, 1], shape=(n, n))
+    band = sp.diags([1.0, 1.0, 1.0], [-1, 0, 1], shape=(n, n))
     sparsity = sp.bmat([[None, sp.identity(n)], [band, band]]).toarray() != 0
     return rhs, np.zeros(2 * n), sparsity
 
