@@ -342,8 +342,8 @@ MUTATIONS: list[Mutation] = [
       "the unit cube's upper face misses the gain bounds"),
     # --- maps -----------------------------------------------------------------------------
     M("maps-stable-threshold", "metrics.py",
-      'return np.isfinite(s) & (s < stable_tol) & (np.asarray(status) != "stalled")',
-      'return np.isfinite(s) & (s < 1.5 * stable_tol) & (np.asarray(status) != "stalled")',
+      'return np.isfinite(s) & (s < stable_tol) & (st != "stalled") & (st != "infeasible")',
+      'return np.isfinite(s) & (s < 1.5 * stable_tol) & (st != "stalled") & (st != "infeasible")',
       [f"{T_MAP}::test_stable_is_sss_below_the_tolerance_at_every_threshold"],
       "stable() (metrics.is_stable) with a threshold 1.5x the stability tolerance"),
     M("maps-stable-tol-ignored", "maps.py",

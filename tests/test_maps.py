@@ -257,11 +257,12 @@ def test_stable_is_sss_below_the_tolerance_at_every_threshold():
     and for a map whose settings' stable_tol lies between two of its points' SSS."""
     m = run_map(rpm=RPM3, wob=WOB4, settings=SHORT)
     s = np.asarray(m.sss)
+    turning = ~np.isin(np.asarray(m.status), ["stalled", "infeasible"])
     finite = np.sort(np.unique(s[np.isfinite(s)]))
     assert finite.size >= 6 and finite[0] < 0.1 < finite[-1]  # stable and stick-slip points
     for x in finite[finite > 0]:
         for tol in (x * (1 - 1e-9), x * (1 + 1e-9)):
-            want = np.isfinite(s) & (s < tol) & (np.asarray(m.status) != "stalled")
+            want = np.isfinite(s) & (s < tol) & turning
             np.testing.assert_array_equal(m.stable(tol), want)
             assert m.stable_fraction(tol) == want.mean()
     # the default tolerance: between two stick-slip points' SSS, closer to the lower one
@@ -269,7 +270,7 @@ def test_stable_is_sss_below_the_tolerance_at_every_threshold():
     tol = float(hi[0] + 0.1 * (hi[1] - hi[0]))
     m2 = run_map(rpm=RPM3, wob=WOB4, settings=SimSettings(duration=60.0, stable_tol=tol))
     np.testing.assert_array_equal(m2.sss, m.sss)
-    np.testing.assert_array_equal(m2.stable(), np.isfinite(s) & (s < tol))
+    np.testing.assert_array_equal(m2.stable(), np.isfinite(s) & (s < tol) & turning)
     assert ((s >= tol) & (s < 1.5 * tol)).any()  # points a threshold of 1.5 tol would flip
 
 
