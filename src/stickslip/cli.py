@@ -95,25 +95,26 @@ def workers_arg(a):
     return v.workers(a.workers, numba.config.NUMBA_NUM_THREADS)
 
 
-def check_outputs(*pairs, inputs=()):
+def check_outputs(*pairs, inputs=(), stdout=()):
     """Check every (path, option) output before a run starts: writable, no two the same, and
-    none of them an input (``inputs``: (path, option) pairs, e.g. the --config file).
-    ``--csv`` may be ``-`` (standard output); a ``--plot`` extension must name its format."""
+    none of them an input (``inputs``: (path, option) pairs, e.g. the --config file or the
+    log). Only the options in ``stdout`` may be ``-`` (standard output), and only where the
+    command writes them there; a ``--plot`` extension must name its format."""
     import os
 
-    from .files import STDOUT, check_writable, figure_format, same_file
+    from .files import check_writable, figure_format, is_stdout, same_file
     seen = {}
     for path, name in pairs:
         if path is None:
             continue
-        check_writable(path, name, allow_stdout=name == "--csv")
+        check_writable(path, name, allow_stdout=name in stdout)
         if name == "--plot":
             figure_format(path, name)
         for src, src_name in inputs:
-            if src is not None and path != STDOUT and same_file(path, src):
+            if src is not None and not is_stdout(path) and same_file(path, src):
                 raise v.InputError(f"{name} must not be the input {src_name} ({src}): it "
                                    f"would be overwritten")
-        key = "<stdout>" if path == STDOUT else os.path.realpath(path)
+        key = "<stdout>" if is_stdout(path) else os.path.realpath(path)
         if key in seen:
             raise v.InputError(f"{name} and {seen[key]} must be different files, both are {path}")
         seen[key] = name
@@ -124,8 +125,11 @@ def cmd_simulate(a) -> int:
 
     params = load_params(a.config)
     control = control_from_args(a.strategy, a.gains)
-    check_outputs((a.plot, "--plot"), (a.csv, "--csv"), inputs=[(a.config, "--config")])
-    csv_to_stdout = a.csv == "-"
+    from .files import is_stdout
+
+    check_outputs((a.plot, "--plot"), (a.csv, "--csv"), inputs=[(a.config, "--config")],
+                  stdout=("--csv",))
+    csv_to_stdout = is_stdout(a.csv)  # -, /dev/stdout, /dev/fd/1
     if csv_to_stdout and a.json:
         raise v.InputError("--csv - and --json both write to standard output; choose one")
     settings = SimSettings(duration=a.duration, window_start=a.window_start)
@@ -320,7 +324,7 @@ def _print_mapping(log, a):
 def cmd_analyze(a) -> int:
     from .analysis import analyze
 
-    check_outputs((a.plot, "--plot"), (a.csv, "--csv"))
+    check_outputs((a.plot, "--plot"), (a.csv, "--csv"), inputs=[(a.file, "FILE")])
     log = _load_log(a)
     r = analyze(log, a.window, every=a.every, despike_method=a.despike)
     _print_mapping(log, a)
@@ -351,7 +355,8 @@ def cmd_analyze(a) -> int:
 def cmd_calibrate(a) -> int:
     from .analysis import calibrate
 
-    check_outputs((a.out, "--out"), (a.plot, "--plot"))
+    check_outputs((a.out, "--out"), (a.plot, "--plot"),
+                  inputs=[(a.file, "FILE"), (a.config, "--config")])
     params = load_params(a.config)
     log = _load_log(a)
     r = calibrate(log, a.window, law=a.law, wob=a.wob, params=params,
@@ -409,7 +414,7 @@ def cmd_modes(a) -> int:
     v.choice("--top", a.top, TOPS)
     if a.count is not None:
         v.integer("--count", a.count, minimum=1)
-    check_outputs((a.plot, "--plot"))
+    check_outputs((a.plot, "--plot"), inputs=[(a.config, "--config")])
     params = load_params(a.config, lumped=False)
     chain = params.chain()
     if a.count is not None and a.count > chain.elements:  # N elements: N modes, either top

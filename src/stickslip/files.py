@@ -195,6 +195,16 @@ def check_writable(path, name="output", *, allow_stdout=False) -> Path:
     return Path(os.fspath(path))
 
 
+def is_stdout(path) -> bool:
+    """True if ``path`` names this process's standard output: ``-``, ``/dev/stdout``,
+    ``/dev/fd/1`` or ``/proc/self/fd/1`` (so a check for "both to standard output" cannot be
+    dodged by spelling it differently)."""
+    if path is None:
+        return False
+    text = os.fspath(path)
+    return text == STDOUT or (isinstance(text, str) and _own_fd(text) == 1)
+
+
 def is_regular_target(path) -> bool:
     """True if ``path`` is (or will be) a regular file, not a device, FIFO or descriptor."""
     try:

@@ -1,0 +1,87 @@
+"""Adversarial variants of the issue-15 attacks (outputs, inputs, streams) on the commands
+that came after them: analyze, calibrate, modes; and spellings of standard output other than
+``-``. Each case failed before its fix; all run in process through ``cli.main``.
+"""
+import os
+
+import pytest
+
+from stickslip import cli
+from stickslip.analysis.synthetic import synthetic_log, write_log
+
+
+@pytest.fixture(scope="module")
+def log_csv(tmp_path_factory):
+    # 60 s of stick-slip at 100 RPM, 245 kN (SSS about 1.2)
+    return write_log(synthetic_log(duration=60.0), tmp_path_factory.mktemp("log") / "log.csv")
+
+
+def _one_line(capsys, *words):
+    cap = capsys.readouterr()
+    assert cap.err.count("\n") == 1 and "Traceback" not in cap.err, cap.err
+    for w in words:
+        assert w in cap.err, cap.err
+    return cap
+
+
+def test_analyze_csv_onto_its_own_log_is_refused(log_csv, capsys):
+    """``analyze log.csv --csv log.csv`` replaced the measured log by a metrics table."""
+    before = log_csv.read_bytes()
+    assert cli.main(["analyze", str(log_csv), "--csv", str(log_csv)]) == 2
+    _one_line(capsys, "--csv", "FILE")
+    assert log_csv.read_bytes() == before
+
+
+def test_calibrate_out_onto_its_config_or_log_is_refused(log_csv, tmp_path, capsys):
+    """``calibrate --config c.toml --out c.toml`` replaced the config (its other sections and
+    comments lost) by the fitted parameters; the log as --out is refused the same way."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[string]\ninertia_bit = 400.0\n")
+    before = cfg.read_bytes()
+    assert cli.main(["calibrate", str(log_csv), "--config", str(cfg), "--out", str(cfg)]) == 2
+    _one_line(capsys, "--out", "--config")
+    assert cfg.read_bytes() == before
+    assert cli.main(["calibrate", str(log_csv), "--out", str(log_csv)]) == 2
+    _one_line(capsys, "--out", "FILE")
+
+
+def test_modes_plot_onto_its_config_is_refused(tmp_path, capsys):
+    cfg = tmp_path / "c.svg"  # a config with a figure's name is still the input
+    cfg.write_text("[string]\ninertia_bit = 400.0\n")
+    assert cli.main(["modes", "--config", str(cfg), "--plot", str(cfg)]) == 2
+    _one_line(capsys, "--plot", "--config")
+    assert cfg.read_text() == "[string]\ninertia_bit = 400.0\n"
+
+
+def test_analyze_csv_dash_refused_before_the_work(log_csv, capsys):
+    """``analyze --csv -`` passed the up-front check, printed the report (or the JSON) and
+    only then failed with "'-' ... not supported here"; it is refused before any output."""
+    for extra in ([], ["--json"]):
+        assert cli.main(["analyze", str(log_csv), "--csv", "-", *extra]) == 2
+        cap = _one_line(capsys, "--csv")
+        assert cap.out == ""
+
+
+@pytest.mark.parametrize("spelling", ["/dev/stdout", "/dev/fd/1"])
+def test_simulate_csv_to_stdout_by_another_name_and_json(spelling, capsys):
+    """``--csv /dev/stdout --json`` mixed CSV and JSON on standard output (only ``--csv -``
+    was refused)."""
+    assert cli.main(["simulate", "--duration", "5", "--csv", spelling, "--json"]) == 2
+    cap = _one_line(capsys, "--csv", "--json", "standard output")
+    assert cap.out == ""
+
+
+def test_simulate_csv_to_dev_stdout_holds_the_csv_only(tmp_path):
+    """Without --json, ``--csv /dev/stdout`` (like ``-``) leaves the CSV alone on standard
+    output: the text table used to come first. Run in a child so fd 1 is a file."""
+    import subprocess
+    import sys
+    out = tmp_path / "out.txt"
+    with open(out, "wb") as f:
+        r = subprocess.run([sys.executable, "-m", "stickslip.cli", "simulate", "--duration",
+                            "5", "--csv", "/dev/stdout"], stdout=f, stderr=subprocess.PIPE,
+                           timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = out.read_text().splitlines()
+    assert lines[0].startswith("t_s,") and all("RPM  WOB" not in x for x in lines)
+    assert len(lines) > 100
