@@ -85,3 +85,17 @@ def test_simulate_csv_to_dev_stdout_holds_the_csv_only(tmp_path):
     lines = out.read_text().splitlines()
     assert lines[0].startswith("t_s,") and all("RPM  WOB" not in x for x in lines)
     assert len(lines) > 100
+
+
+@pytest.mark.parametrize("kind", ["fifo", "zero", "link_to_zero"])
+def test_log_that_is_a_fifo_or_device_is_named_so(kind, tmp_path, capsys):
+    """A FIFO or /dev/zero as the log was reported "is empty" (its size reads 0)."""
+    p = tmp_path / "log.csv"
+    if kind == "fifo":
+        os.mkfifo(p)
+    elif kind == "link_to_zero":
+        p.symlink_to("/dev/zero")
+    else:
+        p = "/dev/zero"
+    assert cli.main(["analyze", str(p)]) == 2
+    _one_line(capsys, "not a regular file", "FIFO" if kind == "fifo" else "device")

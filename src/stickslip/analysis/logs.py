@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -303,6 +304,11 @@ def open_table(path) -> _Table:
         raise InputError(f"log file not found: {p}")
     if p.is_dir():
         raise InputError(f"log: {p} is a directory, expected a file")
+    mode = p.stat().st_mode
+    if not stat.S_ISREG(mode):  # a FIFO or a device reports size 0: not "empty", and unending
+        what = ("a FIFO" if stat.S_ISFIFO(mode) else "a device"
+                if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket")
+        raise InputError(f"log: {p} is {what}, not a regular file")
     if p.stat().st_size == 0:
         raise InputError(f"log: {p} is empty")
     try:
