@@ -99,3 +99,17 @@ def test_log_that_is_a_fifo_or_device_is_named_so(kind, tmp_path, capsys):
         p = "/dev/zero"
     assert cli.main(["analyze", str(p)]) == 2
     _one_line(capsys, "not a regular file", "FIFO" if kind == "fifo" else "device")
+
+
+def test_analyze_every_below_the_sample_interval_is_refused(log_csv, capsys):
+    """``--every 1e-6`` on a 100 Hz log built 6e7 windows one by one (a hang; 1e-9 ran out
+    of memory and blamed "grid, horizon or batch"): refused up front, naming --every's
+    minimum, the mean sample interval (0.01 s here)."""
+    assert cli.main(["analyze", str(log_csv), "--every", "1e-6"]) == 2
+    _one_line(capsys, "every must be at least", "0.01 s")
+    # at the interval itself every window holds its 2 samples: accepted
+    assert cli.main(["analyze", str(log_csv), "--every", "0.01", "--json"]) == 0
+    import json
+    windows = json.loads(capsys.readouterr().out)["windows"]
+    # 5999 windows of 2 samples; those where the bit stands still have no severity
+    assert 3000 < len(windows) < 6000 and {w["samples"] for w in windows} == {2}

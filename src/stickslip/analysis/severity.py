@@ -285,6 +285,12 @@ def analyze(log: Log, window=None, every=None, *, despike_method="hampel",
     if every is not None:
         step = positive("every", every, unit="s")
         t0, t1 = w.t[0], w.t[-1]
+        # a window needs 2 samples, so there are at most as many windows as sample
+        # intervals; a shorter step would only build (and loop over) empty windows
+        shortest = (t1 - t0) / (w.t.size - 1)
+        if step < shortest:
+            raise InputError(f"every must be at least the mean sample interval of the window "
+                             f"({shortest:.3g} s: a window needs 2 samples), got {step:g} s")
         edges = np.arange(t0, t1, step)
         for s in edges:
             e = min(s + step, t1)
