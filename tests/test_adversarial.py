@@ -113,3 +113,12 @@ def test_analyze_every_below_the_sample_interval_is_refused(log_csv, capsys):
     windows = json.loads(capsys.readouterr().out)["windows"]
     # 5999 windows of 2 samples; those where the bit stands still have no severity
     assert 3000 < len(windows) < 6000 and {w["samples"] for w in windows} == {2}
+
+
+def test_config_with_a_100000_digit_integer_is_one_line(tmp_path, capsys):
+    """tomllib raises a plain ValueError (Python's int-digit limit) past 4300 digits: it
+    escaped as a traceback, exit 1. The checkpoint reader had the fix, the config not."""
+    cfg = tmp_path / "big.toml"
+    cfg.write_text("[string]\ninertia_bit = " + "9" * 100000 + "\n")
+    assert cli.main(["simulate", "--config", str(cfg), "--duration", "5"]) == 2
+    _one_line(capsys, "config", "big.toml", "not a parameter file")

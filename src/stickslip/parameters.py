@@ -144,6 +144,9 @@ class Parameters:
             raise ConfigError(f"config: {p} is not valid TOML: {e}") from None
         except RecursionError:
             raise ConfigError(f"config: {p} is nested too deeply to be a parameter file") from None
+        except ValueError as e:  # an integer with more digits than Python converts
+            raise ConfigError(f"config: {p} is not a parameter file ({str(e).split(':')[0]})"
+                              ) from None
         return cls.from_dict(data, source=f"config {p.name}")
 
 
