@@ -122,3 +122,16 @@ def test_config_with_a_100000_digit_integer_is_one_line(tmp_path, capsys):
     cfg.write_text("[string]\ninertia_bit = " + "9" * 100000 + "\n")
     assert cli.main(["simulate", "--config", str(cfg), "--duration", "5"]) == 2
     _one_line(capsys, "config", "big.toml", "not a parameter file")
+
+
+def test_rk4_order_with_a_stiff_string_is_skipped_not_failed():
+    """With natural_frequency = 1e4 rad/s the stability bound sets the step below every h
+    of the check: the three runs were identical and the check said FAIL (order NaN)."""
+    from stickslip.parameters import Parameters
+    from stickslip.selfcheck import rk4_order
+
+    stiff = Parameters.from_dict({"string": {"natural_frequency": 1e4}})
+    r = rk4_order(stiff)
+    assert r.status == "skipped" and "stability bound" in r.skipped
+    r = rk4_order(Parameters())  # the default string: h is halved, order measured
+    assert r.status == "passed" and 3.5 <= r.value <= 4.5

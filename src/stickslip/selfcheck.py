@@ -76,17 +76,25 @@ def rk4_order(params: Parameters | None = None) -> CheckResult:
     """Run with steps h, h/2, h/4 and compare the recorded series at common times:
     p = log2(|y_h - y_h/2| / |y_h/2 - y_h/4|), which is 4 for RK4 on a smooth solution."""
     params = params or Parameters()
-    series = []
+    series, steps = [], []
     for h in (0.1, 0.05, 0.025):
         s = SimSettings(duration=20.0, dt_max=h)
         run = simulate(120.0, 20.0, params=params, init="steady", settings=s, sample_interval=0.1)
         series.append(np.vstack([run.series["bit_speed"], run.series["twist"]]))
+        steps.append(run.steps)
     d1 = np.abs(series[0] - series[1]).max()
     d2 = np.abs(series[1] - series[2]).max()
-    p = math.log2(d1 / d2) if d2 > 0 and d1 > 0 else float("nan")
     lo, hi = 3.5, 4.5
-    return CheckResult("rk4_order", p, (lo, hi), bool(lo <= p <= hi),
-                       "observed order of the fixed-step RK4 from step halving (expected 4)")
+    about = "observed order of the fixed-step RK4 from step halving (expected 4)"
+    if not (d1 > 0 and d2 > 0):
+        # identical runs: the step is the stability bound's (below 0.025 s) whatever h is,
+        # so nothing was halved; that is no evidence against the order, nor for it
+        return _skipped("rk4_order", (lo, hi), about,
+                        f"the three runs are identical ({steps[0]} steps each): with these "
+                        f"parameters the stability bound, not h, sets the step, so there is "
+                        f"no halving to measure")
+    p = math.log2(d1 / d2)
+    return CheckResult("rk4_order", p, (lo, hi), bool(lo <= p <= hi), about)
 
 
 # --- 2. energy balance --------------------------------------------------------------------------
