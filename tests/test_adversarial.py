@@ -71,22 +71,6 @@ def test_simulate_csv_to_stdout_by_another_name_and_json(spelling, capsys):
     assert cap.out == ""
 
 
-def test_simulate_csv_to_dev_stdout_holds_the_csv_only(tmp_path):
-    """Without --json, ``--csv /dev/stdout`` (like ``-``) leaves the CSV alone on standard
-    output: the text table used to come first. Run in a child so fd 1 is a file."""
-    import subprocess
-    import sys
-    out = tmp_path / "out.txt"
-    with open(out, "wb") as f:
-        r = subprocess.run([sys.executable, "-m", "stickslip.cli", "simulate", "--duration",
-                            "5", "--csv", "/dev/stdout"], stdout=f, stderr=subprocess.PIPE,
-                           timeout=300)
-    assert r.returncode == 0, r.stderr
-    lines = out.read_text().splitlines()
-    assert lines[0].startswith("t_s,") and all("RPM  WOB" not in x for x in lines)
-    assert len(lines) > 100
-
-
 @pytest.mark.parametrize("kind", ["fifo", "zero", "link_to_zero"])
 def test_log_that_is_a_fifo_or_device_is_named_so(kind, tmp_path, capsys):
     """A FIFO or /dev/zero as the log was reported "is empty" (its size reads 0)."""
@@ -135,3 +119,45 @@ def test_rk4_order_with_a_stiff_string_is_skipped_not_failed():
     assert r.status == "skipped" and "stability bound" in r.skipped
     r = rk4_order(Parameters())  # the default string: h is halved, order measured
     assert r.status == "passed" and 3.5 <= r.value <= 4.5
+
+
+def _tuned_checkpoint(path, bad):
+    """A 2 x 2 tuned (s1) map's checkpoint, recomputed checksum, point 3 replaced by ``bad``."""
+    from stickslip import maps
+    from stickslip.checkpoint import Checkpoint, fingerprint
+    from stickslip.parameters import Parameters
+    from stickslip.simulation import SimSettings
+
+    short = SimSettings(duration=4.0)
+    req = maps._request("s1", [60.0, 100.0], [200.0, 250.0], "rest", "nonlinear",
+                        Parameters(), short, None, None, False, 0)
+    good = {"sss": 0.5, "status": "periodic", "stick_fraction": 0.25, "period_s": 3.0,
+            "cost": 1.0, "gains": {"kP": 1.0, "kD": 1.0}, "evaluations": 10}
+    c = Checkpoint(path, fingerprint(req.identity()), 4)
+    for k in range(4):
+        c.records[k] = {**good, **bad} if k == 3 else good
+    c.save()
+    c.close()
+    return short
+
+
+@pytest.mark.parametrize("bad,match", [
+    ({"evaluations": 10 ** 4000}, "evaluations must be a positive 64-bit integer"),
+    ({"gains": {"kP": 1e308, "kD": 1.0}}, r"gain kP must be a finite float in \[0, 100000\]"),
+    ({"gains": {"kP": 1.0, "kD": -5.0}}, r"gain kD must be a finite float in \[0, 1000\]"),
+])
+def test_tuned_checkpoint_values_beyond_the_schema(tmp_path, bad, match):
+    """A crafted tuned checkpoint (checksum recomputed): a 4001-digit ``evaluations`` gave
+    an OverflowError traceback while building the dataset; a gain outside the spec's bounds
+    passed the schema and was then reported as if the user had typed it ("kP must be in
+    [0, 100000] N·m/rad")."""
+    from stickslip.maps import run_map
+    from stickslip.validation import CheckpointError
+
+    ckpt = tmp_path / "m.nc.ckpt"
+    short = _tuned_checkpoint(ckpt, bad)
+    with pytest.raises(CheckpointError, match=f"checkpoint .*point 3 .*{match}"):
+        run_map("s1", [60.0, 100.0], [200.0, 250.0], settings=short, checkpoint=ckpt,
+                progress=False)
+    # refused, the checkpoint is kept for the user to look at, and no lock file is left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.nc.ckpt"]

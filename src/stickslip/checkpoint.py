@@ -113,8 +113,8 @@ class Checkpoint:
                 self._unlink()
             elif self.path.exists():
                 self.records = self._read()
-        except BaseException:
-            self._release_lock()
+        except BaseException:  # refused (or interrupted): leave no lock file behind
+            self._release_lock(delete=True)
             raise
 
     # --- reading --------------------------------------------------------------------------

@@ -129,8 +129,10 @@ def cmd_simulate(a) -> int:
 
     check_outputs((a.plot, "--plot"), (a.csv, "--csv"), inputs=[(a.config, "--config")],
                   stdout=("--csv",))
-    csv_to_stdout = is_stdout(a.csv)  # -, /dev/stdout, /dev/fd/1
-    if csv_to_stdout and a.json:
+    # "-" alone means "the CSV is standard output" (no table); /dev/stdout, /dev/fd/1 get
+    # the table and then the CSV, but JSON mixed with CSV is refused however it is spelt
+    csv_to_stdout = a.csv == "-"
+    if is_stdout(a.csv) and a.json:
         raise v.InputError("--csv - and --json both write to standard output; choose one")
     settings = SimSettings(duration=a.duration, window_start=a.window_start)
     rpms = a.rpm or [100.0]

@@ -489,11 +489,14 @@ def _record_validator(req: _Request):
         if not isinstance(gains, dict) or set(gains) != gain_names:
             raise ValueError(f"gains must have exactly {', '.join(sorted(gain_names))}")
         for g, x in gains.items():
-            if not (_is_float(x) and math.isfinite(x)):
-                raise ValueError(f"gain {g} must be a finite float")
+            lo, hi, _ = gain_bounds(g)  # the tuner searches within the spec's bounds only
+            if not (_is_float(x) and lo <= x <= hi):
+                raise ValueError(f"gain {g} must be a finite float in [{lo:g}, {hi:g}], got "
+                                 f"{v._show(x)}")
         n = rec.get("evaluations", 1)
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ValueError("evaluations must be a positive integer")
+        # stored as int64 in the dataset
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n < 2 ** 63:
+            raise ValueError("evaluations must be a positive 64-bit integer")
 
     return check
 
