@@ -161,3 +161,44 @@ def test_tuned_checkpoint_values_beyond_the_schema(tmp_path, bad, match):
                 progress=False)
     # refused, the checkpoint is kept for the user to look at, and no lock file is left
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.nc.ckpt"]
+
+
+# the console script in a child, with a marker file touched when cli.main has returned (the
+# command done, its outputs written); before the fix the script was sys.exit(cli.main())
+_CHILD = """
+import pathlib, sys
+from stickslip import cli
+mark = pathlib.Path(sys.argv.pop())
+real = cli.main
+def main(argv=None):
+    status = real(argv)
+    mark.touch()
+    return status
+cli.main = main
+(cli.script if hasattr(cli, "script") else lambda: sys.exit(cli.main()))()
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_signal_after_the_command_is_done_keeps_exit_0(sig, tmp_path):
+    """Once main has returned the command is done; Python's shutdown then took 0.3-0.5 s
+    with its handlers reset, and a Ctrl-C or kill there exited 130/143 silently (3 of 3
+    tries from the shell): a finished run reported as killed. Now the status stays 0."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    png, mark = tmp_path / "s.png", tmp_path / "done"
+    p = subprocess.Popen([sys.executable, "-c", _CHILD, "simulate", "--duration", "5",
+                          "--plot", str(png), str(mark)], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE)
+    try:
+        while not mark.exists() and p.poll() is None:
+            time.sleep(0.005)  # polling for the marker, not timing anything
+        p.send_signal(getattr(signal, sig))
+        err = p.communicate(timeout=300)[1]
+    finally:
+        p.kill()
+    assert p.returncode == 0 and err == b"", (p.returncode, err)
+    assert png.read_bytes().startswith(b"\x89PNG")

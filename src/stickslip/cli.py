@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 import numpy as np
@@ -649,5 +650,24 @@ def _run(a) -> int:
         return exit_status()
 
 
+def script():
+    """The console script: :func:`main`, then exit at once with its status.
+
+    The outputs are complete and on disk when main returns; Python's own shutdown then takes
+    0.3-0.5 s (measured: thread pools, compiled libraries), with its signal handlers already
+    reset, so a Ctrl-C or kill in that time exited 130/143 without a word: a finished run
+    reported as killed. Nothing is left to do, so the process ends here."""
+    status = main()
+    signals.exit_on_late_interrupt(status)
+    for f in (sys.stdout, sys.stderr):
+        try:
+            f.flush()
+        except BrokenPipeError:  # stdout closed early (piped into head): as _run does
+            status = status or 1
+        except (OSError, ValueError):
+            pass
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    script()

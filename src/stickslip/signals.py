@@ -10,7 +10,9 @@ in the main thread: elsewhere both are no-ops.
 """
 from __future__ import annotations
 
+import os
 import signal
+import sys
 import threading
 from contextlib import contextmanager
 
@@ -75,3 +77,22 @@ def deferred_interrupts():
             last_signal = signal.SIGTERM
             raise Terminated()
         raise KeyboardInterrupt()
+
+
+def exit_on_late_interrupt(status: int):
+    """Once the command is done (its outputs complete and durable), a SIGINT or SIGTERM
+    until the process exits ends it at once with the command's own ``status``, never
+    130/143 (nor a KeyboardInterrupt traceback) for a finished run."""
+    if not _main_thread():
+        return
+
+    def now(signum, frame):
+        for f in (sys.stdout, sys.stderr):
+            try:
+                f.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(status)
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, now)
