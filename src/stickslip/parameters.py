@@ -152,6 +152,9 @@ def read_config(path) -> tuple[dict, Path]:
         raise ConfigError(f"config: {p} is not valid TOML: {e}") from None
     except RecursionError:
         raise ConfigError(f"config: {p} is nested too deeply to be a parameter file") from None
+    except ValueError as e:  # an integer with more digits than Python converts
+        raise ConfigError(f"config: {p} is not a parameter file ({str(e).split(':')[0]})"
+                          ) from None
 
 
 #: a parameter file is a few hundred bytes; anything beyond this is not one
