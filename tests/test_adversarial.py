@@ -121,8 +121,9 @@ def test_rk4_order_with_a_stiff_string_is_skipped_not_failed():
     assert r.status == "passed" and 3.5 <= r.value <= 4.5
 
 
-def _tuned_checkpoint(path, bad):
-    """A 2 x 2 tuned (s1) map's checkpoint, recomputed checksum, point 3 replaced by ``bad``."""
+def _tuned_checkpoint(path, bad, bounds=None):
+    """A 2 x 2 tuned (s1) map's checkpoint, recomputed checksum, point 3 replaced by ``bad``
+    (``bounds``: the map's gain bounds, as run_map's argument)."""
     from stickslip import maps
     from stickslip.checkpoint import Checkpoint, fingerprint
     from stickslip.parameters import Parameters
@@ -130,9 +131,9 @@ def _tuned_checkpoint(path, bad):
 
     short = SimSettings(duration=4.0)
     req = maps._request("s1", [60.0, 100.0], [200.0, 250.0], "rest", "nonlinear",
-                        Parameters(), short, None, None, False, 0)
+                        Parameters(), short, None, None, False, 0, bounds=bounds)
     good = {"sss": 0.5, "status": "periodic", "stick_fraction": 0.25, "period_s": 3.0,
-            "cost": 1.0, "gains": {"kP": 1.0, "kD": 1.0}, "evaluations": 10}
+            "wob_excursion": 0.0, "cost": 1.0, "gains": {"kP": 1.0, "kD": 1.0}, "evaluations": 10}
     c = Checkpoint(path, fingerprint(req.identity()), 4)
     for k in range(4):
         c.records[k] = {**good, **bad} if k == 3 else good
@@ -161,6 +162,24 @@ def test_tuned_checkpoint_values_beyond_the_schema(tmp_path, bad, match):
                 progress=False)
     # refused, the checkpoint is kept for the user to look at, and no lock file is left
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.nc.ckpt"]
+
+
+def test_tuned_checkpoint_gains_are_checked_against_the_maps_own_bounds(tmp_path):
+    """A map tuned within user bounds (kP up to 2e5) keeps gains beyond the study's 1e5: its
+    checkpoint resumes; a gain beyond the map's own bound is refused, naming that bound."""
+    from stickslip.maps import run_map
+    from stickslip.validation import CheckpointError
+
+    wide = {"kP": (0.0, 2e5)}
+    ok, out = tmp_path / "ok.nc.ckpt", tmp_path / "bad.nc.ckpt"
+    short = _tuned_checkpoint(ok, {"gains": {"kP": 1.5e5, "kD": 1.0}}, bounds=wide)
+    m = run_map("s1", [60.0, 100.0], [200.0, 250.0], settings=short, checkpoint=ok,
+                progress=False, bounds=wide)
+    assert m.gains["kP"][1, 1] == 1.5e5 and m.gains["kP"][0, 0] == 1.0  # nothing recomputed
+    _tuned_checkpoint(out, {"gains": {"kP": 2.5e5, "kD": 1.0}}, bounds=wide)
+    with pytest.raises(CheckpointError, match=r"gain kP must be a finite float in \[0, 200000\]"):
+        run_map("s1", [60.0, 100.0], [200.0, 250.0], settings=short, checkpoint=out,
+                progress=False, bounds=wide)
 
 
 # the console script in a child, with a marker file touched when cli.main has returned (the

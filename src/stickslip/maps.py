@@ -472,6 +472,7 @@ def _record_validator(req: _Request):
     tuned = req.tuned
     keys = {*FLOAT_VARS, "status"} | ({"cost", "gains"} if tuned else set())
     gain_names = set(get_strategy(req.strategy).gains) if tuned else set()
+    searched = _bounds_record(req) or {}  # the tuner keeps every gain inside its bounds
 
     def finite_or_nan(rec, key, lo=0.0, hi=math.inf, *, open_lo=False):
         x = rec[key]
@@ -507,7 +508,7 @@ def _record_validator(req: _Request):
         if not isinstance(gains, dict) or set(gains) != gain_names:
             raise ValueError(f"gains must have exactly {', '.join(sorted(gain_names))}")
         for g, x in gains.items():
-            lo, hi, _ = gain_bounds(g)  # the tuner searches within the spec's bounds only
+            lo, hi = searched[g]
             if not (_is_float(x) and lo <= x <= hi):
                 raise ValueError(f"gain {g} must be a finite float in [{lo:g}, {hi:g}], got "
                                  f"{v._show(x)}")
