@@ -127,6 +127,13 @@ def runs_to_csv(runs, path):
     runs = list(runs)
     _check_recorded(runs, "runs_to_csv")
     check_writable(path, "csv")
+    atomic_write_text(path, runs_csv_text(runs))
+
+
+def runs_csv_text(runs) -> str:
+    """The table :func:`runs_to_csv` writes, as text."""
+    runs = list(runs)
+    _check_recorded(runs, "runs_csv_text")
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow([c for c, _ in CSV_COLUMNS])
@@ -138,4 +145,4 @@ def runs_to_csv(runs, path):
             cols.append(x / RPM if name.endswith("_rpm") else x)
         for row in zip(*cols):
             w.writerow([f"{x:.9g}" for x in row])
-    atomic_write_text(path, buf.getvalue())
+    return buf.getvalue()

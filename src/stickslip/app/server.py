@@ -1,0 +1,91 @@
+"""Start the page: ``serve(config, host, port, open_browser)`` (``stickslip explore``)."""
+from __future__ import annotations
+
+import shutil
+import sys
+import tempfile
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .. import validation as v
+from . import require_framework
+
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+WARNING = ("warning: serving on {host}:{port}: anyone who can reach this port can run "
+           "simulations on this machine")
+
+
+@dataclass
+class State:
+    """Server-side data of the page sessions (keyed by the page's session id)."""
+
+    config: str | None
+    workdir: Path
+    jobs: object = None
+    warm: threading.Event = field(default_factory=threading.Event)
+    maps: dict = field(default_factory=dict)
+    logs: dict = field(default_factory=dict)
+    calibrations: dict = field(default_factory=dict)
+
+
+def _warm_up(state: State) -> None:
+    """Compile (or load from the cache) the engine before the first slider move."""
+    from ..simulation import SimSettings, simulate
+    try:
+        simulate(100.0, 245.0, settings=SimSettings(duration=1.0), sample_interval=0.5)
+    finally:
+        state.warm.set()
+
+
+def create_app(config=None, workdir=None, idle_timeout: float = 90.0):
+    """The Dash app and its :class:`State`; ``config``: a ``--config`` TOML, checked here."""
+    require_framework()
+    import dash
+    from flask import jsonify, request
+
+    from . import callbacks, layout
+    from .jobs import Jobs
+
+    if config is not None:
+        from ..parameters import Parameters
+        Parameters.from_toml(config)  # a bad --config is a one-line error before serving
+    workdir = Path(workdir or tempfile.mkdtemp(prefix="stickslip_explore_"))
+    state = State(config=None if config is None else str(config), workdir=workdir)
+    state.jobs = Jobs(workdir, idle_timeout=idle_timeout)
+    app = dash.Dash(__name__, title="stickslip explore", update_title=None,
+                    assets_folder=str(Path(__file__).with_name("assets")))
+    app.layout = lambda: layout.build(state.config)
+    callbacks.register(app, state)
+
+    @app.server.route("/_stickslip/close", methods=["POST"])
+    def close():
+        state.jobs.close(request.get_data(as_text=True)[:64])
+        return "", 204
+
+    @app.server.route("/_stickslip/status")
+    def status():
+        return jsonify(warm=state.warm.is_set(), running=state.jobs.running(),
+                       alive=state.jobs.alive())
+
+    threading.Thread(target=_warm_up, args=(state,), daemon=True).start()
+    return app, state
+
+
+def serve(config=None, host="127.0.0.1", port=8050, open_browser=True) -> int:
+    host = str(host)
+    port = v.integer("--port", port, minimum=1, maximum=65535)
+    app, state = create_app(config)
+    if host not in LOOPBACK:
+        sys.stderr.write(WARNING.format(host=host, port=port) + "\n")
+    url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '::') else host}:{port}/"
+    print(f"stickslip explore: serving on {url} (Ctrl-C stops)", flush=True)
+    if open_browser:
+        import webbrowser
+        threading.Timer(1.0, webbrowser.open, args=(url,)).start()
+    try:
+        app.run(host=host, port=port, debug=False, threaded=True)
+    finally:
+        state.jobs.shutdown()
+        shutil.rmtree(state.workdir, ignore_errors=True)
+    return 0
