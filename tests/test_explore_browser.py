@@ -1,0 +1,235 @@
+"""`stickslip explore` in a real browser: the server in a subprocess, the page driven by
+Debian's headless chromium through selenium (chromedriver at /usr/bin/chromedriver, so
+nothing is downloaded). Skipped, saying why, where chromium, chromedriver, selenium or the
+app extra is missing. ``STICKSLIP_SCREENSHOT=PATH`` also saves the page's screenshot there
+(how docs/img/explore.png is made); it always goes to the test's tmp dir."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stickslip.controllers import get_strategy
+from stickslip.maps import run_map
+from stickslip.simulation import SimSettings, simulate
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+DRIVER = "/usr/bin/chromedriver" if os.path.exists("/usr/bin/chromedriver") else shutil.which("chromedriver")
+try:
+    import dash  # noqa: F401
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+    from selenium.webdriver.support.ui import WebDriverWait
+    MISSING = None
+except ImportError as e:
+    MISSING = f"{e.name} is not installed (pip install -e '.[test]')"
+if MISSING is None and not CHROMIUM:
+    MISSING = "Debian's chromium is not installed (apt-get install chromium)"
+if MISSING is None and not DRIVER:
+    MISSING = "chromedriver is not installed (apt-get install chromium-driver)"
+
+pytestmark = pytest.mark.skipif(MISSING is not None, reason=f"no browser test: {MISSING}")
+
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--window-size=1400,1900"]
+WAIT = 120  # s: a generous bound on waits for the page (first compilation included)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _status(url):
+    with urllib.request.urlopen(url + "_stickslip/status", timeout=5) as r:
+        return json.loads(r.read())
+
+
+@pytest.fixture(scope="module")
+def server():
+    port = _free_port()
+    log = tempfile.TemporaryFile()
+    proc = subprocess.Popen([sys.executable, "-m", "stickslip.cli", "explore", "--no-browser",
+                             "--port", str(port)], stdout=log, stderr=subprocess.STDOUT)
+    url = f"http://127.0.0.1:{port}/"
+    deadline = time.monotonic() + WAIT
+    try:
+        while True:
+            try:
+                if _status(url)["warm"]:
+                    break
+            except OSError:
+                pass
+            if proc.poll() is not None or time.monotonic() > deadline:
+                log.seek(0)
+                raise AssertionError("the server did not start: " + log.read().decode()[-2000:])
+            time.sleep(0.3)
+        yield url
+    finally:
+        proc.terminate()
+        proc.wait(30)
+        log.seek(0)
+        out = log.read().decode()
+        assert "Traceback" not in out, out[-3000:]
+
+
+@pytest.fixture
+def page(server):
+    profile = tempfile.mkdtemp(prefix="stickslip_chromium_")
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for f in FLAGS + [f"--user-data-dir={profile}"]:
+        opts.add_argument(f)
+    drv = webdriver.Chrome(service=Service(DRIVER), options=opts)
+    try:
+        drv.get(server)
+        yield drv
+    finally:
+        drv.quit()
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+def _wait(drv, cond, what):
+    return WebDriverWait(drv, WAIT, poll_frequency=0.2).until(
+        lambda d: cond(d), message=f"timed out waiting for {what}")
+
+
+def _text(drv, id_):
+    return drv.find_element(By.ID, id_).get_attribute("textContent")
+
+
+def _sss_shown(drv):
+    return _text(drv, "sss-value")
+
+
+def _upload_input(drv, id_="map-upload"):
+    return _wait(drv, lambda d: d.find_elements(By.CSS_SELECTOR, f"#{id_} input[type=file]"),
+                 f"the {id_} input")[0]
+
+
+def _type(drv, id_, text):
+    """Replace a text field's value (select all, type, Enter: debounced fields update)."""
+    box = drv.find_element(By.ID, id_)
+    box.click()
+    box.send_keys(Keys.CONTROL, "a")
+    box.send_keys(text, Keys.ENTER)
+
+
+def _choose(drv, dropdown_id, label_part):
+    """Pick an option of a dcc.Dropdown by (part of) its label."""
+    drv.find_element(By.ID, dropdown_id).click()
+    opt = _wait(drv, lambda d: [o for o in d.find_elements(By.XPATH, f"//*[@role='option']")
+                                if label_part in o.text], f"option {label_part}")
+    opt[0].click()
+
+
+def test_slider_moves_the_response_to_the_apis_value(page, tmp_path):
+    first = _wait(page, lambda d: _sss_shown(d) or False, "the first response")
+    assert float(first) == simulate(100.0, 245.0).sss  # the page's initial point
+    handle = page.find_element(By.CSS_SELECTOR, "#rpm [role='slider']")
+    handle.click()
+    for _ in range(20):
+        handle.send_keys(Keys.ARROW_RIGHT)
+    _wait(page, lambda d: handle.get_attribute("aria-valuenow") == "120", "the slider at 120")
+    expected = simulate(120.0, 245.0).sss
+    _wait(page, lambda d: _sss_shown(d) == repr(float(expected)), f"SSS {expected!r} at 120 RPM")
+    assert _text(page, "sss") == f"{expected:.4f}"
+    assert "--rpm 120 --wob 245" in _text(page, "command")
+    shot = tmp_path / "explore.png"
+    page.save_screenshot(str(shot))
+    assert shot.read_bytes()[:4] == b"\x89PNG"
+    if os.environ.get("STICKSLIP_SCREENSHOT"):
+        shutil.copyfile(shot, os.environ["STICKSLIP_SCREENSHOT"])
+
+
+def test_invalid_gain_shows_its_message_beside_the_field(page):
+    _wait(page, lambda d: _sss_shown(d) or False, "the first response")
+    _choose(page, "strategy", "s1:")
+    box = _wait(page, lambda d: d.find_element(By.ID, "kP") if d.find_element(By.ID, "kP").is_displayed()
+                else False, "the kP field")
+    expected = simulate(100.0, 245.0, control=get_strategy("s1").law({"kP": 1e4, "kD": 100.0})).sss
+    _wait(page, lambda d: _sss_shown(d) == repr(float(expected)), "the s1 response")
+    _type(page, "kP", "abc")
+    msg = "kP must be a number [N·m/rad], got 'abc'"
+    _wait(page, lambda d: _text(d, "msg-kP") == msg, "the kP message")
+    assert _text(page, "sss") == "–" and "Traceback" not in page.page_source
+    _type(page, "kP", "2e5")  # out of bounds: the bounds come from GAIN_BOUNDS
+    _wait(page, lambda d: _text(d, "msg-kP").startswith("kP must be in [0, 100000] N·m/rad"),
+          "the bounds message")
+    _type(page, "kP", "1e4")  # and back: the page lives
+    _wait(page, lambda d: _text(d, "msg-kP") == "" and _sss_shown(d) == repr(float(expected)),
+          "the message cleared")
+
+
+def test_load_a_map_and_click_a_cell(page, tmp_path):
+    settings = SimSettings(duration=60.0)
+    result = run_map("imposed", [60.0, 100.0, 140.0], [150.0, 245.0, 300.0], settings=settings,
+                     out=tmp_path / "map.nc", progress=False)
+    _upload_input(page).send_keys(
+        str(tmp_path / "map.nc"))
+    _wait(page, lambda d: _text(d, "map-progress").startswith("loaded map.nc: 3 wob x 3 rpm"),
+          "the map loaded")
+    drag = _wait(page, lambda d: d.find_elements(By.CSS_SELECTOR, "#map .nsewdrag"), "the map")[0]
+    drag.click()  # the middle of the plot area: the middle cell (100 RPM, 245 kN)
+    _wait(page, lambda d: d.find_elements(By.ID, "cell-sss-value"), "the cell's run")
+    expected = simulate(100.0, 245.0, settings=settings).sss
+    assert _text(page, "cell-sss-value") == repr(float(expected)) == repr(float(result.sss[1, 1]))
+    assert "cell 100 RPM, 245 kN" in _text(page, "cell-numbers")
+
+
+def test_bad_map_file_shows_a_message(page, tmp_path):
+    bad = tmp_path / "not_a_map.nc"
+    bad.write_bytes(b"this is not NetCDF")
+    _upload_input(page).send_keys(str(bad))
+    _wait(page, lambda d: _text(d, "msg-map_file").startswith(
+        "map_file not_a_map.nc: cannot read map file"), "the map file message")
+
+
+def test_background_map_cancel_and_tab_close(page, server):
+    _wait(page, lambda d: _sss_shown(d) or False, "the first response")
+    # 400 points over 2000 s: long enough to be seen running (the page's largest map)
+    _type(page, "duration", "2000")
+    _wait(page, lambda d: "--duration 2000" in _text(d, "command"), "the 2000 s horizon")
+    for id_, text in (("map_rpm", "40:160:20"), ("map_wob", "100:300:20")):
+        _type(page, id_, text)
+    page.find_element(By.ID, "map-start").click()
+    _wait(page, lambda d: _text(d, "map-progress").startswith("computing"),
+          "the map started")  # (the message, if any, is shown beside the grid fields)
+    # the server answers while the map runs: a slider move still updates the response
+    handle = page.find_element(By.CSS_SELECTOR, "#wob [role='slider']")
+    handle.click()
+    handle.send_keys(Keys.ARROW_LEFT)
+    expected = simulate(100.0, 240.0, settings=SimSettings(duration=2000.0)).sss
+    _wait(page, lambda d: _sss_shown(d) == repr(float(expected)), "the response during the map")
+    assert _text(page, "map-progress").startswith("computing")  # still running
+    page.find_element(By.ID, "map-cancel").click()
+    _wait(page, lambda d: "cancelled" in _text(d, "map-progress"), "the map cancelled")
+    _wait(page, lambda d: _status(server)["alive"] == 0, "the map process to end")
+    # again, and this time the tab goes away: its map stops
+    page.find_element(By.ID, "map-start").click()
+    _wait(page, lambda d: _status(server)["running"] == 1, "the second map")
+    page.get("about:blank")
+    _wait(page, lambda d: _status(server)["running"] == 0 and _status(server)["alive"] == 0,
+          "the closed page's map to stop")
+
+
+def test_geometry_string_shows_the_refusal_and_its_modes(page):
+    _wait(page, lambda d: _sss_shown(d) or False, "the first response")
+    _choose(page, "string", "land_well_5km")
+    _wait(page, lambda d: "a string from geometry" in _text(d, "msg-string"), "the message")
+    assert "mode 1:" in _text(page, "modes")
+    assert np.isfinite(float(_text(page, "modes").split("mode 1: ")[1].split(" Hz")[0]))
