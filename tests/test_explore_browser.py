@@ -233,3 +233,20 @@ def test_geometry_string_shows_the_refusal_and_its_modes(page):
     _wait(page, lambda d: "a string from geometry" in _text(d, "msg-string"), "the message")
     assert "mode 1:" in _text(page, "modes")
     assert np.isfinite(float(_text(page, "modes").split("mode 1: ")[1].split(" Hz")[0]))
+
+
+def test_measured_log_severity_and_calibrated_overlay(page, tmp_path):
+    from stickslip.analysis import Log, analyze
+    from stickslip.analysis.synthetic import synthetic_log, write_log
+
+    path = tmp_path / "rig.csv"
+    write_log(synthetic_log(duration=60.0, sample_rate=50.0, noise_rpm=0.5), path)
+    expected = analyze(Log.load(path)).sss
+    _upload_input(page, "log-upload").send_keys(str(path))
+    _wait(page, lambda d: _text(d, "log-numbers").startswith("rig.csv:"), "the log's numbers")
+    assert f"SSS {expected:.4f}," in _text(page, "log-numbers")
+    page.find_element(By.ID, "log-calibrate").click()
+    _wait(page, lambda d: _text(d, "calib-numbers").startswith("calibrated at"), "calibration")
+    names = page.execute_script(
+        "return document.querySelector('#log .js-plotly-plot').data.map(t => t.name)")
+    assert "bit (calibrated model)" in names

@@ -1,0 +1,212 @@
+"""`stickslip explore` without a browser: the page's validation and downloads
+(stickslip.app.compute), the background map jobs, and the CLI subcommand."""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import sys
+import time
+import tomllib
+
+import numpy as np
+import pytest
+
+from stickslip import cli
+from stickslip.app import compute as C
+from stickslip.controllers import get_strategy
+from stickslip.maps import run_map
+from stickslip.parameters import Parameters
+from stickslip.simulation import SimSettings, simulate
+
+PAGE = dict(rpm=100, wob=245, init="rest", duration="200", window_start="", strategy="s1",
+            kP="1e4", kD="100", kW="10", kP1="1e4", kP2="0", kD1="100", kD2="0")
+
+
+def test_point_from_the_page_runs_as_the_api():
+    p = C.read_point(dict(PAGE, rpm=120, duration="150", window_start="50"), Parameters())
+    run = C.simulate_point(p)
+    ref = simulate(120.0, 245.0, control=get_strategy("s1").law({"kP": 1e4, "kD": 100.0}),
+                   settings=SimSettings(duration=150.0, window_start=50.0))
+    assert run.sss == ref.sss and run.status == ref.status and ref.sss > 0.1  # stick-slip
+    assert run.t.size == C.DISPLAY_SAMPLES + 1
+
+
+@pytest.mark.parametrize("change, field, message", [
+    (dict(kP="abc"), "kP", "kP must be a number [N·m/rad], got 'abc'"),
+    (dict(kP="2e5"), "kP", "kP must be in [0, 100000] N·m/rad"),
+    (dict(kD="-1"), "kD", "kD must be in [0, 1000] N·m·s/rad"),
+    (dict(kD=""), "kD", "kD must be a number [N·m·s/rad], got ''"),
+    (dict(strategy="s2", kW="5000"), "kW", "kW must be in [0, 1000] kN·s/rad"),
+    (dict(duration="0"), "duration", "duration must be > 0 s"),
+    (dict(duration="2001"), "duration", "duration must be at most 2000 s on this page"),
+    (dict(window_start="300"), "window_start", "window_start must be < duration (200 s)"),
+    (dict(rpm=0), "rpm", "rpm must be > 0 RPM"),
+    (dict(wob=-5), "wob", "wob must be >= 0 kN"),
+    (dict(init="moving"), "init", "init must be one of rest, steady"),
+    (dict(strategy="s9"), "strategy", "strategy must be one of imposed, s1, s2, s3, s4"),
+])
+def test_invalid_values_name_their_field(change, field, message):
+    with pytest.raises(C.FieldError) as e:
+        C.simulate_point(C.read_point(dict(PAGE, **change), Parameters()))
+    assert e.value.field == field and str(e.value).startswith(message), str(e.value)
+    assert "\n" not in str(e.value)
+
+
+def test_string_choices_and_their_errors(tmp_path):
+    geo = C.load_string("example:land_well_5km.toml")
+    with pytest.raises(C.FieldError) as e:
+        C.simulate_point(C.read_point(PAGE, geo))
+    assert e.value.field == "string" and "a string from geometry" in str(e.value)
+    assert C.modes_lines(geo)[0].startswith("mode 1: 0.1292 Hz")  # as `stickslip modes`
+    bad = "data:text/plain;base64," + __import__("base64").b64encode(b"[string]\nfoo = 1\n").decode()
+    with pytest.raises(C.FieldError) as e:
+        C.load_string("upload", upload=bad, upload_name="mine.toml")
+    assert e.value.field == "string" and "uploaded mine.toml" in str(e.value) and "foo" in str(e.value)
+    with pytest.raises(C.FieldError, match="no file uploaded"):
+        C.load_string("upload")
+    with pytest.raises(C.FieldError, match="no example named"):
+        C.load_string("example:nope.toml")
+
+
+@pytest.mark.parametrize("choice", ["study", *[f"example:{p.name}" for p in C.examples()]])
+def test_settings_toml_loads_back_as_the_same_parameters(choice):
+    params = C.load_string(choice)
+    p = C.Point(rpm=100.0, wob=245.0, params=params)
+    assert Parameters.from_dict(tomllib.loads(C.settings_toml(p))) == params
+
+
+def test_downloaded_toml_and_command_line_reproduce_the_page(tmp_path, capsys, monkeypatch):
+    study = Parameters.from_toml(C.EXAMPLES / "study.toml").with_string(inertia_bit=350.0)
+    p = C.read_point(dict(PAGE, rpm=90, wob=230, strategy="s2", duration="120"), study)
+    page = C.simulate_point(p)
+    (tmp_path / "stickslip_settings.toml").write_text(C.settings_toml(p))
+    cmd = __import__("shlex").split(C.command_line(p))
+    assert cmd[:2] == ["stickslip", "simulate"]
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(cmd[1:] + ["--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["sss"] == page.sss and out["status"] == page.status
+    # the CSV download is the command's --csv file
+    assert (tmp_path / "stickslip_run.csv").read_bytes().decode() == C.csv_text(p)
+    rows = list(csv.reader(io.StringIO(C.csv_text(p))))
+    assert rows[0][0] == "t_s" and len(rows) == 1 + 12001  # 0.01 s over 120 s
+
+
+def test_map_request_is_validated_and_capped():
+    p = C.read_point(PAGE, Parameters())
+    kw = C.map_request(p, "40:160:10", "100:300:10", "nonlinear", False)
+    assert kw["gains"] == {"kP": 1e4, "kD": 100.0} and kw["rpm"].size == 10
+    assert C.map_request(p, "40:160:10", "100:300:10", "nonlinear", True)["gains"] is None
+    with pytest.raises(C.FieldError) as e:
+        C.map_request(p, "40:160:21", "100:300:20", "nonlinear", False)
+    assert e.value.field == "map_rpm" and "at most 400 points" in str(e.value)
+    with pytest.raises(C.FieldError) as e:
+        C.map_request(p, "40:160:11", "100:300:10", "nonlinear", True)
+    assert "at most 100 points from this page (tuned)" in str(e.value)
+    with pytest.raises(C.FieldError) as e:
+        C.map_request(p, "40:160:10", "100:300", "nonlinear", False)
+    assert e.value.field == "map_wob"
+    with pytest.raises(C.FieldError) as e:
+        C.map_request(p, "40:160:10", "100:300:10", "quadratic", False)
+    assert e.value.field == "map_method"
+
+
+def test_cell_of_a_tuned_map_runs_with_its_gains(tmp_path):
+    ds_map = run_map("s1", [80.0, 120.0], [200.0], settings=SimSettings(duration=60.0),
+                     progress=False, tune_options={"starts": 1, "max_evals": 20})
+    p = C.point_from_map(ds_map, 120.0, 200.0)
+    g = {k: float(a[0, 1]) for k, a in ds_map.gains.items()}
+    assert p.gains == g and p.strategy == "s1" and p.settings.duration == 60.0
+    run = C.simulate_point(p)
+    assert run.sss == pytest.approx(float(ds_map.sss[0, 1]), rel=0, abs=0)
+    hover = C.map_hover(ds_map)
+    assert f"kP = {g['kP']:.5g} N·m/rad" in hover[0][1]
+
+
+def test_stalled_cell_is_never_stable():
+    assert C.verdict(0.0, "stalled", 0.1) == "stalled"
+    assert C.verdict(0.05, "settled", 0.1) == "stable"
+    assert C.verdict(0.5, "periodic", 0.1) == "stick-slip"
+    assert C.verdict(None, "diverged", 0.1) == "undefined"
+
+
+def _wait(cond, what, timeout=120.0):
+    end = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < end, f"timed out waiting for {what}"
+        time.sleep(0.1)
+
+
+def test_background_map_completes_as_run_map(tmp_path):
+    from stickslip.app.jobs import Jobs
+    from stickslip.maps import MapResult
+    jobs = Jobs(tmp_path)
+    try:
+        kw = C.map_request(C.read_point(dict(PAGE, strategy="imposed", duration="60"),
+                                        Parameters()), "60:140:3", "200:280:2", "nonlinear", False)
+        job = jobs.start("a", kw)
+        _wait(lambda: jobs.get("a").state != "running", "the map")
+        assert job.state == "done" and job.done == job.total == 6, job.message
+        got = MapResult.load(job.out)
+        ref = run_map(**kw, progress=False)
+        assert np.array_equal(got.sss, ref.sss) and np.array_equal(got.status, ref.status)
+    finally:
+        jobs.shutdown()
+
+
+def test_background_map_cancel_and_idle_session(tmp_path):
+    from stickslip.app.jobs import Jobs
+    jobs = Jobs(tmp_path, idle_timeout=3.0)
+    try:
+        kw = C.map_request(C.read_point(dict(PAGE, strategy="imposed", duration="2000"),
+                                        Parameters()), "40:160:20", "100:300:20", "nonlinear", False)
+        job = jobs.start("a", kw)
+        _wait(lambda: jobs.get("a").done > 0, "the first chunk")
+        jobs.cancel("a")
+        _wait(lambda: not job.alive, "the process to stop")
+        assert job.state == "cancelled" and 0 < job.done < job.total
+        assert not job.out.exists()
+        job2 = jobs.start("b", kw)  # nobody polls session b: the watchdog stops its map
+        _wait(lambda: not job2.alive, "the idle session's map to stop")
+        assert job2.state == "cancelled" and jobs.get("b") is None
+    finally:
+        jobs.shutdown()
+
+
+def test_explore_without_the_extra_says_how_to_install(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "dash", None)  # import dash -> ImportError
+    assert cli.main(["explore", "--no-browser"]) == 2
+    err = capsys.readouterr().err
+    assert err == ("stickslip explore: error: stickslip explore needs the app extra: "
+                   "pip install 'stickslip[app]' (Dash)\n")
+
+
+def test_explore_bad_config_and_port(capsys, tmp_path):
+    assert cli.main(["explore", "--no-browser", "--config", str(tmp_path / "none.toml")]) == 2
+    assert "config: file not found" in capsys.readouterr().err
+    assert cli.main(["explore", "--no-browser", "--port", "70000"]) == 2
+    assert "--port must be" in capsys.readouterr().err
+
+
+def test_explore_warns_off_loopback(monkeypatch, capsys):
+    from stickslip.app import server
+    seen = {}
+
+    class FakeApp:
+        def run(self, **kw):
+            seen.update(kw)
+
+    class FakeJobs:
+        def shutdown(self):
+            seen["shutdown"] = True
+
+    monkeypatch.setattr(server, "create_app", lambda config: (
+        FakeApp(), server.State(config=None, workdir=__import__("pathlib").Path("/nonexistent"),
+                                jobs=FakeJobs())))
+    assert cli.main(["explore", "--no-browser", "--host", "0.0.0.0", "--port", "8123"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: serving on 0.0.0.0:8123: anyone who can reach this port can run" in err
+    assert seen["host"] == "0.0.0.0" and seen["port"] == 8123 and seen["shutdown"]
+    assert cli.main(["explore", "--no-browser"]) == 0
+    assert "warning" not in capsys.readouterr().err and seen["host"] == "127.0.0.1"
