@@ -149,11 +149,6 @@ def test_slider_moves_the_response_to_the_apis_value(page, tmp_path):
     _wait(page, lambda d: _sss_shown(d) == repr(float(expected)), f"SSS {expected!r} at 120 RPM")
     assert _text(page, "sss") == f"{expected:.4f}"
     assert "--rpm 120 --wob 245" in _text(page, "command")
-    shot = tmp_path / "explore.png"
-    page.save_screenshot(str(shot))
-    assert shot.read_bytes()[:4] == b"\x89PNG"
-    if os.environ.get("STICKSLIP_SCREENSHOT"):
-        shutil.copyfile(shot, os.environ["STICKSLIP_SCREENSHOT"])
 
 
 def test_invalid_gain_shows_its_message_beside_the_field(page):
@@ -176,19 +171,26 @@ def test_invalid_gain_shows_its_message_beside_the_field(page):
 
 
 def test_load_a_map_and_click_a_cell(page, tmp_path):
-    settings = SimSettings(duration=60.0)
-    result = run_map("imposed", [60.0, 100.0, 140.0], [150.0, 245.0, 300.0], settings=settings,
+    settings = SimSettings(duration=100.0)
+    result = run_map("imposed", np.linspace(40, 160, 5), np.linspace(100, 300, 5), settings=settings,
                      out=tmp_path / "map.nc", progress=False)
     _upload_input(page).send_keys(
         str(tmp_path / "map.nc"))
-    _wait(page, lambda d: _text(d, "map-progress").startswith("loaded map.nc: 3 wob x 3 rpm"),
+    _wait(page, lambda d: _text(d, "map-progress").startswith("loaded map.nc: 5 wob x 5 rpm"),
           "the map loaded")
     drag = _wait(page, lambda d: d.find_elements(By.CSS_SELECTOR, "#map .nsewdrag"), "the map")[0]
-    drag.click()  # the middle of the plot area: the middle cell (100 RPM, 245 kN)
+    drag.click()  # the middle of the plot area: the middle cell (100 RPM, 200 kN)
     _wait(page, lambda d: d.find_elements(By.ID, "cell-sss-value"), "the cell's run")
-    expected = simulate(100.0, 245.0, settings=settings).sss
-    assert _text(page, "cell-sss-value") == repr(float(expected)) == repr(float(result.sss[1, 1]))
-    assert "cell 100 RPM, 245 kN" in _text(page, "cell-numbers")
+    expected = simulate(100.0, 200.0, settings=settings).sss
+    assert _text(page, "cell-sss-value") == repr(float(expected)) == repr(float(result.sss[2, 2]))
+    assert "cell 100 RPM, 200 kN" in _text(page, "cell-numbers")
+    # the page with a response, a map and a cell: the test's artifact (and the README's)
+    shot = tmp_path / "explore.png"
+    page.save_screenshot(str(shot))
+    assert shot.read_bytes()[:4] == b"\x89PNG"
+    print(f"screenshot: {shot}")
+    if os.environ.get("STICKSLIP_SCREENSHOT"):
+        shutil.copyfile(shot, os.environ["STICKSLIP_SCREENSHOT"])
 
 
 def test_bad_map_file_shows_a_message(page, tmp_path):

@@ -45,21 +45,27 @@ def _values(args) -> dict:
     return dict(zip(POINT_INPUTS, args))
 
 
-def response_figure(run, title="") -> go.Figure:
-    fig = make_subplots(rows=3, cols=1, shared_xaxes=True, vertical_spacing=0.06,
-                        subplot_titles=("speed [RPM]", "torque on bit [kN·m]", "weight-on-bit [kN]"))
+def response_figure(run, title="") -> dict:
+    """Speeds, torque on bit and weight-on-bit vs time, one shared time axis. A plain
+    figure dict: building it through plotly's validated objects costs ~50 ms a move."""
     s, t = run.series, run.t
-    fig.add_trace(go.Scatter(x=t, y=s["bit_speed"] / RPM, name="bit", line={"color": "#d62728"}), 1, 1)
-    fig.add_trace(go.Scatter(x=t, y=s["top_speed"] / RPM, name="top drive",
-                             line={"color": "#1f77b4"}), 1, 1)
-    fig.add_trace(go.Scatter(x=t, y=s["bit_torque"] / 1e3, name="torque on bit",
-                             line={"color": "#2ca02c"}, showlegend=False), 2, 1)
-    fig.add_trace(go.Scatter(x=t, y=s["wob"], name="weight-on-bit", line={"color": "#9467bd"},
-                             showlegend=False), 3, 1)
-    fig.update_xaxes(title_text="time [s]", row=3, col=1)
-    fig.update_layout(margin={"l": 50, "r": 10, "t": 40, "b": 40}, title=title,
-                      legend={"orientation": "h", "y": 1.08}, uirevision="response")
-    return fig
+
+    def line(y, name, color, axis, legend=True):
+        return {"type": "scatter", "mode": "lines", "x": t, "y": y, "name": name,
+                "line": {"color": color}, "yaxis": axis, "showlegend": legend}
+
+    data = [line(s["bit_speed"] / RPM, "bit", "#d62728", "y"),
+            line(s["top_speed"] / RPM, "top drive", "#1f77b4", "y"),
+            line(s["bit_torque"] / 1e3, "torque on bit", "#2ca02c", "y2", False),
+            line(s["wob"], "weight-on-bit", "#9467bd", "y3", False)]
+    layout = {"title": {"text": title}, "uirevision": "response",
+              "margin": {"l": 60, "r": 10, "t": 40, "b": 40},
+              "legend": {"orientation": "h", "y": 1.08},
+              "xaxis": {"anchor": "y3", "title": {"text": "time [s]"}},
+              "yaxis": {"domain": [0.68, 1.0], "title": {"text": "speed [RPM]"}},
+              "yaxis2": {"domain": [0.36, 0.64], "title": {"text": "torque on bit [kN·m]"}},
+              "yaxis3": {"domain": [0.0, 0.32], "title": {"text": "WOB [kN]"}}}
+    return {"data": data, "layout": layout}
 
 
 def empty_figure(text="") -> go.Figure:
@@ -93,7 +99,8 @@ def map_figure(result) -> go.Figure:
                             f"{result.stable_fraction():.3f}"
                             + ("" if linear else f" (SSS < {tol:g}, not stalled)"),
                       xaxis_title="top-drive speed [RPM]", yaxis_title="weight-on-bit [kN]",
-                      margin={"l": 60, "r": 10, "t": 40, "b": 50}, showlegend=False)
+                      title_font_size=12, margin={"l": 60, "r": 10, "t": 50, "b": 50},
+                      showlegend=False)
     return fig
 
 

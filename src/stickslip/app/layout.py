@@ -19,6 +19,14 @@ MSG = {"color": "#b00020", "fontSize": "0.85em", "minHeight": "1em"}
 LABEL = {"fontWeight": "bold", "fontSize": "0.9em", "marginTop": "6px"}
 
 
+def hint(text: str) -> dict:
+    """An empty figure saying what will appear there."""
+    off = {"visible": False}
+    return {"data": [], "layout": {"xaxis": off, "yaxis": off, "margin": {"l": 10, "r": 10, "t": 10, "b": 10},
+                                   "annotations": [{"text": text, "showarrow": False, "xref": "paper",
+                                                    "yref": "paper", "x": 0.5, "y": 0.5}]}}
+
+
 def msg(name: str):
     return html.Div(id=f"msg-{name}", className="field-msg", style=MSG)
 
@@ -108,9 +116,11 @@ def map_panel():
                   html.Span(id="map-progress", style={"marginLeft": "10px"})]),
         msg("map_file"),
         dcc.Interval(id="map-poll", interval=500, disabled=True),
-        dcc.Graph(id="map", style={"height": "460px"}, config={"displaylogo": False}),
+        dcc.Graph(id="map", figure=hint("compute a map or load one written by `stickslip map`"),
+                  style={"height": "460px"}, config={"displaylogo": False}),
         html.Div(id="cell-numbers"),
-        dcc.Graph(id="cell", style={"height": "300px"}, config={"displaylogo": False}),
+        dcc.Graph(id="cell", figure=hint("click a cell of the map: its time series"),
+                  style={"height": "360px"}, config={"displaylogo": False}),
     ], style={**PANEL, "flex": "1 1 600px"})
 
 
@@ -123,7 +133,8 @@ def measured_panel():
         html.Button("calibrate the model to it", id="log-calibrate"),
         html.Button("calibrated model (TOML)", id="dl-calib"),
         html.Div(id="calib-numbers"),
-        dcc.Graph(id="log", style={"height": "520px"}, config={"displaylogo": False}),
+        dcc.Graph(id="log", figure=hint("load a log: its channels and severity over time"),
+                  style={"height": "520px"}, config={"displaylogo": False}),
     ], style={**PANEL, "flex": "1 1 600px"})
 
 
