@@ -210,3 +210,20 @@ def test_explore_warns_off_loopback(monkeypatch, capsys):
     assert seen["host"] == "0.0.0.0" and seen["port"] == 8123 and seen["shutdown"]
     assert cli.main(["explore", "--no-browser"]) == 0
     assert "warning" not in capsys.readouterr().err and seen["host"] == "127.0.0.1"
+
+
+def test_map_figure_never_colours_a_stalled_point():
+    pytest.importorskip("dash")
+    from stickslip.app.callbacks import map_figure
+    m = run_map("imposed", [60.0, 100.0], [200.0, 245.0], settings=SimSettings(duration=60.0),
+                progress=False)
+    status = np.asarray(m.status).copy()
+    status[1, 0] = "stalled"  # as a map with a stalled bit stores it
+    m.dataset["status"] = (("wob", "rpm"), status)
+    fig = map_figure(m)
+    z = np.array(fig.data[0].z, dtype=float)
+    assert np.isnan(z[1, 0]) and np.isfinite(np.delete(z.ravel(), 2)).all()
+    stalled = [t for t in fig.data if t.name == "stalled"]
+    assert len(stalled) == 1 and list(stalled[0].x) == [60.0] and list(stalled[0].y) == [245.0]
+    assert f"stable fraction {m.stable_fraction():.3f}" in fig.layout.title.text
+    assert m.stable_fraction() == float(np.mean((m.sss < m.stable_tol) & (status != "stalled")))

@@ -149,6 +149,15 @@ def test_slider_moves_the_response_to_the_apis_value(page, tmp_path):
     _wait(page, lambda d: _sss_shown(d) == repr(float(expected)), f"SSS {expected!r} at 120 RPM")
     assert _text(page, "sss") == f"{expected:.4f}"
     assert "--rpm 120 --wob 245" in _text(page, "command")
+    # the downloads arrive as files: the settings TOML and the figure drawn by the browser
+    page.execute_cdp_cmd("Page.setDownloadBehavior", {"behavior": "allow",
+                                                      "downloadPath": str(tmp_path)})
+    page.find_element(By.ID, "dl-toml").click()
+    page.find_element(By.ID, "dl-png").click()
+    toml, png = tmp_path / "stickslip_settings.toml", tmp_path / "stickslip_response.png"
+    _wait(page, lambda d: toml.exists() and png.exists() and png.stat().st_size > 0, "downloads")
+    assert "--rpm 120 --wob 245" in toml.read_text()
+    assert png.read_bytes()[:4] == b"\x89PNG"
 
 
 def test_invalid_gain_shows_its_message_beside_the_field(page):
