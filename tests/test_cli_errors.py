@@ -228,6 +228,12 @@ CASES = [
      "would have 1000000 elements"),
     ("modes-config", "modes", ["modes", "--config", "{bad_key}"], "unknown key 'inertia'"),
     ("modes-plot-dir", "modes", ["modes", "--plot", "{dir}"], "--plot"),
+    # the explorer (issue 14): refused before anything is served
+    ("explore-config", "explore", ["explore", "--no-browser", "--config", "{bad_key}"],
+     "unknown key 'inertia'"),
+    ("explore-port", "explore", ["explore", "--no-browser", "--port", "0"],
+     "--port must be an integer"),
+    ("explore-port-text", "explore", ["explore", "--no-browser", "--port", "http"], "--port"),
 ]
 
 
