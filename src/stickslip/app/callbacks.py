@@ -15,6 +15,7 @@ from dash import Input, Output, State, ctx, html, no_update
 from plotly.subplots import make_subplots
 
 from .. import validation as v
+from ..files import atomic_write_bytes
 from ..models import RPM
 from . import compute as C
 from .layout import MAP_FIELDS, POINT_FIELDS
@@ -297,7 +298,7 @@ def register(app, state) -> None:
         from ..maps import MapResult
         data = C.decode_upload(contents, "map_file", "map_file")
         tmp = state.workdir / f"upload_{session}.nc"
-        tmp.write_bytes(data)
+        atomic_write_bytes(tmp, data, name="upload")  # the page's upload, in its own work folder
         try:
             result = MapResult.load(tmp)
         except v.InputError as e:
@@ -346,7 +347,7 @@ def register(app, state) -> None:
         data = C.decode_upload(contents, "log_file", "log_file")
         suffix = Path(filename or "log.csv").suffix
         tmp = state.workdir / f"log_{session}{suffix}"
-        tmp.write_bytes(data)
+        atomic_write_bytes(tmp, data, name="upload")  # the page's upload, in its own work folder
         try:
             log = Log.load(tmp)
             every = max(5.0, float(log.t[-1] - log.t[0]) / 30)
