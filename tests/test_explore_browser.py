@@ -261,3 +261,19 @@ def test_measured_log_severity_and_calibrated_overlay(page, tmp_path):
     names = page.execute_script(
         "return document.querySelector('#log .js-plotly-plot').data.map(t => t.name)")
     assert "bit (calibrated model)" in names
+
+
+def test_uploaded_toml_becomes_the_string(page, tmp_path):
+    from stickslip.parameters import Parameters
+    _wait(page, lambda d: _sss_shown(d) or False, "the first response")
+    toml = tmp_path / "stiff.toml"
+    toml.write_text("[string]\ninertia_bit = 383.0\ninertia_top = 9.58\n"
+                    "natural_frequency = 1.2\ndamping_ratio = 0.25\n")
+    _upload_input(page, "string-upload").send_keys(str(toml))
+    expected = simulate(100.0, 245.0, params=Parameters.from_toml(toml)).sss
+    _wait(page, lambda d: _sss_shown(d) == repr(float(expected)), "the uploaded string's run")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[string]\ninertia = 1.0\n")
+    _upload_input(page, "string-upload").send_keys(str(bad))
+    _wait(page, lambda d: "unknown key 'inertia'" in _text(d, "msg-string"), "the message")
+    assert "uploaded bad.toml" in _text(page, "msg-string")

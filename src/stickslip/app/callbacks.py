@@ -173,6 +173,12 @@ def register(app, state) -> None:
         names = C.STRATEGIES[strategy].gains if strategy in C.STRATEGIES else ()
         return [{} if g in names else {"display": "none"} for g in C.GAIN_FIELDS]
 
+    # an uploaded TOML is the string from then on
+    @app.callback(Output("string", "value"), Input("string-upload", "contents"),
+                  prevent_initial_call=True)
+    def use_upload(contents):
+        return "upload" if contents else no_update
+
     @app.callback(Output("warm-status", "children"), Output("warm-poll", "disabled"),
                   Input("warm-poll", "n_intervals"))
     def warm(_):

@@ -60,7 +60,10 @@ def create_app(config=None, workdir=None, idle_timeout: float = 90.0):
 
     @app.server.route("/_stickslip/close", methods=["POST"])
     def close():
-        state.jobs.close(request.get_data(as_text=True)[:64])
+        session = request.get_data(as_text=True)[:64]
+        state.jobs.close(session)
+        for kept in (state.maps, state.logs, state.calibrations):
+            kept.pop(session, None)
         return "", 204
 
     @app.server.route("/_stickslip/status")
