@@ -157,19 +157,21 @@ def test_background_map_completes_as_run_map(tmp_path):
 
 def test_background_map_cancel_and_idle_session(tmp_path):
     from stickslip.app.jobs import Jobs
-    jobs = Jobs(tmp_path, idle_timeout=3.0)
+    jobs = Jobs(tmp_path, idle_timeout=1.0)
     try:
-        kw = C.map_request(C.read_point(dict(PAGE, strategy="imposed", duration="2000"),
-                                        Parameters()), "40:160:20", "100:300:20", "nonlinear", False)
+        # a tuned S4 map over 2000 s (~1 min of work): only a cancel ends it this soon
+        kw = C.map_request(C.read_point(dict(PAGE, strategy="s4", duration="2000"),
+                                        Parameters()), "40:160:5", "100:300:5", "nonlinear", True)
         job = jobs.start("a", kw)
-        _wait(lambda: jobs.get("a").done > 0, "the first chunk")
+        _wait(lambda: jobs.get("a").done > 0, "the first point")
         jobs.cancel("a")
         _wait(lambda: not job.alive, "the process to stop")
         assert job.state == "cancelled" and 0 < job.done < job.total
         assert not job.out.exists()
         job2 = jobs.start("b", kw)  # nobody polls session b: the watchdog stops its map
         _wait(lambda: not job2.alive, "the idle session's map to stop")
-        assert job2.state == "cancelled" and jobs.get("b") is None
+        assert job2.poll().state == "cancelled", job2.message
+        assert 0 <= job2.done < job2.total and jobs.get("b") is None
     finally:
         jobs.shutdown()
 

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from stickslip.app import compute as C
 from stickslip.controllers import get_strategy
 from stickslip.maps import run_map
 from stickslip.simulation import SimSettings, simulate
@@ -212,11 +213,15 @@ def test_bad_map_file_shows_a_message(page, tmp_path):
 
 def test_background_map_cancel_and_tab_close(page, server):
     _wait(page, lambda d: _sss_shown(d) or False, "the first response")
-    # 400 points over 2000 s: long enough to be seen running (the page's largest map)
+    # a tuned S4 map of 100 points over 2000 s (the page's largest): ~4 min of work on 2
+    # cores, so only a cancel or the closed page ends it within the waits below
+    _choose(page, "strategy", "s4:")
     _type(page, "duration", "2000")
-    _wait(page, lambda d: "--duration 2000" in _text(d, "command"), "the 2000 s horizon")
-    for id_, text in (("map_rpm", "40:160:20"), ("map_wob", "100:300:20")):
-        _type(page, id_, text)
+    law = get_strategy("s4").law({g: C.DEFAULT_GAINS[g] for g in get_strategy("s4").gains})
+    long = SimSettings(duration=2000.0)
+    _wait(page, lambda d: _sss_shown(d) == repr(float(
+        simulate(100.0, 245.0, control=law, settings=long).sss)), "the s1 response")
+    page.find_element(By.CSS_SELECTOR, "#map_tuned input").click()
     page.find_element(By.ID, "map-start").click()
     _wait(page, lambda d: _text(d, "map-progress").startswith("computing"),
           "the map started")  # (the message, if any, is shown beside the grid fields)
@@ -224,7 +229,7 @@ def test_background_map_cancel_and_tab_close(page, server):
     handle = page.find_element(By.CSS_SELECTOR, "#wob [role='slider']")
     handle.click()
     handle.send_keys(Keys.ARROW_LEFT)
-    expected = simulate(100.0, 240.0, settings=SimSettings(duration=2000.0)).sss
+    expected = simulate(100.0, 240.0, control=law, settings=long).sss
     _wait(page, lambda d: _sss_shown(d) == repr(float(expected)), "the response during the map")
     assert _text(page, "map-progress").startswith("computing")  # still running
     page.find_element(By.ID, "map-cancel").click()
@@ -234,8 +239,11 @@ def test_background_map_cancel_and_tab_close(page, server):
     page.find_element(By.ID, "map-start").click()
     _wait(page, lambda d: _status(server)["running"] == 1, "the second map")
     page.get("about:blank")
-    _wait(page, lambda d: _status(server)["running"] == 0 and _status(server)["alive"] == 0,
-          "the closed page's map to stop")
+    # within 60 s: the beacon did it, not the 90 s idle watchdog; cancelled, not finished
+    WebDriverWait(page, 60, poll_frequency=0.2).until(
+        lambda d: _status(server)["running"] == 0 and _status(server)["alive"] == 0,
+        message="the closed page's map did not stop")
+    assert _status(server)["states"][-2:] == ["cancelled", "cancelled"]
 
 
 def test_geometry_string_shows_the_refusal_and_its_modes(page):

@@ -123,7 +123,8 @@ class Jobs:
             if old is not None:
                 old.cancel()
             job = self._jobs[session] = MapJob(kwargs, self.workdir)
-            self._all = [j for j in self._all if j.alive] + [job]
+            recent = self._all[-20:]  # finished jobs kept for states(); live ones always
+            self._all = [j for j in self._all if j.alive or j in recent] + [job]
             self._seen[session] = time.monotonic()
         return job
 
@@ -159,8 +160,14 @@ class Jobs:
             jobs = list(self._all)
         return sum(j.alive for j in jobs)
 
+    def states(self) -> list[str]:
+        """The state of every job started, oldest first (running, done, cancelled, failed)."""
+        with self._lock:
+            jobs = list(self._all)
+        return [j.poll().state for j in jobs]
+
     def _watch(self) -> None:
-        while not self._stop.wait(2.0):
+        while not self._stop.wait(min(2.0, self.idle_timeout / 2)):
             now = time.monotonic()
             with self._lock:
                 idle = [s for s, t in self._seen.items() if now - t > self.idle_timeout]

@@ -69,7 +69,7 @@ def create_app(config=None, workdir=None, idle_timeout: float = 90.0):
     @app.server.route("/_stickslip/status")
     def status():
         return jsonify(warm=state.warm.is_set(), running=state.jobs.running(),
-                       alive=state.jobs.alive())
+                       alive=state.jobs.alive(), states=state.jobs.states())
 
     threading.Thread(target=_warm_up, args=(state,), daemon=True).start()
     return app, state
