@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 import numpy as np
@@ -132,25 +133,26 @@ def workers_arg(a):
     return v.workers(a.workers, numba.config.NUMBA_NUM_THREADS)
 
 
-def check_outputs(*pairs, inputs=()):
+def check_outputs(*pairs, inputs=(), stdout=()):
     """Check every (path, option) output before a run starts: writable, no two the same, and
-    none of them an input (``inputs``: (path, option) pairs, e.g. the --config file).
-    ``--csv`` may be ``-`` (standard output); a ``--plot`` extension must name its format."""
+    none of them an input (``inputs``: (path, option) pairs, e.g. the --config file or the
+    log). Only the options in ``stdout`` may be ``-`` (standard output), and only where the
+    command writes them there; a ``--plot`` extension must name its format."""
     import os
 
-    from .files import STDOUT, check_writable, figure_format, same_file
+    from .files import check_writable, figure_format, is_stdout, same_file
     seen = {}
     for path, name in pairs:
         if path is None:
             continue
-        check_writable(path, name, allow_stdout=name == "--csv")
+        check_writable(path, name, allow_stdout=name in stdout)
         if name == "--plot":
             figure_format(path, name)
         for src, src_name in inputs:
-            if src is not None and path != STDOUT and same_file(path, src):
+            if src is not None and not is_stdout(path) and same_file(path, src):
                 raise v.InputError(f"{name} must not be the input {src_name} ({src}): it "
                                    f"would be overwritten")
-        key = "<stdout>" if path == STDOUT else os.path.realpath(path)
+        key = "<stdout>" if is_stdout(path) else os.path.realpath(path)
         if key in seen:
             raise v.InputError(f"{name} and {seen[key]} must be different files, both are {path}")
         seen[key] = name
@@ -161,9 +163,14 @@ def cmd_simulate(a) -> int:
 
     params = load_params(a.config)
     control = control_from_args(a.strategy, a.gains)
-    check_outputs((a.plot, "--plot"), (a.csv, "--csv"), inputs=[(a.config, "--config")])
+    from .files import is_stdout
+
+    check_outputs((a.plot, "--plot"), (a.csv, "--csv"), inputs=[(a.config, "--config")],
+                  stdout=("--csv",))
+    # "-" alone means "the CSV is standard output" (no table); /dev/stdout, /dev/fd/1 get
+    # the table and then the CSV, but JSON mixed with CSV is refused however it is spelt
     csv_to_stdout = a.csv == "-"
-    if csv_to_stdout and a.json:
+    if is_stdout(a.csv) and a.json:
         raise v.InputError("--csv - and --json both write to standard output; choose one")
     settings = SimSettings(duration=a.duration, window_start=a.window_start)
     rpms = a.rpm or [100.0]
@@ -376,7 +383,7 @@ def _print_mapping(log, a):
 def cmd_analyze(a) -> int:
     from .analysis import analyze
 
-    check_outputs((a.plot, "--plot"), (a.csv, "--csv"))
+    check_outputs((a.plot, "--plot"), (a.csv, "--csv"), inputs=[(a.file, "FILE")])
     log = _load_log(a)
     r = analyze(log, a.window, every=a.every, despike_method=a.despike)
     _print_mapping(log, a)
@@ -407,7 +414,8 @@ def cmd_analyze(a) -> int:
 def cmd_calibrate(a) -> int:
     from .analysis import calibrate
 
-    check_outputs((a.out, "--out"), (a.plot, "--plot"))
+    check_outputs((a.out, "--out"), (a.plot, "--plot"),
+                  inputs=[(a.file, "FILE"), (a.config, "--config")])
     params = load_params(a.config)
     log = _load_log(a)
     r = calibrate(log, a.window, law=a.law, wob=a.wob, params=params,
@@ -465,7 +473,7 @@ def cmd_modes(a) -> int:
     v.choice("--top", a.top, TOPS)
     if a.count is not None:
         v.integer("--count", a.count, minimum=1)
-    check_outputs((a.plot, "--plot"))
+    check_outputs((a.plot, "--plot"), inputs=[(a.config, "--config")])
     params = load_params(a.config, lumped=False)
     chain = params.chain()
     if a.count is not None and a.count > chain.elements:  # N elements: N modes, either top
@@ -488,6 +496,13 @@ def cmd_modes(a) -> int:
         from .plotting import plot_modes
         plot_modes(r, path=a.plot)
     return 0
+
+
+def cmd_explore(a) -> int:
+    from .app import require_framework
+    require_framework()  # without the app extra: how to install it, exit 2
+    from .app.server import serve
+    return serve(config=a.config, host=a.host, port=a.port, open_browser=not a.no_browser)
 
 
 def _run_options(p, *, init=True):
@@ -682,6 +697,18 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--plot", default=None, metavar="FILE.png", help="write the mode shapes vs depth")
     _config_option(o)
     o.set_defaults(func=cmd_modes)
+
+    e = sub.add_parser("explore", help="interactive explorer in the browser (needs stickslip[app])",
+                       description="Start a local web page over the Python API: move the "
+                                   "operating point and see the response, compute or load a "
+                                   "map and click its cells, load a measured log. " + UNITS)
+    e.add_argument("--port", type=int, default=8050, help="port (default 8050)")
+    e.add_argument("--host", default="127.0.0.1",
+                   help="address to bind (default 127.0.0.1, this machine only; any other "
+                        "lets whoever reaches the port run simulations)")
+    e.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    _config_option(e)
+    e.set_defaults(func=cmd_explore)
     return p
 
 
@@ -715,5 +742,24 @@ def _run(a) -> int:
         return exit_status()
 
 
+def script():
+    """The console script: :func:`main`, then exit at once with its status.
+
+    The outputs are complete and on disk when main returns; Python's own shutdown then takes
+    0.3-0.5 s (measured: thread pools, compiled libraries), with its signal handlers already
+    reset, so a Ctrl-C or kill in that time exited 130/143 without a word: a finished run
+    reported as killed. Nothing is left to do, so the process ends here."""
+    status = main()
+    signals.exit_on_late_interrupt(status)
+    for f in (sys.stdout, sys.stderr):
+        try:
+            f.flush()
+        except BrokenPipeError:  # stdout closed early (piped into head): as _run does
+            status = status or 1
+        except (OSError, ValueError):
+            pass
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    script()
