@@ -104,8 +104,8 @@ def tuning_choices(a, strategy=None) -> tuple[dict, str]:
 
 
 def load_params(path, lumped=True):
-    """The config's parameters; ``lumped``: refuse a string from geometry (the engine
-    simulates the lumped string only in this version)."""
+    """The config's parameters; ``lumped``: refuse a string from geometry (the commands
+    that still need the lumped string's fields: calibrate, reproduce, selfcheck)."""
     from .parameters import Parameters
     params = Parameters() if path is None else Parameters.from_toml(path)
     return params.require_lumped() if lumped else params
@@ -159,7 +159,7 @@ def check_outputs(*pairs, inputs=()):
 def cmd_simulate(a) -> int:
     from .simulation import SimSettings, simulate_batch
 
-    params = load_params(a.config)
+    params = load_params(a.config, lumped=False)
     control = control_from_args(a.strategy, a.gains)
     check_outputs((a.plot, "--plot"), (a.csv, "--csv"), inputs=[(a.config, "--config")])
     csv_to_stdout = a.csv == "-"
@@ -226,7 +226,7 @@ def cmd_map(a) -> int:
     from .maps import MapInterrupted, run_map
     from .simulation import SimSettings
 
-    params = load_params(a.config)
+    params = load_params(a.config, lumped=False)
     tuned = a.strategy != "imposed" and a.method == "nonlinear" and not gains
     bounds, mode = tuning_choices(a, a.strategy if a.strategy != "imposed" else None)
     if not tuned and not a.bounds:  # the config's bounds serve tuned maps only
@@ -268,7 +268,7 @@ def cmd_tune(a) -> int:
 
     v.choice("--strategy", a.strategy, tuple(STRATEGIES))
     v.choice("--init", a.init, ("rest", "steady"))
-    params = load_params(a.config)
+    params = load_params(a.config, lumped=False)
     bounds, mode = tuning_choices(a, a.strategy)
     settings = SimSettings(duration=a.duration, window_start=a.window_start)
     r = tune(a.strategy, a.rpm, a.wob, params=params, settings=settings, init=a.init,

@@ -491,19 +491,438 @@ def run_arrays(fpar, ipar, z0, *, settle_tol=1e-6, settle_hold=0.0, cycle_tol=1e
         return tuple(np.concatenate([p[k] for p in parts]) for k in range(3))
     out = np.full((n, NO), np.nan)
     status = np.zeros(n, dtype=np.int64)
-    rec = np.full((n, max(n_record, 1), NCH), np.nan)  # one unused slot per case if not recording
+    # a row wider than NF carries a chain (see chain_columns): the N-node kernel, which
+    # records the node speeds after the NCH channels
+    chain = fpar.shape[1] > NF
+    width = NCH + (z0.shape[1] // 2 if chain else 0)
+    rec = np.full((n, max(n_record, 1), width), np.nan)  # one unused slot per case if not recording
     if n == 0:
         return out, status, rec[:0]
     nthreads = _resolve_workers(workers)
     old = numba.get_num_threads()
     numba.set_num_threads(nthreads)
+    kernel = _run_chain_batch if chain else _run_batch
     try:
         # cases end early at different times: hand them out one by one
         with numba.parallel_chunksize(1):
-            _run_batch(np.ascontiguousarray(fpar, dtype=np.float64),
+            kernel(np.ascontiguousarray(fpar, dtype=np.float64),
                        np.ascontiguousarray(ipar, dtype=np.int64),
                        np.ascontiguousarray(z0, dtype=np.float64),
                        settle_tol, settle_hold, cycle_tol, out, status, rec)
     finally:
         numba.set_num_threads(old)
     return out, status, (rec if n_record else rec[:0])
+
+
+# --- the N-node chain --------------------------------------------------------------------
+# A string from geometry is a chain of n = N + 1 node inertias (node 0 the top-drive, node N
+# the bit) joined by N spring-dampers (strings.Chain, docs/model.md §13). Its cases use the
+# kernel below; the state of a case is one vector of 2n entries: the nodes' deviation angles
+# ``th_i - w_ref t`` (0..n-1), then their absolute speeds (n..2n-1). Under imposed top-drive
+# speed node 0 is held at (0, w_ref). The e2 quadrature (the tuning cost) is accumulated from
+# the RK4 stages exactly as for the lumped kernel. A case's row is self-contained: after the
+# NF scalar fields come its equilibrium (2n), then the chain: 1/inertia (n), element
+# stiffness (N, padded to n), element damping (N, padded) and absolute damping (n):
+# ``NF + chain_width(n)`` floats. With N = 1 the arithmetic is, operation for operation, that
+# of the lumped kernel (tests/test_n1_regression.py runs both).
+
+def chain_width(n_nodes: int) -> int:
+    """Extra floats of a chain case's row after the NF scalar fields."""
+    return 6 * n_nodes
+
+
+def chain_columns(n_nodes: int) -> dict:
+    """Column slices of a chain case's row: zeq, inv_inertia, k, c, ca."""
+    n = n_nodes
+    b = NF
+    return {"zeq": slice(b, b + 2 * n), "inv_inertia": slice(b + 2 * n, b + 3 * n),
+            "k": slice(b + 3 * n, b + 4 * n - 1), "c": slice(b + 4 * n, b + 5 * n - 1),
+            "ca": slice(b + 5 * n, b + 6 * n)}
+
+
+@njit(cache=True, inline="always")
+def _chain_wob(fp, ip, wtop, wbit):
+    """Weight-on-bit command [N]: the reference plus the feedback, clipped or floored."""
+    wr = fp[F_WREF]
+    wob = fp[F_WOB]
+    src = ip[I_WSRC]
+    if src == 1:
+        wob = wob + fp[F_KW] * (wtop - wr)
+    elif src == 2:
+        wob = wob + fp[F_KW] * (wbit - wr)
+    if ip[I_WMODE] == WMODE_CONSTRAIN:
+        return max(wob, 0.0)
+    lo = (1.0 - fp[F_WLIM]) * fp[F_WOB]
+    hi = (1.0 + fp[F_WLIM]) * fp[F_WOB]
+    return min(max(wob, lo), hi)
+
+
+@njit(cache=True)
+def _chain_rhs(fp, ip, coef, n, z, dz):
+    """Derivatives of the chain state ``z`` into ``dz``; returns (T_top, W, T_bit). O(n):
+    one pass over the elements, each element's torque shared by the two nodes it joins."""
+    wr = fp[F_WREF]
+    inv = NF + 2 * n
+    kk = inv + n
+    cc = kk + n
+    ca = cc + n
+    imposed = ip[I_MODEL] == MODEL_IMPOSED
+    # node 0 and node n-1 get external torques below; interior nodes are finished in the loop
+    t0 = fp[kk] * (z[0] - z[1]) + fp[cc] * (z[n] - z[n + 1])
+    dz[0] = z[n] - wr
+    dz[n] = 0.0 - t0 - fp[ca] * z[n]
+    prev = t0  # torque of the element above the node
+    for i in range(1, n - 1):
+        te = fp[kk + i] * (z[i] - z[i + 1]) + fp[cc + i] * (z[n + i] - z[n + i + 1])
+        dz[i] = z[n + i] - wr
+        dz[n + i] = (prev - te - fp[ca + i] * z[n + i]) * fp[inv + i]
+        prev = te
+    dz[n - 1] = z[2 * n - 1] - wr
+    dz[2 * n - 1] = prev - 0.0 - fp[ca + n - 1] * z[2 * n - 1]
+    wtop = z[n]
+    wbit = z[2 * n - 1]
+    wob = _chain_wob(fp, ip, wtop, wbit)
+    tb = compiled_torque(ip[I_LAW], coef, wbit, wob)
+    dz[2 * n - 1] = (dz[2 * n - 1] + tb) * fp[inv + n - 1]
+    if imposed:
+        # the torque the motor must give to hold w_ref exactly
+        ttop = -dz[n]
+        dz[0] = 0.0
+        dz[n] = 0.0
+    else:
+        phib = z[n - 1]
+        ttop = (-fp[F_KP1] * z[0] - fp[F_KP2] * phib + fp[F_KD1] * (wr - wtop)
+                + fp[F_KD2] * (wr - wbit))
+        dz[n] = (dz[n] + ttop) * fp[inv]
+    return ttop, wob, tb
+
+
+@njit(cache=True)
+def chain_rhs_point(fp, ip, z):
+    """The chain's right-hand side at one state, then (T_top, W, T_bit) (tests, Python)."""
+    n = z.size // 2
+    coef = fp[F_COEF:F_COEF + N_COEF]
+    out = np.empty(2 * n + 3)
+    ttop, wob, tb = _chain_rhs(fp, ip, coef, n, z, out[:2 * n])
+    out[2 * n], out[2 * n + 1], out[2 * n + 2] = ttop, wob, tb
+    return out
+
+
+@njit(cache=True)
+def _chain_rk4(fp, ip, coef, n, z, d, h, y, a, b, c, tmp):
+    """One classical RK4 step from ``z`` (first stage ``d``) into ``y``; returns the step's
+    integral of (w_ref - th0')² from the same stages, as :func:`_rk4`."""
+    wr = fp[F_WREF]
+    m = 2 * n
+    e1 = wr - z[n]
+    for i in range(m):
+        tmp[i] = z[i] + 0.5 * h * d[i]
+    _chain_rhs(fp, ip, coef, n, tmp, a)
+    e2s = wr - tmp[n]
+    for i in range(m):
+        tmp[i] = z[i] + 0.5 * h * a[i]
+    _chain_rhs(fp, ip, coef, n, tmp, b)
+    e3s = wr - tmp[n]
+    for i in range(m):
+        tmp[i] = z[i] + h * b[i]
+    _chain_rhs(fp, ip, coef, n, tmp, c)
+    e4s = wr - tmp[n]
+    for i in range(m):
+        y[i] = z[i] + h / 6.0 * (d[i] + 2 * a[i] + 2 * b[i] + c[i])
+    return h / 6.0 * (e1 * e1 + 2 * e2s * e2s + 2 * e3s * e3s + e4s * e4s)
+
+
+@njit(cache=True)
+def _chain_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds):
+    """One step of ``h``, split into N_SUB substeps when the weight-on-bit saturation (or
+    the constraint reading's W = 0) switches inside it (see :func:`_run_case`)."""
+    de2 = _chain_rk4(fp, ip, coef, n, z, d, h, y, a, b, c, tmp)
+    if wsrc != 0 and _wob_switches(fp, wsrc, wmode, z[n], z[2 * n - 1], y[n], y[2 * n - 1]):
+        hs = h / N_SUB
+        ys[:] = z
+        de2 = 0.0
+        for _ in range(N_SUB):
+            _chain_rhs(fp, ip, coef, n, ys, ds)
+            de2 += _chain_rk4(fp, ip, coef, n, ys, ds, hs, y, a, b, c, tmp)
+            ys[:] = y
+    return de2
+
+
+@njit(cache=True)
+def _chain_finite(y, n):
+    for i in range(2 * n):
+        if not math.isfinite(y[i]):
+            return False
+    for i in range(n, 2 * n):
+        if abs(y[i]) > 1e9:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _chain_section_diff(q, pc, n, wn, skip):
+    """Largest scaled state difference between two section crossings (angles times wn),
+    leaving out component ``skip`` (the bit speed, on the section by construction)."""
+    diff = 0.0
+    for i in range(2 * n):
+        if i == skip:
+            continue
+        x = abs(q[i] - pc[i]) * (wn if i < n else 1.0)
+        if x > diff:
+            diff = x
+    return diff
+
+
+@njit(cache=True)
+def _chain_settle_dev(z, zq, n, wn, wr, kappa):
+    """``kappa |d| / w_ref``, ``d`` the scaled deviation from the equilibrium (speeds, then
+    angles times wn, bottom node first: the lumped kernel's order of summation)."""
+    s = 0.0
+    for i in range(2 * n - 1, n - 1, -1):
+        s += (z[i] - wr) ** 2
+    for i in range(n - 1, -1, -1):
+        s += ((z[i] - zq[i]) * wn) ** 2
+    return kappa * math.sqrt(s) / wr
+
+
+@njit(cache=True)
+def _chain_record(rec, j, z, n, ttop, wob, tb):
+    rec[j, 0] = z[n]
+    rec[j, 1] = z[2 * n - 1]
+    rec[j, 2] = z[0] - z[n - 1]
+    rec[j, 3] = ttop
+    rec[j, 4] = wob
+    rec[j, 5] = tb
+    if rec.shape[1] >= NCH + n:
+        for i in range(n):
+            rec[j, NCH + i] = z[n + i]
+
+
+@njit(cache=True)
+def _run_chain_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
+    """:func:`_run_case` for the N-node chain: the same exits, outputs and bookkeeping, on
+    the state vector (see the section's comment)."""
+    n = z_init.size // 2
+    m = 2 * n
+    coef = fp[F_COEF:F_COEF + N_COEF]
+    wr = fp[F_WREF]
+    dt = fp[F_DT]
+    t_end = fp[F_T]
+    t_win = fp[F_TWIN]
+    thr = fp[F_STICK]
+    wn = fp[F_WN]
+    imposed = ip[I_MODEL] == MODEL_IMPOSED
+    can_settle = ip[I_SETTLE] == 1 and (ip[I_EXIT] & EXIT_SETTLE) != 0
+    can_cycle = (ip[I_EXIT] & EXIT_CYCLE) != 0
+    rec_every = ip[I_REC]
+    wsrc = ip[I_WSRC] if fp[F_KW] > 0 and fp[F_WLIM] > 0 and fp[F_WOB] > 0 else 0
+    cut = ip[I_CUT] == 1 and rec_every == 0
+    jcut, jbit = fp[F_JCUT], fp[F_JBIT]
+    wmode = ip[I_WMODE]
+    wstop = wmode == WMODE_CONSTRAIN and rec_every == 0
+    wlim = fp[F_WLIM]
+    ib = 2 * n - 1  # the bit speed's index
+    zq = fp[NF:NF + m]
+    kappa = fp[F_KAPPA]
+
+    z = z_init.copy()
+    if imposed:
+        z[0], z[n] = 0.0, wr
+    d = np.empty(m)
+    nd = np.empty(m)
+    y = np.empty(m)
+    a = np.empty(m)
+    b = np.empty(m)
+    c = np.empty(m)
+    tmp = np.empty(m)
+    ys = np.empty(m)
+    ds = np.empty(m)
+    q = np.empty(m)
+    pc = np.zeros(m)
+
+    wmin, wmax = np.inf, -np.inf
+    stick = 0.0
+    window = 0.0
+    e2 = 0.0
+    status = ST_OK
+    n_cross_win = 0
+    t_first_win = 0.0
+    t_last_win = 0.0
+    have_prev = False
+    p_prev_period, t_prev_cross = -1.0, -1.0
+    n_agree = 0
+    cyc_e2, cyc_stick, cyc_t = 0.0, 0.0, 0.0
+    cyc_lo, cyc_hi = np.inf, -np.inf
+    t_settled = -1.0
+    have_w, zw1, tw = False, 0.0, 0.0
+
+    t = 0.0
+    step = 0
+    ttop, wob, tb = _chain_rhs(fp, ip, coef, n, z, d)
+    wexc = _excursion(fp, ip, z[n], z[ib])
+    if rec_every > 0:
+        _chain_record(rec, 0, z, n, ttop, wob, tb)
+    if t >= t_win:
+        wmin = min(wmin, z[ib])
+        wmax = max(wmax, z[ib])
+        have_w, zw1, tw = True, z[n - 1], t
+    while t < t_end - 1e-9 * dt:
+        h = min(dt, t_end - t)
+        de2 = _chain_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds)
+        if not _chain_finite(y, n):
+            status = ST_DIVERGED
+            break
+        t_new = t + h
+        step += 1
+        e2 += de2
+        ttop, wob, tb = _chain_rhs(fp, ip, coef, n, y, nd)
+        wexc = max(wexc, _excursion(fp, ip, y[n], y[ib]))
+        y3 = y[ib]
+        z3 = z[ib]
+
+        in_win = t_new >= t_win - 1e-9 * dt
+        stuck = abs(y3) < thr
+        if in_win:
+            if y3 < wmin:
+                wmin = y3
+            if y3 > wmax:
+                wmax = y3
+            window += h
+            if stuck:
+                stick += h
+            if not have_w:
+                have_w, zw1, tw = True, y[n - 1], t_new
+        cyc_e2 += de2
+        cyc_t += h
+        if stuck:
+            cyc_stick += h
+        cyc_lo = min(cyc_lo, y3)
+        cyc_hi = max(cyc_hi, y3)
+
+        if z3 < wr <= y3:
+            s = (wr - z3) / (y3 - z3)
+            k13, nd3 = d[ib], nd[ib]
+            for _ in range(4):
+                p = _hermite(z3, k13, y3, nd3, h, s) - wr
+                dp = ((6 * s * s - 6 * s) * z3 + (3 * s * s - 4 * s + 1) * h * k13
+                      + (-6 * s * s + 6 * s) * y3 + (3 * s * s - 2 * s) * h * nd3)
+                if dp == 0.0:
+                    break
+                s_new = s - p / dp
+                s = min(max(s_new, 0.0), 1.0)
+            tc = t + s * h
+            for i in range(m):
+                q[i] = _hermite(z[i], d[i], y[i], nd[i], h, s)
+            if tc >= t_win:
+                if n_cross_win == 0:
+                    t_first_win = tc
+                t_last_win = tc
+                n_cross_win += 1
+            shift = 0.0
+            if have_prev:
+                period = tc - t_prev_cross
+                scale = cyc_hi - cyc_lo
+                diff = _chain_section_diff(q, pc, n, wn, ib) / scale
+                same_period = p_prev_period > 0 and abs(period - p_prev_period) <= cycle_tol * period
+                if diff <= cycle_tol and same_period:
+                    n_agree += 1
+                else:
+                    n_agree = 0
+                if can_cycle and n_agree >= 1 and rec_every == 0:
+                    rate_e2 = cyc_e2 / cyc_t
+                    rate_stick = cyc_stick / cyc_t
+                    if t_prev_cross >= t_win:
+                        n_skip = math.floor((t_end - t_new) / period)
+                        if n_skip > 0:
+                            jump = n_skip * period
+                            e2 += rate_e2 * jump
+                            window += jump
+                            stick += rate_stick * jump
+                            t_last_win += jump
+                            n_cross_win += n_skip
+                            t_new += jump
+                            shift = jump
+                            status = ST_PERIODIC
+                    else:
+                        n_skip = math.floor((t_win - t_new) / period)
+                        if n_skip > 0:
+                            jump = n_skip * period
+                            e2 += rate_e2 * jump
+                            t_new += jump
+                            shift = jump
+                            status = ST_PERIODIC
+                p_prev_period = period
+            cyc_e2, cyc_stick, cyc_t = 0.0, 0.0, 0.0
+            cyc_lo, cyc_hi = np.inf, -np.inf
+            pc[:] = q
+            t_prev_cross = tc + shift
+            have_prev = True
+
+        z[:] = y
+        d[:] = nd
+        t = t_new
+        if rec_every > 0 and step % rec_every == 0:
+            j = step // rec_every
+            if j < rec.shape[0]:
+                _chain_record(rec, j, z, n, ttop, wob, tb)
+
+        if can_settle and rec_every == 0:
+            dev = _chain_settle_dev(z, zq, n, wn, wr, kappa)
+            if dev <= settle_tol:
+                if t_settled < 0:
+                    t_settled = t
+                elif t - t_settled >= settle_hold:
+                    if t < t_win or wmin > wmax:
+                        wmin = min(wmin, wr - dev * wr)
+                        wmax = max(wmax, wr + dev * wr)
+                    window = max(t_end - t_win, 0.0)
+                    if ip[I_WSRC] != 0 and fp[F_KW] > 0:
+                        du = fp[F_KW] * dev * wr
+                        if wmode != WMODE_CONSTRAIN:
+                            du = min(du, wlim * fp[F_WOB])
+                        if du > 0.0:
+                            wexc = max(wexc, du / fp[F_WOB] if fp[F_WOB] > 0 else np.inf)
+                    status = ST_SETTLED
+                    break
+            else:
+                t_settled = -1.0
+
+        if wstop and wexc > wlim:
+            status = ST_INFEASIBLE
+            break
+
+        if cut:
+            rng = jbit * (wmax - wmin) if wmax >= wmin else 0.0
+            if math.sqrt(e2 / t_end) + rng > jcut:
+                status = ST_EXCEEDED
+                break
+
+    t_stop = t_end if status == ST_SETTLED else t
+    if not have_w:
+        wmean = wr if status == ST_SETTLED else np.nan
+    elif t_stop > tw:
+        wmean = wr + (z[n - 1] - zw1) / (t_stop - tw)
+    else:
+        wmean = z[ib]
+    if (status == ST_OK or status == ST_PERIODIC) and wmean < thr:
+        status = ST_STALLED
+    out[O_WMEAN] = wmean
+    out[O_WEXC] = wexc
+    out[O_WMIN] = wmin
+    out[O_WMAX] = wmax
+    out[O_STICK] = stick
+    out[O_WINDOW] = window
+    out[O_E2] = e2
+    out[O_PERIOD] = (t_last_win - t_first_win) / (n_cross_win - 1) if n_cross_win >= 2 else np.nan
+    out[O_TSTOP] = t
+    out[O_STEPS] = step
+    out[O_BITRANGE_T] = t_end - t_win
+    return status
+
+
+@njit(cache=True, parallel=True)
+def _run_chain_batch(fpar, ipar, z0, settle_tol, settle_hold, cycle_tol, out, status, rec):
+    n = fpar.shape[0]
+    for i in prange(n):
+        status[i] = _run_chain_case(fpar[i], ipar[i], z0[i], settle_tol, settle_hold,
+                                    cycle_tol, out[i], rec[i])

@@ -35,6 +35,11 @@ class SimulationResult:
     control: object = None
     steps: int = 0
     simulated_time: float = 0.0
+    #: recorded runs: speed of every node (n_nodes, n_samples) [rad/s], node 0 the top-drive
+    #: (w_ref under imposed speed), the last the bit; ``node_depth`` their depths [m] (NaN
+    #: for the lumped string)
+    node_speed: np.ndarray | None = None
+    node_depth: np.ndarray | None = None
 
     def __getattr__(self, name):
         m = self.__dict__.get("metrics", {})
@@ -93,16 +98,23 @@ class BatchResult:
     def __getitem__(self, i) -> SimulationResult:
         if not -len(self) <= i < len(self):
             raise IndexError(i)
-        series = None
+        series = node_speed = depth = None
         if self.rec is not None:
             r = self.rec[i]
             series = {name: r[:, j] for j, name in enumerate(E.CHANNELS)}
             series["wob"] = series["wob"] / 1e3
+            if r.shape[1] > E.NCH:  # the chain kernel records every node's speed
+                node_speed = r[:, E.NCH:].T
+            else:
+                node_speed = np.vstack([series["top_speed"], series["bit_speed"]])
+            if self.params is not None:
+                depth = self.params.chain().depth
         return SimulationResult(rpm=float(self.rpm[i]), wob=float(self.wob[i]),
                                 metrics={k: a[i] for k, a in self.metrics.items()},
                                 t=self.t, series=series, init=self.init,
                                 control=self.controls[i], steps=int(self.steps[i]),
-                                simulated_time=float(self.simulated_time[i]))
+                                simulated_time=float(self.simulated_time[i]),
+                                node_speed=node_speed, node_depth=depth)
 
     def __iter__(self):
         return (self[i] for i in range(len(self)))

@@ -14,8 +14,8 @@ import numpy as np
 from . import engine as E
 from . import validation as v
 from .controllers import LawBatch
-from .models import (RPM, ImposedSpeed, TwoDOF, fill_rows, fill_rows_batch, initial_state,
-                     initial_state_batch)
+from .models import (RPM, ImposedSpeed, TwoDOF, chain_initial_state, fill_rows,
+                     fill_rows_batch, initial_state, initial_state_batch, run_chain)
 from .parameters import Parameters
 
 
@@ -120,7 +120,7 @@ def _check_points(rpm, wob):
 
 
 def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",
-            settings: SimSettings | None = None, controls=None):
+            settings: SimSettings | None = None, controls=None, kernel=None):
     """Validated engine input for a batch: ``(fpar, ipar, z0)``; see :func:`_prepare`.
 
     Values so extreme that setting up the case overflows (e.g. a coefficient of 1e300) are
@@ -129,7 +129,7 @@ def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="r
     try:
         with np.errstate(over="raise", invalid="raise"):
             return _prepare(rpm, wob, control=control, params=params, init=init,
-                            settings=settings, controls=controls)
+                            settings=settings, controls=controls, kernel=kernel)
     except (FloatingPointError, np.linalg.LinAlgError) as e:
         raise v.InputError(f"the parameters, gains or operating points are too extreme for "
                            f"floating point (set-up gave {v.one_line(e)}); check their "
@@ -137,12 +137,16 @@ def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="r
 
 
 def _prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",
-             settings: SimSettings | None = None, controls=None):
+             settings: SimSettings | None = None, controls=None, kernel=None):
     """Validated engine input for a batch: ``(fpar, ipar, z0)``.
 
     ``controls`` (a sequence of ControlLaw, one per case, or a LawBatch) overrides ``control``
-    for batches whose cases differ in gains, as in tuning.
+    for batches whose cases differ in gains, as in tuning. A string from geometry runs on
+    the N-node chain kernel (z0 of 2 (N + 1) columns); ``kernel="chain"`` runs the lumped
+    string on it too, as the chain with N = 1 (the check of the two kernels).
     """
+    if kernel not in (None, "chain"):
+        raise v.InputError(f"kernel must be None or 'chain', got {kernel!r}")
     params = _check_type("params", Parameters() if params is None else params, Parameters)
     settings = _check_type("settings", SimSettings() if settings is None else settings, SimSettings)
     v.choice("init", init, ("rest", "steady"))
@@ -150,8 +154,8 @@ def _prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="
     w_ref = r * RPM
     if controls is None:
         model = make_model(control)
-        fp, ip = fill_rows(model, params, w_ref, w, settings)
-        z0 = initial_state(model, params, w_ref, w, init, settings.perturbation)
+        fp, ip = fill_rows(model, params, w_ref, w, settings, kernel)
+        z0 = _initial(model.control, params, w_ref, w, init, settings, kernel)
         _check_steps(fp, settings)
         return fp, ip, z0
     if control is not None:
@@ -160,21 +164,34 @@ def _prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="
         raise v.InputError(f"controls must be a sequence of ControlLaw, got {type(controls).__name__}")
     if len(controls) != r.size:
         raise v.InputError(f"controls must have one law per case ({r.size}), got {len(controls)}")
-    fp = np.zeros((r.size, E.NF))
+    chain = run_chain(params, kernel)
+    nz = 4 if chain is None else 2 * chain.inertia.size
+    fp = np.zeros((r.size, E.NF + (0 if chain is None else E.chain_width(nz // 2))))
     ip = np.zeros((r.size, E.NI), dtype=np.int64)
-    z0 = np.zeros((r.size, 4))
+    z0 = np.zeros((r.size, nz))
     # cases sharing a law family are filled in one vectorised pass (tuning builds hundreds)
     for idx, laws in _law_groups(controls):
         if laws is None:
             model = ImposedSpeed()
-            fp[idx], ip[idx] = fill_rows(model, params, w_ref[idx], w[idx], settings)
-            z0[idx] = initial_state(model, params, w_ref[idx], w[idx], init, settings.perturbation)
+            fp[idx], ip[idx] = fill_rows(model, params, w_ref[idx], w[idx], settings, kernel)
+            z0[idx] = _initial(None, params, w_ref[idx], w[idx], init, settings, kernel)
+        elif chain is not None:
+            fp[idx], ip[idx] = fill_rows_batch(params, laws, w_ref[idx], w[idx], settings, kernel)
+            z0[idx] = _initial(laws, params, w_ref[idx], w[idx], init, settings, kernel)
         else:
             fp[idx], ip[idx] = fill_rows_batch(params, laws, w_ref[idx], w[idx], settings)
             z0[idx] = initial_state_batch(params, laws, w_ref[idx], w[idx], init,
                                           settings.perturbation)
     _check_steps(fp, settings)
     return fp, ip, z0
+
+
+def _initial(control, params, w_ref, wob, init, settings, kernel):
+    """Initial states of one law family: the lumped models' or the chain's."""
+    chain = run_chain(params, kernel)
+    if chain is None:
+        return initial_state(make_model(control), params, w_ref, wob, init, settings.perturbation)
+    return chain_initial_state(chain, params, control, w_ref, wob, init, settings.perturbation)
 
 
 def _law_groups(controls):
@@ -227,8 +244,9 @@ def record_layout(settings: SimSettings, fp, sample_interval: float):
 
 def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters | None = None,
                    init="rest", settings: SimSettings | None = None, record=False,
-                   sample_interval=0.01, workers=None, executor=None):
-    """Simulate every (rpm, wob) pair (broadcast) in one batch; see :class:`BatchResult`."""
+                   sample_interval=0.01, workers=None, executor=None, kernel=None):
+    """Simulate every (rpm, wob) pair (broadcast) in one batch; see :class:`BatchResult`.
+    ``kernel``: see :func:`prepare`."""
     from .results import BatchResult
 
     import numba
@@ -240,7 +258,7 @@ def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters 
         raise v.InputError(f"record must be True or False, got {record!r}")
     _check_budget(rpm, wob, settings, record, sample_interval, workers)
     fp, ip, z0 = prepare(rpm, wob, control=control, controls=controls, params=params,
-                         init=init, settings=settings)
+                         init=init, settings=settings, kernel=kernel)
     # the metrics come from the run as it is without recording (its step, its early exits),
     # so keeping a time series never changes them; the series is a second, full-length run
     # on the sample grid (docs/choices.md, "Recorded runs")

@@ -9,6 +9,7 @@ lumped two-inertia string (:class:`~stickslip.parameters.DrillString`) is the ch
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -238,7 +239,11 @@ class GeometryString:
     def chain(self) -> "Chain":
         """Discretise: each flexible section into equal elements, ρJL split half to each
         node; rigid sections and ``bit_inertia`` on the bottom node; ``top_drive_inertia`` on
-        node 0; then the damping (§13.3)."""
+        node 0; then the damping (§13.3). Cached per string (both are immutable): the
+        simulation asks for it several times per batch."""
+        return _cached_chain(self)
+
+    def _build_chain(self) -> "Chain":
         k, ie, le = [], [], []
         for s, n in zip(self.sections, self.element_counts()):
             if n == 0:
@@ -288,6 +293,11 @@ class GeometryString:
             secs.append(d)
         out["section"] = secs
         return out
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_chain(g: "GeometryString") -> "Chain":
+    return g._build_chain()
 
 
 def _frozen(a) -> np.ndarray:
