@@ -209,11 +209,8 @@ CASES = [
     ("analyze-missing-log", "analyze", ["analyze", "/nonexistent/log.csv"], "log file not found"),
     ("calibrate-missing-log", "calibrate", ["calibrate", "/nonexistent/log.mat"],
      "log file not found"),
-    # strings from geometry (issue 11): refused by every simulating command, read by `modes`
-    ("simulate-geometry", "simulate", SIM + ["--config", "{geometry}"], "a string from geometry"),
-    ("map-geometry", "map", ["map", "--config", "{geometry}"], "a string from geometry"),
-    ("tune-geometry", "tune", ["tune", "--strategy", "s1", "--rpm", "100", "--wob", "245",
-                               "--config", "{geometry}"], "a string from geometry"),
+    # strings from geometry (issue 11): simulate, map and tune run them on the N-node
+    # engine; reproduce and selfcheck still need the lumped string
     ("reproduce-geometry", "reproduce", ["reproduce", "--quick", "--out", "{dir}/r", "--config",
                                          "{geometry}"], "a string from geometry"),
     ("selfcheck-geometry", "selfcheck", ["selfcheck", "--config", "{geometry}"],
@@ -241,7 +238,7 @@ def _run(argv):
 SUBPROCESS = ("no-subcommand", "unknown-option", "rpm-text", "rpm-zero", "wob-nan",
               "gain-unknown", "config-syntax", "config-string-b0", "plot-unwritable",
               "map-reversed", "map-out-dir", "tune-starts", "reproduce-workers",
-              "simulate-geometry", "modes-id")
+              "selfcheck-geometry", "modes-id")
 
 
 @pytest.fixture(scope="module")

@@ -265,15 +265,14 @@ def test_a_million_elements_is_refused_before_anything_is_built():
         GeometryString((Section(1e6, 0.1, 0.05),), top_drive_inertia=1.0, max_element_length=1.0)
 
 
-def test_simulation_refuses_a_geometry_string_in_the_api(tmp_path):
-    from stickslip.simulation import simulate_batch
+def test_the_lumped_only_api_refuses_a_geometry_string(tmp_path):
+    """Simulation takes a string from geometry (the N-node engine); what still reads the
+    lumped fields refuses with one line."""
     p = load(GOOD, tmp_path)
     with pytest.raises(InputError, match="string from geometry"):
         p.require_lumped()
     with pytest.raises(InputError, match="string from geometry"):
         p.with_string(inertia_top=3.0)
-    with pytest.raises(InputError, match="string from geometry"):
-        simulate_batch([100.0], [245.0], params=p)
 
 
 # --- `stickslip modes` -------------------------------------------------------------------

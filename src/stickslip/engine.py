@@ -473,7 +473,8 @@ def _resolve_workers(workers):
 
 def run_arrays(fpar, ipar, z0, *, settle_tol=1e-6, settle_hold=0.0, cycle_tol=1e-5,
                n_record=0, workers=None, executor: Executor | None = None, chunk=None):
-    """Run a prepared batch. Returns ``(out[n, NO], status[n], rec[n, n_record, NCH])``.
+    """Run a prepared batch. Returns ``(out[n, NO], status[n], rec[n, n_record, NCH])``
+    (for chain cases ``NCH + 2 (N + 1)`` channels: then the node speeds and angles).
 
     ``workers`` threads share the batch inside this process (all cores by default); an
     ``executor`` (``concurrent.futures.Executor`` or anything with ``submit``, e.g. a dask
@@ -492,9 +493,9 @@ def run_arrays(fpar, ipar, z0, *, settle_tol=1e-6, settle_hold=0.0, cycle_tol=1e
     out = np.full((n, NO), np.nan)
     status = np.zeros(n, dtype=np.int64)
     # a row wider than NF carries a chain (see chain_columns): the N-node kernel, which
-    # records the node speeds after the NCH channels
+    # records the node speeds and then the nodes' deviation angles after the NCH channels
     chain = fpar.shape[1] > NF
-    width = NCH + (z0.shape[1] // 2 if chain else 0)
+    width = NCH + (z0.shape[1] if chain else 0)
     rec = np.full((n, max(n_record, 1), width), np.nan)  # one unused slot per case if not recording
     if n == 0:
         return out, status, rec[:0]
@@ -693,9 +694,10 @@ def _chain_record(rec, j, z, n, ttop, wob, tb):
     rec[j, 3] = ttop
     rec[j, 4] = wob
     rec[j, 5] = tb
-    if rec.shape[1] >= NCH + n:
+    if rec.shape[1] >= NCH + 2 * n:
         for i in range(n):
-            rec[j, NCH + i] = z[n + i]
+            rec[j, NCH + i] = z[n + i]      # node speeds
+            rec[j, NCH + n + i] = z[i]      # node deviation angles
 
 
 @njit(cache=True)

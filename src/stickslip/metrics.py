@@ -90,6 +90,8 @@ def energy_terms(run, params) -> dict:
     ``w_in = d_c + w_bit + d_e`` to within integration error (see :func:`energy_residual`)."""
     from scipy.integrate import simpson
 
+    if getattr(run, "node_speed", None) is not None and run.node_speed.shape[0] > 2:
+        return _chain_energy_terms(run, params.chain())
     s = params.string
     t, S = run.t, run.series
     w0, wb, tw = S["top_speed"], S["bit_speed"], S["twist"]
@@ -97,6 +99,23 @@ def energy_terms(run, params) -> dict:
     return {"w_in": float(simpson(S["top_torque"] * w0, x=t)),
             "d_c": float(simpson(s.damping * (w0 - wb) ** 2, x=t)),
             "w_bit": float(-simpson(S["bit_torque"] * wb, x=t)),
+            "d_e": float(e[-1] - e[0])}
+
+
+def _chain_energy_terms(run, chain) -> dict:
+    """:func:`energy_terms` of an N-node chain: kinetic energy of every node, spring energy
+    of every element, dissipation in the element (relative) and absolute damping."""
+    from scipy.integrate import simpson
+
+    t, S = run.t, run.series
+    w, tw = run.node_speed, run.element_twist
+    e = 0.5 * (chain.inertia[:, None] * w ** 2).sum(axis=0) \
+        + 0.5 * (chain.stiffness[:, None] * tw ** 2).sum(axis=0)
+    diss = (chain.damping[:, None] * np.diff(w, axis=0) ** 2).sum(axis=0) \
+        + (chain.absolute_damping[:, None] * w ** 2).sum(axis=0)
+    return {"w_in": float(simpson(S["top_torque"] * w[0], x=t)),
+            "d_c": float(simpson(diss, x=t)),
+            "w_bit": float(-simpson(S["bit_torque"] * w[-1], x=t)),
             "d_e": float(e[-1] - e[0])}
 
 

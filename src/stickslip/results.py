@@ -40,6 +40,8 @@ class SimulationResult:
     #: for the lumped string)
     node_speed: np.ndarray | None = None
     node_depth: np.ndarray | None = None
+    #: recorded runs: twist of every element th_e - th_{e+1} (N, n_samples) [rad]
+    element_twist: np.ndarray | None = None
 
     def __getattr__(self, name):
         m = self.__dict__.get("metrics", {})
@@ -98,15 +100,18 @@ class BatchResult:
     def __getitem__(self, i) -> SimulationResult:
         if not -len(self) <= i < len(self):
             raise IndexError(i)
-        series = node_speed = depth = None
+        series = node_speed = twist = depth = None
         if self.rec is not None:
             r = self.rec[i]
             series = {name: r[:, j] for j, name in enumerate(E.CHANNELS)}
             series["wob"] = series["wob"] / 1e3
-            if r.shape[1] > E.NCH:  # the chain kernel records every node's speed
-                node_speed = r[:, E.NCH:].T
+            if r.shape[1] > E.NCH:  # the chain kernel records every node's speed and angle
+                n = (r.shape[1] - E.NCH) // 2
+                node_speed = r[:, E.NCH:E.NCH + n].T
+                twist = -np.diff(r[:, E.NCH + n:].T, axis=0)
             else:
                 node_speed = np.vstack([series["top_speed"], series["bit_speed"]])
+                twist = series["twist"][None, :]
             if self.params is not None:
                 depth = self.params.chain().depth
         return SimulationResult(rpm=float(self.rpm[i]), wob=float(self.wob[i]),
@@ -114,7 +119,8 @@ class BatchResult:
                                 t=self.t, series=series, init=self.init,
                                 control=self.controls[i], steps=int(self.steps[i]),
                                 simulated_time=float(self.simulated_time[i]),
-                                node_speed=node_speed, node_depth=depth)
+                                node_speed=node_speed, node_depth=depth,
+                                element_twist=twist)
 
     def __iter__(self):
         return (self[i] for i in range(len(self)))

@@ -154,9 +154,10 @@ class Damping:
         return {self.kind: list(self.value) if self.kind == "rayleigh" else self.value[0]}
 
 
-_LUMPED_ONLY = ("a string from geometry ([[string.section]]) is supported by `stickslip modes` "
-                "in this version; simulation needs the lumped [string] form (inertia_bit, "
-                "inertia_top, natural_frequency or stiffness, damping_ratio or damping)")
+_LUMPED_ONLY = ("a string from geometry ([[string.section]]) is simulated by `simulate`, `map`, "
+                "`tune` and `modes` in this version; this needs the lumped [string] form "
+                "(inertia_bit, inertia_top, natural_frequency or stiffness, damping_ratio or "
+                "damping)")
 
 
 def lumped_only_message() -> str:
@@ -205,8 +206,9 @@ class GeometryString:
                 f"doubles); at most {MAX_ELEMENTS} elements are allowed")
 
     # --- the lumped-only API guard -------------------------------------------------------
-    # Until the engine is generalised to N nodes, code that simulates reads the lumped
-    # fields of DrillString. These refuse with one line instead of an AttributeError.
+    # The N-node engine reads the Chain; code that still reads the lumped fields of
+    # DrillString (calibration, the study's report, selfcheck) gets one line, not an
+    # AttributeError.
     def _lumped(self):
         raise InputError(_LUMPED_ONLY)
 
