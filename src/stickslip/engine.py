@@ -559,27 +559,26 @@ def _chain_wob(fp, ip, wtop, wbit):
 
 
 @njit(cache=True)
-def _chain_rhs(fp, ip, coef, n, z, dz):
+def _chain_rhs(fp, ip, coef, n, z, dz, te):
     """Derivatives of the chain state ``z`` into ``dz``; returns (T_top, W, T_bit). O(n):
-    one pass over the elements, each element's torque shared by the two nodes it joins."""
+    the element torques first (into the scratch ``te``, n - 1 entries), then each node's
+    balance of the elements above and below; both loops are free of dependences between
+    iterations, so the compiler can vectorise them."""
     wr = fp[F_WREF]
     inv = NF + 2 * n
     kk = inv + n
     cc = kk + n
     ca = cc + n
     imposed = ip[I_MODEL] == MODEL_IMPOSED
-    # node 0 and node n-1 get external torques below; interior nodes are finished in the loop
-    t0 = fp[kk] * (z[0] - z[1]) + fp[cc] * (z[n] - z[n + 1])
-    dz[0] = z[n] - wr
-    dz[n] = 0.0 - t0 - fp[ca] * z[n]
-    prev = t0  # torque of the element above the node
-    for i in range(1, n - 1):
-        te = fp[kk + i] * (z[i] - z[i + 1]) + fp[cc + i] * (z[n + i] - z[n + i + 1])
+    for e in range(n - 1):
+        te[e] = fp[kk + e] * (z[e] - z[e + 1]) + fp[cc + e] * (z[n + e] - z[n + e + 1])
+    for i in range(n):
         dz[i] = z[n + i] - wr
-        dz[n + i] = (prev - te - fp[ca + i] * z[n + i]) * fp[inv + i]
-        prev = te
-    dz[n - 1] = z[2 * n - 1] - wr
-    dz[2 * n - 1] = prev - 0.0 - fp[ca + n - 1] * z[2 * n - 1]
+    # node 0 and node n-1 get external torques below; interior nodes are finished here
+    dz[n] = 0.0 - te[0] - fp[ca] * z[n]
+    for i in range(1, n - 1):
+        dz[n + i] = (te[i - 1] - te[i] - fp[ca + i] * z[n + i]) * fp[inv + i]
+    dz[2 * n - 1] = te[n - 2] - 0.0 - fp[ca + n - 1] * z[2 * n - 1]
     wtop = z[n]
     wbit = z[2 * n - 1]
     wob = _chain_wob(fp, ip, wtop, wbit)
@@ -604,13 +603,13 @@ def chain_rhs_point(fp, ip, z):
     n = z.size // 2
     coef = fp[F_COEF:F_COEF + N_COEF]
     out = np.empty(2 * n + 3)
-    ttop, wob, tb = _chain_rhs(fp, ip, coef, n, z, out[:2 * n])
+    ttop, wob, tb = _chain_rhs(fp, ip, coef, n, z, out[:2 * n], np.empty(n))
     out[2 * n], out[2 * n + 1], out[2 * n + 2] = ttop, wob, tb
     return out
 
 
 @njit(cache=True)
-def _chain_rk4(fp, ip, coef, n, z, d, h, y, a, b, c, tmp):
+def _chain_rk4(fp, ip, coef, n, z, d, h, y, a, b, c, tmp, te):
     """One classical RK4 step from ``z`` (first stage ``d``) into ``y``; returns the step's
     integral of (w_ref - th0')² from the same stages, as :func:`_rk4`."""
     wr = fp[F_WREF]
@@ -618,15 +617,15 @@ def _chain_rk4(fp, ip, coef, n, z, d, h, y, a, b, c, tmp):
     e1 = wr - z[n]
     for i in range(m):
         tmp[i] = z[i] + 0.5 * h * d[i]
-    _chain_rhs(fp, ip, coef, n, tmp, a)
+    _chain_rhs(fp, ip, coef, n, tmp, a, te)
     e2s = wr - tmp[n]
     for i in range(m):
         tmp[i] = z[i] + 0.5 * h * a[i]
-    _chain_rhs(fp, ip, coef, n, tmp, b)
+    _chain_rhs(fp, ip, coef, n, tmp, b, te)
     e3s = wr - tmp[n]
     for i in range(m):
         tmp[i] = z[i] + h * b[i]
-    _chain_rhs(fp, ip, coef, n, tmp, c)
+    _chain_rhs(fp, ip, coef, n, tmp, c, te)
     e4s = wr - tmp[n]
     for i in range(m):
         y[i] = z[i] + h / 6.0 * (d[i] + 2 * a[i] + 2 * b[i] + c[i])
@@ -634,17 +633,17 @@ def _chain_rk4(fp, ip, coef, n, z, d, h, y, a, b, c, tmp):
 
 
 @njit(cache=True)
-def _chain_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds):
+def _chain_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te):
     """One step of ``h``, split into N_SUB substeps when the weight-on-bit saturation (or
     the constraint reading's W = 0) switches inside it (see :func:`_run_case`)."""
-    de2 = _chain_rk4(fp, ip, coef, n, z, d, h, y, a, b, c, tmp)
+    de2 = _chain_rk4(fp, ip, coef, n, z, d, h, y, a, b, c, tmp, te)
     if wsrc != 0 and _wob_switches(fp, wsrc, wmode, z[n], z[2 * n - 1], y[n], y[2 * n - 1]):
         hs = h / N_SUB
         ys[:] = z
         de2 = 0.0
         for _ in range(N_SUB):
-            _chain_rhs(fp, ip, coef, n, ys, ds)
-            de2 += _chain_rk4(fp, ip, coef, n, ys, ds, hs, y, a, b, c, tmp)
+            _chain_rhs(fp, ip, coef, n, ys, ds, te)
+            de2 += _chain_rk4(fp, ip, coef, n, ys, ds, hs, y, a, b, c, tmp, te)
             ys[:] = y
     return de2
 
@@ -741,6 +740,7 @@ def _run_chain_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec
     ds = np.empty(m)
     q = np.empty(m)
     pc = np.zeros(m)
+    te = np.empty(n)
 
     wmin, wmax = np.inf, -np.inf
     stick = 0.0
@@ -760,7 +760,7 @@ def _run_chain_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec
 
     t = 0.0
     step = 0
-    ttop, wob, tb = _chain_rhs(fp, ip, coef, n, z, d)
+    ttop, wob, tb = _chain_rhs(fp, ip, coef, n, z, d, te)
     wexc = _excursion(fp, ip, z[n], z[ib])
     if rec_every > 0:
         _chain_record(rec, 0, z, n, ttop, wob, tb)
@@ -770,14 +770,14 @@ def _run_chain_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec
         have_w, zw1, tw = True, z[n - 1], t
     while t < t_end - 1e-9 * dt:
         h = min(dt, t_end - t)
-        de2 = _chain_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds)
+        de2 = _chain_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te)
         if not _chain_finite(y, n):
             status = ST_DIVERGED
             break
         t_new = t + h
         step += 1
         e2 += de2
-        ttop, wob, tb = _chain_rhs(fp, ip, coef, n, y, nd)
+        ttop, wob, tb = _chain_rhs(fp, ip, coef, n, y, nd, te)
         wexc = max(wexc, _excursion(fp, ip, y[n], y[ib]))
         y3 = y[ib]
         z3 = z[ib]
