@@ -154,3 +154,15 @@ def test_imposed_speed_holds_node_0_and_records_it():
     np.testing.assert_array_equal(r.node_speed[-1], r.series["bit_speed"])
     np.testing.assert_allclose(r.element_twist.sum(axis=0), r.series["twist"], rtol=1e-12)
     assert r.node_depth[-1] == pytest.approx(1300.0)
+
+
+def test_the_plot_of_a_multi_node_run_adds_the_space_time_panel():
+    from stickslip import plotting
+    r = simulate(60.0, 200.0, params=SHORT_GEO, settings=SimSettings(duration=5.0))
+    lumped = simulate(60.0, 200.0, settings=SimSettings(duration=5.0))
+    fig = plotting.plot_runs([r])
+    from matplotlib.collections import QuadMesh
+    meshes = [c for a in fig.axes for c in a.collections if isinstance(c, QuadMesh)]
+    assert len(fig.axes) == 3  # bit speed, the space-time panel and its colour bar
+    assert len(meshes) == 1 and meshes[0].get_array().size == r.node_speed.size
+    assert len(plotting.plot_runs([lumped]).axes) == 1

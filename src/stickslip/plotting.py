@@ -38,14 +38,20 @@ def _save(fig, path):
 def plot_runs(runs, path=None, title=None):
     """Bit speed vs time for one or more runs (overlaid), with SSS in the legend.
 
-    Controlled (2-DOF) runs add panels for the top-drive speed, torque and weight-on-bit.
+    Controlled (2-DOF) runs add panels for the top-drive speed, torque and weight-on-bit;
+    each run on a multi-node string (a string from geometry) adds a space-time panel: the
+    speed along the string (depth down) over time, where the torsional waves travel.
     """
     runs = list(runs)
     controlled = any(r.control is not None for r in runs)
+    chains = [r for r in runs if getattr(r, "node_speed", None) is not None
+              and r.node_speed.shape[0] > 2][:MAX_SPACE_TIME]
     with plt.rc_context(STYLE):
-        n = 4 if controlled else 1
+        n = (4 if controlled else 1) + len(chains)
         fig, axes = plt.subplots(n, 1, figsize=(8, 3.0 + 2.0 * (n - 1)), sharex=True, squeeze=False)
         axes = axes[:, 0]
+        for ax, r in zip(axes[n - len(chains):], chains):
+            _space_time(fig, ax, r)
         for r in runs:
             s = r.series
             lab = f"{r.rpm:g} RPM, {r.wob:g} kN: SSS = {r.sss:.3f}"
@@ -66,6 +72,25 @@ def plot_runs(runs, path=None, title=None):
         axes[0].set_title(title or f"Bit speed vs time ({kind}, init = {runs[0].init})")
         fig.tight_layout()
     return _save(fig, path)
+
+
+MAX_SPACE_TIME = 3  # space-time panels of one figure (the first multi-node runs)
+
+
+def _space_time(fig, ax, r):
+    """Node speed [RPM] over time (x) and depth (y, down) of one recorded run."""
+    depth = r.node_depth
+    if depth is None or not np.all(np.isfinite(depth)):
+        depth = np.arange(r.node_speed.shape[0], dtype=float)
+        ax.set_ylabel("node")
+    else:
+        ax.set_ylabel("depth [m]")
+    step = max(1, r.t.size // 2000)  # a picture, not every sample
+    mesh = ax.pcolormesh(r.t[::step], depth, r.node_speed[:, ::step] / RPM, shading="nearest",
+                         cmap="viridis", rasterized=True)
+    ax.invert_yaxis()
+    ax.set_title(f"speed along the string, {r.rpm:g} RPM, {r.wob:g} kN", fontsize=9)
+    fig.colorbar(mesh, ax=ax, label="speed [RPM]", pad=0.01)
 
 
 def plot_bit_rock(law, wob_values=(100.0, 245.0, 300.0), w_max=20.0, path=None):
