@@ -164,5 +164,5 @@ def test_the_plot_of_a_multi_node_run_adds_the_space_time_panel():
     from matplotlib.collections import QuadMesh
     meshes = [c for a in fig.axes for c in a.collections if isinstance(c, QuadMesh)]
     assert len(fig.axes) == 3  # bit speed, the space-time panel and its colour bar
-    assert len(meshes) == 1 and meshes[0].get_array().size == r.node_speed.size
+    assert meshes[0].get_array().size == r.node_speed.size  # (the colour bar draws one too)
     assert len(plotting.plot_runs([lumped]).axes) == 1
