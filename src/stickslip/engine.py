@@ -144,6 +144,57 @@ def _hermite(y0, f0, y1, f1, h, s):
             + (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * h * f1)
 
 
+# --- exit criteria and output functionals shared by both kernels -----------------------------
+
+@njit(cache=True, inline="always")
+def _in_window(t_new, t_win, dt):
+    """Whether the step ending at ``t_new`` lies in the steady-state window."""
+    return t_new >= t_win - 1e-9 * dt
+
+
+@njit(cache=True, inline="always")
+def _mean_period(t_first_win, t_last_win, n_cross_win):
+    """Mean interval between the window's upward crossings (NaN below two crossings)."""
+    if n_cross_win < 2:
+        return np.nan
+    return (t_last_win - t_first_win) / (n_cross_win - 1)
+
+
+@njit(cache=True, inline="always")
+def _cycles_agree(n_agree, diff, period, p_prev_period, cycle_tol):
+    """Successive agreeing returns to the Poincaré section: state within ``cycle_tol`` (of
+    the cycle's bit-speed range) and the same period; 0 when they disagree."""
+    same_period = p_prev_period > 0 and abs(period - p_prev_period) <= cycle_tol * period
+    if diff <= cycle_tol and same_period:
+        return n_agree + 1
+    return 0
+
+
+@njit(cache=True, inline="always")
+def _whole_periods(t_until, t_new, period):
+    """Whole periods that fit between ``t_new`` and ``t_until`` (never past it)."""
+    return math.floor((t_until - t_new) / period)
+
+
+@njit(cache=True, inline="always")
+def _settled_extremes(t, t_win, wmin, wmax, wr, dev):
+    """Bit-speed extremes of a settled run: widened by the linear bound ``dev * w_ref`` when
+    the window has not started yet or holds no sample."""
+    if t < t_win or wmin > wmax:
+        wmin = min(wmin, wr - dev * wr)
+        wmax = max(wmax, wr + dev * wr)
+    return wmin, wmax
+
+
+@njit(cache=True, inline="always")
+def _exceeds_cutoff(e2, t_end, wmin, wmax, jbit, jcut):
+    """The tuning cost's running lower bound passed the cutoff (both terms only grow)."""
+    rng = jbit * (wmax - wmin) if wmax >= wmin else 0.0
+    if math.sqrt(e2 / t_end) + rng > jcut:
+        return True
+    return False
+
+
 N_SUB = 32  # RK4 substeps of a step in which the weight-on-bit saturation switches
 
 
@@ -289,7 +340,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
         nd0, nd1, nd2, nd3, ttop, wob, tb = _rhs(fp, ip, coef, y0, y1, y2, y3)
         wexc = max(wexc, _excursion(fp, ip, y2, y3))
 
-        in_win = t_new >= t_win - 1e-9 * dt
+        in_win = _in_window(t_new, t_win, dt)
         stuck = abs(y3) < thr
         if in_win:
             if y3 < wmin:
@@ -336,17 +387,13 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                 # shrinks by a fixed share of its size per cycle, however small it is
                 scale = cyc_hi - cyc_lo
                 diff = max(abs(q0 - pc0) * wn, abs(q1 - pc1) * wn, abs(q2 - pc2)) / scale
-                same_period = p_prev_period > 0 and abs(period - p_prev_period) <= cycle_tol * period
-                if diff <= cycle_tol and same_period:
-                    n_agree += 1
-                else:
-                    n_agree = 0
+                n_agree = _cycles_agree(n_agree, diff, period, p_prev_period, cycle_tol)
                 if can_cycle and n_agree >= 1 and rec_every == 0:
                     # the last cycle repeats: skip whole periods by advancing the clock
                     rate_e2 = cyc_e2 / cyc_t
                     rate_stick = cyc_stick / cyc_t
                     if t_prev_cross >= t_win:
-                        n_skip = math.floor((t_end - t_new) / period)
+                        n_skip = _whole_periods(t_end, t_new, period)
                         if n_skip > 0:
                             jump = n_skip * period
                             e2 += rate_e2 * jump
@@ -359,7 +406,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                             shift = jump
                             status = ST_PERIODIC
                     else:
-                        n_skip = math.floor((t_win - t_new) / period)
+                        n_skip = _whole_periods(t_win, t_new, period)
                         if n_skip > 0:
                             jump = n_skip * period
                             e2 += rate_e2 * jump
@@ -394,9 +441,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                     t_settled = t
                 elif t - t_settled >= settle_hold:
                     # the remaining run stays within dev of the equilibrium
-                    if t < t_win or wmin > wmax:
-                        wmin = min(wmin, wr - dev * wr)
-                        wmax = max(wmax, wr + dev * wr)
+                    wmin, wmax = _settled_extremes(t, t_win, wmin, wmax, wr, dev)
                     window = max(t_end - t_win, 0.0)
                     # the feedback speed stays within dev * w_ref of w_ref: so does the
                     # command, within kW dev w_ref of W_ref (an upper bound, as for SSS)
@@ -415,11 +460,9 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
             status = ST_INFEASIBLE
             break
 
-        if cut:
-            rng = jbit * (wmax - wmin) if wmax >= wmin else 0.0
-            if math.sqrt(e2 / t_end) + rng > jcut:
-                status = ST_EXCEEDED
-                break
+        if cut and _exceeds_cutoff(e2, t_end, wmin, wmax, jbit, jcut):
+            status = ST_EXCEEDED
+            break
 
     # mean bit speed over the window: after a settled exit the angle stays where it is
     t_stop = t_end if status == ST_SETTLED else t
@@ -438,7 +481,7 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
     out[O_STICK] = stick
     out[O_WINDOW] = window
     out[O_E2] = e2
-    out[O_PERIOD] = (t_last_win - t_first_win) / (n_cross_win - 1) if n_cross_win >= 2 else np.nan
+    out[O_PERIOD] = _mean_period(t_first_win, t_last_win, n_cross_win)
     out[O_TSTOP] = t
     out[O_STEPS] = step
     out[O_BITRANGE_T] = t_end - t_win
@@ -782,7 +825,7 @@ def _run_chain_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec
         y3 = y[ib]
         z3 = z[ib]
 
-        in_win = t_new >= t_win - 1e-9 * dt
+        in_win = _in_window(t_new, t_win, dt)
         stuck = abs(y3) < thr
         if in_win:
             if y3 < wmin:
@@ -825,16 +868,12 @@ def _run_chain_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec
                 period = tc - t_prev_cross
                 scale = cyc_hi - cyc_lo
                 diff = _chain_section_diff(q, pc, n, wn, ib) / scale
-                same_period = p_prev_period > 0 and abs(period - p_prev_period) <= cycle_tol * period
-                if diff <= cycle_tol and same_period:
-                    n_agree += 1
-                else:
-                    n_agree = 0
+                n_agree = _cycles_agree(n_agree, diff, period, p_prev_period, cycle_tol)
                 if can_cycle and n_agree >= 1 and rec_every == 0:
                     rate_e2 = cyc_e2 / cyc_t
                     rate_stick = cyc_stick / cyc_t
                     if t_prev_cross >= t_win:
-                        n_skip = math.floor((t_end - t_new) / period)
+                        n_skip = _whole_periods(t_end, t_new, period)
                         if n_skip > 0:
                             jump = n_skip * period
                             e2 += rate_e2 * jump
@@ -846,7 +885,7 @@ def _run_chain_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec
                             shift = jump
                             status = ST_PERIODIC
                     else:
-                        n_skip = math.floor((t_win - t_new) / period)
+                        n_skip = _whole_periods(t_win, t_new, period)
                         if n_skip > 0:
                             jump = n_skip * period
                             e2 += rate_e2 * jump
@@ -874,9 +913,7 @@ def _run_chain_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec
                 if t_settled < 0:
                     t_settled = t
                 elif t - t_settled >= settle_hold:
-                    if t < t_win or wmin > wmax:
-                        wmin = min(wmin, wr - dev * wr)
-                        wmax = max(wmax, wr + dev * wr)
+                    wmin, wmax = _settled_extremes(t, t_win, wmin, wmax, wr, dev)
                     window = max(t_end - t_win, 0.0)
                     if ip[I_WSRC] != 0 and fp[F_KW] > 0:
                         du = fp[F_KW] * dev * wr
@@ -893,11 +930,9 @@ def _run_chain_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec
             status = ST_INFEASIBLE
             break
 
-        if cut:
-            rng = jbit * (wmax - wmin) if wmax >= wmin else 0.0
-            if math.sqrt(e2 / t_end) + rng > jcut:
-                status = ST_EXCEEDED
-                break
+        if cut and _exceeds_cutoff(e2, t_end, wmin, wmax, jbit, jcut):
+            status = ST_EXCEEDED
+            break
 
     t_stop = t_end if status == ST_SETTLED else t
     if not have_w:
@@ -915,7 +950,7 @@ def _run_chain_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec
     out[O_STICK] = stick
     out[O_WINDOW] = window
     out[O_E2] = e2
-    out[O_PERIOD] = (t_last_win - t_first_win) / (n_cross_win - 1) if n_cross_win >= 2 else np.nan
+    out[O_PERIOD] = _mean_period(t_first_win, t_last_win, n_cross_win)
     out[O_TSTOP] = t
     out[O_STEPS] = step
     out[O_BITRANGE_T] = t_end - t_win

@@ -144,8 +144,11 @@ def jacobian_rows(params: Parameters, control, w_ref, wob, slope=None, dtw=None)
 
 def max_real_eigenvalue(params: Parameters, control, w_ref, wob) -> np.ndarray:
     """Largest real part of the eigenvalues [1/s]; positive: the steady rotation is unstable."""
-    return _over_cases(lambda J: np.linalg.eigvals(J).real.max(axis=-1),
-                       params, control, w_ref, wob)
+    return _over_cases(_max_real, params, control, w_ref, wob)
+
+
+def _max_real(J):
+    return np.linalg.eigvals(J).real.max(axis=-1)
 
 
 def spectral_radius_bound(params: Parameters, control, w_ref, wob) -> np.ndarray:

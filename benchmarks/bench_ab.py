@@ -1,0 +1,66 @@
+"""Before/after timing of the study's 2-DOF paths on two source trees (interleaved).
+
+    python benchmarks/bench_ab.py OLD_SRC NEW_SRC [--rounds 3]
+
+Each round runs, for OLD then NEW, a fresh interpreter with ``PYTHONPATH=<src>`` that times
+(after a warm-up, one thread): a 20-case imposed batch, a 10 x 10 imposed map, a 10 x 10 S3
+map at fixed gains (200 s, from rest) and one S2 tuning (40 s horizon, 3 starts). Medians
+over the rounds; the load average is printed with each round (the machine may be shared).
+"""
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+
+CHILD = r'''
+import json, time, numpy as np
+from stickslip.simulation import simulate_batch, SimSettings
+from stickslip.maps import run_map
+from stickslip.tuning import tune
+rpm = np.linspace(40, 160, 10); wob = np.linspace(100, 300, 10)
+R, W = np.meshgrid(rpm[::2], wob[::3])
+def batch():
+    return simulate_batch(R.ravel(), W.ravel(), workers=1)
+def imap():
+    return run_map("imposed", rpm, wob, workers=1, progress=False, checkpoint=False)
+def s3map():
+    return run_map("s3", rpm, wob, gains={"kP": 100.0, "kD": 500.0, "kW": 2.0}, workers=1,
+                   progress=False, checkpoint=False)
+def tun():
+    return tune("s2", 70, 260, settings=SimSettings(duration=40.0), starts=3, seed=5, workers=1)
+out = {}
+for name, f in (("batch20", batch), ("map_imposed_10x10", imap), ("map_s3_10x10", s3map),
+                ("tune_s2", tun)):
+    f()
+    t = time.perf_counter(); f(); out[name] = time.perf_counter() - t
+print(json.dumps(out))
+'''
+
+
+def run(src):
+    env = {**os.environ, "PYTHONPATH": src}
+    r = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True,
+                       check=True)
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def main():
+    old, new = sys.argv[1], sys.argv[2]
+    rounds = int(sys.argv[sys.argv.index("--rounds") + 1]) if "--rounds" in sys.argv else 3
+    res = {"old": [], "new": []}
+    for k in range(rounds):
+        for tag, src in (("old", old), ("new", new)):
+            res[tag].append(run(src))
+            print(f"round {k} {tag}: {res[tag][-1]}  load {os.getloadavg()[0]:.2f}", flush=True)
+    print(f"{'case':22s} {'before s':>9s} {'after s':>9s} {'after/before':>12s}")
+    for name in res["old"][0]:
+        a = statistics.median(r[name] for r in res["old"])
+        b = statistics.median(r[name] for r in res["new"])
+        print(f"{name:22s} {a:9.3f} {b:9.3f} {b / a:12.3f}")
+
+
+if __name__ == "__main__":
+    main()
