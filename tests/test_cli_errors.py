@@ -209,12 +209,10 @@ CASES = [
     ("analyze-missing-log", "analyze", ["analyze", "/nonexistent/log.csv"], "log file not found"),
     ("calibrate-missing-log", "calibrate", ["calibrate", "/nonexistent/log.mat"],
      "log file not found"),
-    # strings from geometry (issue 11): simulate, map and tune run them on the N-node
-    # engine; reproduce and selfcheck still need the lumped string
+    # strings from geometry (issue 11): simulate, map, tune and selfcheck run them on the
+    # N-node engine; reproduce (the study's report) still needs the lumped string
     ("reproduce-geometry", "reproduce", ["reproduce", "--quick", "--out", "{dir}/r", "--config",
                                          "{geometry}"], "a string from geometry"),
-    ("selfcheck-geometry", "selfcheck", ["selfcheck", "--config", "{geometry}"],
-     "a string from geometry"),
     ("modes-top", "modes", ["modes", "--top", "pinned"], "--top must be one of fixed, free"),
     ("modes-count-zero", "modes", ["modes", "--count", "0"], "--count must be an integer >= 1"),
     ("modes-count-big", "modes", ["modes", "--config", "{geometry}", "--count", "101"],
@@ -238,7 +236,7 @@ def _run(argv):
 SUBPROCESS = ("no-subcommand", "unknown-option", "rpm-text", "rpm-zero", "wob-nan",
               "gain-unknown", "config-syntax", "config-string-b0", "plot-unwritable",
               "map-reversed", "map-out-dir", "tune-starts", "reproduce-workers",
-              "selfcheck-geometry", "modes-id")
+              "reproduce-geometry", "modes-id")
 
 
 @pytest.fixture(scope="module")

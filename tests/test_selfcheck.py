@@ -147,3 +147,20 @@ def test_run_all_rejects_what_is_not_parameters():
     from stickslip.validation import InputError
     with pytest.raises(InputError, match="^params must be a Parameters object"):
         selfcheck.run_all({"inertia_top": 1.0})
+
+
+def test_selfcheck_runs_on_a_string_from_geometry(tmp_path, capsys):
+    """A 5-element 2 km string: the checks that apply to a chain pass (RK4 order from a
+    quarter of the stable step, energy balance, the chain Jacobian against finite
+    differences of the engine, the step bound at sampled states); the lumped scipy
+    references are skipped with the reason."""
+    cfg = tmp_path / "geo.toml"
+    cfg.write_text('[string]\ntop_drive_inertia = 2900.0\nmax_element_length = 400.0\n'
+                   '[string.damping]\nmodal_ratio = 0.05\n[[string.section]]\nlength = 2000.0\n'
+                   'od = 0.127\nid = 0.10861\n')
+    results = {r.name: r for r in selfcheck.run_all(Parameters.from_toml(cfg))}
+    assert [n for n, r in results.items() if r.status == "skipped"] == ["scipy_imposed", "scipy_s2"]
+    assert all(r.passed for n, r in results.items() if not n.startswith("scipy"))
+    assert 3.9 < results["rk4_order"].value < 4.3
+    assert cli.main(["selfcheck", "--config", str(cfg)]) == 1  # skips do not pass
+    assert "SKIP  scipy_imposed" in capsys.readouterr().out

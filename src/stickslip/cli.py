@@ -105,7 +105,7 @@ def tuning_choices(a, strategy=None) -> tuple[dict, str]:
 
 def load_params(path, lumped=True):
     """The config's parameters; ``lumped``: refuse a string from geometry (the commands
-    that still need the lumped string's fields: calibrate, reproduce, selfcheck)."""
+    that still need the lumped string's fields: calibrate, reproduce)."""
     from .parameters import Parameters
     params = Parameters() if path is None else Parameters.from_toml(path)
     return params.require_lumped() if lumped else params
@@ -329,7 +329,7 @@ def cmd_reproduce(a) -> int:
 def cmd_selfcheck(a) -> int:
     from .selfcheck import run_all
 
-    results = run_all(load_params(a.config))
+    results = run_all(load_params(a.config, lumped=False))
     if a.json:
         print_json({"passed": all(r.passed for r in results),
                     "checks": [r.to_dict() for r in results]})

@@ -61,8 +61,8 @@ class Parameters:
     """The string and the bit-rock law. ``Parameters()`` is the study's calibration.
 
     ``string`` is the lumped :class:`DrillString` or a :class:`GeometryString`; the latter
-    simulates on the N-node chain engine; calibration, ``reproduce`` and ``selfcheck`` still
-    need the lumped one (:meth:`require_lumped`).
+    simulates on the N-node chain engine; calibration and ``reproduce`` still need the
+    lumped one (:meth:`require_lumped`).
     """
 
     string: DrillString | GeometryString = field(default_factory=DrillString)

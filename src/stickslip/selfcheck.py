@@ -75,9 +75,22 @@ def _upper(name, value, threshold, description):
 def rk4_order(params: Parameters | None = None) -> CheckResult:
     """Run with steps h, h/2, h/4 and compare the recorded series at common times:
     p = log2(|y_h - y_h/2| / |y_h/2 - y_h/4|), which is 4 for RK4 on a smooth solution."""
+    from . import engine as E
+    from .linear import is_chain
+    from .simulation import prepare
+
     params = params or Parameters()
+    h0 = 0.1
+    if is_chain(params):
+        # a chain's stable step is far below 0.1 s, and at it the overdamped top modes sit
+        # at |lambda h| ~ 1.5, outside RK4's asymptotic regime (order 2.6 measured on the
+        # 2 km example); from a quarter of it the order is 4.1. The step divides the 0.1 s
+        # sample interval, so the three runs' steps halve exactly.
+        fp, _, _ = prepare(120.0, 20.0, params=params, init="steady",
+                           settings=SimSettings(duration=20.0, dt_max=0.1))
+        h0 = 0.1 / math.ceil(0.1 / (fp[0, E.F_DT] / 4) - 1e-9)
     series = []
-    for h in (0.1, 0.05, 0.025):
+    for h in (h0, h0 / 2, h0 / 4):
         s = SimSettings(duration=20.0, dt_max=h)
         run = simulate(120.0, 20.0, params=params, init="steady", settings=s, sample_interval=0.1)
         series.append(np.vstack([run.series["bit_speed"], run.series["twist"]]))
@@ -91,8 +104,13 @@ def rk4_order(params: Parameters | None = None) -> CheckResult:
 
 # --- 2. energy balance --------------------------------------------------------------------------
 def energy_balance(params: Parameters | None = None) -> CheckResult:
+    from .linear import is_chain
+
     params = params or Parameters()
-    run = simulate(60.0, 245.0, params=params, settings=SimSettings(duration=60.0))
+    # the residual is the Simpson sums' error (h⁴ in the sample interval); a chain's
+    # element twists move faster than the lumped string's, so it is sampled finer
+    run = simulate(60.0, 245.0, params=params, settings=SimSettings(duration=60.0),
+                   sample_interval=0.002 if is_chain(params) else 0.01)
     terms = energy_terms(run, params)
     res, w_in = energy_residual(terms), terms["w_in"]
     return _upper("energy_balance", abs(res) / abs(w_in), 1e-5,
@@ -201,11 +219,16 @@ def scipy_sss(sol, w_ref, t0, t1, step=1e-3):
 
 def scipy_agreement(name, rpm, wob, control=None, params: Parameters | None = None,
                     max_seconds=REFERENCE_SECONDS) -> CheckResult:
+    from .linear import is_chain
+
     params = params or Parameters()
     settings = SimSettings()
     what = "imposed speed" if control is None else "controlled"
     tol = 1e-3
     about = f"|SSS engine - SSS scipy rtol 1e-10|, {what}, {rpm:g} RPM, {wob:g} kN"
+    if is_chain(params):
+        return _skipped(name, tol, about, "the package's scipy reference is the lumped string's; "
+                        "the N-node chain's is tests/reference_chain.py (the test suite)")
     run = simulate(rpm, wob, control=control, params=params, settings=settings, record=False)
     try:
         sol = scipy_solution(params, rpm, wob, control, duration=settings.duration,
@@ -222,9 +245,11 @@ def scipy_agreement(name, rpm, wob, control=None, params: Parameters | None = No
 def linear_closed_form(params: Parameters | None = None) -> CheckResult:
     """Largest real part from the Jacobian (linear.py) against the roots of
     I s² + (c - T') s + k = 0, with T' = dT_bit/dw by central differences of the torque."""
-    from .linear import max_real_eigenvalue
+    from .linear import is_chain, max_real_eigenvalue
 
     params = params or Parameters()
+    if is_chain(params):
+        return _chain_linear(params)
     s, law = params.string, params.bit_rock
     rpm, wob = np.meshgrid(np.linspace(40.0, 160.0, 10), np.linspace(100.0, 300.0, 10))
     w = rpm * RPM
@@ -243,18 +268,51 @@ def linear_closed_form(params: Parameters | None = None) -> CheckResult:
                        "10 x 10 grid (and the same sign everywhere)")
 
 
+def _chain_linear(params) -> CheckResult:
+    """For a chain: the largest real part from the chain Jacobian (linear.py, built from
+    M, K, C) against the eigenvalues of central differences of the engine's own right-hand
+    side at the equilibrium, imposed and S2-like, on a 3 x 3 grid."""
+    from .linear import max_real_eigenvalue
+    from .models import chain_equilibrium
+    from .simulation import prepare
+
+    err = 0.0
+    for control in (None, ControlLaw(kP1=1e4, kD1=100.0, kW=10.0, wob_source="top")):
+        for rpm in (40.0, 100.0, 160.0):
+            for wob in (100.0, 200.0, 300.0):
+                fp, ip, _ = prepare(rpm, wob, control=control, params=params,
+                                    settings=SimSettings(duration=1.0))
+                z = chain_equilibrium(params.chain(), params, control, rpm * RPM, wob)[0]
+                J = _jacobian(fp[0], ip[0], z)
+                if control is None:
+                    n = z.size // 2
+                    keep = [i for i in range(2 * n) if i not in (0, n)]
+                    J = J[np.ix_(keep, keep)]
+                fd = float(np.linalg.eigvals(J).real.max())
+                got = float(max_real_eigenvalue(params, control, rpm * RPM, wob))
+                err = max(err, abs(got - fd) / max(1.0, abs(fd)))
+    tol = 1e-5  # central differences of step 1e-6: ~1e-8 relative on these Jacobians
+    return _upper("linear_closed_form", err, tol,
+                  "chain: max |Re lambda_linear - Re lambda_fd| / max(1, |.|) over a 3 x 3 "
+                  "grid, imposed and S2 (finite differences of the engine's right-hand side)")
+
+
 # --- 5. the step size keeps every mode inside RK4's stability region -------------------------
 def _jacobian(fp, ip, z):
-    """Finite-difference Jacobian of the engine's own right-hand side at deviation state z."""
+    """Finite-difference Jacobian of the engine's own right-hand side at deviation state z
+    (the lumped kernel's four states, or a chain's 2 (N + 1))."""
     from . import engine as E
 
-    J = np.zeros((4, 4))
-    for j in range(4):
+    chain = fp.size > E.NF
+    rhs = E.chain_rhs_point if chain else E.rhs_point
+    m = z.size
+    J = np.zeros((m, m))
+    for j in range(m):
         h = 1e-6 * max(1.0, abs(z[j]))
         zp, zm = z.copy(), z.copy()
         zp[j] += h
         zm[j] -= h
-        J[:, j] = (E.rhs_point(fp, ip, zp)[:4] - E.rhs_point(fp, ip, zm)[:4]) / (2 * h)
+        J[:, j] = (rhs(fp, ip, zp)[:m] - rhs(fp, ip, zm)[:m]) / (2 * h)
     return J
 
 
@@ -281,10 +339,16 @@ def step_bound(params: Parameters | None = None) -> CheckResult:
     from . import engine as E
     from .simulation import prepare
 
+    from .linear import is_chain
+    from .models import chain_equilibrium
+
     params = params or Parameters()
     # the step does not depend on the horizon; a short one keeps the run-time guard
     # (MAX_STEPS, about running a case) out of a check that runs nothing
     settings = SimSettings(duration=1.0)
+    chain = is_chain(params)
+    # a chain's Jacobian is (2N+2)²: fewer sampled states keep the check to seconds
+    bit_speeds = np.linspace(-1.0, 3.0, 9 if chain else 41)
     worst = 0.0
     for control in (None, *UPPER_GAINS.values()):
         for rpm, wob in ((40.0, 300.0), (100.0, 245.0), (160.0, 100.0)):
@@ -292,12 +356,24 @@ def step_bound(params: Parameters | None = None) -> CheckResult:
             fp, ip = fp[0].copy(), ip[0].copy()
             dt = fp[E.F_DT]
             w = rpm * RPM
-            twist = float(-params.bit_rock.torque(w, wob) / params.string.stiffness)
-            for wb in np.linspace(-1.0, 3.0, 41) * w:
-                for w0 in (w, w + 1e-3, w - 1e-3, 1.5 * w):
-                    z = np.array([0.0, -twist, w0 if control is not None else w, wb])
+            if chain:
+                zq = chain_equilibrium(params.chain(), params, None, w, wob)[0]
+                n = zq.size // 2
+            else:
+                twist = float(-params.bit_rock.torque(w, wob) / params.string.stiffness)
+            for wb in bit_speeds * w:
+                for w0 in ((w, 1.5 * w) if chain else (w, w + 1e-3, w - 1e-3, 1.5 * w)):
+                    w0 = w0 if control is not None else w
+                    if chain:
+                        z = zq.copy()
+                        z[n], z[2 * n - 1] = w0, wb
+                    else:
+                        z = np.array([0.0, -twist, w0, wb])
                     J = _jacobian(fp, ip, z)
-                    if control is None:
+                    if control is None and chain:
+                        keep = [i for i in range(2 * n) if i not in (0, n)]
+                        J = J[np.ix_(keep, keep)]
+                    elif control is None:
                         J = J[1::2, 1::2]     # the imposed model's states (thb - w t, thb')
                     lam = np.linalg.eigvals(J)
                     worst = max(worst, float(np.abs(lam).max() * dt / settings.courant))
