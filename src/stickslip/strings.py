@@ -155,7 +155,8 @@ class Damping:
 
 
 _LUMPED_ONLY = ("a string from geometry ([[string.section]]) is taken by `simulate`, `map`, "
-                "`tune`, `selfcheck` and `modes` in this version; this needs the lumped [string] form "
+                "`tune`, `selfcheck` and `modes` in this version; this needs the lumped "
+                "[string] form "
                 "(inertia_bit, inertia_top, natural_frequency or stiffness, damping_ratio or "
                 "damping)")
 
