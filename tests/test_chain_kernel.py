@@ -166,3 +166,26 @@ def test_the_plot_of_a_multi_node_run_adds_the_space_time_panel():
     assert len(fig.axes) == 3  # bit speed, the space-time panel and its colour bar
     assert meshes[0].get_array().size == r.node_speed.size  # (the colour bar draws one too)
     assert len(plotting.plot_runs([lumped]).axes) == 1
+
+
+def test_maps_and_tuning_take_a_string_from_geometry(tmp_path, capsys):
+    """A map cell is the same case as simulate_batch's (bit for bit), a tuning on a chain
+    returns gains within bounds at a finite cost, and the CLI runs a geometry config."""
+    from stickslip import cli
+    from stickslip.maps import run_map
+    from stickslip.tuning import tune
+    s = SimSettings(duration=20.0)
+    m = run_map("imposed", rpm=[40.0, 80.0], wob=[150.0, 250.0], params=SHORT_GEO, settings=s,
+                progress=False, checkpoint=False)
+    b = simulate_batch([40.0, 80.0, 40.0, 80.0], [150.0, 150.0, 250.0, 250.0], params=SHORT_GEO,
+                       settings=s)
+    np.testing.assert_array_equal(m.sss.ravel(), b.metrics["sss"])
+    assert m.sss.max() > 1.0  # stick-slip cells
+    t = tune("s1", 60.0, 200.0, params=SHORT_GEO, settings=s, starts=2, seed=1)
+    assert np.isfinite(t.cost) and 0 <= t.gains["kP"] <= 1e5 and 0 <= t.gains["kD"] <= 1e3
+    cfg = tmp_path / "geo.toml"
+    cfg.write_text('[string]\ntop_drive_inertia = 500.0\nbit_inertia = 20.0\n'
+                   '[[string.section]]\nlength = 1200.0\nod = 0.127\nid = 0.10861\nelements = 4\n')
+    assert cli.main(["simulate", "--config", str(cfg), "--rpm", "60", "--wob", "200",
+                     "--duration", "20", "--json"]) == 0
+    assert '"status"' in capsys.readouterr().out
