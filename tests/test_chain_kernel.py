@@ -189,3 +189,19 @@ def test_maps_and_tuning_take_a_string_from_geometry(tmp_path, capsys):
     assert cli.main(["simulate", "--config", str(cfg), "--rpm", "60", "--wob", "200",
                      "--duration", "20", "--json"]) == 0
     assert '"status"' in capsys.readouterr().out
+
+
+def test_early_exits_on_a_chain_agree_with_full_runs():
+    """A chain's settle test (kappa of its (2N+2)-square eigenvector matrix) and periodic
+    skip: settled runs report SSS within the settle bound (1e-6) of the full run's; skipping
+    periods moves SSS by at most 2e-5 (measured 4.6e-6: the step grid's phase, as for the
+    lumped string); both take far fewer steps."""
+    law = ControlLaw(kP1=1000.0, kD1=900.0, kW=10.0, wob_source="bit")
+    full = SimSettings(early_exit=False)
+    for control, status, tol in ((law, "settled", 1e-6), (None, "periodic", 2e-5)):
+        a = simulate_batch([120.0, 160.0], [100.0, 100.0], control=control, params=SHORT_GEO)
+        b = simulate_batch([120.0, 160.0], [100.0, 100.0], control=control, params=SHORT_GEO,
+                           settings=full)
+        assert list(a.metrics["status"]) == [status, status]
+        np.testing.assert_allclose(a.metrics["sss"], b.metrics["sss"], rtol=0, atol=tol)
+        assert np.all(a.steps < b.steps / 4)
