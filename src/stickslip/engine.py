@@ -42,6 +42,11 @@ is exact there; after a settled exit the rest of the run is within ``kW * dev * 
 ``W_ref`` (the linearization's bound above), which is added: an upper bound. For an
 ``infeasible`` run it is the first excursion seen above ``f`` (a lower bound of the run's).
 
+A string from geometry runs on the N-node chain kernel at the end of this module
+(:func:`_run_chain_case`, docs/model.md §13.7): the same exits and outputs on one state
+vector of node angles and speeds per case, with an O(N) right-hand side; a batch whose rows
+are wider than ``NF`` (they carry the chain, :func:`chain_columns`) runs on it.
+
 Everything here is SI: rad, rad/s, N·m, N, kg·m².
 """
 from __future__ import annotations
