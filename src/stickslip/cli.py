@@ -105,8 +105,8 @@ def tuning_choices(a, strategy=None) -> tuple[dict, str]:
 
 
 def load_params(path, lumped=True):
-    """The config's parameters; ``lumped``: refuse a string from geometry (the engine
-    simulates the lumped string only in this version)."""
+    """The config's parameters; ``lumped``: refuse a string from geometry (the commands
+    that still need the lumped string's fields: calibrate, reproduce)."""
     from .parameters import Parameters
     params = Parameters() if path is None else Parameters.from_toml(path)
     return params.require_lumped() if lumped else params
@@ -161,7 +161,7 @@ def check_outputs(*pairs, inputs=(), stdout=()):
 def cmd_simulate(a) -> int:
     from .simulation import SimSettings, simulate_batch
 
-    params = load_params(a.config)
+    params = load_params(a.config, lumped=False)
     control = control_from_args(a.strategy, a.gains)
     from .files import is_stdout
 
@@ -233,7 +233,7 @@ def cmd_map(a) -> int:
     from .maps import MapInterrupted, run_map
     from .simulation import SimSettings
 
-    params = load_params(a.config)
+    params = load_params(a.config, lumped=False)
     tuned = a.strategy != "imposed" and a.method == "nonlinear" and not gains
     bounds, mode = tuning_choices(a, a.strategy if a.strategy != "imposed" else None)
     if not tuned and not a.bounds:  # the config's bounds serve tuned maps only
@@ -275,7 +275,7 @@ def cmd_tune(a) -> int:
 
     v.choice("--strategy", a.strategy, tuple(STRATEGIES))
     v.choice("--init", a.init, ("rest", "steady"))
-    params = load_params(a.config)
+    params = load_params(a.config, lumped=False)
     bounds, mode = tuning_choices(a, a.strategy)
     settings = SimSettings(duration=a.duration, window_start=a.window_start)
     r = tune(a.strategy, a.rpm, a.wob, params=params, settings=settings, init=a.init,
@@ -336,7 +336,7 @@ def cmd_reproduce(a) -> int:
 def cmd_selfcheck(a) -> int:
     from .selfcheck import run_all
 
-    results = run_all(load_params(a.config))
+    results = run_all(load_params(a.config, lumped=False))
     if a.json:
         print_json({"passed": all(r.passed for r in results),
                     "checks": [r.to_dict() for r in results]})

@@ -9,6 +9,7 @@ lumped two-inertia string (:class:`~stickslip.parameters.DrillString`) is the ch
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -153,9 +154,11 @@ class Damping:
         return {self.kind: list(self.value) if self.kind == "rayleigh" else self.value[0]}
 
 
-_LUMPED_ONLY = ("a string from geometry ([[string.section]]) is supported by `stickslip modes` "
-                "in this version; simulation needs the lumped [string] form (inertia_bit, "
-                "inertia_top, natural_frequency or stiffness, damping_ratio or damping)")
+_LUMPED_ONLY = ("a string from geometry ([[string.section]]) is taken by `simulate`, `map`, "
+                "`tune`, `selfcheck` and `modes` in this version; this needs the lumped "
+                "[string] form "
+                "(inertia_bit, inertia_top, natural_frequency or stiffness, damping_ratio or "
+                "damping)")
 
 
 def lumped_only_message() -> str:
@@ -204,8 +207,9 @@ class GeometryString:
                 f"doubles); at most {MAX_ELEMENTS} elements are allowed")
 
     # --- the lumped-only API guard -------------------------------------------------------
-    # Until the engine is generalised to N nodes, code that simulates reads the lumped
-    # fields of DrillString. These refuse with one line instead of an AttributeError.
+    # The N-node engine reads the Chain; code that still reads the lumped fields of
+    # DrillString (calibration, the study's report, selfcheck) gets one line, not an
+    # AttributeError.
     def _lumped(self):
         raise InputError(_LUMPED_ONLY)
 
@@ -238,7 +242,11 @@ class GeometryString:
     def chain(self) -> "Chain":
         """Discretise: each flexible section into equal elements, ρJL split half to each
         node; rigid sections and ``bit_inertia`` on the bottom node; ``top_drive_inertia`` on
-        node 0; then the damping (§13.3)."""
+        node 0; then the damping (§13.3). Cached per string (both are immutable): the
+        simulation asks for it several times per batch."""
+        return _cached_chain(self)
+
+    def _build_chain(self) -> "Chain":
         k, ie, le = [], [], []
         for s, n in zip(self.sections, self.element_counts()):
             if n == 0:
@@ -288,6 +296,11 @@ class GeometryString:
             secs.append(d)
         out["section"] = secs
         return out
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_chain(g: "GeometryString") -> "Chain":
+    return g._build_chain()
 
 
 def _frozen(a) -> np.ndarray:
