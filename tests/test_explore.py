@@ -55,9 +55,6 @@ def test_invalid_values_name_their_field(change, field, message):
 
 def test_string_choices_and_their_errors(tmp_path):
     geo = C.load_string("example:land_well_5km.toml")
-    with pytest.raises(C.FieldError) as e:
-        C.simulate_point(C.read_point(PAGE, geo))
-    assert e.value.field == "string" and "a string from geometry" in str(e.value)
     assert C.modes_lines(geo)[0].startswith("mode 1: 0.1292 Hz")  # as `stickslip modes`
     bad = "data:text/plain;base64," + __import__("base64").b64encode(b"[string]\nfoo = 1\n").decode()
     with pytest.raises(C.FieldError) as e:
@@ -67,6 +64,21 @@ def test_string_choices_and_their_errors(tmp_path):
         C.load_string("upload")
     with pytest.raises(C.FieldError, match="no example named"):
         C.load_string("example:nope.toml")
+
+
+def test_geometry_string_runs_as_the_api():
+    # the 5.2 km example (104 elements) in stick-slip over a short horizon: the page's run
+    # is the API's, and it records every node (top-drive first, bit last) with its depth
+    geo = C.load_string("example:land_well_5km.toml")
+    p = C.read_point(dict(PAGE, strategy="imposed", duration="30"), geo)
+    run = C.simulate_point(p)
+    ref = simulate(100.0, 245.0, params=Parameters.from_toml(C.EXAMPLES / "land_well_5km.toml"),
+                   settings=SimSettings(duration=30.0))
+    assert run.sss == ref.sss and run.status == ref.status == "ok" and ref.sss > 1.0
+    assert run.node_speed.shape == (105, C.DISPLAY_SAMPLES + 1)
+    assert run.node_depth[0] == 0.0 and run.node_depth[-1] == pytest.approx(5200.0, rel=1e-12)
+    np.testing.assert_array_equal(run.node_speed[-1], run.series["bit_speed"])
+    assert C.cost_note(geo).startswith("104 elements (105 nodes)")
 
 
 @pytest.mark.parametrize("choice", ["study", *[f"example:{p.name}" for p in C.examples()]])
@@ -229,3 +241,21 @@ def test_map_figure_never_colours_a_stalled_point():
     assert len(stalled) == 1 and list(stalled[0].x) == [60.0] and list(stalled[0].y) == [245.0]
     assert f"stable fraction {m.stable_fraction():.3f}" in fig.layout.title.text
     assert m.stable_fraction() == float(np.mean((m.sss < m.stable_tol) & (status != "stalled")))
+
+
+def test_space_time_figure_is_the_runs_node_speed_over_depth():
+    pytest.importorskip("dash")
+    from stickslip.app.callbacks import is_multi_node, space_time_figure
+    from stickslip.models import RPM
+    geo = C.load_string("example:land_well_5km.toml")
+    run = C.simulate_point(C.read_point(dict(PAGE, strategy="imposed", duration="30"), geo))
+    assert is_multi_node(run)
+    fig = space_time_figure(run)
+    heat = fig["data"][0]
+    assert heat["type"] == "heatmap" and fig["layout"]["yaxis"]["title"]["text"] == "depth [m]"
+    np.testing.assert_array_equal(heat["y"], run.node_depth)
+    np.testing.assert_array_equal(heat["x"], run.t)
+    np.testing.assert_array_equal(heat["z"], run.node_speed / RPM)
+    # the study's 2-DOF has no panel of its own
+    assert not is_multi_node(C.simulate_point(C.read_point(dict(PAGE, duration="30"),
+                                                           Parameters())))

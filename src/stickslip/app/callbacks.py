@@ -18,7 +18,7 @@ from .. import validation as v
 from ..files import atomic_write_bytes
 from ..models import RPM
 from . import compute as C
-from .layout import MAP_FIELDS, POINT_FIELDS
+from .layout import MAP_FIELDS, POINT_FIELDS, SPACE_TIME_STYLE
 
 POINT_INPUTS = ("rpm", "wob", "init", "duration", "window_start", "strategy", *C.GAIN_FIELDS)
 
@@ -67,6 +67,30 @@ def response_figure(run, title="") -> dict:
               "yaxis2": {"domain": [0.36, 0.64], "title": {"text": "torque on bit [kN·m]"}},
               "yaxis3": {"domain": [0.0, 0.32], "title": {"text": "WOB [kN]"}}}
     return {"data": data, "layout": layout}
+
+
+def space_time_figure(run) -> dict:
+    """The speed along the string over time: node speed [RPM] against time (x) and depth
+    (y, down; the node index where the depth is unknown), a plain figure dict as above.
+    Every recorded sample is shown (the run keeps ``DISPLAY_SAMPLES``)."""
+    depth = run.node_depth
+    known = depth is not None and bool(np.all(np.isfinite(depth)))
+    y = depth if known else np.arange(run.node_speed.shape[0], dtype=float)
+    data = [{"type": "heatmap", "x": run.t, "y": y, "z": run.node_speed / RPM,
+             "colorscale": "Viridis", "colorbar": {"title": {"text": "speed [RPM]"}},
+             "hovertemplate": "t %{x:.2f} s<br>" + ("depth %{y:.1f} m" if known else "node %{y}")
+                              + "<br>%{z:.1f} RPM<extra></extra>"}]
+    layout = {"title": {"text": "speed along the string"}, "uirevision": "space-time",
+              "margin": {"l": 60, "r": 10, "t": 40, "b": 40},
+              "xaxis": {"title": {"text": "time [s]"}},
+              "yaxis": {"title": {"text": "depth [m]" if known else "node (0 = top-drive)"},
+                        "autorange": "reversed"}}
+    return {"data": data, "layout": layout}
+
+
+def is_multi_node(run) -> bool:
+    """A run on a string of more than one element (more than two nodes)."""
+    return getattr(run, "node_speed", None) is not None and run.node_speed.shape[0] > 2
 
 
 def empty_figure(text="") -> go.Figure:
@@ -194,30 +218,35 @@ def register(app, state) -> None:
     @app.callback(
         Output("response", "figure"), Output("sss", "children"), Output("sss-value", "children"),
         Output("stick", "children"), Output("period", "children"), Output("verdict", "children"),
-        Output("modes", "children"), Output("command", "children"),
+        Output("modes", "children"), Output("space-time", "figure"),
+        Output("space-time", "style"), Output("command", "children"),
         *[Output(f"msg-{f}", "children") for f in fields],
         *point_inputs, *string_inputs,
         running=[(Output("busy", "children"), "computing…", "")])
     def update_response(*args):
         *pargs, choice, upload, upload_name = args
+        hidden = {"display": "none"}
+        modes = html.Div()
         try:
             params = params_for(choice, upload, upload_name)
-            modes = html.Div()
-            if not isinstance(params.string, C.DrillString):
+            if not isinstance(params.string, C.DrillString):  # extra information, cheap
                 modes = html.Div([html.B("natural frequencies of this string (fixed top):"),
-                                  html.Ul([html.Li(s) for s in C.modes_lines(params)])])
+                                  html.Ul([html.Li(s) for s in C.modes_lines(params)]),
+                                  html.Div(C.cost_note(params), id="cost-note")])
             p = C.read_point(_values(pargs), params)
             run = C.simulate_point(p)
         except Exception as e:  # noqa: BLE001
             msgs, general = _messages(fields[:-1], e)
             figure = empty_figure("no run: see the message beside the field")
-            mod = modes if "modes" in locals() else html.Div()
-            return (figure, "–", None, "–", "–", "", mod, "", *msgs, general)
+            return (figure, "–", None, "–", "–", "", modes, no_update, hidden, "", *msgs,
+                    general)
         n = C.numbers(run)
         verdict = C.verdict(n["sss"], n["status"], p.settings.stable_tol)
+        chain = is_multi_node(run)
         return (response_figure(run), _num(n["sss"]), repr(n["sss"]), _num(n["stick_fraction"], ".3f"),
-                _num(n["period_s"], ".2f", " s"), f"{verdict} (run {n['status']})", html.Div(),
-                C.command_line(p), *[""] * len(fields))
+                _num(n["period_s"], ".2f", " s"), f"{verdict} (run {n['status']})", modes,
+                space_time_figure(run) if chain else no_update,
+                SPACE_TIME_STYLE if chain else hidden, C.command_line(p), *[""] * len(fields))
 
     @app.callback(Output("download", "data"), Output("msg-general", "children", allow_duplicate=True),
                   Input("dl-toml", "n_clicks"), Input("dl-csv", "n_clicks"),

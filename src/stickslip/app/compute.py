@@ -235,6 +235,13 @@ def modes_lines(params: Parameters, count: int = 5) -> list[str]:
             for j, w in enumerate(r.omega, start=1)]
 
 
+def cost_note(params: Parameters) -> str:
+    """Why a run on a string from geometry takes longer than on the 2-DOF, and what helps."""
+    n = params.chain().elements
+    return (f"{n} elements ({n + 1} nodes): each run integrates every node, so it takes longer "
+            f"than on the study's 2-DOF; a shorter horizon keeps the page quick.")
+
+
 # --- downloads ---------------------------------------------------------------------------------
 def _toml_value(x) -> str:
     if isinstance(x, bool):

@@ -15,6 +15,7 @@ MAP_FIELDS = ("map_rpm", "map_wob", "map_method", "map_file")
 
 PANEL = {"border": "1px solid #ccc", "borderRadius": "6px", "padding": "10px",
          "margin": "6px", "background": "#fafafa"}
+SPACE_TIME_STYLE = {"height": "420px"}
 MSG = {"color": "#b00020", "fontSize": "0.85em", "minHeight": "1em"}
 LABEL = {"fontWeight": "bold", "fontSize": "0.9em", "marginTop": "6px"}
 
@@ -85,6 +86,8 @@ def response():
                   html.Span(" · "), html.Span(id="verdict")], id="numbers"),
         msg("general"),
         dcc.Graph(id="response", style={"height": "560px"}, config={"displaylogo": False}),
+        # a string of more than one element: the speed along it over time (shown then only)
+        dcc.Graph(id="space-time", style={"display": "none"}, config={"displaylogo": False}),
         html.Div(id="modes"),
         html.Div([html.Button("settings (TOML)", id="dl-toml"),
                   html.Button("time series (CSV)", id="dl-csv"),
