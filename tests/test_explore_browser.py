@@ -246,12 +246,26 @@ def test_background_map_cancel_and_tab_close(page, server):
     assert _status(server)["states"][-2:] == ["cancelled", "cancelled"]
 
 
-def test_geometry_string_shows_the_refusal_and_its_modes(page):
+def test_geometry_string_is_simulated_with_its_space_time_panel(page):
+    from stickslip.parameters import Parameters
     _wait(page, lambda d: _sss_shown(d) or False, "the first response")
+    assert not page.find_element(By.ID, "space-time").is_displayed()  # the 2-DOF: no panel
+    _type(page, "duration", "30")  # a short horizon: 105 nodes
     _choose(page, "string", "land_well_5km")
-    _wait(page, lambda d: "a string from geometry" in _text(d, "msg-string"), "the message")
-    assert "mode 1:" in _text(page, "modes")
-    assert np.isfinite(float(_text(page, "modes").split("mode 1: ")[1].split(" Hz")[0]))
+    expected = simulate(100.0, 245.0, params=Parameters.from_toml(C.EXAMPLES / "land_well_5km.toml"),
+                        settings=SimSettings(duration=30.0)).sss
+    assert expected > 1.0  # stick-slip
+    _wait(page, lambda d: _sss_shown(d) == repr(float(expected)), "the geometry string's run")
+    assert _text(page, "sss") == f"{expected:.4f}" and _text(page, "msg-string") == ""
+    assert page.find_element(By.ID, "space-time").is_displayed()
+    heat = page.execute_script(
+        "var t = document.querySelector('#space-time .js-plotly-plot').data[0];"
+        "return [t.type, t.y.length, t.y[0], t.y[t.y.length - 1], t.x.length];")
+    assert heat == ["heatmap", 105, 0, 5200, C.DISPLAY_SAMPLES + 1]
+    assert "mode 1: 0.1292 Hz" in _text(page, "modes")  # as `stickslip modes`
+    assert "104 elements (105 nodes)" in _text(page, "cost-note")
+    _choose(page, "string", "the study's")  # back to the 2-DOF: the panel goes away
+    _wait(page, lambda d: not d.find_element(By.ID, "space-time").is_displayed(), "no panel")
 
 
 def test_measured_log_severity_and_calibrated_overlay(page, tmp_path):
