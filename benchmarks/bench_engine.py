@@ -1,14 +1,14 @@
 """Benchmark: the compiled batch engine against a plain loop of scipy solve_ivp (issue 2, item 11;
 target >= 100x per simulation on one core at equal SSS accuracy, more on all cores).
 
-cases       N imposed-speed operating points spread over the spec's default grid (40..160 RPM
+cases       N imposed-speed operating points spread over the study's default grid (40..160 RPM
             x 100..300 kN; default 20 = 5 speeds x 4 weights), from rest, 200 s horizon,
-            SSS over the second half (spec §6).
+            SSS over the second half (docs/model.md §6).
 stickslip   ``simulate_batch`` over all cases in one call (prepare, compiled RK4, metrics),
             on 1 thread and on all cores, with early exit on (default) and off; median of
             --repeats batches after one warm-up (JIT compile excluded), divided by N.
 baseline    one ``solve_ivp(method="RK45", rtol=1e-6)`` per case (scipy's default atol 1e-6)
-            on the spec's 1-DOF equations in absolute coordinates, plain Python right-hand side
+            on the study's 1-DOF equations in absolute coordinates, plain Python right-hand side
             with ``math``, SSS from the bit speed sampled every 0.01 s in the second half
             (t_eval). One core; median of --repeats loops, divided by N.
 accuracy    each method's |SSS - SSS_ref| per case, SSS_ref from DOP853 at rtol = atol = 1e-10
@@ -45,7 +45,7 @@ def cases(n_rpm, n_wob):
 
 
 def make_rhs(rpm, wob, params):
-    """The spec's 1-DOF model (§3, §5): I thb'' + k (thb - w t) + c (thb' - w) = T_bit(thb')."""
+    """The study's 1-DOF model (§3, §5): I thb'' + k (thb - w t) + c (thb' - w) = T_bit(thb')."""
     s, law = params.string, params.bit_rock
     inertia, k, c = s.inertia_bit, s.stiffness, s.damping
     b1, b2, b3 = law.b1, law.b2, law.b3

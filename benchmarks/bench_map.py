@@ -5,7 +5,7 @@ stickslip   ``run_map("imposed", rpm, wob)`` end to end (prepare, compiled RK4 b
             cores with early exit, metrics, dataset), from rest, 200 s horizon, median of
             --repeats runs after one warm-up; also on one thread, and once without early exit.
 baseline    the same points, one ``scipy.integrate.solve_ivp(method="RK45", rtol=1e-6)``
-            each (atol at scipy's default 1e-6; the 1-DOF model of spec §5 in absolute
+            each (atol at scipy's default 1e-6; the 1-DOF model of docs/model.md §5 in absolute
             coordinates, plain Python right-hand side with ``math``), from rest over 200 s,
             SSS from the bit speed sampled every 0.01 s in the second half. One core.
 
@@ -112,7 +112,7 @@ def main(argv=None):
     dsss = np.abs(base_sss - result.sss.flat[pts])
 
     print(f"imposed-speed stability map, {n} x {n} = {total_points} points, from rest, "
-          f"200 s horizon (spec grid ranges 40-160 RPM, 100-300 kN)")
+          f"200 s horizon (the study's grid ranges 40-160 RPM, 100-300 kN)")
     print(f"  stickslip run_map, all cores : median {med:.3f} s over {a.repeats} runs "
           f"({', '.join(f'{t:.3f}' for t in times)})")
     print(f"  stickslip run_map, 1 thread  : median {med1:.3f} s")

@@ -1,14 +1,14 @@
-"""Benchmark: which optimiser tunes the gains best per unit of time (spec §8, issue 4).
+"""Benchmark: which optimiser tunes the gains best per unit of time (docs/model.md §8, issue 4).
 
-Every candidate minimises the same cost (:class:`stickslip.tuning.CostFunction`: the spec's
-J on the full 200 s horizon, from rest, unit-cube gains) from the same starts (the spec's
+Every candidate minimises the same cost (:class:`stickslip.tuning.CostFunction`: the study's
+J on the full 200 s horizon, from rest, unit-cube gains) from the same starts (the study's
 guess plus seeded Latin-hypercube points), at the same operating points:
 
   pattern      stickslip.tuning: lockstep multi-start compass search, one engine call/round
   pattern-4    the same with 4 starts instead of 8
   pattern-nocut  the same (8 starts) with the cost cutoff off: every run to its end
   de           scipy differential_evolution, vectorized=True (one engine call per
-               generation), polish=False, popsize 10 (x n), maxiter 30, x0 = spec's guess
+               generation), polish=False, popsize 10 (x n), maxiter 30, x0 = study's guess
   nelder-mead  scipy minimize(method="Nelder-Mead", bounds) from each start in turn, one
                simulation per call
   lbfgsb-fd    scipy L-BFGS-B from each start in turn; each gradient by forward differences

@@ -301,7 +301,7 @@ MUTATIONS: list[Mutation] = [
       [f"{T_TS}::test_warm_started_map_seeds_each_point_with_its_predecessors_optimum",
        f"{T_TS}::test_warm_start_never_loses_to_its_start_and_carries_a_basin_the_cold_"
        "search_misses"],
-      "warm start switched off (every point starts from the spec's guess)"),
+      "warm start switched off (every point starts from the study's guess)"),
     M("tuner-xtol", "tuning.py",
       '"xtol": 1.0 / 512,',
       '"xtol": 1.0 / 16,',

@@ -20,7 +20,7 @@ from scipy.integrate import solve_ivp
 RPM = math.pi / 30.0  # rad/s per RPM
 
 
-# --- bit-rock laws, from the spec (§3) and the two analytic test laws -----------------------
+# --- bit-rock laws, from docs/model.md (§3) and the two analytic test laws -----------------------
 def tanh_rational_torque(b0, b1, b2, b3, wob_cal):
     """T_bit(w, W) = -b0 (W / W_cal) (tanh(b1 w) + b2 w / (1 + b3 w²)); W in kN."""
     def torque(w, wob):
@@ -40,7 +40,7 @@ def no_torque(w, wob):
 
 @dataclass(frozen=True)
 class Control:
-    """The general law of spec §7 (gains: kP N·m/rad, kD N·m·s/rad, kW kN·s/rad)."""
+    """The general law of docs/model.md §7 (gains: kP N·m/rad, kD N·m·s/rad, kW kN·s/rad)."""
 
     kP1: float = 0.0
     kP2: float = 0.0
@@ -54,7 +54,7 @@ class Control:
 @dataclass(frozen=True)
 class Model:
     """The string (SI), a bit torque function ``torque(w [rad/s], W [kN])`` and a control
-    law (``None``: the imposed top-drive speed of spec §5)."""
+    law (``None``: the imposed top-drive speed of docs/model.md §5)."""
 
     I: float
     I0: float
@@ -86,7 +86,7 @@ def model_from(params, control=None) -> Model:
 
 # --- the equations of motion ----------------------------------------------------------------
 def wob_command(m: Model, w_ref, wob_ref, th0d, thbd):
-    """Commanded weight-on-bit [kN], saturated to [(1-f) W_ref, (1+f) W_ref] (spec §7)."""
+    """Commanded weight-on-bit [kN], saturated to [(1-f) W_ref, (1+f) W_ref] (docs/model.md §7)."""
     ctl = m.control
     if ctl is None or ctl.wob_source == "none":
         return wob_ref
@@ -96,7 +96,7 @@ def wob_command(m: Model, w_ref, wob_ref, th0d, thbd):
 
 
 def top_torque(m: Model, w_ref, t, th0, thb, th0d, thbd):
-    """T_top of the general law (spec §7)."""
+    """T_top of the general law (docs/model.md §7)."""
     g = m.control
     return (g.kP1 * (w_ref * t - th0) + g.kP2 * (w_ref * t - thb)
             + g.kD1 * (w_ref - th0d) + g.kD2 * (w_ref - thbd))
@@ -133,7 +133,7 @@ def _rhs_two_dof(m, w_ref, wob_ref):
     return f
 
 
-# --- initial states (spec §6) -----------------------------------------------------------------
+# --- initial states (docs/model.md §6) -----------------------------------------------------------------
 def equilibrium(m: Model, w_ref, wob_ref):
     """Absolute state at t = 0 of the steady rotation at w_ref, found by solving the static
     balance of both bodies (speeds w_ref, so only the spring and the P gains act)."""
@@ -202,7 +202,7 @@ class Solution:
         return _refined(t, w, np.argmin(w), -1), _refined(t, w, np.argmax(w), +1)
 
     def sss(self, window_start=None, t1=None):
-        """SSS = (w_max - w_min) / (2 w_ref) over the window (spec §6)."""
+        """SSS = (w_max - w_min) / (2 w_ref) over the window (docs/model.md §6)."""
         ws = self.duration / 2.0 if window_start is None else window_start
         lo, hi = self.bit_extremes(ws, t1)
         return (hi - lo) / (2.0 * self.w_ref)

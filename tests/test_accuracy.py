@@ -1,12 +1,12 @@
 """The engine against the independent scipy reference (tests/reference.py: DOP853, rtol 1e-10,
-absolute coordinates), at the spec's default horizon (200 s) and window (second half).
+absolute coordinates), at the study's default horizon (200 s) and window (second half).
 
 * imposed speed: points across the default 10 x 10 grid, stick-slip and stable, both inits;
 * 2-DOF: S1..S4-style gains, mid-range and at their upper bounds (kP 1e5, kD 1e3, kW 1e3);
 * recorded time series close to the reference;
 * early exit (settled / periodic) against full-length runs.
 
-The spec's bar is SSS within 1e-3; the tolerances asserted here are tighter, each 3-5x the
+The study's bar is SSS within 1e-3; the tolerances asserted here are tighter, each 3-5x the
 largest error measured on the development machine for the cases it guards (quoted beside
 it). The early-exit comparisons assert the bound stated once in tests/test_early_exit.py.
 """
@@ -31,7 +31,7 @@ SSS_TOL_STICK_SLIP = 2.5e-5
 SSS_TOL_STABLE = 3e-8
 #: across weight-on-bit saturation switches (kW = 1e3); measured 3.1e-5
 SSS_TOL_SWITCH = 1e-4
-GRID_RPM = np.linspace(40.0, 160.0, 10)          # the spec's default grid (§9)
+GRID_RPM = np.linspace(40.0, 160.0, 10)          # the study's default grid (§9)
 GRID_WOB = np.linspace(100.0, 300.0, 10)
 PARAMS = Parameters()
 

@@ -149,7 +149,7 @@ def _tuned_checkpoint(path, bad, bounds=None):
 ])
 def test_tuned_checkpoint_values_beyond_the_schema(tmp_path, bad, match):
     """A crafted tuned checkpoint (checksum recomputed): a 4001-digit ``evaluations`` gave
-    an OverflowError traceback while building the dataset; a gain outside the spec's bounds
+    an OverflowError traceback while building the dataset; a gain outside the study's bounds
     passed the schema and was then reported as if the user had typed it ("kP must be in
     [0, 100000] N·m/rad")."""
     from stickslip.maps import run_map

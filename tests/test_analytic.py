@@ -1,6 +1,6 @@
 """Analytic checks: with no bit torque (or a linear viscous one) both models are linear damped
 oscillators with closed-form solutions; the steady state's pipe twist; the ``steady``
-initial state exactly as spec §6 defines it; no equilibrium without a proportional gain."""
+initial state exactly as docs/model.md §6 defines it; no equilibrium without a proportional gain."""
 import math
 
 import numpy as np
@@ -60,7 +60,7 @@ def test_imposed_linear_oscillator(params, cv_per_kn, init):
 
 # --- 2-DOF: xi' = A xi with xi = (th0 - w t, thb - w t, th0' - w, thb' - w) - xi_eq --------
 def closed_loop_matrix(params, law: ControlLaw, cv=0.0):
-    """System matrix from spec §2's matrix form with the control gains and bit damping cv."""
+    """System matrix from docs/model.md §2's matrix form with the control gains and bit damping cv."""
     s = params.string
     M = np.diag([s.inertia_top, s.inertia_bit])
     K = s.stiffness * np.array([[1.0, -1.0], [-1.0, 1.0]]) + np.array([[law.kP1, law.kP2], [0, 0]])
@@ -125,7 +125,7 @@ def test_two_dof_linear_oscillator_from_rest(law, params, cv_per_kn):
     assert early_fine < max(early / 100.0, 1e-9)   # 4x smaller step: ~256x smaller error
 
 
-# --- the steady state and the `steady` initial state (spec §6) ------------------------------
+# --- the steady state and the `steady` initial state (docs/model.md §6) ------------------------------
 def spec_bit_torque(w, wob):
     return -5671.0 * (wob / 245.0) * (math.tanh(0.4775 * w) + 8.7854 * w / (1 + 4.5595 * w * w))
 
@@ -134,7 +134,7 @@ def spec_bit_torque(w, wob):
                                                (ControlLaw(kP1=1e4, kD1=100.0, kW=100.0,
                                                            wob_source="bit"), 100.0, 200.0)])
 def test_steady_state_twist_balances_the_bit_torque(control, rpm, wob):
-    """From rest, a stable point settles with k * twist = -T_bit(w_ref) (spec §6)."""
+    """From rest, a stable point settles with k * twist = -T_bit(w_ref) (docs/model.md §6)."""
     run = simulate(rpm, wob, control=control)
     w = rpm * RPM
     k = Parameters().string.stiffness
@@ -203,7 +203,7 @@ def test_no_proportional_gain_has_no_steady_state(law):
 
 
 def test_untwisted_start_stalls_like_rest():
-    """The trap spec §6 names: the bit at w_ref with an untwisted pipe stalls within a second
+    """The trap docs/model.md §6 names: the bit at w_ref with an untwisted pipe stalls within a second
     (which is why `steady` pre-twists the pipe)."""
     from stickslip import engine as E
     from stickslip.simulation import prepare

@@ -1,4 +1,4 @@
-"""Bit-rock laws: the spec's formula (§3), slopes against finite differences, the bounds used
+"""Bit-rock laws: the study's formula (§3), slopes against finite differences, the bounds used
 for the step size, and the compiled torque against the NumPy one."""
 import math
 

@@ -1,4 +1,4 @@
-"""Control strategies S1-S4 (spec §7): one general law, its reductions, the weight-on-bit
+"""Control strategies S1-S4 (docs/model.md §7): one general law, its reductions, the weight-on-bit
 saturation, the closed-loop Jacobian, the vectorised rows used by tuning, and the
 controlled ``simulate`` CLI."""
 import json
@@ -110,7 +110,7 @@ def test_weight_on_bit_is_the_saturated_law(strategy, source, limit):
     assert np.all(w >= lo * (1 - 1e-12)) and np.all(w <= hi * (1 + 1e-12))
     # a large gain drives the command onto both bounds during the start from rest
     assert np.isclose(w.min(), lo, rtol=1e-12) and np.isclose(w.max(), hi, rtol=1e-12)
-    # every sample is the law of spec §7 applied to the recorded feedback speed
+    # every sample is the law of docs/model.md §7 applied to the recorded feedback speed
     expect = np.clip(wob + kw * (r.series[source] - rpm * RPM), lo, hi)
     np.testing.assert_allclose(w, expect, rtol=1e-12)
 

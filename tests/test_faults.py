@@ -23,7 +23,7 @@ EXE = shutil.which("stickslip", path=str(Path(sys.executable).parent))
 CMD = [EXE] if EXE else [sys.executable, "-m", "stickslip.cli"]
 
 #: big enough that the compiled map takes a few seconds on one thread (~20 checkpointed
-#: chunks), small enough for CI; the spec's default horizon
+#: chunks), small enough for CI; the study's default horizon
 BIG = ["--rpm", "40:160:40", "--wob", "100:300:40"]
 #: a small map for the corruption cases
 SMALL = ["--rpm", "60:140:3", "--wob", "120:300:4", "--duration", "60"]

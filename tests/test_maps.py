@@ -68,7 +68,7 @@ def test_fixed_gain_controlled_map_equals_simulate():
 
 @pytest.mark.parametrize("init", ["rest", "steady"])
 def test_early_exit_moves_sss_within_the_stated_bound_over_the_spec_map(init):
-    """Spec defaults (200 s horizon, second half as window) over the spec's 10 x 10 grid,
+    """The study's defaults (200 s horizon, second half as window) over the study's 10 x 10 grid,
     against the bound stated in tests/test_early_exit.py (measured here <= 3.3e-5)."""
     fast = run_map(init=init)
     full = run_map(init=init, settings=SimSettings(early_exit=False))
@@ -135,7 +135,7 @@ def test_linear_map_matches_closed_form_eigenvalues():
     expect = _closed_form_max_real(params, R * RPM, W)
     # round-off only: measured <= 1.7e-16 1/s (|max Re| <= 0.44 1/s)
     np.testing.assert_allclose(m.max_real_eig, expect, rtol=0, atol=1e-15)
-    # both signs occur on the spec grid, so the sign map is not trivially one colour
+    # both signs occur on the study's grid, so the sign map is not trivially one colour
     assert (m.max_real_eig > 0).any() and (m.max_real_eig < 0).any()
     np.testing.assert_array_equal(m.status == "stable", expect < 0)
     assert m.stable_fraction() == np.mean(expect < 0)
@@ -144,7 +144,7 @@ def test_linear_map_matches_closed_form_eigenvalues():
 
 def test_steady_map_broadly_agrees_with_the_linear_map():
     """Spec §6: from the perturbed equilibrium the map shows local stability, so it should
-    broadly agree with the sign of the largest real eigenvalue part (spec defaults)."""
+    broadly agree with the sign of the largest real eigenvalue part (the study's defaults)."""
     steady = run_map(init="steady")
     linear = run_map(method="linear")
     assert 0.2 < linear.stable_fraction() < 0.9          # both regions present

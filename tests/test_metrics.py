@@ -104,7 +104,7 @@ def test_online_metrics_equal_the_recorded_series_metrics(rpm, wob, control):
         assert r.period_s == pytest.approx(M.oscillation_period(t, wb, w_ref, win), rel=1e-5)
     else:
         assert math.isnan(r.period_s)
-    # RMS of the top-drive speed error over the horizon (spec §8)
+    # RMS of the top-drive speed error over the horizon (docs/model.md §8)
     e2 = simpson((w_ref - r.series["top_speed"]) ** 2, x=t)
     assert r.rms_top_error == pytest.approx(math.sqrt(e2 / s.duration), rel=1e-4, abs=1e-12)
 

@@ -1,4 +1,4 @@
-"""Parameters: the spec's defaults (§4), derived k and c, TOML loading, immutability."""
+"""Parameters: the study's defaults (§4), derived k and c, TOML loading, immutability."""
 import dataclasses
 from pathlib import Path
 

@@ -71,7 +71,7 @@ def test_energy_residual_has_teeth():
 
 def test_scipy_solution_reproduces_the_steady_rotation():
     """The self-check's own scipy model: from rest under a stiff S1 loop at a stable point it
-    ends turning at w_ref with the pipe twisted by -T_bit(w_ref) / k (spec §6)."""
+    ends turning at w_ref with the pipe twisted by -T_bit(w_ref) / k (docs/model.md §6)."""
     from stickslip.controllers import ControlLaw
     from stickslip.models import RPM
     params = Parameters()

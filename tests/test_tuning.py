@@ -1,4 +1,4 @@
-"""Gain tuning (spec §8): the cost, bounds, reproducibility, multi-start, warm-started grids
+"""Gain tuning (docs/model.md §8): the cost, bounds, reproducibility, multi-start, warm-started grids
 and the ``stickslip tune`` CLI."""
 import json
 import shutil
@@ -169,7 +169,7 @@ def test_starts_include_the_spec_guess_and_are_seeded():
     X3, _ = T.start_points(c, 5, seed=8)
     np.testing.assert_array_equal(X, X2)
     assert not np.allclose(X[1:], X3[1:])
-    # a given initial guess (a warm start) takes the spec guess's place
+    # a given initial guess (a warm start) takes the study guess's place
     Xw, warm = T.start_points(c, 5, seed=7, x0={"kP1": 1, "kP2": 2, "kD1": 3, "kD2": 4, "kW": 5})
     np.testing.assert_allclose(c.gains(Xw[:1])[0], [1, 2, 3, 4, 5])
     assert list(warm) == [True, False, False, False, False]
@@ -258,7 +258,7 @@ def test_warm_start_sweeps_the_serpentine_and_seeds_each_point():
         c = cost_function("s1", rpm[p], wob[p])
         j_prev = c([0], c.unit([[g["gains"][k][prev] for k in s.gains]]))[0]
         assert g["cost"][p] <= j_prev
-    # the first point of the sweep starts from the spec's guess, like a cold start
+    # the first point of the sweep starts from the study's guess, like a cold start
     r0 = T.tune("s1", rpm[0], wob[0], settings=SHORT, starts=1, seed=2, options={"xtol": 1 / 64})
     assert g["cost"][0] == r0.cost
 

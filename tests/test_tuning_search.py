@@ -8,7 +8,7 @@
 * warm start: a warm-started map is at least as good as a cold one where the sweep carries
   a better basin from point to point, and strictly better somewhere.
 
-Horizons: S1 and S2 at 40 s, where the tuner and DE agree; S3 and S4 at the spec's 200 s.
+Horizons: S1 and S2 at 40 s, where the tuner and DE agree; S3 and S4 at the study's 200 s.
 At 40 s the S3/S4 optimum (kW ~ 20 kN·s/rad) lies in a narrow basin the default 8-start
 search misses (J 2.5-3 % above DE's; measured at 60 RPM/245 kN and 140/150, reported in
 issue 16), while at 200 s it finds DE's optimum (kW ~ 55) to 5e-5.
@@ -161,7 +161,7 @@ def test_warm_started_map_seeds_each_point_with_its_predecessors_optimum():
 
 def test_warm_start_never_loses_to_its_start_and_carries_a_basin_the_cold_search_misses():
     """S3 at 40 s, one start per point, along 100-140 RPM at 150 kN. At 40 s the low-kW basin
-    (kW ~ 16-22 kN·s/rad) is narrow: the cold search from the spec's guess ends on the upper
+    (kW ~ 16-22 kN·s/rad) is narrow: the cold search from the study's guess ends on the upper
     face kW = 1e3, 2.3-2.8 % worse (measured). The sweep resumes after its first point, which
     was tuned from a start in that basin (``done``, as after an interrupt); from there:
 

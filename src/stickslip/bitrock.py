@@ -91,7 +91,7 @@ class BitRockLaw:
 
 @dataclass(frozen=True)
 class TanhRationalLaw(BitRockLaw):
-    """The study's law (spec §3): ``T = -b0 (W/W_cal) (tanh(b1 w) + b2 w / (1 + b3 w²))``."""
+    """The study's law (docs/model.md §3): ``T = -b0 (W/W_cal) (tanh(b1 w) + b2 w / (1 + b3 w²))``."""
 
     b0: float = 5671.0        # N·m
     b1: float = 0.4775        # s

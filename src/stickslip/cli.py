@@ -562,7 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("map", help="stability map: SSS over top-drive speed x weight-on-bit",
                        description="Stability map over a grid of top-drive speed [RPM] x "
-                                   "weight-on-bit [kN] (spec sections 6, 9). " + UNITS)
+                                   "weight-on-bit [kN] (docs/model.md §6, §9). " + UNITS)
     m.add_argument("--strategy", default="imposed",
                    help="imposed (default) or s1..s4 (tuned per point, or fixed --gains)")
     m.add_argument("--rpm", default="40:160:10", metavar="START:STOP:N",
@@ -599,13 +599,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("tune", help="tune a strategy's gains at one operating point",
                        description="Find the gains of strategy s1..s4 minimising the cost of "
-                                   "spec section 8 at one operating point (multi-start, "
+                                   "docs/model.md §8 at one operating point (multi-start, "
                                    "seeded). " + UNITS)
     t.add_argument("--strategy", required=True, help="s1, s2, s3 or s4")
     t.add_argument("--rpm", type=float, required=True, help="top-drive speed [RPM], > 0")
     t.add_argument("--wob", type=float, required=True, help="weight-on-bit [kN], >= 0")
     t.add_argument("--starts", type=int, default=8,
-                   help="starting points: the spec's guess kP=1e4, kD=100 plus seeded others "
+                   help="starting points: the study's guess kP=1e4, kD=100 plus seeded others "
                         "(default 8)")
     t.add_argument("--seed", type=int, default=0, help="seed of the extra starts (default 0)")
     t.add_argument("--json", action="store_true",
@@ -635,7 +635,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_selfcheck)
 
     r = sub.add_parser("reproduce", help="reproduce the whole study: figures, data, summary and report",
-                       description="Run every stage of the study (spec §10) into --out: PNG figures "
+                       description="Run every stage of the study (docs/model.md §10) into --out: PNG figures "
                                    "with their NetCDF data, summary.json, report.md and a "
                                    "self-contained report.html. Finished stages are reused on a "
                                    "re-run. " + UNITS)

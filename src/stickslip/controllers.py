@@ -1,4 +1,4 @@
-"""Top-drive control laws (spec §7).
+"""Top-drive control laws (docs/model.md §7).
 
 One general law covers every strategy:
 
@@ -6,7 +6,7 @@ One general law covers every strategy:
     W     = sat( W_ref + kW (w_src - w_ref) ),   sat to [(1-f) W_ref, (1+f) W_ref]
 
 with ``w_src`` the top-drive or the bit speed. A :class:`Strategy` names the free gains of
-S1–S4, maps them onto the general law, and says which tuning cost it uses (spec §8).
+S1–S4, maps them onto the general law, and says which tuning cost it uses (docs/model.md §8).
 Units: kP in N·m/rad, kD in N·m·s/rad, kW in kN·s/rad, speeds in rad/s.
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ WOB_SOURCES = ("none", "top", "bit")
 #: whose weight-on-bit leaves that band is infeasible (the tuner's constraint)
 WOB_LIMIT_MODES = ("saturate", "constrain")
 
-#: Gain bounds of spec §7, by gain-name prefix: (low, high, unit). The tuner searches within
+#: Gain bounds of docs/model.md §7, by gain-name prefix: (low, high, unit). The tuner searches within
 #: them unless given other ``bounds`` (:func:`check_bounds`); the study states kP's and kD's,
 #: kW's upper bound is this project's reading (docs/model.md §7)
 GAIN_BOUNDS = {"kP": (0.0, 1e5, "N·m/rad"), "kD": (0.0, 1e3, "N·m·s/rad"),
@@ -104,7 +104,7 @@ class ControlLaw:
 
     @property
     def proportional(self) -> float:
-        """kP1 + kP2: zero means no equilibrium at w_ref exists (spec §6)."""
+        """kP1 + kP2: zero means no equilibrium at w_ref exists (docs/model.md §6)."""
         return self.kP1 + self.kP2
 
     def to_dict(self) -> dict:
@@ -198,7 +198,7 @@ class Strategy:
     name: str
     gains: tuple[str, ...]
     wob_source: str
-    cost: str                  # "top_rms" or "top_rms_bit_range" (spec §8)
+    cost: str                  # "top_rms" or "top_rms_bit_range" (docs/model.md §8)
     description: str = ""
 
     def bounds(self, bounds: dict | None = None) -> list[tuple[float, float]]:

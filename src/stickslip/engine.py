@@ -122,7 +122,7 @@ def _rhs(fp, ip, coef, z0, z1, z2, z3):
     else:
         lo = (1.0 - fp[F_WLIM]) * fp[F_WOB]
         hi = (1.0 + fp[F_WLIM]) * fp[F_WOB]
-        wob = min(max(wob, lo), hi)  # actuator saturation (spec §7)
+        wob = min(max(wob, lo), hi)  # actuator saturation (docs/model.md §7)
     tb = compiled_torque(ip[I_LAW], coef, z3, wob)
     if imposed:
         ttop = spring  # the torque the motor must give to hold w_ref exactly

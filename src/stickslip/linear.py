@@ -1,4 +1,4 @@
-"""Linear analysis about the steady rotation at ``w_ref`` (spec §6).
+"""Linear analysis about the steady rotation at ``w_ref`` (docs/model.md §6).
 
 The Jacobian is analytic, in the engine's deviation coordinates: ``(thb - w_ref t, thb')`` for
 the imposed-speed model and ``(th0 - w_ref t, thb - w_ref t, th0', thb')`` for the 2-DOF

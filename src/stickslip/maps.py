@@ -1,4 +1,4 @@
-"""Stability maps: severity over a grid of top-drive speed x weight-on-bit (spec §6, §9).
+"""Stability maps: severity over a grid of top-drive speed x weight-on-bit (docs/model.md §6, §9).
 
 ``run_map(strategy, rpm, wob, ...)`` returns a :class:`MapResult`, a labelled
 ``xarray.Dataset`` with dims ``("wob", "rpm")`` (kN, RPM). Three kinds of map:
@@ -39,7 +39,7 @@ from .progress import ProgressBar, wants_bar
 from .signals import deferred_interrupts
 from .simulation import SimSettings, prepare
 
-#: the spec's default grid (§9): 10 x 10, both ends included
+#: the study's default grid (§9): 10 x 10, both ends included
 DEFAULT_RPM = np.linspace(40.0, 160.0, 10)
 DEFAULT_WOB = np.linspace(100.0, 300.0, 10)
 STRATEGY_NAMES = ("imposed", *STRATEGIES)
@@ -351,7 +351,7 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
             warm_start=False, seed=0, chunk_size=None, on_chunk=None,
             attrs=None, bounds: dict | None = None,
             wob_limit_mode: str = "saturate") -> MapResult:
-    """A stability map over ``rpm`` [RPM] x ``wob`` [kN] (default: the spec's 10 x 10 grid).
+    """A stability map over ``rpm`` [RPM] x ``wob`` [kN] (default: the study's 10 x 10 grid).
 
     strategy      ``imposed`` or ``s1``..``s4``; a controlled nonlinear map without ``gains``
                   tunes every point (``tune_options``, ``warm_start``, ``seed`` go to tuning)

@@ -1,4 +1,4 @@
-"""Severity metrics (spec §6).
+"""Severity metrics (docs/model.md §6).
 
 ``SSS = (w_max - w_min) / (2 w_ref)`` over the steady-state window; the stick fraction is
 the share of the window with ``|thb'| < stick_threshold * w_ref``; the period is the mean

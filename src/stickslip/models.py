@@ -1,4 +1,4 @@
-"""The two models of the study and their initial states (spec §2, §5, §6).
+"""The two models of the study and their initial states (docs/model.md §2, §5, §6).
 
 * :class:`ImposedSpeed` — the top-drive holds ``w_ref`` exactly (1-DOF, "strategy 0").
 * :class:`TwoDOF` — top-drive and bit inertias; the top-drive torque and the weight-on-bit

@@ -1,4 +1,4 @@
-"""Physical parameters of the drill-string and its bit-rock law (spec §3–4).
+"""Physical parameters of the drill-string and its bit-rock law (docs/model.md §3–4).
 
 Immutable and validated on construction. ``k`` and ``c`` are derived from
 ``(I, wn, xi)`` as ``k = I wn²`` and ``c = 2 xi wn I`` unless given directly.
@@ -40,7 +40,7 @@ class DrillString:
     @classmethod
     def from_modal(cls, inertia_bit=383.0, inertia_top=9.58, natural_frequency=0.85,
                    damping_ratio=0.25) -> "DrillString":
-        """Derive ``k = I wn²`` and ``c = 2 xi wn I`` (spec §4)."""
+        """Derive ``k = I wn²`` and ``c = 2 xi wn I`` (docs/model.md §4)."""
         i = v.positive("inertia_bit", inertia_bit, unit="kg·m²")
         wn = v.positive("natural_frequency", natural_frequency, unit="rad/s")
         xi = v.positive("damping_ratio", damping_ratio, allow_zero=True)

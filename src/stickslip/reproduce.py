@@ -1,4 +1,4 @@
-"""``stickslip reproduce``: the whole study end to end (spec §10).
+"""``stickslip reproduce``: the whole study end to end (docs/model.md §10).
 
 Stages, each writing a PNG and the NetCDF behind it into the output folder:
 
@@ -55,7 +55,7 @@ LOCK_NAME = ".reproduce.lock"
 @dataclass(frozen=True)
 class Plan:
     """Grids and tuning effort of a run. ``quick`` coarsens the tuned maps only: the
-    imposed-speed and linear maps are cheap and keep the spec's grid."""
+    imposed-speed and linear maps are cheap and keep the study's grid."""
 
     quick: bool = False
     seed: int = 0

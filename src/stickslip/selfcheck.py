@@ -8,7 +8,7 @@ Each check measures one number and compares it with a threshold:
                        the work in, for a stick-slip run (imposed, 60 RPM, 245 kN, 60 s)
 * ``scipy_imposed``, ``scipy_s2``
                        |SSS_engine - SSS_scipy| against scipy's DOP853 at rtol 1e-10 on the
-                       spec's equations written out here in absolute coordinates (200 s);
+                       model's equations (docs/model.md) written out here in absolute coordinates (200 s);
                        LSODA where DOP853's stability limit would make it too slow (a stiff
                        case, e.g. a tiny top-drive inertia), and at most REFERENCE_SECONDS
 * ``linear_closed_form`` largest |Re lambda| difference between the linearized map and the
@@ -169,7 +169,7 @@ def reference_method(params: Parameters, rpm, wob, control, duration, seconds_pe
 def scipy_solution(params: Parameters, rpm, wob, control: ControlLaw | None = None,
                    init="rest", duration=200.0, rtol=1e-10, method=None,
                    max_seconds=REFERENCE_SECONDS):
-    """The spec's equations (§2, §5, §7) in absolute coordinates, solved by scipy.
+    """The model's equations (docs/model.md §2, §5, §7) in absolute coordinates, solved by scipy.
 
     Returns the dense solution ``sol(t) -> (th0, thb, th0', thb')``. Written independently of
     the engine's kernel; only the bit-rock law's NumPy torque is shared. ``method`` None:
@@ -324,7 +324,7 @@ def _jacobian(fp, ip, z):
     return J
 
 
-UPPER_GAINS = {  # S1..S4 with every gain at its upper bound (spec §7)
+UPPER_GAINS = {  # S1..S4 with every gain at its upper bound (docs/model.md §7)
     "s1": ControlLaw(kP1=1e5, kD1=1e3),
     "s2": ControlLaw(kP1=1e5, kD1=1e3, kW=1e3, wob_source="top"),
     "s3": ControlLaw(kP1=1e5, kD1=1e3, kW=1e3, wob_source="bit"),

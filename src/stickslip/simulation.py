@@ -21,7 +21,7 @@ from .parameters import Parameters
 
 @dataclass(frozen=True)
 class SimSettings:
-    """How a run is integrated and measured (spec §6).
+    """How a run is integrated and measured (docs/model.md §6).
 
     duration        simulated horizon [s] (default 200)
     window_start    start of the steady-state window [s]; ``None`` = duration / 2

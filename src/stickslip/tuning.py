@@ -1,4 +1,4 @@
-"""Gain tuning by optimisation (spec §8).
+"""Gain tuning by optimisation (docs/model.md §8).
 
 For an operating point ``(w_ref, W_ref)`` the free gains of a strategy minimise
 
@@ -6,7 +6,7 @@ For an operating point ``(w_ref, W_ref)`` the free gains of a strategy minimise
 * S3, S4:  ``J = RMS(w_ref - th0') + (w_bit_max - w_bit_min)``, the RMS over the whole
   horizon, the bit-speed extremes over the steady-state window,
 
-every term in rad/s, within the gain bounds of spec §7 (or the caller's ``bounds``,
+every term in rad/s, within the gain bounds of docs/model.md §7 (or the caller's ``bounds``,
 :func:`stickslip.controllers.check_bounds`). The engine measures both terms on
 the fly (``rms_top_error`` and ``bit_range`` of :func:`stickslip.metrics.summarize`). A run
 that diverges costs :data:`PENALTY`, a finite number above any cost a finite run can have;
@@ -20,7 +20,7 @@ part of the run can undo it.
 
 Method: batched lockstep multi-start pattern search
 ---------------------------------------------------
-The gains are scaled to the unit cube (linearly between the spec's bounds). Each start runs a
+The gains are scaled to the unit cube (linearly between the study's bounds). Each start runs a
 compass search: poll ``x ± h e_i`` (clipped to the cube, so faces and corners, where the
 optimum often lies, are reached exactly), move to the best poll if it lowers the cost (and
 double ``h``), else halve ``h``; stop when ``h < xtol``. All starts of all points being tuned
@@ -31,7 +31,7 @@ matters only if it beats its start's cost ``f``, and both terms of J only grow w
 its run stops once the running lower bound ``sqrt(e2(t) / T) + bit range so far`` exceeds
 ``f`` (the engine's ``exceeded`` status; ``options={"cutoff": False}`` runs every case to
 its end): no decision of the search changes, so neither does the result, and S1-S4 tune
-1.2-2.1x faster. Starts: an initial guess -- the spec's ``(kP, kD) = (1e4, 100)`` with the
+1.2-2.1x faster. Starts: an initial guess -- the study's ``(kP, kD) = (1e4, 100)`` with the
 other gains zero (for S4 ``kP1, kD1``), or a given ``x0`` such as the neighbour's optimum of
 a warm-started map -- and Latin-hypercube points drawn from ``seed``. Every third round the
 worse half of a point's running starts is dropped (successive halving), and starts that
@@ -40,7 +40,7 @@ Deterministic: the same seed gives the same result for any worker count or execu
 a point tuned inside :func:`tune_grid` gets exactly the result of :func:`tune`.
 
 Why this method: ``benchmarks/bench_tuning.py`` ran seven candidates on the same cost and
-starts (spec horizon 200 s, from rest) at (60 RPM, 245 kN), (100, 245) and (140, 150):
+starts (the study's horizon 200 s, from rest) at (60 RPM, 245 kN), (100, 245) and (140, 150):
 ``pattern`` (this module, 8 starts), ``pattern-4`` (4 starts), ``pattern-nocut`` (8 starts,
 the cost cutoff off), ``de`` (scipy differential_evolution, vectorized=True, polish off,
 popsize 10, maxiter 30), ``nelder-mead`` (scipy, bounded, from each of the 8 starts in turn,
@@ -120,7 +120,7 @@ POINTS_AT_ONCE = 8
 #: more starts than this is a mistake (each costs a full local search per point)
 MAX_STARTS = 1000
 
-#: the spec's initial guess (kP, kD) = (1e4, 100); S4's torque gains kP1, kD1 take it
+#: the study's initial guess (kP, kD) = (1e4, 100); S4's torque gains kP1, kD1 take it
 INITIAL_GUESS = {"kP": 1e4, "kD": 100.0, "kP1": 1e4, "kD1": 100.0}
 
 DEFAULT_OPTIONS = {
@@ -304,7 +304,7 @@ def _subset(laws, idx):
 # --- starts --------------------------------------------------------------------------------
 
 def initial_guess(strategy: Strategy) -> dict:
-    """The spec's guess (kP, kD) = (1e4, 100), every other gain zero."""
+    """The study's guess (kP, kD) = (1e4, 100), every other gain zero."""
     return {g: INITIAL_GUESS.get(g, 0.0) for g in strategy.gains}
 
 
@@ -319,7 +319,7 @@ def seeded_starts(n_dim: int, count: int, seed: int) -> np.ndarray:
 def start_points(cost: CostFunction, starts: int, seed: int, x0=None):
     """``starts`` unit-cube starting points (K, n) and which of them is warm (K,): the
     initial guess first (``x0`` {gain: value} if given, e.g. a neighbour's optimum, else the
-    spec's guess), then ``starts - 1`` seeded points."""
+    study's guess), then ``starts - 1`` seeded points."""
     s = cost.strategy
     guess = initial_guess(s) if x0 is None else x0
     X = np.vstack([cost.unit([[guess[g] for g in s.gains]]),
@@ -524,7 +524,7 @@ def tune(strategy, rpm, wob, *, params: Parameters | None = None,
     """Tune ``strategy`` (s1..s4) at ``rpm`` [RPM], ``wob`` [kN]; see the module docstring.
 
     ``starts``: starting points in all, the initial guess and ``starts - 1`` seeded others;
-    ``x0``: the initial guess {gain: value} (default: the spec's, :func:`initial_guess`;
+    ``x0``: the initial guess {gain: value} (default: the study's, :func:`initial_guess`;
     clipped into ``bounds``); ``options``: see :data:`DEFAULT_OPTIONS`;
     ``bounds``: ``{gain: (lo, hi)}`` replacing the study's bounds of those gains (units as
     the gains'; :func:`stickslip.controllers.check_bounds`); ``wob_limit_mode``:
@@ -569,7 +569,7 @@ def tune_grid(strategy, rpm_points, wob_points, *, params: Parameters | None = N
     "evaluations"} in the given order. ``warm_start=False``: each point is tuned exactly as
     :func:`tune` would, all points' searches sharing engine calls. ``warm_start=True``: the
     points are swept in :func:`serpentine_order`, each point's initial guess being the
-    previous point's optimum (spec §8; the first point uses the spec's guess), the other
+    previous point's optimum (docs/model.md §8; the first point uses the study's guess), the other
     ``starts - 1`` starts seeded as usual. ``on_point(index, record)`` is called as each point
     finishes, with ``record`` = :meth:`TuneResult.to_dict` (for checkpointing).
     ``done`` = {index: record} (records as given to ``on_point``; None for a non-finite

@@ -37,7 +37,7 @@ MAX_UPLOAD_BYTES = 50 * 10 ** 6
 
 STRATEGY_NAMES = ("imposed", *STRATEGIES)
 GAIN_FIELDS = ("kP", "kD", "kW", "kP1", "kP2", "kD1", "kD2")
-#: spec §8's starting guess for every gain family, the page's defaults
+#: docs/model.md §8's starting guess for every gain family, the page's defaults
 DEFAULT_GAINS = {"kP": 1e4, "kD": 100.0, "kW": 10.0, "kP1": 1e4, "kP2": 0.0, "kD1": 100.0,
                  "kD2": 0.0}
 FIELDS = ("rpm", "wob", "init", "duration", "window_start", "strategy", "string",
