@@ -32,6 +32,7 @@ try:
     from selenium.webdriver.chrome.service import Service
     from selenium.webdriver.common.by import By
     from selenium.webdriver.common.keys import Keys
+    from selenium.common.exceptions import StaleElementReferenceException
     from selenium.webdriver.support.ui import WebDriverWait
     MISSING = None
 except ImportError as e:
@@ -105,8 +106,16 @@ def page(server):
 
 
 def _wait(drv, cond, what):
-    return WebDriverWait(drv, WAIT, poll_frequency=0.2).until(
+    # Dash re-renders components: an element found a moment ago may be replaced (stale)
+    # before it is read; the condition is then simply evaluated again
+    return WebDriverWait(drv, WAIT, poll_frequency=0.2,
+                         ignored_exceptions=(StaleElementReferenceException,)).until(
         lambda d: cond(d), message=f"timed out waiting for {what}")
+
+
+def _displayed(drv, id_):
+    """Whether the element ``id_`` is shown now (found afresh, so never stale)."""
+    return drv.find_element(By.ID, id_).is_displayed()
 
 
 def _text(drv, id_):
@@ -249,7 +258,7 @@ def test_background_map_cancel_and_tab_close(page, server):
 def test_geometry_string_is_simulated_with_its_space_time_panel(page):
     from stickslip.parameters import Parameters
     _wait(page, lambda d: _sss_shown(d) or False, "the first response")
-    assert not page.find_element(By.ID, "space-time").is_displayed()  # the 2-DOF: no panel
+    _wait(page, lambda d: not _displayed(d, "space-time"), "no panel for the 2-DOF")
     _type(page, "duration", "30")  # a short horizon: 105 nodes
     _choose(page, "string", "land_well_5km")
     expected = simulate(100.0, 245.0, params=Parameters.from_toml(C.EXAMPLES / "land_well_5km.toml"),
@@ -257,7 +266,7 @@ def test_geometry_string_is_simulated_with_its_space_time_panel(page):
     assert expected > 1.0  # stick-slip
     _wait(page, lambda d: _sss_shown(d) == repr(float(expected)), "the geometry string's run")
     assert _text(page, "sss") == f"{expected:.4f}" and _text(page, "msg-string") == ""
-    assert page.find_element(By.ID, "space-time").is_displayed()
+    _wait(page, lambda d: _displayed(d, "space-time"), "the space-time panel")
     heat = page.execute_script(
         "var t = document.querySelector('#space-time .js-plotly-plot').data[0];"
         "return [t.type, t.y.length, t.y[0], t.y[t.y.length - 1], t.x.length];")
@@ -265,7 +274,7 @@ def test_geometry_string_is_simulated_with_its_space_time_panel(page):
     assert "mode 1: 0.1292 Hz" in _text(page, "modes")  # as `stickslip modes`
     assert "104 elements (105 nodes)" in _text(page, "cost-note")
     _choose(page, "string", "the study's")  # back to the 2-DOF: the panel goes away
-    _wait(page, lambda d: not d.find_element(By.ID, "space-time").is_displayed(), "no panel")
+    _wait(page, lambda d: not _displayed(d, "space-time"), "no panel")
 
 
 def test_measured_log_severity_and_calibrated_overlay(page, tmp_path):
