@@ -150,13 +150,18 @@ def _wait(cond, what, timeout=120.0):
         time.sleep(0.1)
 
 
-def test_background_map_completes_as_run_map(tmp_path):
+@pytest.mark.parametrize("string", ["study", "land_well_5km"])
+def test_background_map_completes_as_run_map(tmp_path, string):
+    """The page's background map equals run_map's, for the study's string and for a string
+    from geometry (the N-node engine; a short horizon keeps it quick)."""
     from stickslip.app.jobs import Jobs
     from stickslip.maps import MapResult
     jobs = Jobs(tmp_path)
+    params = (Parameters() if string == "study"
+              else Parameters.from_toml(C.EXAMPLES / f"{string}.toml"))
     try:
         kw = C.map_request(C.read_point(dict(PAGE, strategy="imposed", duration="60"),
-                                        Parameters()), "60:140:3", "200:280:2", "nonlinear", False)
+                                        params), "60:140:3", "200:280:2", "nonlinear", False)
         job = jobs.start("a", kw)
         _wait(lambda: jobs.get("a").state != "running", "the map")
         assert job.state == "done" and job.done == job.total == 6, job.message

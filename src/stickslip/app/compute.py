@@ -337,7 +337,6 @@ def map_request(p: Point, rpm_text: str, wob_text: str, method: str, tuned: bool
     kwargs = dict(strategy=p.strategy, rpm=rpm, wob=wob, init=p.init, method=method,
                   params=p.params, settings=p.settings, gains=None if tuned else p.gains)
     try:
-        p.params.require_lumped()
         _request(kwargs["strategy"], rpm, wob, p.init, method, p.params, p.settings,
                  kwargs["gains"], None, False, 0)
     except v.InputError as e:
