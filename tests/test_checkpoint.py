@@ -134,19 +134,6 @@ def test_failed_run_leaves_no_files(tmp_path):
 
 
 # --- resuming maps ---------------------------------------------------------------------------
-@pytest.fixture
-def case_counter(monkeypatch):
-    counted = []
-    real = E.run_arrays
-
-    def spy(fp, *a, **kw):
-        counted.append(fp.shape[0])
-        return real(fp, *a, **kw)
-
-    monkeypatch.setattr(E, "run_arrays", spy)
-    return counted
-
-
 def _stop_after(n):
     def cb(done, total):
         if done >= n:

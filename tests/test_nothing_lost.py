@@ -50,19 +50,6 @@ def leftovers(folder: Path):
     return [p.name for p in folder.iterdir() if p.name.startswith(".") and ".tmp" in p.name]
 
 
-@pytest.fixture
-def case_counter(monkeypatch):
-    counted = []
-    real = E.run_arrays
-
-    def spy(fp, *a, **kw):
-        counted.append(fp.shape[0])
-        return real(fp, *a, **kw)
-
-    monkeypatch.setattr(E, "run_arrays", spy)
-    return counted
-
-
 # --- item 6: a full disk -------------------------------------------------------------------
 @pytest.fixture
 def small_fs(tmp_path):

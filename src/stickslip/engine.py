@@ -182,6 +182,28 @@ def _whole_periods(t_until, t_new, period):
 
 
 @njit(cache=True, inline="always")
+def _skip_periods(t_prev_cross, t_win, t_end, t_new, period, cyc_e2, cyc_stick, cyc_t,
+                  e2, window, stick, t_last_win, n_cross_win):
+    """The last cycle repeats: skip whole periods by advancing the clock (to the window's
+    start, or to the horizon's end once the cycle lies in the window), adding each skipped
+    cycle's accumulated quantities. Returns the updated ``(e2, window, stick, t_last_win,
+    n_cross_win, t_new, jump)``; ``jump`` > 0 iff periods were skipped."""
+    in_win = t_prev_cross >= t_win
+    n_skip = _whole_periods(t_end if in_win else t_win, t_new, period)
+    if n_skip <= 0:
+        return e2, window, stick, t_last_win, n_cross_win, t_new, 0.0
+    jump = n_skip * period
+    e2 += cyc_e2 / cyc_t * jump
+    if in_win:
+        window += jump
+        stick += cyc_stick / cyc_t * jump
+        # the skipped upward crossings, for the mean period
+        t_last_win += jump
+        n_cross_win += n_skip
+    return e2, window, stick, t_last_win, n_cross_win, t_new + jump, jump
+
+
+@njit(cache=True, inline="always")
 def _settled_extremes(t, t_win, wmin, wmax, wr, dev):
     """Bit-speed extremes of a settled run: widened by the linear bound ``dev * w_ref`` when
     the window has not started yet or holds no sample."""
@@ -394,30 +416,11 @@ def _run_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec):
                 diff = max(abs(q0 - pc0) * wn, abs(q1 - pc1) * wn, abs(q2 - pc2)) / scale
                 n_agree = _cycles_agree(n_agree, diff, period, p_prev_period, cycle_tol)
                 if can_cycle and n_agree >= 1 and rec_every == 0:
-                    # the last cycle repeats: skip whole periods by advancing the clock
-                    rate_e2 = cyc_e2 / cyc_t
-                    rate_stick = cyc_stick / cyc_t
-                    if t_prev_cross >= t_win:
-                        n_skip = _whole_periods(t_end, t_new, period)
-                        if n_skip > 0:
-                            jump = n_skip * period
-                            e2 += rate_e2 * jump
-                            window += jump
-                            stick += rate_stick * jump
-                            # the skipped upward crossings, for the mean period
-                            t_last_win += jump
-                            n_cross_win += n_skip
-                            t_new += jump
-                            shift = jump
-                            status = ST_PERIODIC
-                    else:
-                        n_skip = _whole_periods(t_win, t_new, period)
-                        if n_skip > 0:
-                            jump = n_skip * period
-                            e2 += rate_e2 * jump
-                            t_new += jump
-                            shift = jump
-                            status = ST_PERIODIC
+                    e2, window, stick, t_last_win, n_cross_win, t_new, shift = _skip_periods(
+                        t_prev_cross, t_win, t_end, t_new, period, cyc_e2, cyc_stick, cyc_t,
+                        e2, window, stick, t_last_win, n_cross_win)
+                    if shift > 0.0:
+                        status = ST_PERIODIC
                 p_prev_period = period
             cyc_e2, cyc_stick, cyc_t = 0.0, 0.0, 0.0
             cyc_lo, cyc_hi = np.inf, -np.inf
@@ -875,28 +878,11 @@ def _run_chain_case(fp, ip, z_init, settle_tol, settle_hold, cycle_tol, out, rec
                 diff = _chain_section_diff(q, pc, n, wn, ib) / scale
                 n_agree = _cycles_agree(n_agree, diff, period, p_prev_period, cycle_tol)
                 if can_cycle and n_agree >= 1 and rec_every == 0:
-                    rate_e2 = cyc_e2 / cyc_t
-                    rate_stick = cyc_stick / cyc_t
-                    if t_prev_cross >= t_win:
-                        n_skip = _whole_periods(t_end, t_new, period)
-                        if n_skip > 0:
-                            jump = n_skip * period
-                            e2 += rate_e2 * jump
-                            window += jump
-                            stick += rate_stick * jump
-                            t_last_win += jump
-                            n_cross_win += n_skip
-                            t_new += jump
-                            shift = jump
-                            status = ST_PERIODIC
-                    else:
-                        n_skip = _whole_periods(t_win, t_new, period)
-                        if n_skip > 0:
-                            jump = n_skip * period
-                            e2 += rate_e2 * jump
-                            t_new += jump
-                            shift = jump
-                            status = ST_PERIODIC
+                    e2, window, stick, t_last_win, n_cross_win, t_new, shift = _skip_periods(
+                        t_prev_cross, t_win, t_end, t_new, period, cyc_e2, cyc_stick, cyc_t,
+                        e2, window, stick, t_last_win, n_cross_win)
+                    if shift > 0.0:
+                        status = ST_PERIODIC
                 p_prev_period = period
             cyc_e2, cyc_stick, cyc_t = 0.0, 0.0, 0.0
             cyc_lo, cyc_hi = np.inf, -np.inf

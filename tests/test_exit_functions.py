@@ -1,0 +1,69 @@
+"""The small exit criteria and output functionals both kernels share (stickslip.engine), each
+on hand-computed cases: a change to one of them changes every run, so each is pinned here."""
+import math
+
+import pytest
+
+from stickslip import engine as E
+
+
+def test_in_window_counts_a_step_ending_on_the_window_start():
+    assert E._in_window(100.0, 100.0, 0.01)
+    assert E._in_window(100.0 - 1e-12, 100.0, 0.01)       # round-off below the start
+    assert not E._in_window(99.99, 100.0, 0.01)
+
+
+def test_mean_period_needs_two_crossings():
+    assert math.isnan(E._mean_period(3.0, 3.0, 1))
+    assert E._mean_period(3.0, 27.0, 4) == 8.0               # 3 intervals over 24 s
+
+
+@pytest.mark.parametrize("diff,period,prev,expected", [
+    (1e-6, 8.0, 8.0, 3),           # same state, same period: one more agreeing return
+    (2e-5, 8.0, 8.0, 0),           # state off by more than cycle_tol of the range
+    (1e-6, 8.0, 8.001, 0),         # period off by 1.25e-4 relative
+    (1e-6, 8.0, -1.0, 0),          # no previous period yet
+])
+def test_cycles_agree(diff, period, prev, expected):
+    assert E._cycles_agree(2, diff, period, prev, 1e-5) == expected
+
+
+def test_whole_periods_never_pass_the_limit():
+    assert E._whole_periods(200.0, 101.0, 8.0) == 12          # 99 s hold 12 periods of 8 s
+    assert E._whole_periods(200.0, 195.0, 8.0) == 0
+
+
+def test_skip_periods_inside_the_window_adds_each_skipped_cycle():
+    # a cycle of 8 s with 4 (rad/s)² s of e2 and 2 s stuck; 12 whole periods to the end
+    e2, window, stick, t_last, n_cross, t_new, jump = E._skip_periods(
+        120.0, 100.0, 200.0, 101.0, 8.0, 4.0, 2.0, 8.0, 10.0, 1.0, 0.5, 120.0, 3)
+    assert jump == 96.0 and t_new == 197.0
+    assert e2 == 10.0 + 48.0 and window == 97.0 and stick == 0.5 + 24.0
+    assert t_last == 216.0 and n_cross == 15               # the skipped crossings counted
+
+
+def test_skip_periods_before_the_window_stops_at_its_start_and_adds_only_the_cost():
+    e2, window, stick, t_last, n_cross, t_new, jump = E._skip_periods(
+        40.0, 100.0, 200.0, 41.0, 8.0, 4.0, 2.0, 8.0, 10.0, 0.0, 0.0, 0.0, 0)
+    assert jump == 56.0 and t_new == 97.0                  # 7 periods, still before 100 s
+    assert e2 == 10.0 + 28.0 and (window, stick, t_last, n_cross) == (0.0, 0.0, 0.0, 0)
+
+
+def test_skip_periods_when_no_whole_period_fits():
+    out = E._skip_periods(190.0, 100.0, 200.0, 195.0, 8.0, 4.0, 2.0, 8.0, 10.0, 1.0, 0.5,
+                          190.0, 3)
+    assert out == (10.0, 1.0, 0.5, 190.0, 3, 195.0, 0.0)
+
+
+def test_settled_extremes_widen_only_an_empty_or_future_window():
+    assert E._settled_extremes(50.0, 100.0, math.inf, -math.inf, 10.0, 1e-6) == \
+        (10.0 - 1e-5, 10.0 + 1e-5)
+    assert E._settled_extremes(150.0, 100.0, 9.0, 11.0, 10.0, 1e-6) == (9.0, 11.0)
+
+
+def test_exceeds_cutoff_is_the_running_lower_bound():
+    # sqrt(400 / 100) = 2, plus the bit range 1 weighted by 1: bound 3
+    assert E._exceeds_cutoff(400.0, 100.0, 9.5, 10.5, 1.0, 2.9)
+    assert not E._exceeds_cutoff(400.0, 100.0, 9.5, 10.5, 1.0, 3.1)
+    assert not E._exceeds_cutoff(400.0, 100.0, 9.5, 10.5, 0.0, 2.1)   # S1/S2: no bit term
+    assert not E._exceeds_cutoff(0.0, 100.0, math.inf, -math.inf, 1.0, 0.0)  # nothing yet
