@@ -13,7 +13,6 @@ import time
 import numpy as np
 import pytest
 
-from stickslip import engine as E
 from stickslip import maps
 from stickslip.checkpoint import Checkpoint, fingerprint
 from stickslip.maps import MapResult, run_map

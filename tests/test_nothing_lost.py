@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stickslip import engine as E
 from stickslip import files, maps
 from stickslip.checkpoint import Checkpoint, fingerprint
 from stickslip.maps import MapResult, run_map
