@@ -108,18 +108,22 @@ class Parameters:
     def from_dict(cls, data: dict, source: str = "config") -> "Parameters":
         if not isinstance(data, dict):
             raise ConfigError(f"{source}: expected a table with [string] and [bit_rock]")
-        unknown = set(data) - {"string", "bit_rock", "tuning"}
+        unknown = set(data) - {"string", "bit_rock", "tuning", "uncertainty"}
         if unknown:
             raise ConfigError(f"{source}: unknown section [{sorted(unknown, key=str)[0]}]; "
-                              "allowed: [string], [bit_rock], [tuning]")
+                              "allowed: [string], [bit_rock], [tuning], [uncertainty]")
         tuning_from_dict(data, source)  # checked here too: a bad [tuning] never loads
         try:
-            return cls(string=_string_from(data.get("string", {}), source),
-                       bit_rock=_law_from(data.get("bit_rock", {}), source))
+            params = cls(string=_string_from(data.get("string", {}), source),
+                         bit_rock=_law_from(data.get("bit_rock", {}), source))
         except ConfigError:
             raise
         except v.InputError as e:
             raise ConfigError(f"{source}: {e}") from None
+        if "uncertainty" in data:  # checked here too: a bad [uncertainty] never loads
+            from .uncertainty import from_dict as uncertainty_from_dict
+            uncertainty_from_dict(data["uncertainty"], params, source)
+        return params
 
     @classmethod
     def from_toml(cls, path) -> "Parameters":

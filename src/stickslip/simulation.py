@@ -258,8 +258,6 @@ def run_batch(rpm, wob, *, control=None, controls=None, params: Parameters | Non
     sample grid; the metrics come from the run without recording (its step, its early
     exits), so keeping a time series never changes them (docs/choices.md, "Recorded runs").
     """
-    from .metrics import summarize
-
     settings = SimSettings() if settings is None else settings
     fp, ip, z0 = prepare(rpm, wob, control=control, controls=controls, params=params,
                          init=init, settings=settings)
@@ -273,6 +271,20 @@ def run_batch(rpm, wob, *, control=None, controls=None, params: Parameters | Non
         if not is_chain(params) and rec.shape[2] == E.NCH + 4:
             rec = rec[:, :, :E.NCH]  # the lumped string's record: its NCH channels, as ever
         # (with controller states, they follow the node channels: results reads them)
+    out, status, metrics = run_rows(fp, ip, z0, settings, todo=todo, chunk_size=chunk_size,
+                                    on_chunk=on_chunk, workers=workers, executor=executor)
+    return Batch(fp, ip, z0, out, status, metrics, t, rec)
+
+
+def run_rows(fp, ip, z0, settings: SimSettings, *, todo=None, chunk_size=None, on_chunk=None,
+             workers=None, executor=None):
+    """Run prepared rows (``todo``, default all, ``chunk_size`` at a time; ``on_chunk(idx,
+    metrics)`` after each chunk): ``(out, status, metrics)``, the metrics None unless every
+    case ran. The run loop of :func:`run_batch`, shared with the sampled studies."""
+    from .metrics import summarize
+
+    run = dict(settle_tol=settings.settle_tol, settle_hold=settings.settle_hold,
+               cycle_tol=settings.cycle_tol, workers=workers, executor=executor)
     n = fp.shape[0]
     todo = np.arange(n) if todo is None else np.asarray(todo, dtype=np.int64)
     out = np.full((n, E.NO), np.nan)
@@ -285,7 +297,7 @@ def run_batch(rpm, wob, *, control=None, controls=None, params: Parameters | Non
             on_chunk(idx, summarize(fp[idx], out[idx], status[idx], settings.stable_tol))
     metrics = (summarize(fp, out, status, settings.stable_tol) if todo.size == n
                else None)
-    return Batch(fp, ip, z0, out, status, metrics, t, rec)
+    return out, status, metrics
 
 
 def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters | None = None,

@@ -185,6 +185,29 @@ def from_dict(table, params: Parameters, source: str = "config") -> Uncertainty:
     return Uncertainty(tuple(out))
 
 
+def from_toml(path, params: Parameters | None = None) -> Uncertainty | None:
+    """The ``[uncertainty]`` table of a config file (None if it has none), checked against
+    ``params`` (default: the file's own model)."""
+    from .parameters import read_config
+
+    data, p = read_config(path)
+    source = f"config {p.name}"
+    if params is None:
+        params = Parameters.from_dict(data, source=source)
+    if "uncertainty" not in data:
+        return None
+    return from_dict(data["uncertainty"], params, source)
+
+
+def sample_parameters(unc: Uncertainty, params: Parameters, n: int, seed: int = 0,
+                      method: str = "mc") -> list[Parameters]:
+    """``n`` models drawn from ``unc`` around ``params``: sample ``s`` is ``params`` with the
+    uncertain parameters set to row ``s`` of :meth:`Uncertainty.sample` (same seed, same
+    models, however the work is later split)."""
+    values = unc.sample(check_samples(n), seed, method)
+    return [apply(params, unc.names, row) for row in values]
+
+
 def _check_exclusive(keys, params, source):
     """The lumped string's derived pairs: one of each may be uncertain, not both."""
     for a, b in (("natural_frequency", "stiffness"), ("damping_ratio", "damping")):
