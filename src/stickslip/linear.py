@@ -174,12 +174,18 @@ def spectral_radius_bound(params: Parameters, control, w_ref, wob) -> np.ndarray
             both = (law.slope(w, wob_hi[..., None])
                     + kw[..., None] * law.dtorque_dwob(w, wob_hi[..., None]))
             cases += [(both.min(axis=-1), 0.0), (both.max(axis=-1), 0.0)]
-    rho = np.zeros(w_ref.shape)
-    for sl, dtw in cases:
-        r = _over_cases(lambda J: np.abs(np.linalg.eigvals(J)).max(axis=-1),
-                        params, control, w_ref, wob, slope=sl, dtw=dtw)
-        rho = np.maximum(rho, r)
-    return rho
+    # every combination's Jacobians in one stack (one call: a tuner's batches are small)
+    sl0, tw0 = _tangents(params, control, w_ref, wob, None, None)
+    shape = (len(cases),) + w_ref.shape
+    slopes = np.empty(shape)
+    tws = np.empty(shape)
+    for i, (sl, dtw) in enumerate(cases):
+        slopes[i] = sl0 if sl is None else sl
+        tws[i] = tw0 if dtw is None else dtw
+    r = _over_cases(lambda J: np.abs(np.linalg.eigvals(J)).max(axis=-1), params, control,
+                    np.broadcast_to(w_ref, shape), np.broadcast_to(wob, shape),
+                    slope=slopes, dtw=tws)
+    return np.maximum(0.0, r.max(axis=0))
 
 
 def settle_spectrum(params: Parameters, control, w_ref, wob, wn=None, stable_only=False):
