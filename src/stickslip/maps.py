@@ -362,7 +362,8 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
             progress=None, workers=None, executor=None, tune_options: dict | None = None,
             warm_start=False, seed=0, chunk_size=None, on_chunk=None,
             attrs=None, bounds: dict | None = None,
-            wob_limit_mode: str = "saturate") -> MapResult:
+            wob_limit_mode: str = "saturate", uncertainty=None, samples=None,
+            sampling=None, keep_samples=False):
     """A stability map over ``rpm`` [RPM] x ``wob`` [kN] (default: the study's 10 x 10 grid).
 
     strategy      ``imposed`` or ``s1``..``s4``; a controlled nonlinear map without ``gains``
@@ -388,14 +389,30 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
                   (:func:`stickslip.controllers.check_bounds`)
     wob_limit_mode  ``"saturate"`` (default) or ``"constrain"``: how the weight-on-bit limit
                   is read (docs/model.md §7)
+    uncertainty, samples, sampling, keep_samples
+                  a probabilistic map (:mod:`stickslip.probabilistic`, docs/model.md §15):
+                  ``samples`` models drawn from ``uncertainty`` (an
+                  :class:`stickslip.uncertainty.Uncertainty`) by ``sampling`` (``"mc"``
+                  (default), ``"sobol"`` or ``"lhs"``) from ``seed`` (which also seeds a tuned
+                  map's tuning, done on the nominal model), every model run at every point;
+                  returns a :class:`stickslip.probabilistic.ProbMapResult` (the per-sample SSS
+                  kept in it only with ``keep_samples``). ``on_chunk(done, total)`` then
+                  counts cases (after the tuned points, for a tuned strategy). Method
+                  nonlinear only.
 
+    Returns a :class:`MapResult` (a :class:`~stickslip.probabilistic.ProbMapResult` with
+    ``samples``).
     Raises :class:`InputError` on bad input, :class:`CheckpointError` for a corrupt or
     foreign checkpoint and :class:`MapInterrupted` (a KeyboardInterrupt) on Ctrl-C.
     """
     from .files import check_writable
 
+    from . import probabilistic
+
     req = _request(strategy, rpm, wob, init, method, params, settings, gains, tune_options,
                    warm_start, seed, bounds, wob_limit_mode)
+    sampled = probabilistic.check_sampling(uncertainty, samples, req.seed, sampling,
+                                           keep_samples, req.method, req.params)
     if workers is not None:
         import numba
         workers = v.workers(workers, numba.config.NUMBA_NUM_THREADS)
@@ -419,6 +436,10 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
         return result
 
     ckpt_path = _checkpoint_path(checkpoint, out)
+    if sampled is not None:
+        return probabilistic.run(req, sampled, ckpt_path=ckpt_path, restart=restart,
+                                 progress=progress, workers=workers, executor=executor,
+                                 chunk_size=chunk_size, on_chunk=on_chunk, out=out, attrs=attrs)
     ck = (Checkpoint(ckpt_path, fingerprint(req.identity()), req.n, restart=bool(restart),
                      validate=_record_validator(req))
           if ckpt_path is not None else None)
@@ -435,22 +456,26 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
             raise MapInterrupted(len(records), req.n, ckpt_path if ck is not None else None) from e
         finally:
             bar.close()
-        result = MapResult(_dataset(req, records))
-        if attrs:
-            result.dataset.attrs.update(attrs() if callable(attrs) else attrs)
-        try:
-            # the file first (atomic, on disk), then the checkpoint goes: a kill between the
-            # two leaves both, and the rerun only rewrites the file from the checkpoint
-            with deferred_interrupts():
-                if out is not None:
-                    result.save(out)
-                if ck is not None:
-                    ck.remove()
-        except KeyboardInterrupt as e:
-            raise MapInterrupted(req.n, req.n, None, written=out) from e
+        return _finish(MapResult(_dataset(req, records)), attrs, out, ck, req.n)
     finally:
         if ck is not None:
             ck.close()
+
+
+def _finish(result, attrs, out, ck, total):
+    """A complete map: its extra attributes, then the file, then the checkpoint goes."""
+    if attrs:
+        result.dataset.attrs.update(attrs() if callable(attrs) else attrs)
+    try:
+        # the file first (atomic, on disk), then the checkpoint goes: a kill between the
+        # two leaves both, and the rerun only rewrites the file from the checkpoint
+        with deferred_interrupts():
+            if out is not None:
+                result.save(out)
+            if ck is not None:
+                ck.remove()
+    except KeyboardInterrupt as e:
+        raise MapInterrupted(total, total, None, written=out) from e
     return result
 
 
