@@ -243,6 +243,43 @@ def _print_map_table(result):
     print(f"stable fraction ({kind}): {result.stable_fraction():.3f}")
 
 
+def _print_probability_table(result):
+    """A probabilistic map as a table of P(stick-slip) [95 % interval]."""
+    print(f"probability of stick-slip P(SSS >= {result.stable_tol:g}) over {result.samples} "
+          "samples [95 % Clopper-Pearson interval]; rows: weight-on-bit [kN], columns: "
+          "top-drive speed [RPM]")
+    print(f"{'':>8}" + "".join(f"{r:>18.1f}" for r in result.rpm))
+    ci = result.probability_ci
+    for i, w in enumerate(result.wob):
+        cells = ("-" if not np.isfinite(p) else f"{p:.2f} [{lo:.2f},{hi:.2f}]"
+                 for p, (lo, hi) in zip(result.probability[i], ci[i]))
+        print(f"{w:>8.1f}" + "".join(f"{c:>18}" for c in cells))
+
+
+def _check_sampling_options(a, tuned):
+    """--samples and its companions, before anything is imported or run."""
+    if a.samples is None:
+        for given, opt in ((a.keep_samples, "--keep-samples"), (a.sampling is not None,
+                                                                "--sampling")):
+            if given:
+                raise v.InputError(f"{opt} needs --samples N (a probabilistic map)")
+        if a.seed is not None and not tuned:
+            raise v.InputError("--seed needs --samples N (it seeds the sampling) or a tuned "
+                               "map (it seeds the tuning)")
+        return
+    from .uncertainty import SAMPLERS
+    v.integer("--samples", a.samples, minimum=1)
+    if a.sampling is not None:
+        v.choice("--sampling", a.sampling, SAMPLERS)
+    if a.method == "linear":
+        raise v.InputError("--samples needs --method nonlinear: the probabilistic map is of "
+                           "the simulated SSS (a linear map per sample is not supported)")
+    if a.config is None:
+        raise v.InputError("--samples needs --config FILE with an [uncertainty] table")
+    if a.keep_samples and a.out is None:
+        raise v.InputError("--keep-samples needs --out FILE.nc (the samples are kept there)")
+
+
 def cmd_map(a) -> int:
     from .controllers import STRATEGIES
 
@@ -256,12 +293,20 @@ def cmd_map(a) -> int:
     gains = parse_gains(a.gains)
     if a.strategy == "imposed" and gains:
         raise v.InputError("--gains is not allowed with --strategy imposed (it has no controller)")
+    tuned = a.strategy != "imposed" and a.method == "nonlinear" and not gains
+    _check_sampling_options(a, tuned)
     check_outputs((a.out, "--out"), (a.plot, "--plot"), inputs=[(a.config, "--config")])
     from .maps import MapInterrupted, run_map
     from .simulation import SimSettings
 
     params = load_params(a.config)
-    tuned = a.strategy != "imposed" and a.method == "nonlinear" and not gains
+    uncertainty = None
+    if a.samples is not None:
+        from .uncertainty import from_toml
+        uncertainty = from_toml(a.config, params)
+        if uncertainty is None:
+            raise v.InputError(f"--samples needs an [uncertainty] table in --config; "
+                               f"{a.config} has none")
     bounds, mode = tuning_choices(a, a.strategy if a.strategy != "imposed" else None)
     if not tuned and not a.bounds:  # the config's bounds serve tuned maps only
         bounds = {}
@@ -272,8 +317,12 @@ def cmd_map(a) -> int:
         result = run_map(a.strategy, rpm, wob, init=a.init, method=a.method, params=params,
                          settings=settings, gains=gains or None, out=a.out,
                          restart=a.restart, progress=False if a.json else None,
-                         workers=workers_arg(a), warm_start=a.warm_start, seed=a.seed,
-                         bounds=bounds or None, wob_limit_mode=mode)
+                         workers=workers_arg(a), warm_start=a.warm_start,
+                         seed=0 if a.seed is None else a.seed,
+                         bounds=bounds or None, wob_limit_mode=mode,
+                         uncertainty=uncertainty, samples=a.samples,
+                         sampling=a.sampling if a.samples is not None else None,
+                         keep_samples=a.keep_samples)
     except MapInterrupted as e:
         sys.stderr.write(f"stickslip map: {e}\n")
         return exit_status()
@@ -283,7 +332,7 @@ def cmd_map(a) -> int:
         if a.json:
             print_json(result.to_json_dict())
         else:
-            _print_map_table(result)
+            (_print_probability_table if a.samples is not None else _print_map_table)(result)
             if a.out:
                 print(f"wrote {a.out}")
     except KeyboardInterrupt:  # the map itself is complete (and written, with --out)
@@ -725,7 +774,21 @@ def build_parser() -> argparse.ArgumentParser:
                         "required with --method linear")
     m.add_argument("--warm-start", action="store_true",
                    help="tuned maps: seed each point with its neighbour's optimum")
-    m.add_argument("--seed", type=int, default=0, help="tuning seed (default 0)")
+    m.add_argument("--seed", type=int, default=None,
+                   help="seed of a tuned map's tuning and of --samples' draw (default 0)")
+    m.add_argument("--samples", type=int, default=None, metavar="N",
+                   help="probabilistic map: N models drawn from the [uncertainty] table of "
+                        "--config, each run at every point; gives per point the probability "
+                        "of stick-slip P(SSS >= 0.1) with its 95 %% Clopper-Pearson interval and "
+                        "the mean and 5/50/95 %% quantiles of SSS (a tuned strategy is tuned "
+                        "on the nominal model, every sample then runs with those gains)")
+    m.add_argument("--sampling", default=None, metavar="METHOD",
+                   help="with --samples: mc (default: seeded Monte Carlo), sobol (scrambled "
+                        "Sobol) or lhs (Latin hypercube)")
+    m.add_argument("--keep-samples", action="store_true",
+                   help="with --samples and --out: keep every sample's SSS and status in the "
+                        "NetCDF (dimension sample, with the sampled parameter values); "
+                        "default: only the per-point reductions")
     m.add_argument("--out", default=None, metavar="FILE.nc",
                    help="write the map as NetCDF; a checkpoint FILE.nc.ckpt beside it lets an "
                         "interrupted map resume (run the same command again)")
@@ -736,7 +799,9 @@ def build_parser() -> argparse.ArgumentParser:
                         ".png, .pdf or .svg")
     m.add_argument("--json", action="store_true",
                    help='print {"rpm": [...], "wob": [...], "sss": [[...]]}, sss[i][j] at '
-                        'wob[i], rpm[j] (linear: max_real_eig)')
+                        'wob[i], rpm[j] (linear: max_real_eig); with --samples {"rpm", "wob", '
+                        '"samples", "probability", "probability_ci" ([low, high] per point), '
+                        '"sss_mean", "sss_q05", "sss_q50", "sss_q95"}')
     _run_options(m)
     _bit_speed_option(m)
     _tuning_options(m)

@@ -288,3 +288,42 @@ def plot_sensitivity(ds, path=None, title=None):
                               f"({ds['rpm'].size} × {ds['wob'].size} = {n} points)")
         fig.tight_layout()
     return _save(fig, path)
+
+
+#: the probability contours of a probabilistic map
+PROBABILITY_LEVELS = (0.05, 0.5, 0.95)
+
+
+def plot_probability_map(result, path=None, title=None):
+    """A probabilistic map (:class:`stickslip.probabilistic.ProbMapResult`): the probability
+    of stick-slip as colour (0 to 1) with its 5 / 50 / 95 % contours; points without a
+    counted sample (every run diverged) are marked with red crosses. Top-drive speed [RPM]
+    across, weight-on-bit [kN] up."""
+    rpm, wob = result.rpm, result.wob
+    p = np.asarray(result.probability, dtype=float)
+    with plt.rc_context({**STYLE, "axes.grid": False}):
+        fig, ax = plt.subplots(figsize=(7, 5))
+        mesh = ax.pcolormesh(rpm, wob, np.ma.masked_invalid(p), shading="nearest",
+                             cmap="magma_r", vmin=0.0, vmax=1.0)
+        fig.colorbar(mesh, ax=ax, label="probability of stick-slip P(SSS ≥ "
+                                        f"{result.stable_tol:g})")
+        if rpm.size >= 2 and wob.size >= 2 and np.isfinite(p).any():
+            levels = [x for x in PROBABILITY_LEVELS if np.nanmin(p) < x < np.nanmax(p)]
+            if levels:
+                colour = dict(zip(PROBABILITY_LEVELS, ("#1b9e77", "#377eb8", "#e41a1c")))
+                cs = ax.contour(rpm, wob, p, levels=levels, linewidths=1.2,
+                                colors=[colour[x] for x in levels])
+                ax.clabel(cs, fmt=lambda x: f"{100 * x:g} %", fontsize=8)
+        bad = ~np.isfinite(p)
+        if bad.any():
+            R, W = np.meshgrid(rpm, wob)
+            ax.plot(R[bad], W[bad], "x", color="red", ms=8, label="no counted sample")
+            ax.legend(loc="upper right", fontsize=8)
+        ax.set_xlabel("top-drive speed [RPM]")
+        ax.set_ylabel("weight-on-bit [kN]")
+        who = ("imposed top-drive speed" if result.strategy == "imposed"
+               else f"strategy {result.strategy.upper()}"
+               + (" (tuned on the nominal model)" if result.tuned else ""))
+        ax.set_title(title or f"Probability of stick-slip, {who}, {result.samples} samples")
+        fig.tight_layout()
+    return _save(fig, path)
