@@ -332,8 +332,9 @@ def reduce(sss, status, stable_tol):
     :data:`REDUCED_VARS` and ``samples_counted``. A stalled sample counts as stick-slip
     whatever its SSS; NaN SSS (diverged, infeasible) is left out."""
     sss = np.asarray(sss, float)
-    counted = np.where(np.asarray(status) == "stalled", np.where(np.isnan(sss), np.nan, np.inf),
-                       sss)
+    # (the largest float, not inf: the count leaves out every non-finite SSS)
+    stalled = (np.asarray(status) == "stalled") & np.isfinite(sss)
+    counted = np.where(stalled, np.finfo(float).max, sss)
     p, low, high = stick_slip_probability(counted, stable_tol, CONFIDENCE, axis=0)
     mean, q = sss_quantiles(sss, (0.05, 0.5, 0.95), axis=0)
     return {"probability": p, "probability_low": low, "probability_high": high,
