@@ -5,6 +5,7 @@ the vanishing-spread limit against the nominal map; independence of workers; che
 resume; the NetCDF round trip with and without the kept samples; the JSON layout; bad input
 through the API and the CLI."""
 import json
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -136,8 +137,18 @@ def test_same_seed_identical_json_for_one_and_two_workers():
     b = _prob(workers=2, sampling="lhs")
     assert json.dumps(a.to_json_dict()) == json.dumps(b.to_json_dict())
     assert a.identical(b)
+    with ThreadPoolExecutor(2) as pool:   # executor= goes through to the run loop
+        assert _prob(executor=pool, sampling="lhs", chunk_size=30).identical(a)
     c = _prob(workers=2, sampling="lhs", seed=2)
     assert c.to_json_dict()["probability"] != a.to_json_dict()["probability"]
+
+
+def test_progress_per_chunk_of_cases(capsys):
+    _prob(progress=True, chunk_size=40, samples=10)
+    err = capsys.readouterr().err
+    assert "60/60 runs" in err and "10 samples" in err
+    _prob(progress=False, samples=10)
+    assert capsys.readouterr().err == ""
 
 
 def _interrupt_after(n):
