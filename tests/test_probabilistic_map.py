@@ -179,6 +179,31 @@ def test_interrupted_map_resumes_identically(tmp_path):
     assert not ck.exists() and not (tmp_path / "p.nc.ckpt.lock").exists()
 
 
+def test_tuned_map_interrupted_in_the_samples_resumes_without_retuning(tmp_path):
+    """The tuned points go to the checkpoint first: interrupted among the cases, the rerun
+    runs only the unfinished cases (no tuning) and equals the uninterrupted map."""
+    kw = dict(rpm=[60.0, 120.0], wob=[220.0], settings=SimSettings(duration=30.0),
+              tune_options={"xtol": 1 / 16}, seed=3, uncertainty=UNC, samples=6,
+              chunk_size=4)
+    ref = maps.run_map("s2", **kw)
+    out = tmp_path / "t.nc"
+    calls = []
+
+    def stop_in_cases(done, total):
+        calls.append((done, total))
+        if total == 12 and done >= 4:
+            raise KeyboardInterrupt
+
+    with pytest.raises(maps.MapInterrupted) as e:
+        maps.run_map("s2", **kw, out=out, on_chunk=stop_in_cases)
+    assert calls == [(1, 2), (2, 2), (4, 12)]   # two tuned points, then the first chunk
+    assert e.value.done == 2 + 4 and e.value.total == 2 + 12 and "cases" in str(e.value)
+    seen = []
+    res = maps.run_map("s2", **kw, out=out, on_chunk=lambda d, t: seen.append((d, t)))
+    assert seen == [(8, 12), (12, 12)]
+    assert res.identical(ref) and ProbMapResult.load(out).identical(ref)
+
+
 @pytest.mark.parametrize("keep", [False, True])
 def test_netcdf_round_trip(tmp_path, keep):
     out = tmp_path / "p.nc"
@@ -284,6 +309,7 @@ def test_cli_bad_input_one_line_exit_2(tmp_path, capsys, extra, table, needle):
     ({"sampling": "grid"}, "sampling must be one of"),
     ({"keep_samples": "yes"}, "keep_samples must be true or false"),
     ({"method": "linear"}, "method nonlinear"),
+    ({"samples": 10 ** 9}, "samples: a probabilistic map of 1000000000 samples"),  # memory
 ])
 def test_api_bad_input_raises_input_error(kw, needle):
     with pytest.raises(InputError, match=needle.replace("(", r"\(")) as e:

@@ -72,17 +72,17 @@ class MapInterrupted(KeyboardInterrupt):
     file is in place and the checkpoint removed; it then comes with ``done == total`` and
     ``written``, the map's file (None without ``out``)."""
 
-    def __init__(self, done: int, total: int, checkpoint, written=None):
+    def __init__(self, done: int, total: int, checkpoint, written=None, unit="points"):
         self.done, self.total = done, total
         self.checkpoint = None if checkpoint is None else Path(checkpoint)
         self.written = None if written is None else Path(written)
         if done == total and checkpoint is None:  # the map was complete (and durable)
             where = f"; it is written to {self.written}" if written is not None else ""
-            msg = f"stopped after the map was complete ({total} points){where}"
+            msg = f"stopped after the map was complete ({total} {unit}){where}"
         elif self.checkpoint is None:
-            msg = f"interrupted after {done} of {total} points; no checkpoint, nothing kept"
+            msg = f"interrupted after {done} of {total} {unit}; no checkpoint, nothing kept"
         else:
-            msg = (f"interrupted: {done} of {total} points kept in {self.checkpoint}; "
+            msg = (f"interrupted: {done} of {total} {unit} kept in {self.checkpoint}; "
                    f"rerun the same command to resume")
         super().__init__(msg)
 
@@ -462,7 +462,7 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
             ck.close()
 
 
-def _finish(result, attrs, out, ck, total):
+def _finish(result, attrs, out, ck, total, unit="points"):
     """A complete map: its extra attributes, then the file, then the checkpoint goes."""
     if attrs:
         result.dataset.attrs.update(attrs() if callable(attrs) else attrs)
@@ -475,7 +475,7 @@ def _finish(result, attrs, out, ck, total):
             if ck is not None:
                 ck.remove()
     except KeyboardInterrupt as e:
-        raise MapInterrupted(total, total, None, written=out) from e
+        raise MapInterrupted(total, total, None, written=out, unit=unit) from e
     return result
 
 

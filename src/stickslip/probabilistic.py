@@ -56,6 +56,9 @@ REDUCED_VARS = {
     "sss_q50": ("1", "median stick-slip severity over the counted samples"),
     "sss_q95": ("1", "95 % quantile of the stick-slip severity over the counted samples"),
 }
+#: memory per (sample, point) case, for budget.check_memory: measured peak (tracemalloc,
+#: 10 x 10 x 100 and x 200 samples with the checkpoint and the kept samples) 1190-1480 B
+BYTES_PER_CASE = 1500
 JSON_KEYS = ("rpm", "wob", "samples", "probability", "probability_ci", "sss_mean", "sss_q05",
              "sss_q50", "sss_q95")
 
@@ -243,7 +246,7 @@ def run(req, smp: Sampling, *, ckpt_path, restart, progress, workers, executor, 
     n, S = req.n, smp.samples
     total = n * S
     budget.check_memory("samples", f"a probabilistic map of {S} samples x {n} points", total,
-                        budget.BYTES_PER_POINT["map"])
+                        BYTES_PER_CASE)
     values = smp.uncertainty.sample(S, smp.seed, smp.method)
     models = [apply(req.params, smp.uncertainty.names, row) for row in values]
     offset = n if req.tuned else 0  # checkpoint indices: tuned points, then the cases
@@ -272,9 +275,10 @@ def run(req, smp: Sampling, *, ckpt_path, restart, progress, workers, executor, 
                        workers, executor, chunk_size, on_chunk, prepare_samples, run_samples)
         except KeyboardInterrupt as e:
             raise MapInterrupted(len(records), offset + total,
-                                 ckpt_path if ck is not None else None) from e
+                                 ckpt_path if ck is not None else None,
+                                 unit="tuned points and cases" if offset else "cases") from e
         result = ProbMapResult(_dataset(req, smp, values, sss, status, tuner))
-        return _finish(result, attrs, out, ck, offset + total)
+        return _finish(result, attrs, out, ck, offset + total, "cases")
     finally:
         if ck is not None:
             ck.close()
