@@ -247,11 +247,15 @@ def test_json_layout_and_plot(tmp_path):
 def test_cli_json_equals_the_api(tmp_path, capsys):
     cfg = tmp_path / "u.toml"
     cfg.write_text(_config(TABLE))
+    out = tmp_path / "p.nc"
     code = cli.main(["map", "--rpm", "60:140:3", "--wob", "120:300:2", "--duration", "60",
-                     "--samples", str(N), "--seed", "1", "--config", str(cfg), "--json"])
+                     "--samples", str(N), "--seed", "1", "--config", str(cfg), "--json",
+                     "--out", str(out), "--keep-samples"])
     assert code == 0
     d = json.loads(capsys.readouterr().out)
-    assert d == json.loads(json.dumps(_prob().to_json_dict()))
+    ref = _prob(keep_samples=True, params=Parameters.from_toml(cfg))
+    assert d == json.loads(json.dumps(ref.to_json_dict()))
+    assert ProbMapResult.load(out).identical(ref)
 
 
 # --- bad input ----------------------------------------------------------------------------------------
