@@ -258,7 +258,7 @@ def test_cli_json_equals_the_api(tmp_path, capsys):
     assert ProbMapResult.load(out).identical(ref)
 
 
-# --- bad input ----------------------------------------------------------------------------------------
+# --- bad input --------------------------------------------------------------------------------
 def _config(table) -> str:
     lines = ["[uncertainty]"]
     for k, spec in table.items():

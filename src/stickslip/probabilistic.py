@@ -330,7 +330,7 @@ def _run_cases(req, smp, models, tuner, ck, sss, status, done, offset, show, wor
         bar.close()
 
 
-# --- reductions and the dataset ---------------------------------------------------------------------
+# --- reductions and the dataset --------------------------------------------------------------
 def reduce(sss, status, stable_tol):
     """Per point (axis 1 of the (samples, points) arrays): the reduced variables of
     :data:`REDUCED_VARS` and ``samples_counted``. A stalled sample counts as stick-slip
