@@ -625,6 +625,82 @@ def cmd_explore(a) -> int:
     return serve(config=a.config, host=a.host, port=a.port, open_browser=not a.no_browser)
 
 
+def axis_arg(name: str, text: str, *, unit: str, strictly_positive: bool = False):
+    """``60`` or ``40,60,80`` (values) or ``START:STOP:N`` (as map's) -> a 1-D array."""
+    if ":" in str(text):
+        return v.grid_range(name, text, unit=unit, minimum=None if strictly_positive else 0.0,
+                            strictly_positive=strictly_positive)
+    try:
+        values = [float(x) for x in str(text).split(",")]
+    except ValueError:
+        raise v.InputError(f"{name} must be numbers separated by commas or START:STOP:N "
+                           f"({unit}), got {text!r}") from None
+    return v.axis_values(name, values, unit=unit, strictly_positive=strictly_positive)
+
+
+def _print_sensitivity(r):
+    """Per grid point: each parameter's S1 and ST with their confidence half-widths."""
+    c = f"{100 * r.confidence:g} %"
+    print(f"Sobol' indices of SSS, strategy {r.strategy}: N = {r.samples} base samples, "
+          f"{r.runs_per_point} runs per point, seed {r.seed} (± {c} bootstrap half-widths)")
+    width = max(len(n) for n in r.names)
+    for i, w in enumerate(r.wob):
+        for j, rpm in enumerate(r.rpm):
+            print(f"{rpm:g} RPM, {w:g} kN: SSS mean {r.sss_mean[i, j]:.4g}, "
+                  f"std {r.sss_std[i, j]:.4g}")
+            if r.status[i, j] != "ok":
+                print(f"  not analysed: {r.reason[i, j]}")
+                continue
+            for p, name in enumerate(r.names):
+                print(f"  {name:<{width}}  S1 {r.S1[i, j, p]:7.3f} ± {r.S1_conf[i, j, p]:.3f}"
+                      f"   ST {r.ST[i, j, p]:7.3f} ± {r.ST_conf[i, j, p]:.3f}")
+
+
+def cmd_sensitivity(a) -> int:
+    from .sensitivity import DEFAULT_SAMPLES, check_samples, check_uncertainty
+
+    # cheap checks first: bad input is reported before the numerical stack runs
+    a.strategy = apply_bit_speed(a)
+    control = control_from_args(a.strategy, a.gains)
+    v.choice("--init", a.init, ("rest", "steady"))
+    rpm = axis_arg("--rpm", a.rpm, unit="RPM", strictly_positive=True)
+    wob = axis_arg("--wob", a.wob, unit="kN")
+    samples = check_samples(DEFAULT_SAMPLES if a.samples is None else a.samples,
+                            "--samples")
+    seed = v.integer("--seed", a.seed, minimum=0)
+    if a.config is None:
+        raise v.InputError("--config FILE is required: the file's [uncertainty] table names "
+                           "the uncertain parameters")
+    check_outputs((a.out, "--out"), (a.plot, "--plot"), inputs=[(a.config, "--config")])
+    from .sensitivity import run_sensitivity
+    from .simulation import SimSettings
+    from .uncertainty import from_toml
+
+    params = load_params(a.config)
+    unc = from_toml(a.config, params)
+    if unc is None:
+        raise v.InputError(f"--config {a.config} has no [uncertainty] table (the uncertain "
+                           "parameters and their distributions)")
+    check_uncertainty(unc)
+    settings = SimSettings(duration=a.duration, window_start=a.window_start,
+                           integrator=a.integrator)
+    r = run_sensitivity(control, rpm, wob, params=params, uncertainty=unc, samples=samples,
+                        seed=seed, settings=settings, init=a.init, workers=workers_arg(a),
+                        progress=False if a.json else None)
+    r.strategy = a.strategy  # the name given (the API labels a law by its type)
+    if a.out:
+        r.save(a.out)
+    if a.plot:
+        r.plot(a.plot)
+    if a.json:
+        print_json(r.to_dict())
+    else:
+        _print_sensitivity(r)
+        if a.out:
+            print(f"wrote {a.out}")
+    return 0
+
+
 def _run_options(p, *, init=True):
     """Options every simulating command shares: initial state, horizon, window."""
     if init:
@@ -798,6 +874,44 @@ def build_parser() -> argparse.ArgumentParser:
     _config_option(co)
     _workers_option(co)
     co.set_defaults(func=cmd_compare)
+
+    se = sub.add_parser("sensitivity", help="Sobol' indices of SSS with respect to the "
+                                            "uncertain parameters",
+                        description="Variance-based sensitivity (docs/model.md §15): the "
+                                    "first-order and total Sobol' indices of SSS with respect "
+                                    "to each parameter of the config's [uncertainty] table, at "
+                                    "each operating point, by SALib (Saltelli's design, "
+                                    "N (d + 2) runs per point for d parameters). " + UNITS)
+    se.add_argument("--rpm", required=True, metavar="RPM[,RPM...]",
+                    help="top-drive speed(s) [RPM], > 0: a value, a list separated by commas "
+                         "or START:STOP:N")
+    se.add_argument("--wob", required=True, metavar="KN[,KN...]",
+                    help="weight(s)-on-bit [kN], >= 0: a value, a list or START:STOP:N")
+    se.add_argument("--samples", type=int, default=None, metavar="N",
+                    help="base sample count, a power of two (default 512: docs/choices.md, "
+                         "sensitivity); N (d + 2) runs per point for d parameters")
+    se.add_argument("--seed", type=int, default=0,
+                    help="seed of the design and the bootstrap (default 0)")
+    se.add_argument("--strategy", default="imposed",
+                    help=f"imposed (default) or {_strategy_names()} (s1-s4 need --gains)")
+    se.add_argument("--gains", default=None,
+                    help=f"controller gains, e.g. kP=1e4,kD=100 ({_gain_units()})")
+    se.add_argument("--json", action="store_true",
+                    help='print {"rpm", "wob", "parameters", "samples", "runs_per_point", '
+                         '"S1": [[[...]]], "S1_conf", "ST", "ST_conf", "status": [[...]], '
+                         '"reason", "sss_mean", "sss_std", ...}: S1[i][j][p] at wob[i], '
+                         'rpm[j], parameters[p]; a point not analysed has null indices, '
+                         'its status and reason')
+    se.add_argument("--plot", default=None, metavar="FILE.png",
+                    help="write a bar chart of S1 and ST with confidence intervals per "
+                         "parameter (a panel per point); .png, .pdf or .svg")
+    se.add_argument("--out", default=None, metavar="FILE.json",
+                    help="write the result as JSON (SensitivityResult.load reads it)")
+    _run_options(se)
+    _bit_speed_option(se)
+    _config_option(se)
+    _workers_option(se)
+    se.set_defaults(func=cmd_sensitivity)
 
     c = sub.add_parser("selfcheck", help="run the numerical self-checks (exit 1 if any fails)",
                        description="Numerical self-checks: RK4 convergence order, energy balance "
