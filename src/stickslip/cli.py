@@ -657,9 +657,10 @@ def _print_sensitivity(r):
 
 
 def cmd_sensitivity(a) -> int:
-    from .sensitivity import DEFAULT_SAMPLES, check_samples, check_uncertainty
+    from .sensitivity import DEFAULT_SAMPLES, check_samples, check_uncertainty, require_salib
 
     # cheap checks first: bad input is reported before the numerical stack runs
+    require_salib()
     a.strategy = apply_bit_speed(a)
     control = control_from_args(a.strategy, a.gains)
     v.choice("--init", a.init, ("rest", "steady"))

@@ -5,6 +5,7 @@ module's. The numbers come from :class:`stickslip.sensitivity.SensitivityResult`
 from __future__ import annotations
 
 import math
+import textwrap
 
 import numpy as np
 
@@ -36,8 +37,8 @@ def plot_sobol(result, path=None, title=None):
             i, j = divmod(k, n_r)
             ax.set_title(f"{result.rpm[j]:g} RPM, {result.wob[i]:g} kN", fontsize=9)
             if result.status[i, j] != "ok":
-                ax.text(0.5, 0.5, str(result.reason[i, j]), ha="center", va="center",
-                        wrap=True, fontsize=8, transform=ax.transAxes)
+                ax.text(0.5, 0.5, "not analysed:\n" + textwrap.fill(str(result.reason[i, j]), 36),
+                        ha="center", va="center", fontsize=8, transform=ax.transAxes)
                 ax.set_xticks([])
                 ax.set_yticks([])
                 continue

@@ -55,6 +55,18 @@ def check_samples(samples, name: str = "samples") -> int:
     return n
 
 
+INSTALL_HINT = ("sensitivity needs SALib, in the uncertainty extra: "
+                "pip install 'stickslip[uncertainty]'")
+
+
+def require_salib() -> None:
+    """InputError (one line, exit 2 from the CLI) if SALib is not installed."""
+    try:
+        import SALib  # noqa: F401
+    except ImportError:
+        raise v.InputError(INSTALL_HINT) from None
+
+
 def check_uncertainty(unc) -> Uncertainty:
     """At least two uncertain parameters: with one, S1 = ST = 1 by definition (all of the
     variance is its own), which costs 3 N runs to learn nothing; its effect on SSS is what
@@ -241,6 +253,7 @@ def run_sensitivity(control=None, rpm=60.0, wob=100.0, *, params: Parameters | N
     from .ensembles import prepare_samples, run_samples
     from .progress import ProgressBar, wants_bar
 
+    require_salib()
     check_uncertainty(uncertainty)
     samples = check_samples(samples)
     seed = v.integer("seed", seed, minimum=0)
