@@ -58,6 +58,12 @@ def files(tmp: Path) -> dict:
                            "length = 5000.0\nod = 0.127\nid = 0.127\n",
         "geometry_huge": "[string]\ntop_drive_inertia = 1.0\nmax_element_length = 0.005\n"
                          "[[string.section]]\nlength = 5000.0\nod = 0.127\nid = 0.1\n",
+        # uncertain parameters (issue 13)
+        "uncertain": '[uncertainty]\n"bit_rock.b0" = { dist = "uniform", low = 5000.0, '
+                     'high = 6000.0 }\n"string.damping_ratio" = { dist = "uniform", '
+                     'low = 0.15, high = 0.35 }\n',
+        "uncertain_one": '[uncertainty]\n"bit_rock.b0" = { dist = "uniform", low = 5000.0, '
+                         'high = 6000.0 }\n',
     }.items():
         f[name] = tmp / f"{name}.toml"
         f[name].write_text(text)
@@ -73,6 +79,7 @@ def files(tmp: Path) -> dict:
 # (id, subcommand or None, argv, substring the one-line message must contain)
 # {name} in argv is replaced by the fixture file's path.
 SIM = ["simulate", "--duration", "5"]
+SENS = ["sensitivity", "--rpm", "60", "--wob", "100"]
 CASES = [
     ("no-subcommand", None, [], "required: command"),
     ("unknown-subcommand", None, ["simulat"], "invalid choice"),
@@ -248,6 +255,23 @@ CASES = [
     ("explore-port", "explore", ["explore", "--no-browser", "--port", "0"],
      "--port must be an integer"),
     ("explore-port-text", "explore", ["explore", "--no-browser", "--port", "http"], "--port"),
+    # sensitivity (issue 13): the [uncertainty] table and the design checked before any run
+    ("sensitivity-samples", "sensitivity", SENS + ["--samples", "0", "--config", "{uncertain}"],
+     "--samples must be an integer >= 2"),
+    ("sensitivity-samples-pow2", "sensitivity",
+     SENS + ["--samples", "100", "--config", "{uncertain}"], "--samples must be a power of two"),
+    ("sensitivity-no-config", "sensitivity", SENS, "--config FILE is required"),
+    ("sensitivity-no-table", "sensitivity", SENS + ["--config", "{ok_toml}"],
+     "has no [uncertainty] table"),
+    ("sensitivity-one", "sensitivity", SENS + ["--config", "{uncertain_one}"],
+     "at least 2 uncertain parameters"),
+    ("sensitivity-config", "sensitivity", SENS + ["--config", "{bad_key}"],
+     "unknown key 'inertia'"),
+    ("sensitivity-rpm", "sensitivity", ["sensitivity", "--rpm", "0", "--wob", "100", "--config",
+                                        "{uncertain}"], "--rpm must be > 0"),
+    ("sensitivity-wob-missing", "sensitivity", ["sensitivity", "--rpm", "60"], "--wob"),
+    ("sensitivity-out-dir", "sensitivity", SENS + ["--config", "{uncertain}", "--out", "{dir}"],
+     "--out"),
 ]
 
 
@@ -261,7 +285,7 @@ def _run(argv):
 SUBPROCESS = ("no-subcommand", "unknown-option", "rpm-text", "rpm-zero", "wob-nan",
               "gain-unknown", "config-syntax", "config-string-b0", "plot-unwritable",
               "map-reversed", "map-out-dir", "tune-starts", "reproduce-workers",
-              "modes-id", "compare-unknown")
+              "modes-id", "compare-unknown", "sensitivity-no-table")
 
 
 @pytest.fixture(scope="module")

@@ -140,7 +140,8 @@ def test_json_round_trip_with_a_point_not_analysed(tmp_path):
     path = tmp_path / "s.json"
     r.save(path)
     doc = json.loads(path.read_text())  # strict JSON: NaN written as null
-    assert doc["S1"][0][1] == [None, None] and doc["status"] == [["ok", "no_variance"]]
+    assert doc["S1"][0][1] == [None, None] and doc["status"][0][1] == "no_variance"
+    assert all(x is not None for x in doc["S1"][0][0])  # indices at 60 RPM (N = 8: imprecise)
     back = S.SensitivityResult.load(path)
     assert back.to_dict() == r.to_dict()
     np.testing.assert_array_equal(back.S1, r.S1)
@@ -246,3 +247,18 @@ def test_cli_help_states_the_default_sample_count():
     from stickslip.cli import build_parser
     sub = build_parser()._subparsers._group_actions[0].choices["sensitivity"]
     assert f"default {S.DEFAULT_SAMPLES}" in sub.format_help().replace("\n", " ")
+
+
+def test_a_rare_stick_slip_run_makes_the_point_imprecise_not_ok():
+    """All runs settled but one of Saltelli's cross rows (AB): the estimator divides by the
+    variance of A and B, which the outlier is not in, and the index leaves [0, 1] by far."""
+    n, d = 64, 2
+    rng = np.random.default_rng(0)
+    sss = 1e-6 * rng.random(n * (d + 2))
+    status = np.array(["settled"] * sss.size, dtype=object)
+    sss[1], status[1] = 1.5, "periodic"  # sample 0, row AB_1
+    got = S._point(["a", "b"], sss, status, 0)
+    assert got[4] == "imprecise" and "1 of 256 runs stick-slip" in got[5]
+    assert np.all(np.isfinite(got[2])) and np.max(got[3]) > S.MAX_HALF_WIDTH
+    sss[1], status[1] = 1e-6, "settled"  # the same without it: no variance to apportion
+    assert S._point(["a", "b"], sss, status, 0)[4] == "no_variance"

@@ -647,10 +647,13 @@ def _print_sensitivity(r):
     for i, w in enumerate(r.wob):
         for j, rpm in enumerate(r.rpm):
             print(f"{rpm:g} RPM, {w:g} kN: SSS mean {r.sss_mean[i, j]:.4g}, "
-                  f"std {r.sss_std[i, j]:.4g}")
-            if r.status[i, j] != "ok":
+                  f"std {r.sss_std[i, j]:.4g}, stick-slip in "
+                  f"{100 * r.stick_slip_fraction[i, j]:.3g} % of the runs")
+            if r.status[i, j] not in ("ok", "imprecise"):
                 print(f"  not analysed: {r.reason[i, j]}")
                 continue
+            if r.status[i, j] == "imprecise":
+                print(f"  imprecise: {r.reason[i, j]}")
             for p, name in enumerate(r.names):
                 print(f"  {name:<{width}}  S1 {r.S1[i, j, p]:7.3f} ± {r.S1_conf[i, j, p]:.3f}"
                       f"   ST {r.ST[i, j, p]:7.3f} ± {r.ST_conf[i, j, p]:.3f}")

@@ -15,6 +15,9 @@ A point is not analysed (its indices NaN, with the reason) when
     dropping rows would bias it silently;
   * every run settled (early exit: the oscillation decayed below ``settle_tol``) or SSS is
     the same in every run: there is no stick-slip variance to apportion.
+A point whose indices are computed but whose confidence half-widths exceed ``MAX_HALF_WIDTH``
+is marked ``imprecise`` (indices kept): typically a few rare stick-slip runs among settled
+ones carry all of the variance, and the estimator cannot tell 0 from 1 there.
 """
 from __future__ import annotations
 
@@ -35,7 +38,9 @@ from .uncertainty import Uncertainty, apply
 DEFAULT_SAMPLES = 512
 CONFIDENCE = 0.95       # of the bootstrap intervals S1_conf, ST_conf (half-widths)
 RESAMPLES = 100         # bootstrap resamples (SALib's default)
-POINT_STATUS = ("ok", "failed", "no_variance")
+POINT_STATUS = ("ok", "imprecise", "failed", "no_variance")
+#: an index lies in [0, 1]; a 95 % interval +-0.5 wide spans that whole range
+MAX_HALF_WIDTH = 0.5
 _MAX_JSON_BYTES = 256 * 1024 * 1024
 
 
@@ -113,8 +118,8 @@ def analyze(names, y, seed: int) -> dict:
 class SensitivityResult:
     """Sobol' indices of SSS per grid point: arrays ``(n_wob, n_rpm, d)`` (``[i][j][p]`` at
     ``wob[i]``, ``rpm[j]``, parameter ``names[p]``); per point a ``status`` (POINT_STATUS),
-    a ``reason`` (None when ok), the mean and standard deviation of SSS over the runs and
-    the number of failed runs."""
+    a ``reason`` (None when ok), the mean and standard deviation of SSS over the runs, the
+    fraction of runs in stick-slip (SSS >= stable_tol) and the number of failed runs."""
 
     rpm: np.ndarray
     wob: np.ndarray
@@ -130,6 +135,7 @@ class SensitivityResult:
     reason: np.ndarray
     sss_mean: np.ndarray
     sss_std: np.ndarray
+    stick_slip_fraction: np.ndarray
     failed_runs: np.ndarray
     uncertainty: dict
     settings: dict
@@ -147,14 +153,15 @@ class SensitivityResult:
                 "S1": _list(self.S1), "S1_conf": _list(self.S1_conf), "ST": _list(self.ST),
                 "ST_conf": _list(self.ST_conf), "status": self.status.tolist(),
                 "reason": self.reason.tolist(), "sss_mean": _list(self.sss_mean),
-                "sss_std": _list(self.sss_std), "failed_runs": self.failed_runs.tolist(),
+                "sss_std": _list(self.sss_std),
+                "stick_slip_fraction": _list(self.stick_slip_fraction), "failed_runs": self.failed_runs.tolist(),
                 "uncertainty": self.uncertainty, "settings": self.settings}
 
     @classmethod
     def from_dict(cls, d: dict) -> "SensitivityResult":
         try:
             arr = {k: _array(d[k]) for k in ("rpm", "wob", "S1", "S1_conf", "ST", "ST_conf",
-                                             "sss_mean", "sss_std")}
+                                             "sss_mean", "sss_std", "stick_slip_fraction")}
             return cls(names=list(d["parameters"]), samples=int(d["samples"]),
                        seed=int(d["seed"]), strategy=str(d["strategy"]),
                        status=np.array(d["status"], dtype=object),
@@ -216,7 +223,7 @@ def _control(control):
     return control, getattr(control, "name", None) or type(control).__name__
 
 
-def _point(names, sss, status, seed) -> tuple:
+def _point(names, sss, status, seed, stable_tol=0.1) -> tuple:
     """(S1, S1_conf, ST, ST_conf, status, reason) of one point's runs (design order)."""
     nan = np.full(len(names), np.nan)
     failed = int(np.sum(~np.isfinite(sss)))
@@ -232,7 +239,15 @@ def _point(names, sss, status, seed) -> tuple:
         return (nan, nan, nan, nan, "no_variance",
                 f"SSS is the same ({sss[0]:.6g}) in every run: no variance to apportion")
     si = analyze(names, sss, seed)
-    return si["S1"], si["S1_conf"], si["ST"], si["ST_conf"], "ok", None
+    out = si["S1"], si["S1_conf"], si["ST"], si["ST_conf"]
+    widest = max(np.max(si["S1_conf"]), np.max(si["ST_conf"]))
+    if not widest <= MAX_HALF_WIDTH:
+        slipping = int(np.sum(sss >= stable_tol))
+        return (*out, "imprecise",
+                f"a confidence half-width is {widest:.3g} (> {MAX_HALF_WIDTH:g}: the index "
+                f"could be anywhere in [0, 1]); {slipping} of {sss.size} runs stick-slip "
+                f"(SSS >= {stable_tol:g}) and carry the variance; use more samples")
+    return (*out, "ok", None)
 
 
 def run_sensitivity(control=None, rpm=60.0, wob=100.0, *, params: Parameters | None = None,
@@ -287,15 +302,18 @@ def run_sensitivity(control=None, rpm=60.0, wob=100.0, *, params: Parameters | N
     pstat = np.empty(batch.n_points, dtype=object)
     reason = np.empty(batch.n_points, dtype=object)
     for k in range(batch.n_points):
-        s1, s1c, st, stc, pstat[k], reason[k] = _point(names, sss[:, k], status[:, k], seed)
+        s1, s1c, st, stc, pstat[k], reason[k] = _point(names, sss[:, k], status[:, k], seed,
+                                                      settings.stable_tol)
         out["S1"][k], out["S1_conf"][k], out["ST"][k], out["ST_conf"][k] = s1, s1c, st, stc
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a point of failed runs only
         mean, std = np.nanmean(sss, axis=0), np.nanstd(sss, axis=0)
+        slip = np.nanmean(np.where(np.isfinite(sss), sss >= settings.stable_tol, np.nan), axis=0)
     return SensitivityResult(
         rpm=rpm, wob=wob, names=names, samples=samples, seed=seed, strategy=label,
         **{k: a.reshape(*shape, d) for k, a in out.items()},
         status=pstat.reshape(shape), reason=reason.reshape(shape),
         sss_mean=mean.reshape(shape), sss_std=std.reshape(shape),
+        stick_slip_fraction=slip.reshape(shape),
         failed_runs=np.sum(~np.isfinite(sss), axis=0).reshape(shape),
         uncertainty=uncertainty.to_dict(), settings=settings.to_dict())
