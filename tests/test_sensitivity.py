@@ -262,3 +262,21 @@ def test_a_rare_stick_slip_run_makes_the_point_imprecise_not_ok():
     assert np.all(np.isfinite(got[2])) and np.max(got[3]) > S.MAX_HALF_WIDTH
     sss[1], status[1] = 1e-6, "settled"  # the same without it: no variance to apportion
     assert S._point(["a", "b"], sss, status, 0)[4] == "no_variance"
+
+
+def test_readme_example_ranking():
+    """README's example (examples/study_sensitivity.toml, 60 RPM, 100 kN, N = 512): the
+    damping ratio decides; b0 and the natural frequency act through interactions."""
+    from pathlib import Path
+    cfg = Path(__file__).resolve().parents[1] / "examples" / "study_sensitivity.toml"
+    params = Parameters.from_toml(cfg)
+    r = S.run_sensitivity(None, 60.0, 100.0, params=params, uncertainty=U.from_toml(cfg),
+                          samples=512, seed=0, progress=False)
+    assert r.names == ["bit_rock.b0", "string.damping_ratio", "string.natural_frequency"]
+    s1, st, c1, ct = r.S1[0, 0], r.ST[0, 0], r.S1_conf[0, 0], r.ST_conf[0, 0]
+    assert r.status[0, 0] == "ok" and np.max([c1, ct]) < 0.1   # measured 0.097
+    np.testing.assert_allclose(s1, [0.026, 0.629, 0.040], atol=5e-4)  # README's table
+    np.testing.assert_allclose(st, [0.238, 0.850, 0.237], atol=5e-4)
+    assert st[1] - ct[1] > max(st[0] + ct[0], st[2] + ct[2])
+    for p in (0, 2):
+        assert st[p] - ct[p] > s1[p] + c1[p]
