@@ -209,6 +209,8 @@ def test_cli_json_and_outputs(tmp_path, capsys):
     (["--strategy", "nope"], "--strategy must be one of"),
     (["--seed", "-1"], "--seed must be"),
     (["--plot", "x.txt"], "--plot"),
+    (["--rpm", "40:160:7", "--wob", "100:300:6", "--plot", "big.png"],
+     "--plot draws a panel per point, at most 36; the grid has 42"),
 ])
 def test_cli_bad_input_one_line_exit_2(tmp_path, capsys, args, msg):
     cfg = _config(tmp_path)

@@ -676,6 +676,12 @@ def cmd_sensitivity(a) -> int:
         raise v.InputError("--config FILE is required: the file's [uncertainty] table names "
                            "the uncertain parameters")
     check_outputs((a.out, "--out"), (a.plot, "--plot"), inputs=[(a.config, "--config")])
+    if a.plot:
+        from .plot_sobol import MAX_PANELS
+    if a.plot and rpm.size * wob.size > MAX_PANELS:  # before the runs, not after them
+        raise v.InputError(f"--plot draws a panel per point, at most {MAX_PANELS}; the grid "
+                           f"has {rpm.size * wob.size} (leave out --plot; --json and --out "
+                           "hold every point)")
     from .sensitivity import run_sensitivity
     from .simulation import SimSettings
     from .uncertainty import from_toml
