@@ -282,3 +282,15 @@ def test_readme_example_ranking():
     assert st[1] - ct[1] > max(st[0] + ct[0], st[2] + ct[2])
     for p in (0, 2):
         assert st[p] - ct[p] > s1[p] + c1[p]
+
+
+def test_computation_does_not_import_plotting():
+    import subprocess
+    import sys
+    code = ("import sys; from stickslip import sensitivity as S, uncertainty as U;"
+            "from stickslip.parameters import Parameters; p = Parameters();"
+            "u = U.from_dict({'bit_rock.b0': {'dist': 'uniform', 'low': 5000.0, 'high': 6000.0},"
+            " 'string.damping_ratio': {'dist': 'uniform', 'low': 0.2, 'high': 0.3}}, p);"
+            "S.run_sensitivity(None, 60.0, 100.0, uncertainty=u, samples=2, progress=False);"
+            "sys.exit('matplotlib' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0

@@ -246,7 +246,7 @@ def _point(names, sss, status, seed, stable_tol=0.1) -> tuple:
         return (*out, "imprecise",
                 f"a confidence half-width is {widest:.3g} (> {MAX_HALF_WIDTH:g}: the index "
                 f"could be anywhere in [0, 1]); {slipping} of {sss.size} runs stick-slip "
-                f"(SSS >= {stable_tol:g}) and carry the variance; use more samples")
+                f"(SSS >= {stable_tol:g}); use more samples")
     return (*out, "ok", None)
 
 
