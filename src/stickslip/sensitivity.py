@@ -261,6 +261,7 @@ def run_sensitivity(control=None, rpm=60.0, wob=100.0, *, params: Parameters | N
                  ``"softtorque"``, ...) or a control law (e.g. ``get_strategy("s1").law(g)``)
     samples      the base sample count N (a power of two >= 2): N (d + 2) model runs per
                  point for d uncertain parameters, all points in one batch
+    params       the nominal model (default the study's); ``init`` its initial state
     seed         seeds Saltelli's design and SALib's bootstrap: same seed, same indices
     workers, executor, chunk_size  as :func:`stickslip.simulation.run_rows` (results never
                  depend on them); ``progress``: None (a bar on a terminal), True or False
