@@ -32,9 +32,11 @@ class SampledBatch:
 
 
 def prepare_samples(rpm, wob, models, *, control=None, init="rest",
-                    settings: SimSettings | None = None) -> SampledBatch:
+                    settings: SimSettings | None = None, controls=None) -> SampledBatch:
     """Rows of every model in ``models`` (a sequence of Parameters) at every (rpm, wob)
-    point (broadcast). Every model must discretise to the same chain (a geometry string's
+    point (broadcast); ``controls`` (one law per point, as
+    :func:`stickslip.simulation.prepare` takes) for points that differ in gains, as the
+    robust tuner's candidates do. Every model must discretise to the same chain (a geometry string's
     sampled length that changes its element count is refused: the engine runs one chain
     size per batch)."""
     models = list(models)
@@ -43,7 +45,8 @@ def prepare_samples(rpm, wob, models, *, control=None, init="rest",
     for m in models:
         if not isinstance(m, Parameters):
             raise v.InputError(f"samples must be Parameters, got {type(m).__name__}")
-    parts = [prepare(rpm, wob, control=control, params=m, init=init, settings=settings)
+    parts = [prepare(rpm, wob, control=control, controls=controls, params=m, init=init,
+                     settings=settings)
              for m in models]
     shapes = {(p[0].shape[1], p[2].shape[1]) for p in parts}
     if len(shapes) > 1:

@@ -161,6 +161,13 @@ class TuneResult:
     history: list = field(default_factory=list, repr=False)  # best cost after each round
     bounds: dict | None = None           # {gain: [lo, hi]} searched; None: the study's
     wob_limit_mode: str = "saturate"
+    # robust tuning (stickslip.robust): ``cost`` is then the objective over the samples,
+    # and the run's numbers above (sss, status, ...) are the nominal model's with these gains
+    objective: str = "nominal"           # nominal, mean or cvar:alpha
+    samples: int = 0                     # sampled models (drawn from ``seed``)
+    sampling: str = ""                   # mc, sobol or lhs
+    nominal_cost: float = float("nan")   # J of these gains on the nominal model [rad/s]
+    sample_costs: list = field(default_factory=list, repr=False)  # J of each sample
 
     def to_dict(self) -> dict:
         f = lambda x: None if not np.isfinite(x) else float(x)  # noqa: E731
@@ -173,7 +180,14 @@ class TuneResult:
                 "wob_excursion": f(self.wob_excursion),
                 **{k: f(getattr(self, k)) for k in WINDOW_SCORES},
                 "init": self.init, "seed": self.seed, "starts": self.starts,
-                "bounds": self.bounds, "wob_limit_mode": self.wob_limit_mode}
+                "bounds": self.bounds, "wob_limit_mode": self.wob_limit_mode,
+                **(self._robust_dict() if self.objective != "nominal" else {})}
+
+    def _robust_dict(self) -> dict:
+        f = lambda x: None if not np.isfinite(x) else float(x)  # noqa: E731
+        return {"objective": self.objective, "samples": self.samples,
+                "sampling": self.sampling, "nominal_cost": f(self.nominal_cost),
+                "sample_costs": [f(x) for x in self.sample_costs]}
 
 
 # --- the cost --------------------------------------------------------------------------------
@@ -244,6 +258,27 @@ class CostFunction:
     def record(self, point, u) -> dict:
         return self.cache[(int(point), np.clip(np.asarray(u, float), 0.0, 1.0).tobytes())]
 
+    def case_costs(self, fp, out, st, s) -> np.ndarray:
+        """J of each run of a batch (rows ``fp``, outputs ``out``, statuses ``st``, metrics
+        ``s``): PENALTY for a failed run, and for a run stopped by its cutoff (``exceeded``)
+        the lower bound it stopped on."""
+        j = s["rms_top_error"] + (s["bit_range"] if self.with_bit else 0.0)
+        # a stalled bit (it hardly turns) is a failure like a diverged run, though its
+        # J can be low (no bit-speed range): it costs the penalty, never an optimum.
+        # With a cutoff it may stop 'exceeded' first; both are above any finite cutoff,
+        # so the search decides the same either way
+        j = np.where(np.isfinite(j) & (st != E.ST_STALLED), j, PENALTY)
+        stopped = st == E.ST_EXCEEDED
+        if stopped.any():
+            # the bound the engine stopped on, computed the same way; at least above the
+            # cutoff whatever the rounding, and the other metrics are of a partial run
+            rng = np.where(out[:, E.O_WMAX] >= out[:, E.O_WMIN],
+                           out[:, E.O_WMAX] - out[:, E.O_WMIN], 0.0)
+            lb = s["rms_top_error"] + (rng if self.with_bit else 0.0)
+            lb = np.maximum(lb, np.nextafter(fp[:, E.F_JCUT], np.inf))
+            j = np.where(stopped, lb, j)
+        return j
+
     def _run(self, points, U, keys, cutoff):
         G = self.gains(U)
         laws = self.strategy.law_batch(G, wob_limit_mode=self.wob_limit_mode)
@@ -255,41 +290,42 @@ class CostFunction:
         if self.init == "steady":
             ok = laws.proportional > 0  # no steady state to start from: infeasible
         idx = np.nonzero(ok)[0]
+        extra = {}
         if idx.size:
             sub = laws if idx.size == m else _subset(laws, idx)
-            b = run_batch(self.rpm[points[idx]], self.wob[points[idx]], controls=sub,
-                          params=self.params, init=self.init, settings=self.settings,
-                          cutoff=Cutoff(cutoff[idx], 1.0 if self.with_bit else 0.0),
-                          workers=self.workers, executor=self.executor)
-            fp, out, st, s = b.fp, b.out, b.status, b.metrics
-            j = s["rms_top_error"] + (s["bit_range"] if self.with_bit else 0.0)
-            # a stalled bit (it hardly turns) is a failure like a diverged run, though its
-            # J can be low (no bit-speed range): it costs the penalty, never an optimum.
-            # With a cutoff it may stop 'exceeded' first; both are above any finite cutoff,
-            # so the search decides the same either way
-            j = np.where(np.isfinite(j) & (st != E.ST_STALLED), j, PENALTY)
+            j, metrics, more = self._evaluate(points[idx], sub, cutoff[idx])
             for k in _RECORD[1:]:
-                rec[k][idx] = s[k]
-            stopped = st == E.ST_EXCEEDED
-            if stopped.any():
-                # the bound the engine stopped on, computed the same way; at least above the
-                # cutoff whatever the rounding, and the other metrics are of a partial run
-                rng = np.where(out[:, E.O_WMAX] >= out[:, E.O_WMIN],
-                               out[:, E.O_WMAX] - out[:, E.O_WMIN], 0.0)
-                lb = s["rms_top_error"] + (rng if self.with_bit else 0.0)
-                lb = np.maximum(lb, np.nextafter(fp[:, E.F_JCUT], np.inf))
-                j = np.where(stopped, lb, j)
-                for k in _RECORD[1:]:
-                    rec[k][idx[stopped]] = np.nan
+                rec[k][idx] = metrics[k]
             rec["cost"][idx] = j
-            status[idx] = s["status"]
+            status[idx] = metrics["status"]
+            for k, x in more.items():  # per-case extras (the robust cost's per-sample J)
+                extra[k] = np.full((m,) + x.shape[1:], np.nan)
+                extra[k][idx] = x
             self.calls += 1
         np.add.at(self.evaluations, points, 1)
         for i, k in enumerate(keys):
             r = {name: float(rec[name][i]) for name in _RECORD}
             r["status"] = str(status[i])
             r["exact"] = r["status"] != "exceeded"
+            r.update({name: x[i] for name, x in extra.items()})
             self.cache[k] = r
+
+    def _evaluate(self, points, laws, cutoff):
+        """Run the cases (point indices, their laws, cutoffs): ``(J, metrics, extras)``,
+        the metrics of :data:`_RECORD` (NaN for runs stopped by the cutoff) and ``status``."""
+        b = run_batch(self.rpm[points], self.wob[points], controls=laws,
+                      params=self.params, init=self.init, settings=self.settings,
+                      cutoff=Cutoff(cutoff, self.bit_weight),
+                      workers=self.workers, executor=self.executor)
+        j = self.case_costs(b.fp, b.out, b.status, b.metrics)
+        stopped = b.status == E.ST_EXCEEDED
+        metrics = {k: np.where(stopped, np.nan, b.metrics[k]) for k in _RECORD[1:]}
+        metrics["status"] = b.metrics["status"]
+        return j, metrics, {}
+
+    @property
+    def bit_weight(self) -> float:
+        return 1.0 if self.with_bit else 0.0
 
 
 def _subset(laws, idx):
@@ -525,7 +561,9 @@ def tune(strategy, rpm, wob, *, params: Parameters | None = None,
          settings: SimSettings | None = None, init: str = "rest", starts: int = 8,
          seed: int = 0, options: dict | None = None, x0: dict | None = None, workers=None,
          executor=None, bounds: dict | None = None,
-         wob_limit_mode: str = "saturate") -> TuneResult:
+         wob_limit_mode: str = "saturate", samples: int | None = None,
+         uncertainty=None, objective: str | None = None,
+         sampling: str | None = None) -> TuneResult:
     """Tune ``strategy`` (s1..s4) at ``rpm`` [RPM], ``wob`` [kN]; see the module docstring.
 
     ``starts``: starting points in all, the initial guess and ``starts - 1`` seeded others;
@@ -534,19 +572,46 @@ def tune(strategy, rpm, wob, *, params: Parameters | None = None,
     ``bounds``: ``{gain: (lo, hi)}`` replacing the study's bounds of those gains (units as
     the gains'; :func:`stickslip.controllers.check_bounds`); ``wob_limit_mode``:
     ``"saturate"`` (default) or ``"constrain"`` (docs/model.md §7).
+
+    Robust tuning (:mod:`stickslip.robust`, docs/model.md §8.1): ``samples`` models drawn
+    from ``uncertainty`` (an :class:`stickslip.uncertainty.Uncertainty`, e.g.
+    ``uncertainty.from_toml(config)``) around ``params`` by ``sampling`` (mc, the default,
+    sobol or lhs) from the same ``seed`` as the starts; ``objective`` ``"mean"`` (default)
+    or ``"cvar:A"`` over them. The result's ``cost`` is then the objective, ``sample_costs``
+    the per-sample J, ``nominal_cost`` and the run numbers (sss, status, ...) those of the
+    gains on the nominal model, ``evaluations`` every simulation run (candidates x samples,
+    plus the nominal run); ``options["max_evals"]`` counts candidates.
     """
+    from . import robust
     s, params, settings, starts, seed, workers = _common(strategy, params, settings, init,
                                                          starts, seed, workers)
     rpm = v.positive("rpm", rpm, unit="RPM")
     wob = v.positive("wob", wob, unit="kN", allow_zero=True)
+    samples, obj, sampling = robust.check_request(samples, uncertainty, objective, sampling)
     opts = _check_options(options)
     x0 = s.check_gains(x0, bounds) if x0 is not None else None
-    cost = CostFunction(s, [rpm], [wob], params=params, settings=settings, init=init,
-                        workers=workers, executor=executor, bounds=bounds,
-                        wob_limit_mode=wob_limit_mode)
+    kw = dict(params=params, settings=settings, init=init, workers=workers,
+              executor=executor, bounds=bounds, wob_limit_mode=wob_limit_mode)
+    if samples is None:
+        cost = CostFunction(s, [rpm], [wob], **kw)
+    else:
+        models = robust.draw_models(params, uncertainty, samples, seed, sampling)
+        cost = robust.RobustCost(s, [rpm], [wob], models=models, objective=obj, **kw)
     groups = _groups_for(cost, [0], starts, seed, opts, {0: x0} if x0 else {})
     u, f, hist = _pattern_search(cost, groups, opts)[0]
-    return _result(cost, 0, u, f, hist, init=init, seed=seed, starts=starts)
+    r = _result(cost, 0, u, f, hist, init=init, seed=seed, starts=starts)
+    if samples is None:
+        return r
+    # the nominal model's run of the robust gains: its cost and numbers
+    nominal = CostFunction(s, [rpm], [wob], **kw)
+    r_nom = _result(nominal, 0, u, nominal([0], u[None])[0], hist, init=init, seed=seed,
+                    starts=starts)
+    rec = cost.record(0, u)
+    r_nom.cost, r_nom.nominal_cost = r.cost, r_nom.cost
+    r_nom.evaluations = int(cost.evaluations[0]) * samples + 1
+    r_nom.objective, r_nom.samples, r_nom.sampling = str(obj), samples, sampling
+    r_nom.sample_costs = [float(x) for x in rec.get("sample_costs", np.full(samples, PENALTY))]
+    return r_nom
 
 
 def serpentine_order(rpm, wob) -> np.ndarray:
