@@ -304,19 +304,26 @@ def cmd_tune(a) -> int:
     v.choice("--strategy", a.strategy, tuple(STRATEGIES))
     a.strategy = apply_bit_speed(a)
     v.choice("--init", a.init, ("rest", "steady"))
+    robust, grid = _robust_args(a)
     params = load_params(a.config)
     bounds, mode = tuning_choices(a, a.strategy)
     settings = SimSettings(duration=a.duration, window_start=a.window_start,
                            integrator=a.integrator)
-    r = tune(a.strategy, a.rpm, a.wob, params=params, settings=settings, init=a.init,
-             starts=a.starts, seed=a.seed, workers=a.workers, bounds=bounds or None,
-             wob_limit_mode=mode)
+    kw = dict(params=params, settings=settings, init=a.init, starts=a.starts, seed=a.seed,
+              workers=a.workers, bounds=bounds or None, wob_limit_mode=mode)
+    r = tune(a.strategy, a.rpm, a.wob, **kw, **robust)
+    compare = _robust_compare(a, r, kw, robust, grid) if grid is not None else None
     searched = dict(zip(STRATEGIES[r.strategy].gains, STRATEGIES[r.strategy].bounds(bounds)))
     if a.json:
         d = r.to_dict()
         out = {k: d[k] for k in TUNE_KEYS}
         out["bounds"] = {g: list(x) for g, x in searched.items()}
         out["wob_limit_mode"] = mode
+        if robust:
+            out.update({k: d[k] for k in ROBUST_KEYS})
+            out["seed"] = r.seed
+        if compare is not None:
+            out["compare"] = compare
         print_json(out)
         return 0
     print(f"strategy {r.strategy} at {r.rpm:g} RPM, {r.wob:g} kN (init {r.init}, "
@@ -325,6 +332,10 @@ def cmd_tune(a) -> int:
     strat = STRATEGIES[r.strategy]
     for g, x in r.gains.items():
         print(f"  {g:<4} = {x:12.6g} {strat.param(g).unit}")
+    if robust:
+        print(f"  robust cost ({r.objective} over {r.samples} {r.sampling} samples) = "
+              f"{r.cost:.6g} rad/s; these gains on the nominal model:")
+        r.cost = r.nominal_cost
     terms = f"RMS top-drive speed error {r.rms_top_error:.4g} rad/s"
     if strat.cost_has_bit_range:
         terms += f" + bit speed range {r.bit_range:.4g} rad/s"
@@ -335,7 +346,81 @@ def cmd_tune(a) -> int:
         stable = "infeasible"
     print(f"  SSS = {r.sss:.4g} ({stable}; stable below {settings.stable_tol:g}), "
           f"run status {r.status}, {r.evaluations} simulations")
+    if compare is not None:
+        n = compare["nominal_gains"]
+        print(f"  nominal gains {', '.join(f'{g}={x:.6g}' for g, x in n['gains'].items())}: "
+              f"robust cost {n['robust_cost']:.6g} rad/s; wrote {a.plot_compare}")
     return 0
+
+
+ROBUST_KEYS = ("objective", "samples", "sampling", "nominal_cost", "sample_costs")
+#: the --plot-compare grid unless --compare-rpm / --compare-wob say otherwise
+COMPARE_RPM, COMPARE_WOB = "40:160:5", "100:300:5"
+
+
+def _robust_args(a):
+    """``(robust keyword arguments of tune, compare grid (rpm, wob) or None)`` from --samples,
+    --objective, --sampling, --plot-compare, --compare-rpm/--compare-wob, all checked before
+    any run (the [uncertainty] table too)."""
+    from . import robust
+    from .uncertainty import from_toml
+    if a.samples is None:
+        for flag, x in (("--objective", a.objective), ("--sampling", a.sampling),
+                        ("--plot-compare", a.plot_compare), ("--compare-rpm", a.compare_rpm),
+                        ("--compare-wob", a.compare_wob)):
+            if x is not None:
+                raise v.InputError(f"{flag} needs --samples N (robust tuning)")
+        return {}, None
+    unc = from_toml(a.config) if a.config is not None else None
+    if unc is None:
+        raise v.InputError("--samples needs --config FILE with an [uncertainty] table (the "
+                           "distributions the models are sampled from)")
+    samples, obj, sampling = robust.check_request(a.samples, unc, a.objective, a.sampling)
+    grid = None
+    if a.plot_compare is not None:
+        from .files import figure_format
+        figure_format(a.plot_compare, "--plot-compare")
+        check_outputs((a.plot_compare, "--plot-compare"), inputs=[(a.config, "--config")])
+        grid = (v.grid_range("--compare-rpm", a.compare_rpm or COMPARE_RPM, unit="RPM",
+                             strictly_positive=True),
+                v.grid_range("--compare-wob", a.compare_wob or COMPARE_WOB, unit="kN",
+                             minimum=0.0))
+    elif a.compare_rpm is not None or a.compare_wob is not None:
+        raise v.InputError("--compare-rpm/--compare-wob need --plot-compare FILE")
+    return dict(samples=samples, uncertainty=unc, objective=str(obj),
+                sampling=sampling), grid
+
+
+def _robust_compare(a, r, kw, robust, grid) -> dict:
+    """Tune the nominal gains too, and map P(stick-slip) over the samples for both gain
+    sets on ``grid``; write the --plot-compare figure."""
+    from . import robust as R
+    from .plot_robust import plot_probability_compare
+    from .tuning import tune
+    nominal = tune(a.strategy, a.rpm, a.wob, **kw)
+    models = R.draw_models(kw["params"], robust["uncertainty"], robust["samples"], a.seed,
+                           robust["sampling"])
+    run = dict(models=models, settings=kw["settings"], init=kw["init"],
+               wob_limit_mode=kw["wob_limit_mode"], workers=kw["workers"])
+    j_nom, _ = R.robust_cost(a.strategy, a.rpm, a.wob, nominal.gains,
+                             objective=robust["objective"], params=kw["params"],
+                             bounds=kw["bounds"], **run)
+    rpm, wob = grid
+    maps = R.stick_slip_maps(a.strategy, {"nominal": nominal.gains, "robust": r.gains},
+                             rpm, wob, **run)
+    where = f"{r.samples} samples, SSS >= {kw['settings'].stable_tol:g}"
+    plot_probability_compare(rpm, wob, {
+        f"nominal gains\nJ = {nominal.cost:.4g} nominal, {j_nom:.4g} {r.objective}":
+            maps["nominal"][0],
+        f"robust gains\nJ = {r.nominal_cost:.4g} nominal, {r.cost:.4g} {r.objective}":
+            maps["robust"][0]},
+        path=a.plot_compare,
+        title=f"{r.strategy} tuned at {r.rpm:g} RPM, {r.wob:g} kN: P(stick-slip) over "
+              f"{where}")
+    return {"rpm": rpm, "wob": wob,
+            "nominal_gains": {"gains": nominal.gains, "cost": nominal.cost,
+                              "robust_cost": j_nom},
+            "probability_nominal": maps["nominal"][0], "probability_robust": maps["robust"][0]}
 
 
 def cmd_reproduce(a) -> int:
@@ -755,11 +840,26 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--starts", type=int, default=8,
                    help="starting points: the study's guess kP=1e4, kD=100 plus seeded others "
                         "(default 8)")
-    t.add_argument("--seed", type=int, default=0, help="seed of the extra starts (default 0)")
+    t.add_argument("--seed", type=int, default=0, help="seed of the extra starts and, with --samples, of the sampled models (default 0)")
     t.add_argument("--json", action="store_true",
                    help='print {"strategy", "gains": {name: value}, "cost" [rad/s], "sss", '
                         '"status", "evaluations", "bounds": {name: [lo, hi]} (the box '
                         'searched), "wob_limit_mode"}')
+    t.add_argument("--samples", type=int, default=None, metavar="N",
+                   help="robust tuning: minimise the objective over N models sampled from "
+                        "the [uncertainty] table of --config (drawn from --seed)")
+    t.add_argument("--objective", default=None, metavar="OBJ",
+                   help="with --samples: mean (default) or cvar:A, 0 < A < 1 (the mean of "
+                        "the worst 1-A fraction of the samples' costs)")
+    t.add_argument("--sampling", default=None, metavar="METHOD",
+                   help="with --samples: mc (default), sobol or lhs")
+    t.add_argument("--plot-compare", default=None, metavar="FILE.png",
+                   help="with --samples: also tune the nominal gains and write P(stick-slip) "
+                        "over the samples on a grid for both gain sets side by side")
+    t.add_argument("--compare-rpm", default=None, metavar="START:STOP:N",
+                   help=f"the --plot-compare grid's speeds [RPM] (default {COMPARE_RPM})")
+    t.add_argument("--compare-wob", default=None, metavar="START:STOP:N",
+                   help=f"the --plot-compare grid's weights-on-bit [kN] (default {COMPARE_WOB})")
     _run_options(t)
     _bit_speed_option(t)
     _tuning_options(t)
