@@ -127,7 +127,9 @@ def test_robust_gains_beat_the_nominal_gains_on_the_samples():
     """S2 at 60 RPM, 245 kN (the study's horizon): the nominal optimum kP ~ 4.0e4 sits at
     the edge of its steady basin and stick-slips on some of 8 samples; the robust search
     moves to kP ~ 2.7e4. Measured: mean cost over the samples 0.03339 (robust gains) vs
-    0.04340 (nominal gains); nominal-model cost 0.03302 vs 0.03153."""
+    0.04340 (nominal gains); nominal-model cost 0.03302 vs 0.03153 (README's numbers)."""
+    example = Path(__file__).resolve().parents[1] / "examples" / "uncertain.toml"
+    assert U.from_toml(example) == UNC and Parameters.from_toml(example) == NOMINAL
     kw = dict(starts=8, seed=0)
     nominal = T.tune("s2", 60, 245, **kw)
     robust = T.tune("s2", 60, 245, samples=8, uncertainty=UNC, **kw)
@@ -140,6 +142,11 @@ def test_robust_gains_beat_the_nominal_gains_on_the_samples():
     np.testing.assert_allclose(np.mean(robust.sample_costs), robust.cost, rtol=1e-14)
     # the nominal gains stick-slip on some samples: their J is ~1.6x the others'
     assert per_nom.max() > 1.5 * per_nom.min()
+    # the tail objective: CVaR_0.9 of 8 samples is the worst one (measured 0.03389 robust,
+    # 0.05240 for the nominal gains)
+    tail = T.tune("s2", 60, 245, samples=8, uncertainty=UNC, objective="cvar:0.9", **kw)
+    assert tail.cost == pytest.approx(0.03389, abs=5e-5) and tail.cost == max(tail.sample_costs)
+    assert R.cvar(per_nom, 0.9) == pytest.approx(0.05240, abs=5e-5)
 
 
 @pytest.mark.parametrize("objective", ["mean", "cvar:0.9"])

@@ -15,7 +15,7 @@ def plot_probability_compare(rpm, wob, panels: dict, path=None, title=None):
     rpm, wob = np.asarray(rpm, float), np.asarray(wob, float)
     with plt.rc_context({**STYLE, "axes.grid": False}):
         fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels) + 1.2, 4.4),
-                                 sharey=True, squeeze=False)
+                                 sharey=True, squeeze=False, layout="constrained")
         for ax, (label, p) in zip(axes[0], panels.items()):
             p = np.asarray(p, float)
             mesh = ax.pcolormesh(_edges(rpm), _edges(wob), p, vmin=0.0, vmax=1.0,
