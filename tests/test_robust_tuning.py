@@ -213,7 +213,8 @@ def test_bad_input():
                         (dict(samples=2, uncertainty=UNC, objective="cvar:1"), "objective"),
                         (dict(samples=2, uncertainty=UNC, objective="cvar:0"), "objective"),
                         (dict(samples=2, uncertainty=UNC, objective="cvar:x"), "objective"),
-                        (dict(samples=2, uncertainty=TABLE), "uncertainty")):
+                        (dict(samples=2, uncertainty=TABLE), "uncertainty"),
+                        (dict(samples=10 ** 12, uncertainty=UNC), "samples: robust tuning")):
         with pytest.raises(v.InputError, match=needle):
             T.tune("s1", 100, 245, **kw, **bad)
     with pytest.raises(v.InputError, match="tuning rule"):

@@ -170,11 +170,15 @@ def stick_slip_maps(strategy, gain_sets: dict, rpm, wob, *, models, settings=Non
     from .controllers import Strategy, get_strategy
     from .simulation import SimSettings
     from .uncertainty import stick_slip_probability
+    from . import budget
     s = strategy if isinstance(strategy, Strategy) else get_strategy(strategy)
     settings = SimSettings() if settings is None else settings
     R, W = np.meshgrid(np.asarray(rpm, float), np.asarray(wob, float))
+    budget.check_memory("samples", "P(stick-slip) maps", len(models) * R.size,
+                        budget.BYTES_PER_POINT["batch"])
     out = {}
     for name, gains in gain_sets.items():
+        gains = s.check_gains(gains)
         g = np.array([[gains[k] for k in s.gains]] * R.size)
         laws = s.law_batch(g, wob_limit_mode=wob_limit_mode)
         batch = prepare_samples(R.ravel(), W.ravel(), models, controls=laws, init=init,

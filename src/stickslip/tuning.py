@@ -595,6 +595,11 @@ def tune(strategy, rpm, wob, *, params: Parameters | None = None,
     if samples is None:
         cost = CostFunction(s, [rpm], [wob], **kw)
     else:
+        # before drawing: a round holds up to starts x 2 x n_gains candidates on every
+        # sample (rows of a batch), and the cache keeps two numbers per sample and candidate
+        per_sample = (starts * 2 * len(s.gains) * budget.BYTES_PER_POINT["batch"]
+                      + opts["max_evals"] * 16)
+        budget.check_memory("samples", f"robust tuning of {s.name}", samples, per_sample)
         models = robust.draw_models(params, uncertainty, samples, seed, sampling)
         cost = robust.RobustCost(s, [rpm], [wob], models=models, objective=obj, **kw)
     groups = _groups_for(cost, [0], starts, seed, opts, {0: x0} if x0 else {})
