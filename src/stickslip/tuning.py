@@ -18,6 +18,10 @@ weight-on-bit leaves ``(1 +- f) W_ref`` at any time of the run (engine status
 ``infeasible``): its run stops as soon as that is seen, which is exact, since no later
 part of the run can undo it.
 
+Robust tuning (``tune(..., samples=N, uncertainty=..., objective="mean" | "cvar:A")``) runs the
+same search on a cost over sampled models, :class:`stickslip.robust.RobustCost`
+(docs/model.md §8.1).
+
 Method: batched lockstep multi-start pattern search
 ---------------------------------------------------
 The gains are scaled to the unit cube (linearly between the study's bounds). Each start runs a
