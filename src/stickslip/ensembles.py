@@ -36,9 +36,10 @@ def prepare_samples(rpm, wob, models, *, control=None, init="rest",
     """Rows of every model in ``models`` (a sequence of Parameters) at every (rpm, wob)
     point (broadcast). ``controls`` (one law per point, as in
     :func:`stickslip.simulation.prepare`) replaces ``control`` where the points differ in
-    gains (a tuned map's per-point gains, the same for every model). Every model must discretise to the same chain (a geometry string's
-    sampled length that changes its element count is refused: the engine runs one chain
-    size per batch)."""
+    gains (a tuned map's per-point gains, the robust tuner's candidates; the same for every
+    model). Every model must discretise to the same chain (a geometry string's sampled
+    length that changes its element count is refused: the engine runs one chain size per
+    batch)."""
     models = list(models)
     if not models:
         raise v.InputError("samples must hold at least one model")
