@@ -377,7 +377,8 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
     restart       discard an existing checkpoint instead of resuming it
     progress      ``None``: a bar on stderr only if it is a terminal; ``True``/``False``
     workers       threads of the engine (default all cores); ``executor``: a
-                  ``concurrent.futures`` executor (or dask client) receiving chunks instead
+                  ``concurrent.futures`` executor or a dask.distributed Client receiving
+                  the chunks instead, all at once, each checkpointed as it finishes
     chunk_size    points per checkpointed chunk (results never depend on it)
     on_chunk      ``callback(done, total)`` after each saved chunk (monitoring, tests)
     attrs         extra global attributes of the dataset (a mapping, or a function returning
@@ -549,8 +550,9 @@ def _run_batch(req: _Request, records, ck, bar, on_chunk, workers, executor, chu
     todo = np.array([k for k in range(req.n) if k not in records], dtype=np.int64)
     if todo.size == 0:
         return
-    if chunk_size is None:
-        # ~20 checkpoints per map, but chunks big enough to keep every thread busy
+    if chunk_size is None and executor is None:
+        # ~20 checkpoints per map, but chunks big enough to keep every thread busy (an
+        # executor's chunks are run_rows's own, checkpointed as each one finishes)
         threads = E._resolve_workers(workers)
         chunk_size = max(4 * threads, math.ceil(req.n / 20))
 

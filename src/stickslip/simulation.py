@@ -6,6 +6,7 @@ Interface units: top-drive speed in RPM, weight-on-bit in kN, time in s.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass
 from typing import NamedTuple
@@ -280,21 +281,43 @@ def run_rows(fp, ip, z0, settings: SimSettings, *, todo=None, chunk_size=None, o
              workers=None, executor=None):
     """Run prepared rows (``todo``, default all, ``chunk_size`` at a time; ``on_chunk(idx,
     metrics)`` after each chunk): ``(out, status, metrics)``, the metrics None unless every
-    case ran. The run loop of :func:`run_batch`, shared with the sampled studies."""
+    case ran. The run loop of :func:`run_batch`, shared with the sampled studies.
+
+    ``executor`` (a ``concurrent.futures.Executor`` or a dask.distributed ``Client``):
+    every chunk (default :func:`stickslip.cluster.chunk_runs` runs) is submitted at once as
+    ``engine.run_arrays(..., workers=1)`` and ``on_chunk`` is called as each one finishes,
+    in any order, exactly once per chunk; the results are those of the local run."""
     from .metrics import summarize
 
     run = dict(settle_tol=settings.settle_tol, settle_hold=settings.settle_hold,
-               cycle_tol=settings.cycle_tol, workers=workers, executor=executor)
+               cycle_tol=settings.cycle_tol, workers=workers)
     n = fp.shape[0]
     todo = np.arange(n) if todo is None else np.asarray(todo, dtype=np.int64)
     out = np.full((n, E.NO), np.nan)
     status = np.full(n, -1, dtype=np.int64)
-    step = max(1, todo.size if chunk_size is None else int(chunk_size))
-    for start in range(0, todo.size, step):
-        idx = todo[start:start + step]
-        out[idx], status[idx], _ = E.run_arrays(fp[idx], ip[idx], z0[idx], **run)
-        if on_chunk is not None:
-            on_chunk(idx, summarize(fp[idx], out[idx], status[idx], settings.stable_tol))
+    if executor is None:
+        step = max(1, todo.size if chunk_size is None else int(chunk_size))
+        for start in range(0, todo.size, step):
+            idx = todo[start:start + step]
+            out[idx], status[idx], _ = E.run_arrays(fp[idx], ip[idx], z0[idx], **run)
+            if on_chunk is not None:
+                on_chunk(idx, summarize(fp[idx], out[idx], status[idx], settings.stable_tol))
+    else:
+        # every chunk out at once, each taken as it finishes (in any order: the results go
+        # by case index); one thread per task, the executor's slots are the parallelism
+        from .cluster import as_finished, chunk_runs
+        step = (chunk_runs(todo.size, executor) if chunk_size is None
+                else max(1, int(chunk_size)))
+        chunks = [todo[start:start + step] for start in range(0, todo.size, step)]
+        task = functools.partial(E.run_arrays, settle_tol=settings.settle_tol,
+                                 settle_hold=settings.settle_hold,
+                                 cycle_tol=settings.cycle_tol, workers=1)
+        jobs = ((fp[idx], ip[idx], z0[idx]) for idx in chunks)
+        for j, (o, st, _) in as_finished(executor, task, jobs):
+            idx = chunks[j]
+            out[idx], status[idx] = o, st
+            if on_chunk is not None:
+                on_chunk(idx, summarize(fp[idx], out[idx], status[idx], settings.stable_tol))
     metrics = (summarize(fp, out, status, settings.stable_tol) if todo.size == n
                else None)
     return out, status, metrics
