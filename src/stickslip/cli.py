@@ -10,6 +10,7 @@ import math
 import json
 import os
 import sys
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -150,6 +151,17 @@ def workers_arg(a):
     return v.workers(a.workers, numba.config.NUMBA_NUM_THREADS)
 
 
+@contextmanager
+def _executor(a):
+    """The executor of a sweep from --scheduler / --cluster (see :func:`_add_cluster_args`):
+    None (local threads, --workers), a Client of the running scheduler, or a Client of a
+    LocalCluster started here and closed on the way out (also on Ctrl-C). Bad values, an
+    unreachable scheduler or no dask.distributed: an InputError (one line, exit 2)."""
+    from .cluster import start
+    with start(getattr(a, "scheduler", None), getattr(a, "cluster", None)) as client:
+        yield client
+
+
 def check_outputs(*pairs, inputs=(), stdout=()):
     """Check every (path, option) output before a run starts: writable, no two the same, and
     none of them an input (``inputs``: (path, option) pairs, e.g. the --config file or the
@@ -267,13 +279,20 @@ def cmd_map(a) -> int:
         bounds = {}
     settings = SimSettings(duration=a.duration, window_start=a.window_start,
                            integrator=a.integrator)
+    workers = workers_arg(a)
+    if a.method == "linear":  # eigenvalues, no simulations: nothing for a cluster to run
+        from .cluster import parse_cluster
+        if a.cluster is not None:
+            parse_cluster(a.cluster)  # still a bad value is refused
+        a.scheduler = a.cluster = None
     try:
         # the checkpoint goes beside --out (FILE.nc.ckpt); without --out there is none
-        result = run_map(a.strategy, rpm, wob, init=a.init, method=a.method, params=params,
-                         settings=settings, gains=gains or None, out=a.out,
-                         restart=a.restart, progress=False if a.json else None,
-                         workers=workers_arg(a), warm_start=a.warm_start, seed=a.seed,
-                         bounds=bounds or None, wob_limit_mode=mode)
+        with _executor(a) as executor:
+            result = run_map(a.strategy, rpm, wob, init=a.init, method=a.method,
+                             params=params, settings=settings, gains=gains or None,
+                             out=a.out, restart=a.restart, progress=False if a.json else None,
+                             workers=workers, executor=executor, warm_start=a.warm_start,
+                             seed=a.seed, bounds=bounds or None, wob_limit_mode=mode)
     except MapInterrupted as e:
         sys.stderr.write(f"stickslip map: {e}\n")
         return exit_status()
@@ -350,8 +369,10 @@ def cmd_reproduce(a) -> int:
     check_plan_bounds(bounds)
     workers = workers_arg(a)
     try:
-        res = run_reproduce(a.out, quick=a.quick, seed=a.seed, params=params, workers=workers,
-                            bounds=bounds or None, wob_limit_mode=mode)
+        with _executor(a) as executor:
+            res = run_reproduce(a.out, quick=a.quick, seed=a.seed, params=params,
+                                workers=workers, bounds=bounds or None, wob_limit_mode=mode,
+                                executor=executor)
     except MapInterrupted as e:
         sys.stderr.write(f"stickslip reproduce: {e}\n")
         return exit_status()
@@ -398,11 +419,14 @@ def cmd_compare(a) -> int:
     cfg = tuning_from_toml(a.config)  # the config's [tuning] serves the tuned maps
     settings = SimSettings(duration=a.duration, window_start=a.window_start,
                            integrator=a.integrator)
+    workers = workers_arg(a)
     try:
-        result = run_compare(names, rpm, wob, params=params, settings=settings, init=a.init,
-                             out=a.out, workers=workers_arg(a), seed=a.seed,
-                             warm_start=a.warm_start, bounds=cfg["bounds"] or None,
-                             wob_limit_mode=cfg["wob_limit"] or "saturate", progress=True)
+        with _executor(a) as executor:
+            result = run_compare(names, rpm, wob, params=params, settings=settings,
+                                 init=a.init, out=a.out, workers=workers, seed=a.seed,
+                                 warm_start=a.warm_start, bounds=cfg["bounds"] or None,
+                                 wob_limit_mode=cfg["wob_limit"] or "saturate",
+                                 progress=True, executor=executor)
     except MapInterrupted as e:
         sys.stderr.write(f"stickslip compare: {e}\n")
         return exit_status()
@@ -679,6 +703,18 @@ def _workers_option(p):
                    help="threads, 1 to the number of cores (default: all cores)")
 
 
+def _add_cluster_args(p):
+    """--scheduler / --cluster of a sweep (one or the other); the command runs its cases
+    on ``with _executor(a) as executor: ...``."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the cases on the running dask.distributed scheduler at ADDRESS "
+                        "(e.g. tcp://HOST:8786; needs stickslip[distributed])")
+    g.add_argument("--cluster", default=None, metavar="local:N",
+                   help="run the cases on a dask LocalCluster of N worker processes of one "
+                        "thread each, started for this command (needs stickslip[distributed])")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="stickslip", description="Torsional stick-slip of drill-strings. " + UNITS)
     p.add_argument("--version", action="version", version=f"stickslip {__version__}")
@@ -742,6 +778,7 @@ def build_parser() -> argparse.ArgumentParser:
     _tuning_options(m)
     _config_option(m)
     _workers_option(m)
+    _add_cluster_args(m)
     m.set_defaults(func=cmd_map)
 
     t = sub.add_parser("tune", help="tune a strategy's gains at one operating point",
@@ -797,6 +834,7 @@ def build_parser() -> argparse.ArgumentParser:
     _run_options(co)
     _config_option(co)
     _workers_option(co)
+    _add_cluster_args(co)
     co.set_defaults(func=cmd_compare)
 
     c = sub.add_parser("selfcheck", help="run the numerical self-checks (exit 1 if any fails)",
@@ -827,6 +865,7 @@ def build_parser() -> argparse.ArgumentParser:
     _tuning_options(r)
     _config_option(r)
     _workers_option(r)
+    _add_cluster_args(r)
     r.set_defaults(func=cmd_reproduce)
     an = sub.add_parser("analyze", help="stick-slip severity of a measured log",
                         description="Measure the stick-slip of a log: SSS, stick fraction, "

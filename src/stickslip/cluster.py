@@ -117,7 +117,7 @@ def start(scheduler: str | None = None, cluster: str | None = None,
     local = None
     if n is not None:
         local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                             dashboard_address=None)
+                             dashboard_address=":0")
         client = Client(local)
     else:
         try:

@@ -189,7 +189,8 @@ def _folder(folder) -> Path:
 def run_compare(strategies, rpm=None, wob=None, *, params: Parameters | None = None,
                 settings: SimSettings | None = None, init: str = "rest", out=None,
                 workers=None, seed: int = 0, warm_start: bool = False, bounds=None,
-                wob_limit_mode: str = "saturate", progress=None) -> CompareResult:
+                wob_limit_mode: str = "saturate", progress=None,
+                executor=None) -> CompareResult:
     """Every strategy's map on the same grid (``rpm`` [RPM], ``wob`` [kN]; default the
     study's 10 x 10) and string (``params``), tuned where it has free gains (``seed``,
     ``warm_start``, ``bounds`` {gain: (lo, hi)} for the gains a strategy has, and
@@ -199,7 +200,8 @@ def run_compare(strategies, rpm=None, wob=None, *, params: Parameters | None = N
     (with run_map's checkpoint beside it while it runs, so an interrupted compare resumes)
     and the scoreboard's ``compare.json``. ``progress``: one line per strategy on stderr
     (None: when stderr is a terminal; True: always; False: never), and the maps' progress
-    bars when stderr is a terminal (not with False).
+    bars when stderr is a terminal (not with False). ``executor`` (a ``concurrent.futures``
+    executor or a dask Client) runs the maps' cases (:func:`stickslip.maps.run_map`).
     """
     names = check_strategies(strategies)
     if progress not in (None, True, False):
@@ -220,7 +222,8 @@ def run_compare(strategies, rpm=None, wob=None, *, params: Parameters | None = N
                              f"{rpm.size} rpm\n")
         maps[s] = run_map(s, rpm, wob, init=init, params=params, settings=settings,
                           out=None if folder is None else folder / map_file(s),
-                          workers=workers, progress=False if progress is False else None,
+                          workers=workers, executor=executor,
+                          progress=False if progress is False else None,
                           seed=seed,
                           warm_start=warm_start and kind == "tuned", **opts)
         if say:

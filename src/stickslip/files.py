@@ -21,6 +21,7 @@ size cap, and never blocking on a FIFO.
 """
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import re
@@ -404,4 +405,16 @@ def write_netcdf(ds, path, name="output"):
     (ENOSPC) that leaves nothing behind. Map datasets are small (kilobytes to megabytes).
     """
     check_writable(path, name)
-    atomic_write_bytes(path, ds.to_netcdf(engine="h5netcdf"), name)
+    with _local_dask():
+        data = ds.to_netcdf(engine="h5netcdf")
+    atomic_write_bytes(path, data, name)
+
+
+def _local_dask():
+    """A dask.distributed Client set as dask's default scheduler (a map run on a cluster)
+    makes xarray take a cluster-wide lock named after the target of a write, which an
+    in-memory write has not (it fails); the datasets are numpy arrays: no dask at all."""
+    if "dask" not in sys.modules:
+        return contextlib.nullcontext()
+    import dask
+    return dask.config.set(scheduler="synchronous")

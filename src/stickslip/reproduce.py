@@ -249,7 +249,8 @@ def _map_numbers(m_sss, m_status, tol) -> tuple[float, float | None]:
     return float(np.mean(st)), mx
 
 
-def _sensitivity_data(plan: Plan, params, settings, maps, workers) -> xr.Dataset:
+def _sensitivity_data(plan: Plan, params, settings, maps, workers,
+                      executor=None) -> xr.Dataset:
     """S2 and S3 tuned on the coarse grid for every kW upper bound under both readings of
     the weight-on-bit limit. Points of a tuned map are tuned independently (cold, no warm
     start), so where the bound and the reading are the tuned map's own, its values at the
@@ -277,7 +278,7 @@ def _sensitivity_data(plan: Plan, params, settings, maps, workers) -> xr.Dataset
                     m = run_map(name, a["rpm"], a["wob"], params=params, settings=settings,
                                 seed=plan.seed, tune_options=dict(plan.tune_options) or None,
                                 bounds=b, wob_limit_mode=mode, checkpoint=False,
-                                progress=False, workers=workers)
+                                progress=False, workers=workers, executor=executor)
                     sss, status, kw = m.sss, m.status, m.gains["kW"]
                 f, x = _map_numbers(sss, status, tol)
                 frac[i, j, q] = f
@@ -334,12 +335,13 @@ class ReproduceResult:
 
 def run_reproduce(out="results", *, quick=False, seed=0, params: Parameters | None = None,
                   workers=None, progress=None, bounds: dict | None = None,
-                  wob_limit_mode: str = "saturate") -> ReproduceResult:
+                  wob_limit_mode: str = "saturate", executor=None) -> ReproduceResult:
     """Run every stage into ``out`` and write summary.json, report.md and report.html.
     The folder is locked for the whole run (a second run into it is refused), and the
     summary and report are written only if every stage's file holds this run's data.
     ``bounds`` ``{gain: (lo, hi)}`` apply to every tuned strategy with that gain;
-    ``wob_limit_mode`` is the reading of the weight-on-bit limit of the tuned maps."""
+    ``wob_limit_mode`` is the reading of the weight-on-bit limit of the tuned maps;
+    ``executor`` (a ``concurrent.futures`` executor or a dask Client) runs the maps' cases."""
     params = params or Parameters()
     settings = SimSettings()
     plan = Plan.make(bool(quick), seed, bounds, wob_limit_mode)
@@ -354,7 +356,7 @@ def run_reproduce(out="results", *, quick=False, seed=0, params: Parameters | No
     from .files import check_writable
     check_writable(out / "summary.json", "--out")
     with _folder_lock(out):
-        return _run_all(out, params, settings, plan, workers, progress)
+        return _run_all(out, params, settings, plan, workers, progress, executor)
 
 
 @contextmanager
@@ -401,7 +403,8 @@ def _check_stage_files(all_stages, fingerprints: dict, out: Path):
                                f"run again")
 
 
-def _run_all(out: Path, params, settings, plan: Plan, workers, progress) -> ReproduceResult:
+def _run_all(out: Path, params, settings, plan: Plan, workers, progress,
+             executor=None) -> ReproduceResult:
     from . import plotting
     from .report_study import build_report
     from .report import to_html, to_markdown
@@ -414,7 +417,7 @@ def _run_all(out: Path, params, settings, plan: Plan, workers, progress) -> Repr
         if show:  # one line per stage; a map draws its own point bar beneath it
             sys.stderr.write(f"[{i}/{len(all_stages)}] {st.figure}: {st.title}\n")
         ds, seconds, was_reused = _run_stage(st, params, settings, out, workers, progress,
-                                             plan, maps)
+                                             plan, maps, executor)
         data[st.key] = ds
         if st.kind == "map":
             maps[st.key] = MapResult(ds)
@@ -461,7 +464,8 @@ def _run_all(out: Path, params, settings, plan: Plan, workers, progress) -> Repr
                            figures=figures)
 
 
-def _run_stage(st: Stage, params, settings, out: Path, workers, progress, plan, maps):
+def _run_stage(st: Stage, params, settings, out: Path, workers, progress, plan, maps,
+               executor=None):
     """The stage's dataset, its compute time [s] and whether it was reused from ``out``.
     A reused stage reports the time it took when it was computed."""
     t0 = time.perf_counter()
@@ -478,11 +482,11 @@ def _run_stage(st: Stage, params, settings, out: Path, workers, progress, plan, 
         # run_map writes the NetCDF (with the fingerprint) before it removes the checkpoint
         m = run_map(params=params, settings=settings, checkpoint=out / f"{st.figure}.nc.ckpt",
                     out=nc, attrs=provenance, progress=progress, workers=workers,
-                    **st.map_args)
+                    executor=executor, **st.map_args)
         ds = m.dataset
     else:
         ds = (_bit_rock_data(params) if st.kind == "bit_rock"
-              else _sensitivity_data(plan, params, settings, maps, workers)
+              else _sensitivity_data(plan, params, settings, maps, workers, executor)
               if st.kind == "sensitivity"
               else _time_series_data(params, settings, workers))
         ds.attrs.update(provenance())

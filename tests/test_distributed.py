@@ -1,0 +1,203 @@
+"""The executor path of the run loop on a real dask.distributed LocalCluster (2 worker
+processes, one thread each) and on a thread pool: every chunk out at once, handled as it
+finishes, results bit-identical to the local run; a worker killed mid-run loses nothing
+and counts nothing twice; the map's checkpoint resumes on the cluster to the same file;
+the CLI's --cluster / --scheduler."""
+import os
+import signal
+import socket
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed")
+
+from stickslip import cli  # noqa: E402
+from stickslip import cluster  # noqa: E402
+from stickslip.maps import MapInterrupted, run_map  # noqa: E402
+from stickslip.simulation import SimSettings, prepare, run_rows  # noqa: E402
+
+# a 10 x 10 grid of the study's 2-DOF at imposed speed, most of it in stick-slip
+RPM = np.linspace(40.0, 160.0, 10)
+WOB = np.linspace(100.0, 300.0, 10)
+SHORT = SimSettings(duration=40.0, window_start=20.0)
+
+
+@pytest.fixture(scope="module")
+def client():
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=":0") as lc, distributed.Client(lc) as c:
+        yield c
+
+
+def _rows(settings=SHORT):
+    r, w = np.meshgrid(RPM, WOB)
+    return prepare(r.ravel(), w.ravel(), settings=settings)
+
+
+def _same(a, b):
+    for x, y in zip(a[:2], b[:2]):
+        np.testing.assert_array_equal(x, y)  # bit for bit (NaN where both are NaN)
+    assert a[2].keys() == b[2].keys()
+    for k in a[2]:
+        np.testing.assert_array_equal(a[2][k], b[2][k])
+
+
+def _run(executor, todo=None, chunk_size=None, settings=SHORT):
+    fp, ip, z0 = _rows(settings)
+    seen = []
+    res = run_rows(fp, ip, z0, settings, todo=todo, chunk_size=chunk_size,
+                   on_chunk=lambda idx, m: seen.append((idx.copy(), m)), executor=executor)
+    return res, seen
+
+
+def _once_each(seen, todo):
+    got = np.sort(np.concatenate([idx for idx, _ in seen]))
+    np.testing.assert_array_equal(got, np.sort(todo))  # every case once, none twice
+
+
+@pytest.mark.parametrize("kind", ["threads", "cluster"])
+def test_executor_results_bit_identical_and_chunks_reported_once(kind, client):
+    fp, ip, z0 = _rows()
+    local = run_rows(fp, ip, z0, SHORT, workers=2)
+    assert np.any(local[2]["sss"] > SHORT.stable_tol)  # stick-slip cases among them
+    if kind == "threads":
+        with ThreadPoolExecutor(2) as ex:
+            res, seen = _run(ex)
+    else:
+        res, seen = _run(client)
+    _same(res, local)
+    # the default chunk: 100 cases on 2 slots, CHUNKS_PER_SLOT chunks each
+    assert len(seen) == 2 * cluster.CHUNKS_PER_SLOT
+    _once_each(seen, np.arange(100))
+    for idx, m in seen:  # each chunk's metrics are its own cases'
+        np.testing.assert_array_equal(m["sss"], local[2]["sss"][idx])
+
+
+def test_cluster_runs_a_subset_in_small_chunks(client):
+    fp, ip, z0 = _rows()
+    todo = np.arange(3, 100, 2)
+    local = run_rows(fp, ip, z0, SHORT, todo=todo, workers=2)
+    res, seen = _run(client, todo=todo, chunk_size=7)
+    for x, y in zip(res[:2], local[:2]):
+        np.testing.assert_array_equal(x, y)
+    assert res[2] is None and len(seen) == 7  # 49 cases in chunks of 7
+    _once_each(seen, todo)
+
+
+def test_worker_killed_mid_run_loses_nothing_and_counts_nothing_twice(client):
+    long = SimSettings(duration=200.0, window_start=100.0)
+    fp, ip, z0 = _rows(long)
+    local = run_rows(fp, ip, z0, long, workers=2)
+    killed = []
+
+    def on_chunk(idx, m):
+        seen.append(idx.copy())
+        if killed:
+            return
+        busy = {w: k for w, k in client.processing().items() if k}
+        assert busy  # the other chunks are still running: kill a worker in the middle
+        addr = sorted(busy)[0]
+        killed.append((addr, len(busy[addr])))
+        pid = client.run(os.getpid, workers=[addr])[addr]
+        os.kill(pid, signal.SIGKILL)  # the worker process dies at once, its chunk unfinished
+
+    seen = []
+    res = run_rows(fp, ip, z0, long, chunk_size=4, on_chunk=on_chunk, executor=client)
+    _same(res, local)
+    _once_each([(i, None) for i in seen], np.arange(100))
+    assert len(seen) == 25
+    addr, tasks = killed[0]
+    assert tasks >= 1
+    client.wait_for_workers(2, timeout=60)  # the nanny restarted it, under a new address
+    assert addr not in client.scheduler_info()["workers"]
+
+
+def test_map_interrupted_and_resumed_on_the_cluster_writes_the_same_file(client, tmp_path):
+    ref = tmp_path / "local.nc"
+    run_map(rpm=RPM, wob=WOB, settings=SHORT, out=ref, workers=2, progress=False)
+    out = tmp_path / "cluster.nc"
+    calls = []
+
+    def stop(done, total):
+        calls.append(done)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(MapInterrupted):
+        run_map(rpm=RPM, wob=WOB, settings=SHORT, out=out, executor=client, chunk_size=10,
+                on_chunk=stop, progress=False)
+    assert calls == [10, 20, 30] and not out.exists()
+    assert (tmp_path / "cluster.nc.ckpt").exists()
+    resumed = []
+    run_map(rpm=RPM, wob=WOB, settings=SHORT, out=out, executor=client, chunk_size=10,
+            on_chunk=lambda done, total: resumed.append(done), progress=False)
+    assert resumed == [40, 50, 60, 70, 80, 90, 100]  # only the 70 cases left, once each
+    assert out.read_bytes() == ref.read_bytes()
+    assert not (tmp_path / "cluster.nc.ckpt").exists()
+
+
+def test_tuned_point_on_the_cluster_equals_local(client):
+    from stickslip.tuning import tune
+    kw = dict(settings=SHORT, starts=2, options={"max_evals": 40})
+    local = tune("s2", 80, 200, workers=2, **kw)
+    dist = tune("s2", 80, 200, executor=client, **kw)
+    assert dist.gains == local.gains and dist.cost == local.cost
+    assert dist.evaluations == local.evaluations and dist.evaluations > 2
+
+
+# --- the CLI ----------------------------------------------------------------------------------
+def _one_line_exit_2(capsys, argv):
+    with pytest.raises(SystemExit) as e:
+        cli.main(argv)
+    assert e.value.code == 2
+    return _err(capsys)
+
+
+def _err(capsys):
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    return err
+
+
+@pytest.mark.parametrize("bad", ["local:0", "local:x", "other:2", "local:", "local:-1"])
+def test_bad_cluster_value_one_line_exit_2(bad, capsys):
+    assert cli.main(["map", "--rpm", "80:80:1", "--wob", "200:200:1", "--cluster", bad]) == 2
+    err = _err(capsys)
+    assert "--cluster must be local:N with N >= 1" in err
+
+
+def test_scheduler_and_cluster_exclude_each_other(capsys):
+    err = _one_line_exit_2(capsys, ["map", "--scheduler", "tcp://127.0.0.1:1",
+                                    "--cluster", "local:2"])
+    assert "not allowed with argument" in err
+
+
+def test_unreachable_scheduler_one_line_exit_2(capsys):
+    with socket.socket() as s:  # a port nobody listens on: bound, then closed
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    assert cli.main(["map", "--rpm", "80:80:1", "--wob", "200:200:1", "--duration", "40",
+                     "--window-start", "20", "--scheduler", f"tcp://127.0.0.1:{port}"]) == 2
+    err = _err(capsys)
+    assert f"--scheduler: cannot reach a dask scheduler at tcp://127.0.0.1:{port} within 5 s" in err
+
+
+@pytest.mark.parametrize("option", [["--cluster", "local:2"], ["--scheduler", "tcp://h:1"]])
+def test_without_distributed_the_options_say_how_to_install(option, capsys, monkeypatch):
+    monkeypatch.setitem(__import__("sys").modules, "distributed", None)  # import fails
+    assert cli.main(["map", "--rpm", "80:80:1", "--wob", "200:200:1", *option]) == 2
+    err = _err(capsys)
+    assert f"{option[0]} needs dask.distributed: pip install 'stickslip[distributed]'" in err
+
+
+def test_cli_map_on_a_local_cluster_equals_threads(capsys):
+    import json
+    argv = ["map", "--rpm", "40:160:4", "--wob", "100:300:3", "--duration", "40",
+            "--window-start", "20", "--json"]
+    assert cli.main(argv + ["--workers", "2"]) == 0
+    local = json.loads(capsys.readouterr().out)
+    assert cli.main(argv + ["--cluster", "local:2"]) == 0
+    dist = json.loads(capsys.readouterr().out)
+    assert dist == local
