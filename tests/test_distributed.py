@@ -27,7 +27,16 @@ SHORT = SimSettings(duration=40.0, window_start=20.0)
 @pytest.fixture(scope="module")
 def client():
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0") as lc, distributed.Client(lc) as c:
+                                  dashboard_address=":0") as lc, \
+            distributed.Client(lc, set_as_default=False) as c:  # as the CLI's: not dask's default
+        yield c
+
+
+@pytest.fixture
+def cluster_default(client):
+    """A client of the same cluster that is dask's default scheduler (a user's usual
+    Client(...)): xarray then locks its writes through the cluster unless told not to."""
+    with distributed.Client(client.scheduler.address) as c:
         yield c
 
 
@@ -114,7 +123,9 @@ def test_worker_killed_mid_run_loses_nothing_and_counts_nothing_twice(client):
     assert addr not in client.scheduler_info()["workers"]
 
 
-def test_map_interrupted_and_resumed_on_the_cluster_writes_the_same_file(client, tmp_path):
+def test_map_interrupted_and_resumed_on_the_cluster_writes_the_same_file(cluster_default,
+                                                                         tmp_path):
+    client = cluster_default
     ref = tmp_path / "local.nc"
     run_map(rpm=RPM, wob=WOB, settings=SHORT, out=ref, workers=2, progress=False)
     out = tmp_path / "cluster.nc"

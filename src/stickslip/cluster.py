@@ -62,7 +62,8 @@ def as_finished(executor, fn, jobs):
         futs = [executor.submit(fn, *args, pure=False) for args in jobs]
         pos = {f.key: j for j, f in enumerate(futs)}
         try:
-            for f, result in as_completed(futs, with_results=True):
+            # this client's loop: it need not be the default client
+            for f, result in as_completed(futs, loop=executor.loop, with_results=True):
                 yield pos[f.key], result
         finally:
             executor.cancel([f for f in futs if not f.done()])
@@ -118,10 +119,10 @@ def start(scheduler: str | None = None, cluster: str | None = None,
     if n is not None:
         local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                              dashboard_address=":0")
-        client = Client(local)
+        client = Client(local, set_as_default=False)
     else:
         try:
-            client = Client(scheduler, timeout=timeout)
+            client = Client(scheduler, timeout=timeout, set_as_default=False)
         except (OSError, TimeoutError, ValueError, TypeError) as e:
             raise v.InputError(f"--scheduler: cannot reach a dask scheduler at {scheduler} "
                                f"within {timeout:g} s ({v.one_line(e)})") from None
