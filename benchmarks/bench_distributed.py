@@ -17,7 +17,7 @@ its runs (submission, (de)serialisation, scheduling, the result's return); fitte
 squares to the medians T(c) against runs / c. The 10^7-run estimate on 100 cores applies
 the same model (--chunk for the chunk size), and also states the bound if the scheduler
 handled every chunk's overhead one after the other (a central scheduler: not divided by
-the cores).
+the cores). The overhead is also measured alone: --rounds batches of 400 tasks of no runs.
 
     python benchmarks/bench_distributed.py
     python benchmarks/bench_distributed.py --runs 5000 --rounds 2 --chunks 50,500
@@ -25,11 +25,14 @@ the cores).
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import statistics
 import time
 
 import numpy as np
+
+EMPTY_TASKS = 400
 
 
 def _timed(fn):
@@ -46,7 +49,7 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("--runs", type=int, default=20000)
     p.add_argument("--rounds", type=int, default=3)
-    p.add_argument("--chunks", default="20,100,500,2000",
+    p.add_argument("--chunks", default="20,100,500,1000,2000",
                    help="chunk sizes of the cluster path (runs per task), comma-separated")
     p.add_argument("--study-runs", type=float, default=1e7)
     p.add_argument("--study-cores", type=int, default=100)
@@ -56,9 +59,11 @@ def main():
     from distributed import Client, LocalCluster
 
     from stickslip import cluster
+    from stickslip import engine as E
     from stickslip.simulation import SimSettings, prepare, run_rows
 
     chunks = [int(c) for c in a.chunks.split(",")]
+    slots = 2
     s = SimSettings()
     r, w = np.meshgrid(np.linspace(40.0, 160.0, 10), np.linspace(100.0, 300.0, 10))
     reps = -(-a.runs // 100)
@@ -74,11 +79,18 @@ def main():
         run_rows(fp[:200], ip[:200], z0[:200], s, workers=2)
         run_rows(fp[:200], ip[:200], z0[:200], s, executor=client, chunk_size=50)
         auto = cluster.chunk_runs(n, client)
-        configs = ["threads"] + [f"cluster c={c}" for c in chunks] + [f"cluster auto c={auto}"]
-        sizes = {f"cluster c={c}": c for c in chunks} | {f"cluster auto c={auto}": auto}
+        sizes = {f"cluster c={c}": c for c in chunks}
+        if auto not in chunks:
+            sizes[f"cluster auto c={auto}"] = auto
+        configs = ["threads", *sizes]
         times = {k: [] for k in configs}
         identical = True
+        empty = []  # the overhead alone: tasks of no runs, the same path
+        task = functools.partial(E.run_arrays, workers=1)
+        jobs = [(fp[:0], ip[:0], z0[:0])] * EMPTY_TASKS
         for _ in range(a.rounds):
+            t, _ = _timed(lambda: list(cluster.as_finished(client, task, jobs)))
+            empty.append(t * slots / EMPTY_TASKS)
             t, ref = _timed(lambda: run_rows(fp, ip, z0, s, workers=2))
             times["threads"].append(t)
             for k, c in sizes.items():
@@ -102,7 +114,6 @@ def main():
     print(f"cluster results bit-identical to the threads': {identical}")
 
     # fit T(c) = A + B * (n / c): A = n * cost / slots, B = overhead / slots
-    slots = 2
     x = np.array([n / c for c in sizes.values()], float)
     y = np.array([med[k] for k in sizes], float)
     B, A = np.polyfit(x, y, 1)
@@ -110,6 +121,9 @@ def main():
     thread_cost = med["threads"] * slots / n
     print(f"fit over the chunk sizes: per-run cost {cost * 1e3:.3f} ms (core-seconds; "
           f"threads: {thread_cost * 1e3:.3f} ms), per-chunk overhead {overhead * 1e3:.2f} ms")
+    print(f"measured alone ({EMPTY_TASKS} tasks of no runs): per-chunk overhead "
+          f"{statistics.median(empty) * 1e3:.2f} ms (core-seconds; rounds: "
+          + ", ".join(f"{e * 1e3:.2f}" for e in empty) + ")")
     c = a.chunk or cluster.CHUNK_RUNS
     N, cores = a.study_runs, a.study_cores
     n_chunks = N / c
