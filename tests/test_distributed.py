@@ -149,13 +149,14 @@ def test_map_interrupted_and_resumed_on_the_cluster_writes_the_same_file(cluster
     assert not (tmp_path / "cluster.nc.ckpt").exists()
 
 
-def test_tuned_point_on_the_cluster_equals_local(client):
-    from stickslip.tuning import tune
-    kw = dict(settings=SHORT, starts=2, options={"max_evals": 40})
-    local = tune("s2", 80, 200, workers=2, **kw)
-    dist = tune("s2", 80, 200, executor=client, **kw)
-    assert dist.gains == local.gains and dist.cost == local.cost
-    assert dist.evaluations == local.evaluations and dist.evaluations > 2
+def test_tuned_map_on_the_cluster_equals_local(client):
+    # tune_grid's cost function runs every poll's batch through run_rows's executor path
+    kw = dict(rpm=[60.0, 120.0], wob=[200.0], settings=SHORT, progress=False,
+              tune_options={"starts": 2, "max_evals": 40})
+    local = run_map("s2", workers=2, **kw)
+    dist = run_map("s2", executor=client, **kw)
+    assert dist.identical(local)
+    assert np.all(np.asarray(local["evaluations"]) > 2)
 
 
 # --- the CLI ----------------------------------------------------------------------------------
@@ -212,3 +213,14 @@ def test_cli_map_on_a_local_cluster_equals_threads(capsys):
     assert cli.main(argv + ["--cluster", "local:2"]) == 0
     dist = json.loads(capsys.readouterr().out)
     assert dist == local
+
+
+def test_cli_map_on_a_running_scheduler_equals_threads(client, capsys, tmp_path):
+    import json
+    argv = ["map", "--rpm", "40:160:3", "--wob", "100:300:3", "--duration", "40",
+            "--window-start", "20", "--json"]
+    assert cli.main(argv + ["--workers", "2"]) == 0
+    local = json.loads(capsys.readouterr().out)
+    assert cli.main(argv + ["--scheduler", client.scheduler.address]) == 0
+    assert json.loads(capsys.readouterr().out) == local
+    assert len(client.scheduler_info()["workers"]) == 2  # the cluster is left running

@@ -19,7 +19,7 @@ from . import validation as v
 # runs per chunk sent to an executor, at most (fewer when the batch is small: every slot
 # gets CHUNKS_PER_SLOT chunks). Chosen from benchmarks/bench_distributed.py (docs/choices.md,
 # "Running on a cluster")
-CHUNK_RUNS = 500
+CHUNK_RUNS = 1000
 CHUNKS_PER_SLOT = 4
 # seconds to reach a scheduler before --scheduler gives up
 CONNECT_TIMEOUT = 5.0
