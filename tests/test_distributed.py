@@ -196,6 +196,14 @@ def test_unreachable_scheduler_one_line_exit_2(capsys):
     assert f"--scheduler: cannot reach a dask scheduler at tcp://127.0.0.1:{port} within 5 s" in err
 
 
+@pytest.mark.parametrize("address", ["nonsense", "tcp://[::1"])
+def test_malformed_scheduler_address_one_line_exit_2(address, capsys):
+    assert cli.main(["map", "--rpm", "80:80:1", "--wob", "200:200:1",
+                     "--scheduler", address]) == 2
+    assert f"--scheduler: {address!r} is not a scheduler address such as tcp://HOST:8786" \
+        in _err(capsys)
+
+
 @pytest.mark.parametrize("option", [["--cluster", "local:2"], ["--scheduler", "tcp://h:1"]])
 def test_without_distributed_the_options_say_how_to_install(option, capsys, monkeypatch):
     monkeypatch.setitem(__import__("sys").modules, "distributed", None)  # import fails

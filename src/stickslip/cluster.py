@@ -9,6 +9,7 @@ imports it unless a cluster is asked for.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import logging
 import math
 import os
 import sys
@@ -117,13 +118,17 @@ def start(scheduler: str | None = None, cluster: str | None = None,
 
     local = None
     if n is not None:
+        # its workers' warnings (e.g. a task cancelled by Ctrl-C) are not the user's
         local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                             dashboard_address=":0")
+                             dashboard_address=":0", silence_logs=logging.ERROR)
         client = Client(local, set_as_default=False)
     else:
         try:
             client = Client(scheduler, timeout=timeout, set_as_default=False)
-        except (OSError, TimeoutError, ValueError, TypeError) as e:
+        except (ValueError, TypeError) as e:  # not an address at all
+            raise v.InputError(f"--scheduler: {scheduler!r} is not a scheduler address such "
+                               f"as tcp://HOST:8786 ({v.one_line(e)})") from None
+        except (OSError, TimeoutError) as e:
             raise v.InputError(f"--scheduler: cannot reach a dask scheduler at {scheduler} "
                                f"within {timeout:g} s ({v.one_line(e)})") from None
     try:
