@@ -232,3 +232,20 @@ def test_cli_map_on_a_running_scheduler_equals_threads(client, capsys, tmp_path)
     assert cli.main(argv + ["--scheduler", client.scheduler.address]) == 0
     assert json.loads(capsys.readouterr().out) == local
     assert len(client.scheduler_info()["workers"]) == 2  # the cluster is left running
+
+
+def test_cli_compare_on_a_local_cluster_equals_threads(capsys):
+    import json
+    argv = ["compare", "--strategies", "imposed", "--rpm", "40:160:3", "--wob", "100:300:2",
+            "--duration", "40", "--window-start", "20", "--json"]
+    assert cli.main(argv + ["--workers", "2"]) == 0
+    local = json.loads(capsys.readouterr().out)
+    assert cli.main(argv + ["--cluster", "local:2"]) == 0
+    assert json.loads(capsys.readouterr().out) == local
+
+
+def test_reproduce_refuses_a_bad_cluster_before_writing(tmp_path, capsys):
+    out = tmp_path / "results"
+    assert cli.main(["reproduce", "--quick", "--out", str(out), "--cluster", "local:0"]) == 2
+    assert "--cluster must be local:N" in _err(capsys)
+    assert not out.exists()
