@@ -249,3 +249,15 @@ def test_reproduce_refuses_a_bad_cluster_before_writing(tmp_path, capsys):
     assert cli.main(["reproduce", "--quick", "--out", str(out), "--cluster", "local:0"]) == 2
     assert "--cluster must be local:N" in _err(capsys)
     assert not out.exists()
+
+
+def test_recorded_batch_on_the_cluster_equals_local(client):
+    from stickslip.parameters import Parameters
+    from stickslip.simulation import run_batch
+    kw = dict(rpm=[50.0, 80.0, 120.0], wob=[250.0, 200.0, 150.0], settings=SHORT, record=True,
+              sample_interval=0.05, params=Parameters())
+    local = run_batch(workers=2, **kw)
+    dist = run_batch(executor=client, **kw)
+    assert local.rec.shape == dist.rec.shape and local.rec.shape[:2] == (3, local.t.size)
+    np.testing.assert_array_equal(dist.rec, local.rec)
+    np.testing.assert_array_equal(dist.out, local.out)

@@ -268,13 +268,31 @@ def run_batch(rpm, wob, *, control=None, controls=None, params: Parameters | Non
     t, rec = None, None
     if record:
         fp_rec, ip_rec, t = cases.recording(fp, ip, settings.duration, sample_interval)
-        _, _, rec = E.run_arrays(fp_rec, ip_rec, z0, n_record=t.size, **run)
+        rec = _recorded(fp_rec, ip_rec, z0, t.size, run)
         if not is_chain(params) and rec.shape[2] == E.NCH + 4:
             rec = rec[:, :, :E.NCH]  # the lumped string's record: its NCH channels, as ever
         # (with controller states, they follow the node channels: results reads them)
     out, status, metrics = run_rows(fp, ip, z0, settings, todo=todo, chunk_size=chunk_size,
                                     on_chunk=on_chunk, workers=workers, executor=executor)
     return Batch(fp, ip, z0, out, status, metrics, t, rec)
+
+
+def _recorded(fp, ip, z0, n_record, run):
+    """The recordings of a batch: in this process, or chunk by chunk on ``run``'s executor
+    as :func:`run_rows` sends them (``workers=1`` bound into the task: given to a dask
+    Client's ``submit`` it would name the worker to run on)."""
+    executor = run["executor"]
+    if executor is None or fp.shape[0] == 0:
+        return E.run_arrays(fp, ip, z0, n_record=n_record, **{**run, "executor": None})[2]
+    from .cluster import as_finished, chunk_runs
+    step = chunk_runs(fp.shape[0], executor)
+    starts = range(0, fp.shape[0], step)
+    task = functools.partial(E.run_arrays, settle_tol=run["settle_tol"],
+                             settle_hold=run["settle_hold"], cycle_tol=run["cycle_tol"],
+                             n_record=n_record, workers=1)
+    jobs = ((fp[i:i + step], ip[i:i + step], z0[i:i + step]) for i in starts)
+    parts = dict(as_finished(executor, task, jobs))
+    return np.concatenate([parts[j][2] for j in range(len(starts))])
 
 
 def run_rows(fp, ip, z0, settings: SimSettings, *, todo=None, chunk_size=None, on_chunk=None,
