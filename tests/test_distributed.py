@@ -261,3 +261,17 @@ def test_recorded_batch_on_the_cluster_equals_local(client):
     assert local.rec.shape == dist.rec.shape and local.rec.shape[:2] == (3, local.t.size)
     np.testing.assert_array_equal(dist.rec, local.rec)
     np.testing.assert_array_equal(dist.out, local.out)
+
+
+def test_a_thread_pool_never_imports_distributed():
+    import subprocess
+    import sys
+    code = ("import sys\nfrom concurrent.futures import ThreadPoolExecutor\n"
+            "from stickslip import cluster\n"
+            "with ThreadPoolExecutor(2) as ex:\n"
+            "    assert not cluster.is_dask_client(ex)\n"
+            "    got = sorted(cluster.as_finished(ex, pow, [(2, 3), (3, 2), (5, 1)]))\n"
+            "assert got == [(0, 8), (1, 9), (2, 5)], got\n"
+            "assert 'distributed' not in sys.modules\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
