@@ -275,3 +275,23 @@ def test_a_thread_pool_never_imports_distributed():
             "assert 'distributed' not in sys.modules\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+UNCERTAIN = os.path.join(os.path.dirname(__file__), os.pardir, "examples", "study_uncertain.toml")
+
+
+@pytest.mark.parametrize("argv", [
+    ["map", "--rpm", "40:160:3", "--wob", "100:300:2", "--samples", "12", "--seed", "3"],
+    ["sensitivity", "--rpm", "60", "--wob", "100", "--samples", "8", "--seed", "2"],
+    ["tune", "--strategy", "s1", "--rpm", "60", "--wob", "245", "--samples", "3",
+     "--starts", "2"],
+], ids=["probabilistic-map", "sensitivity", "robust-tune"])
+def test_cli_sampled_sweeps_on_a_running_scheduler_equal_threads(argv, client, capsys):
+    """The sweeps of many sampled models (probabilistic map, Sobol' indices, robust tuning)
+    on the cluster give the same JSON as on local threads."""
+    import json
+    argv = argv + ["--config", UNCERTAIN, "--duration", "40", "--window-start", "20", "--json"]
+    assert cli.main(argv + ["--workers", "2"]) == 0
+    local = json.loads(capsys.readouterr().out)
+    assert cli.main(argv + ["--scheduler", client.scheduler.address]) == 0
+    assert json.loads(capsys.readouterr().out) == local

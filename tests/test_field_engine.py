@@ -8,7 +8,13 @@ Measured errors (max over the recorded 0.01 s grid, relative to the channel's ra
 absolute) at 60 RPM, 245 kN: pi from steady 5.5e-10 (bit), 3.9e-9 (top), SSS 2.7e-8; pi from
 rest with the torque limit binding (14 kN·m) 1.2e-6, 3.0e-8, 1.2e-8; softtorque 9.6e-7,
 1.6e-5, 2.8e-6; with compensation 0.3 9.6e-7, 6.8e-5, 1.2e-6; ztorque 8.2e-9, 4.7e-5, 2.5e-9;
-NORCE's ztorque 1.4e-9, 7.3e-6, 4.4e-8. Tolerances are ~4x those.
+NORCE's ztorque 1.4e-9, 7.3e-6, 4.4e-8. Tolerances are ~4x those. Those are RK4's (the
+``rk4`` integrator, its step from the whole loop's spectral radius: 0.44 ms under the stiff
+PI); the IMEX step (``imex``, docs/model.md §14.11, at 10.9 ms here) has its own, measured
+in the same way: pi 1.9e-4, 1.9e-2, 1.1e-5; limited 2.0e-3, 6.6e-2, 7.8e-6; softtorque
+7.9e-5, 1.7e-4, 8.9e-6; compensated 9.1e-5, 3.7e-4, 7.9e-6; ztorque 2.7e-4, 7.3e-3, 2.0e-6;
+NORCE's 4.5e-5, 9.1e-4, 7.6e-6 (the top-drive speed's range is small under a stiff loop,
+and its fast transients are what an L-stable step damps); tolerances ~3x those.
 """
 import math
 import sys
@@ -45,15 +51,23 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("name, opts, init, duration, tol", CASES)
-def test_engine_against_the_scipy_closed_loop(name, opts, init, duration, tol):
+# the same cases on the IMEX step: tolerances (bit, top, sss), ~3x the measured errors
+IMEX_TOL = [(6e-4, 6e-2, 4e-5), (6e-3, 0.2, 3e-5), (2.5e-4, 6e-4, 3e-5), (3e-4, 1.2e-3, 2.5e-5),
+            (9e-4, 2.2e-2, 6e-6), (1.5e-4, 3e-3, 2.5e-5)]
+INTEGRATED = ([(*c, "rk4") for c in CASES]
+              + [(*c[:4], t, "imex") for c, t in zip(CASES, IMEX_TOL)])
+
+
+@pytest.mark.parametrize("name, opts, init, duration, tol, integrator", INTEGRATED)
+def test_engine_against_the_scipy_closed_loop(name, opts, init, duration, tol, integrator):
     """The engine's recorded run against Radau at rtol 1e-9 from the same initial state (the
     engine's rest or equilibrium-plus-kick state; the reference's absolute coordinates are
     the deviations at t = 0): bit and top-drive speed, and SSS over the second half."""
     law = get_strategy(name).law(opts)
-    st = SimSettings(duration=duration)
+    st = SimSettings(duration=duration, integrator=integrator)
     r = simulate(RPM, WOB, control=law, init=init, settings=st)
-    _, _, z0 = prepare(RPM, WOB, control=law, init=init, settings=st)
+    _, ip, z0 = prepare(RPM, WOB, control=law, init=init, settings=st)
+    assert ip[0, E.I_METHOD] == {"rk4": E.METHOD_RK4, "imex": E.METHOD_IMEX}[integrator]
     if init == "rest":
         assert not z0.any()
     sol = rf.solve(rf.loop_from_rule(ref.model_from(P), law.rules(P)[0]), RPM, WOB,
@@ -105,17 +119,23 @@ def test_engine_jacobian_is_the_loop_jacobian(name, opts, params):
     assert np.max(np.abs(ev - want)) < 1e-6 * scale
 
 
+@pytest.mark.parametrize("integrator", ["rk4", "imex"])
 @pytest.mark.parametrize("gains", [{"Kp": 3e4, "Ki": 1e4}, {"Kp": 500.0, "Ki": 2e3}])
-def test_early_exits_with_controller_states_agree_with_full_runs(gains):
+def test_early_exits_with_controller_states_agree_with_full_runs(gains, integrator):
     """Periodic (60 RPM, 245 kN; 90, 300) and settled (150, 100) exits of a PI against the
     same runs to the horizon: SSS within the exits' own bounds (cycle_tol 1e-5 of the range;
-    a settled run is widened by settle_tol = 1e-6)."""
+    a settled run is widened by settle_tol = 1e-6). On the IMEX step the stiff PI's cycles
+    (Kp = 3e4) do not repeat to 1e-5 at 10.9 ms, so that run goes to the horizon."""
     law = get_strategy("pi").law(gains)
     pts = ([60, 90, 150], [245, 300, 100])
-    a = simulate_batch(*pts, control=law, init="steady", settings=SimSettings(duration=300))
+    a = simulate_batch(*pts, control=law, init="steady",
+                       settings=SimSettings(duration=300, integrator=integrator))
     b = simulate_batch(*pts, control=law, init="steady",
-                       settings=SimSettings(duration=300, early_exit=False))
-    assert a.metrics["status"][0] == "periodic" and a.metrics["status"][2] == "settled"
+                       settings=SimSettings(duration=300, early_exit=False,
+                                            integrator=integrator))
+    assert a.metrics["status"][2] == "settled"
+    if integrator == "rk4" or gains["Kp"] < 1e4:
+        assert a.metrics["status"][0] == "periodic"
     assert np.all(b.metrics["status"] == "ok")
     assert np.all(np.abs(a.metrics["sss"] - b.metrics["sss"]) <= 2e-5 * a.metrics["sss"] + 1e-6)
     assert b.metrics["sss"][2] <= a.metrics["sss"][2] <= 1.0001e-6

@@ -267,10 +267,10 @@ def test_a_rare_stick_slip_run_makes_the_point_imprecise_not_ok():
 
 
 def test_readme_example_ranking():
-    """README's example (examples/study_sensitivity.toml, 60 RPM, 100 kN, N = 512): the
+    """README's example (examples/study_uncertain.toml, 60 RPM, 100 kN, N = 512): the
     damping ratio decides; b0 and the natural frequency act through interactions."""
     from pathlib import Path
-    cfg = Path(__file__).resolve().parents[1] / "examples" / "study_sensitivity.toml"
+    cfg = Path(__file__).resolve().parents[1] / "examples" / "study_uncertain.toml"
     params = Parameters.from_toml(cfg)
     r = S.run_sensitivity(None, 60.0, 100.0, params=params, uncertainty=U.from_toml(cfg),
                           samples=512, seed=0, progress=False)

@@ -17,6 +17,7 @@ from . import engine as E
 from . import field_linear as FL
 from .controllers import ControlLaw, FieldLaw
 from .integrators import implicit_step, method_id
+from .imex import STEP_COST
 from .linear import is_chain, settle_frequency, settle_spectrum, spectral_radius_bound
 from .models import chain_equilibrium
 from .parameters import Parameters
@@ -208,15 +209,25 @@ def _field(fp, ip, law, params, w_ref, wob, settings):
         fp[i, c0:c0 + cp.size] = cp
     sc = FL.state_scales(law, params)
     fp[:, c0 + E.CTRL_SCALE:c0 + E.CTRL_SCALE + ns] = sc
-    # the step: RK4 only ("auto" too): the implicit method's stage solves know the chain's
-    # Jacobian, not the controller's states (docs/choices.md)
+    # the step: RK4's, or IMEX's with the stiff loop implicit (docs/model.md §14.11); the
+    # implicit method's stage solves know the chain's Jacobian, not the controller's
     if settings.integrator == "implicit":
         from .validation import InputError
         raise InputError(f"integrator: 'implicit' does not integrate the {law.kind} "
-                         "controller's states; use 'rk4' (or 'auto')")
+                         "controller's states; use 'imex' (or 'auto') or 'rk4'")
+    step = [E.stable_step(r, settings.dt_max, settings.courant)
+            for r in FL.spectral_radius_bound(law, params, rules, w_ref, wob)]
     ip[:, E.I_METHOD] = E.METHOD_RK4
-    rho = FL.spectral_radius_bound(law, params, rules, w_ref, wob)
-    fp[:, E.F_DT] = [E.stable_step(r, settings.dt_max, settings.courant) for r in rho]
+    fp[:, E.F_DT] = step
+    if settings.integrator != "rk4":
+        _imex_block(fp, c0 + E.CTRL_SCALE + ns, law, params, rules, w_ref, wob)
+        wide = [E.stable_step(r, settings.dt_max, settings.courant)
+                for r in FL.explicit_radius_bound(law, params, rules, w_ref, wob)]
+        # "auto": IMEX where it is the cheaper (imex.STEP_COST: an IMEX step in RK4 steps)
+        use = (np.ones(len(wide), dtype=bool) if settings.integrator == "imex"
+               else np.array(step) * STEP_COST < np.array(wide))
+        ip[use, E.I_METHOD] = E.METHOD_IMEX
+        fp[use, E.F_DT] = np.array(wide)[use]
     if law.kind == "softtorque":
         from .field_control import check_tuning_frequency
         check_tuning_frequency(rules[0].f_c, float(fp[:, E.F_DT].max()))
@@ -227,6 +238,17 @@ def _field(fp, ip, law, params, w_ref, wob, settings):
     kappa = FL.transient_bound(law, params, rules, w_ref, wob)
     fp[:, E.F_KAPPA] = np.where(has_eq & np.isfinite(kappa), kappa, 0.0)
     ip[:, E.I_SETTLE] = (stable & has_eq & np.isfinite(kappa)).astype(np.int64)
+
+
+def _imex_block(fp, off, law, params, rules, w_ref, wob):
+    """The IMEX step's implicit block (imex.py) into the rows from column ``off``: the
+    block L row-major (field_linear.stiff_block), then its saturated L_00, the top-drive's
+    own damping -(c_0 + d_0) / I_0 (the controller's torque a constant at the limit)."""
+    chain = params.chain()
+    block = FL.stiff_block(law, params, rules, w_ref, wob)
+    p = block.shape[-1]
+    fp[:, off:off + p * p] = block.reshape(block.shape[0], p * p)
+    fp[:, off + p * p] = -(chain.damping[0] + chain.absolute_damping[0]) / chain.inertia[0]
 
 
 def _step(fp, ip, control, params, w_ref, wob, settings):

@@ -379,8 +379,10 @@ def cmd_tune(a) -> int:
                            integrator=a.integrator)
     kw = dict(params=params, settings=settings, init=a.init, starts=a.starts, seed=a.seed,
               workers=a.workers, bounds=bounds or None, wob_limit_mode=mode)
-    r = tune(a.strategy, a.rpm, a.wob, **kw, **robust)
-    compare = _robust_compare(a, r, kw, robust, grid) if grid is not None else None
+    with _executor(a) as executor:
+        kw["executor"] = executor
+        r = tune(a.strategy, a.rpm, a.wob, **kw, **robust)
+        compare = _robust_compare(a, r, kw, robust, grid) if grid is not None else None
     searched = dict(zip(STRATEGIES[r.strategy].gains, STRATEGIES[r.strategy].bounds(bounds)))
     if a.json:
         d = r.to_dict()
@@ -469,7 +471,8 @@ def _robust_compare(a, r, kw, robust, grid) -> dict:
     models = R.draw_models(kw["params"], robust["uncertainty"], robust["samples"], a.seed,
                            robust["sampling"])
     run = dict(models=models, settings=kw["settings"], init=kw["init"],
-               wob_limit_mode=kw["wob_limit_mode"], workers=kw["workers"])
+               wob_limit_mode=kw["wob_limit_mode"], workers=kw["workers"],
+               executor=kw["executor"])
     j_nom, _ = R.robust_cost(a.strategy, a.rpm, a.wob, nominal.gains,
                              objective=robust["objective"], params=kw["params"],
                              bounds=kw["bounds"], **run)
@@ -852,9 +855,11 @@ def cmd_sensitivity(a) -> int:
     check_uncertainty(unc)
     settings = SimSettings(duration=a.duration, window_start=a.window_start,
                            integrator=a.integrator)
-    r = run_sensitivity(control, rpm, wob, params=params, uncertainty=unc, samples=samples,
-                        seed=seed, settings=settings, init=a.init, workers=workers_arg(a),
-                        progress=False if a.json else None)
+    with _executor(a) as executor:
+        r = run_sensitivity(control, rpm, wob, params=params, uncertainty=unc,
+                            samples=samples, seed=seed, settings=settings, init=a.init,
+                            workers=workers_arg(a), executor=executor,
+                            progress=False if a.json else None)
     r.strategy = a.strategy  # the name given (the API labels a law by its type)
     if a.out:
         r.save(a.out)
@@ -877,8 +882,10 @@ def _run_options(p, *, init=True):
     p.add_argument("--window-start", type=float, default=None,
                    help="start of the steady-state window for SSS [s] (default: half the horizon)")
     p.add_argument("--integrator", default="auto",
-                   help="integrator of a string from geometry: auto (default: implicit for "
-                        "more than 3 nodes, else rk4), rk4 or implicit (docs/model.md §13.7)")
+                   help="integrator: auto (default: implicit for a string from geometry of "
+                        "more than 3 nodes, imex for a stiff field controller, else rk4), rk4, "
+                        "implicit (docs/model.md §13.7) or imex (pi, softtorque, ztorque: "
+                        "§14.11)")
 
 
 def _bit_speed_option(p):
@@ -1053,6 +1060,7 @@ def build_parser() -> argparse.ArgumentParser:
     _tuning_options(t)
     _config_option(t)
     _workers_option(t)
+    _add_cluster_args(t)
     t.set_defaults(func=cmd_tune)
 
     co = sub.add_parser("compare", help="strategies side by side on one grid: maps and a "
@@ -1124,6 +1132,7 @@ def build_parser() -> argparse.ArgumentParser:
     _bit_speed_option(se)
     _config_option(se)
     _workers_option(se)
+    _add_cluster_args(se)
     se.set_defaults(func=cmd_sensitivity)
 
     c = sub.add_parser("selfcheck", help="run the numerical self-checks (exit 1 if any fails)",

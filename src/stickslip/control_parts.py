@@ -39,18 +39,39 @@ def _sat(t, tmax):
 
 
 @njit(cache=True, inline="always")
+def pi_command(cp, co, wr, wtop, tpipe, x, xo):
+    """The PI's torque command before the limit (linear in the state); its parameters from
+    ``cp[co:]``, its states from ``x[xo:]`` (offsets, not slices: the IMEX step calls these
+    at every stage)."""
+    return cp[co] * (wr - wtop) + cp[co + 1] * x[xo]
+
+
+@njit(cache=True, inline="always")
 def pi_torque(cp, wr, wtop, tpipe, x, dx):
-    e = wr - wtop
-    dx[0] = e
-    return _sat(cp[0] * e + cp[1] * x[0], cp[2])
+    dx[0] = wr - wtop
+    return _sat(pi_command(cp, 0, wr, wtop, tpipe, x, 0), cp[2])
+
+
+@njit(cache=True, inline="always")
+def softtorque_command(cp, co, wr, wtop, tpipe, x, xo):
+    p = cp[co] * (wr - wtop) + cp[co + 1] * x[xo]
+    return (cp[co + 3] * p - cp[co + 4] * tpipe) / (cp[co + 3] - cp[co + 4])
 
 
 @njit(cache=True, inline="always")
 def softtorque_torque(cp, wr, wtop, tpipe, x, dx):
-    e = wr - wtop
-    dx[0] = e
-    p = cp[0] * e + cp[1] * x[0]
-    return _sat((cp[3] * p - cp[4] * tpipe) / (cp[3] - cp[4]), cp[2])
+    dx[0] = wr - wtop
+    return _sat(softtorque_command(cp, 0, wr, wtop, tpipe, x, 0), cp[2])
+
+
+@njit(cache=True, inline="always")
+def _ztorque_error(cp, co, wr, x, xo):
+    return wr - x[xo + 1] - cp[co + 3] * (x[xo + 2] - x[xo + 3])
+
+
+@njit(cache=True, inline="always")
+def ztorque_command(cp, co, wr, wtop, tpipe, x, xo):
+    return cp[co] * _ztorque_error(cp, co, wr, x, xo) + cp[co + 1] * x[xo]
 
 
 @njit(cache=True, inline="always")
@@ -58,12 +79,11 @@ def ztorque_torque(cp, wr, wtop, tpipe, x, dx):
     wf = x[1]
     ylp = x[2]
     yhp = x[3]
-    e = wr - wf - cp[3] * (ylp - yhp)
-    dx[0] = e
+    dx[0] = _ztorque_error(cp, 0, wr, x, 0)
     dx[1] = (wtop - wf) * cp[6]
     dx[2] = (tpipe - ylp) * cp[5]
     dx[3] = (ylp - yhp) * cp[4]
-    return _sat(cp[0] * e + cp[1] * x[0], cp[2])
+    return _sat(ztorque_command(cp, 0, wr, wtop, tpipe, x, 0), cp[2])
 
 
 @njit(cache=True, inline="always")
@@ -75,6 +95,19 @@ def field_torque(kind, cp, wr, wtop, tpipe, x, dx):
         return softtorque_torque(cp, wr, wtop, tpipe, x, dx)
     if kind == CTRL_ZTORQUE:
         return ztorque_torque(cp, wr, wtop, tpipe, x, dx)
+    return np.nan
+
+
+@njit(cache=True, inline="always")
+def field_command(kind, cp, co, wr, wtop, tpipe, x, xo):
+    """The torque command before the limit (what field_torque clips to ±T_max, cp[co + 2]),
+    parameters at ``cp[co:]``, states at ``x[xo:]``."""
+    if kind == CTRL_PI:
+        return pi_command(cp, co, wr, wtop, tpipe, x, xo)
+    if kind == CTRL_SOFTTORQUE:
+        return softtorque_command(cp, co, wr, wtop, tpipe, x, xo)
+    if kind == CTRL_ZTORQUE:
+        return ztorque_command(cp, co, wr, wtop, tpipe, x, xo)
     return np.nan
 
 

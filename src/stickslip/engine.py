@@ -85,6 +85,7 @@ Everything here is SI: rad, rad/s, N·m, N, kg·m².
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 from concurrent.futures import Executor
@@ -136,9 +137,6 @@ CTRL_SCALE = 8
 #: [F, B, L] (control_parts.pack_observer) in the row's "ctrl" slice
 CTRL_OBSERVED = 4
 CTRL_KINDS = (CTRL_PD, CTRL_PI, CTRL_SOFTTORQUE, CTRL_ZTORQUE, CTRL_OBSERVED)
-#: integrators (ip[I_METHOD]): classical RK4 with N_SUB substeps across a saturation switch;
-#: METHOD_IMPLICIT is integrators.py's
-METHOD_RK4, METHOD_IMPLICIT = 0, 1
 NCP = 16  # floats of controller parameters in a chain row's "ctrl" slice
 #: controller state counts ns for which the study's chain (n = 2) runs on a sized kernel
 SIZED_STATES = (0, 1, 4)
@@ -150,9 +148,10 @@ EXIT_SETTLE, EXIT_CYCLE = 1, 2
 #: leaves (1 +- f) W_ref is infeasible (a constraint of the tuning, docs/model.md §7)
 WMODE_SATURATE, WMODE_CONSTRAIN = 0, 1
 WOB_LIMIT_MODES = ("saturate", "constrain")
-#: ``I_METHOD``: classical RK4 (the explicit step below), or RODAS3, the linearly implicit
-#: step of stickslip.integrators (chain kernel only; docs/model.md §13.7)
-METHOD_RK4, METHOD_IMPLICIT = 0, 1
+#: ``I_METHOD``: classical RK4 (the explicit step below, N_SUB substeps across a saturation
+#: switch); RODAS3, the linearly implicit step of stickslip.integrators (docs/model.md
+#: §13.7); or ARS(3,4,3), the IMEX step of the field controllers (stickslip.imex, §14.11)
+METHOD_RK4, METHOD_IMPLICIT, METHOD_IMEX = 0, 1, 2
 
 # --- outputs ---------------------------------------------------------------------------------
 O_WMIN, O_WMAX, O_STICK, O_WINDOW, O_E2, O_PERIOD, O_TSTOP, O_STEPS, O_BITRANGE_T = range(9)
@@ -182,9 +181,11 @@ NCH = len(CHANNELS)
 
 def ctrl_width(n_ctrl: int = 0) -> int:
     """Floats of the row's "ctrl" slice: NCP, or, for a controller with ``n_ctrl`` states,
-    room for an observer of that many states (F, B and L: n_ctrl (n_ctrl + 3) floats), so
+    room for an observer of that many states (F, B and L: n_ctrl (n_ctrl + 3) floats) and
+    for a field controller's IMEX block after its states' scales (imex.block_floats), so
     the width follows from the state count alone, whatever the kind."""
-    return max(NCP, n_ctrl * (n_ctrl + 3))
+    return max(NCP, n_ctrl * (n_ctrl + 3),
+               CTRL_SCALE + n_ctrl + (n_ctrl + 1) ** 2 + 1)  # + the IMEX block (imex.py)
 
 
 def chain_width(n_nodes: int, n_ctrl: int = 0) -> int:
@@ -568,6 +569,9 @@ def _step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk
     if ip[I_METHOD] == METHOD_IMPLICIT:
         return _integrators.chain_implicit_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y,
                                                 a, b, c, ys, ds, te, wk)
+    if ip[I_METHOD] == METHOD_IMEX:
+        return _imex.chain_imex_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp,
+                                     ys, ds, te, wk)
     return _chain_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te)
 
 
@@ -723,7 +727,8 @@ def _run_case(fp, ip, z_init, tok, settle_tol, settle_hold, cycle_tol, out, rec)
     pc = _buffer(tok, m)
     pc[:] = 0.0
     te = _buffer(tok, m)  # the element torques (n - 1 <= m)
-    wk = np.zeros(_integrators.work_size(n) if ip[I_METHOD] == METHOD_IMPLICIT else 0)
+    wk = np.zeros(_integrators.work_size(n) if ip[I_METHOD] == METHOD_IMPLICIT else
+                  _imex.work_size(m - 2 * n) if ip[I_METHOD] == METHOD_IMEX else 0)
 
     wmin, wmax = np.inf, -np.inf
     stick = 0.0
@@ -950,9 +955,11 @@ def run_arrays(fpar, ipar, z0, *, settle_tol=1e-6, settle_hold=0.0, cycle_tol=1e
     n = fpar.shape[0]
     if executor is not None:
         size = chunk or max(1, math.ceil(n / (4 * (os.cpu_count() or 1))))
-        futs = [executor.submit(run_arrays, fpar[i:i + size], ipar[i:i + size], z0[i:i + size],
-                                settle_tol=settle_tol, settle_hold=settle_hold,
+        # the options bound first: a dask Client's submit reads workers= as "run on the
+        # worker named 1" (the engine's workers= is its thread count)
+        run = functools.partial(run_arrays, settle_tol=settle_tol, settle_hold=settle_hold,
                                 cycle_tol=cycle_tol, n_record=n_record, workers=1)
+        futs = [executor.submit(run, fpar[i:i + size], ipar[i:i + size], z0[i:i + size])
                 for i in range(0, n, size)]
         parts = [f.result() for f in futs]
         return tuple(np.concatenate([p[k] for p in parts]) for k in range(3))
@@ -999,8 +1006,14 @@ def _batch_sizes(fpar, ipar, z0):
     observed = controlled & (ipar[:, I_CTRL] == CTRL_OBSERVED)
     if np.any(observed) and (ns != 2 * nodes or np.any(ipar[observed, I_METHOD] != METHOD_RK4)):
         raise ValueError("CTRL_OBSERVED needs ns = 2n observer states and METHOD_RK4")
+    imex = ipar[:, I_METHOD] == METHOD_IMEX
+    if np.any(imex) and (ns == 0 or np.any(~controlled[imex])
+                         or np.any(~np.isin(ipar[imex, I_CTRL], CTRL_ANGLE_FREE))):
+        raise ValueError("METHOD_IMEX integrates a field controller (CTRL_PI, CTRL_SOFTTORQUE, "
+                         "CTRL_ZTORQUE) with its states")
     return nodes, ns
 
 
-# the second integrator (it reads this module's parts: imported last)
+# the other integrators (they read this module's parts: imported last)
+from . import imex as _imex  # noqa: E402
 from . import integrators as _integrators  # noqa: E402

@@ -100,6 +100,42 @@ def spectral_radius_bound(law, params, rules, w_ref, wob) -> np.ndarray:
     return rho
 
 
+def stiff_indices(n: int, ns: int) -> np.ndarray:
+    """The IMEX step's implicit block in the loop coordinates of :func:`jacobians`: the
+    top-drive speed (node 0) and the controller's states; in the engine's state the same
+    variables are ``z[n]`` and ``z[2n:2n+ns]``, in the same order."""
+    ne = n - 1
+    return np.concatenate([[ne], np.arange(ne + n, ne + n + ns)])
+
+
+def stiff_block(law, params, rules, w_ref, wob) -> np.ndarray:
+    """(cases, p, p), p = 1 + ns: the loop Jacobian's block over the top-drive speed and the
+    controller's states, motor unsaturated (docs/model.md §14.11). The controller is linear
+    there, so this block does not depend on the state or the bit slope (its rows hold the
+    stiff loop: a stiff PI's ``-(Kp + c_0 + d_0) / I_0``, ZTorque's inner loop through the
+    filtered speed)."""
+    n = params.chain().inertia.size
+    s = stiff_indices(n, law.n_states)
+    return jacobians(law, params, rules, w_ref, wob, 0.0)[:, s][:, :, s]
+
+
+def explicit_radius_bound(law, params, rules, w_ref, wob) -> np.ndarray:
+    """:func:`spectral_radius_bound` of the IMEX step's explicit part: the loop Jacobian
+    minus the implicit block (:func:`stiff_block`), at the same bit slopes. With the motor
+    saturated the controller's torque leaves both the Jacobian and the block, so the
+    difference, and this bound, are the same."""
+    n = params.chain().inertia.size
+    s = stiff_indices(n, law.n_states)
+    steep = -params.bit_rock.max_abs_slope(wob)
+    block = stiff_block(law, params, rules, w_ref, wob)
+    rho = np.zeros(w_ref.shape)
+    for sl in (steep, 0.0, None):
+        J = jacobians(law, params, rules, w_ref, wob, sl)
+        J[np.ix_(np.arange(J.shape[0]), s, s)] -= block
+        rho = np.maximum(rho, np.abs(np.linalg.eigvals(J)).max(axis=-1))
+    return rho
+
+
 def transient_bound(law, params, rules, w_ref, wob) -> np.ndarray:
     """kappa: condition number of the eigenvector matrix in the settle norm's coordinates
     (node i's angle relative to node 0's times wn, i >= 1; speeds; scaled states)."""

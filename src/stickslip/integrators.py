@@ -60,7 +60,7 @@ GAMMA = 0.5
 C21, C31, C32, C41, C42, C43 = 4.0, 1.0, -1.0, 1.0, -1.0, -8.0 / 3.0
 
 #: SimSettings.integrator / the CLI's --integrator
-INTEGRATORS = ("auto", "rk4", "implicit")
+INTEGRATORS = ("auto", "rk4", "implicit", "imex")
 #: local error tolerance of a step, relative to w_ref (see _error; docs/model.md §13.7)
 LOCAL_TOL = 1e-4
 #: the smallest error-controlled substep, as a fraction of the step (then accepted as is)
@@ -396,6 +396,10 @@ def method_id(method: str, chain) -> int:
     "implicit") on ``chain`` (None: the lumped kernel, which has RK4 only)."""
     if method == "rk4":
         return E.METHOD_RK4
+    if method == "imex":
+        from .validation import InputError
+        raise InputError("integrator: 'imex' integrates a field controller's states (pi, "
+                         "softtorque, ztorque); use 'auto', 'rk4' or 'implicit'")
     if chain is None:
         if method == "implicit":
             from .validation import InputError

@@ -38,8 +38,10 @@ class SimSettings:
     dt_max, courant the RK4 step is min(dt_max, courant / spectral radius) [s]
     integrator      the chain kernel's integrator: "rk4" (explicit, step from the spectral
                     radius), "implicit" (RODAS3, step from the highest natural frequency,
-                    docs/model.md §13.7) or "auto" (default): implicit for a string from
-                    geometry of more than integrators.AUTO_MIN_NODES nodes, else rk4
+                    docs/model.md §13.7), "imex" (a field controller's stiff loop implicit,
+                    §14.11) or "auto" (default): implicit for a string from geometry of more
+                    than integrators.AUTO_MIN_NODES nodes, imex for a field controller whose
+                    RK4 step is more than imex.STEP_COST times shorter, else rk4
     early_exit      end cases that have provably settled or become periodic (see engine)
     settle_tol, settle_hold, cycle_tol  the early-exit criteria (relative; s; relative)
 

@@ -1,0 +1,98 @@
+"""The IMEX step of the field controllers (stickslip/imex.py, docs/model.md §14.11): its
+tableau's order conditions, its observed order, the implicit block against finite
+differences of the engine's right-hand side, "auto"'s choice, and bad input."""
+import numpy as np
+import pytest
+
+from stickslip import engine as E
+from stickslip import field_linear as FL
+from stickslip import imex as X
+from stickslip.controllers import get_strategy
+from stickslip.parameters import Parameters
+from stickslip.simulation import SimSettings, prepare, simulate
+from stickslip.validation import InputError
+
+P = Parameters()
+
+
+def test_tableau_order_conditions():
+    """ARS(3,4,3): both tableaux consistent (row sums c), the shared weights of order 3,
+    the coupling conditions, and the quadrature weights positive and exact for cubics."""
+    g = X.GAMMA
+    assert 6 * g ** 3 - 18 * g ** 2 + 9 * g - 1 == pytest.approx(0.0, abs=1e-14)
+    c = np.array([0.0, g, X.C3, 1.0])
+    b = np.array([0.0, X.B1, X.B2, g])
+    A = np.array([[0, 0, 0, 0], [0, g, 0, 0], [0, X.A32, g, 0], [0, X.A42, X.A43, g]])
+    Ah = np.array([[0, 0, 0, 0], [X.H21, 0, 0, 0], [X.H31, X.H32, 0, 0],
+                   [X.H41, X.H42, X.H43, 0]])
+    np.testing.assert_allclose(A.sum(1), c, atol=1e-15)
+    np.testing.assert_allclose(Ah.sum(1), c, atol=1e-15)
+    for M in (A, Ah):
+        assert b @ M @ c == pytest.approx(1 / 6, abs=1e-14)
+    assert b.sum() == pytest.approx(1.0, abs=1e-14)
+    assert b @ c == pytest.approx(0.5, abs=1e-14)
+    assert b @ c ** 2 == pytest.approx(1 / 3, abs=1e-14)
+    assert X.H31 == 0.3212788860 and X.H42 == pytest.approx(0.5529291479, abs=1e-9)
+    q = np.array([X.Q1, X.Q2, X.Q3, X.Q4])
+    assert np.all(q > 0)
+    for k in range(4):
+        assert q @ c ** k == pytest.approx(1 / (k + 1), abs=1e-14)
+
+
+def _end_state(law, h, integrator):
+    st = SimSettings(duration=1.0, integrator=integrator, dt_max=h, early_exit=False)
+    r = simulate(60.0, 245.0, control=law, init="steady", settings=st, sample_interval=0.004)
+    return np.array([r.series["bit_speed"][-1], r.series["top_speed"][-1]])
+
+
+def test_observed_order_three_on_a_mild_loop():
+    """Self-convergence on SoftTorque (its loop's eigenvalue -153 1/s, so h λ < 0.6 here):
+    the error against a fine RK4 run falls by 2^p per halving with p -> 3 (measured 2.39,
+    2.73 over the last pairs; a wrong coefficient gives 1 or 2)."""
+    law = get_strategy("softtorque").law({})
+    ref = _end_state(law, 1.0 / 32000, "rk4")
+    err = [np.abs(_end_state(law, 1.0 / k, "imex") - ref).max() for k in (500, 1000, 2000)]
+    orders = np.log2(np.array(err[:-1]) / np.array(err[1:]))
+    assert orders[-1] > 2.5 and orders[0] > 2.1, orders
+
+
+@pytest.mark.parametrize("name", ["pi", "softtorque", "ztorque"])
+def test_block_is_the_engine_jacobian(name):
+    """field_linear.stiff_block against central differences of the engine's right-hand side
+    over the top-drive speed and the controller's states, at an unsaturated state."""
+    law = get_strategy(name).law({"torque_limit": 1e12})
+    fp, ip, z0 = prepare(60.0, 245.0, control=law, init="steady")
+    n = 2
+    s = [n] + list(range(2 * n, z0.shape[1]))
+    z = z0[0].copy()
+    m = z.size
+    J = np.zeros((len(s), len(s)))
+    for jj, j in enumerate(s):
+        dz = 1e-6 * max(1.0, abs(z[j]))
+        zp, zm = z.copy(), z.copy()
+        zp[j] += dz
+        zm[j] -= dz
+        J[:, jj] = (E.rhs_point(fp[0], ip[0], zp)[:m][s]
+                    - E.rhs_point(fp[0], ip[0], zm)[:m][s]) / (2 * dz)
+    block = FL.stiff_block(law, P, law.rules(P), np.array([60.0 * np.pi / 30]),
+                           np.array([245.0]))[0]
+    np.testing.assert_allclose(block, J, rtol=1e-6, atol=1e-6 * np.abs(J).max())
+
+
+def test_auto_takes_imex_where_rk4_steps_short():
+    """"auto": IMEX for the stiff PI and ZTorque (RK4's step 0.44 / 0.66 ms), RK4 for
+    SoftTorque (9.8 ms, not STEP_COST times shorter than IMEX's)."""
+    methods = {}
+    for name in ("pi", "softtorque", "ztorque"):
+        fp, ip, _ = prepare(60.0, 100.0, control=get_strategy(name).law({}))
+        methods[name] = int(ip[0, E.I_METHOD])
+    assert methods == {"pi": E.METHOD_IMEX, "softtorque": E.METHOD_RK4,
+                       "ztorque": E.METHOD_IMEX}
+
+
+def test_imex_refused_without_a_field_controller():
+    with pytest.raises(InputError, match="'imex' integrates a field controller"):
+        prepare(60.0, 100.0, settings=SimSettings(integrator="imex"))
+    with pytest.raises(InputError, match="'implicit' does not integrate"):
+        prepare(60.0, 100.0, control=get_strategy("pi").law({}),
+                settings=SimSettings(integrator="implicit"))
