@@ -18,7 +18,8 @@ from . import field_linear as FL
 from .controllers import ControlLaw, FieldLaw
 from .integrators import implicit_step, method_id
 from .imex import STEP_COST
-from .linear import is_chain, settle_frequency, settle_spectrum, spectral_radius_bound
+from .linear import (as_shape, is_chain, settle_frequency, settle_spectrum,
+                     spectral_radius_bound)
 from .models import chain_equilibrium
 from .parameters import Parameters
 
@@ -137,7 +138,7 @@ def observed_jacobians(chain, obs, params, control, w_ref, wob) -> dict:
     unit["loop"] = observed_pd_jacobian(chain, obs, wob_source=src, kW=1.0,
                                         bit_dwob=1.0) - base
     shape = w_ref.shape
-    g = {k: np.broadcast_to(np.asarray(getattr(c, k), float), shape)
+    g = {k: as_shape(getattr(c, k), shape)
          for k in ("kP1", "kP2", "kD1", "kD2", "kW")}
     kw = g["kW"] if (c.wob_limit > 0 or c.wob_limit_mode == "constrain") else np.zeros(shape)
     if src == "none":

@@ -31,11 +31,19 @@ def is_chain(params: Parameters) -> bool:
     return not isinstance(params.string, DrillString)
 
 
+def as_shape(x, shape) -> np.ndarray:
+    """``x`` as a float array of ``shape``: itself when it has that shape already, else a
+    broadcast view (np.broadcast_to costs ~8 µs a call; the tuner builds rows for hundreds
+    of small batches)."""
+    a = np.asarray(x, dtype=float)
+    return a if a.shape == tuple(shape) else np.broadcast_to(a, shape)
+
+
 def _gains(control, shape):
     names = ("kP1", "kP2", "kD1", "kD2")
     if control is None:
         return {g: np.zeros(shape) for g in names}
-    return {g: np.broadcast_to(np.asarray(getattr(control, g), float), shape) for g in names}
+    return {g: as_shape(getattr(control, g), shape) for g in names}
 
 
 def chain_jacobian(chain, control, slope, dtw, gains=None) -> np.ndarray:
@@ -47,12 +55,12 @@ def chain_jacobian(chain, control, slope, dtw, gains=None) -> np.ndarray:
     before the division by the node's inertia: for the lumped string (N = 1) that is the
     study's closed form operation for operation (tests/test_chain_kernel.py)."""
     slope = np.asarray(slope, float)
-    dtw = np.broadcast_to(np.asarray(dtw, float), slope.shape)
+    dtw = as_shape(dtw, slope.shape)
     n = chain.inertia.size
     nb = n - 1
     _, K, C = chain.matrices()
-    torque = np.broadcast_to(np.concatenate([-K, -C], axis=1),
-                             slope.shape + (n, 2 * n)).copy()  # d(torque on node i)/dz
+    torque = np.empty(slope.shape + (n, 2 * n))  # d(torque on node i)/dz
+    torque[...] = np.concatenate([-K, -C], axis=1)
     torque[..., nb, n + nb] += slope
     J = np.zeros(slope.shape + (2 * n, 2 * n))
     J[..., :n, n:] = np.eye(n)
@@ -94,7 +102,7 @@ def _over_cases(fn, params, control, w_ref, wob, slope=None, dtw=None):
 def _tangents(params, control, w_ref, wob, slope, dtw):
     """(dT_bit/dw, dT_bit/dW * loop gain) at w_ref, or the given overrides (broadcast)."""
     law = params.bit_rock
-    sl = law.slope(w_ref, wob) if slope is None else np.broadcast_to(slope, w_ref.shape)
+    sl = law.slope(w_ref, wob) if slope is None else as_shape(slope, w_ref.shape)
     if control is None:
         return np.asarray(sl, float), np.zeros(w_ref.shape)
     # saturating with a zero band cuts the loop; read as a constraint, nothing clips it
@@ -103,7 +111,7 @@ def _tangents(params, control, w_ref, wob, slope, dtw):
     if dtw is None:  # N·m per rad/s of feedback speed (``dtw`` overrides, for bounds)
         dtw = law.dtorque_dwob(w_ref, wob) * kw
     return (np.asarray(sl, float) + np.zeros(w_ref.shape),
-            np.broadcast_to(np.asarray(dtw, float), w_ref.shape))
+            as_shape(dtw, w_ref.shape))
 
 
 def jacobian_rows(params: Parameters, control, w_ref, wob, slope=None, dtw=None) -> np.ndarray:
@@ -160,7 +168,7 @@ def spectral_radius_bound(params: Parameters, control, w_ref, wob) -> np.ndarray
     wob_hi = wob * (1.0 + f)
     steep = -law.max_abs_slope(wob_hi)
     cases = [(steep, 0.0), (0.0, 0.0), (None, None)]  # (slope, loop gain dT/dw_src)
-    kw = np.broadcast_to(np.asarray(control.kW if control is not None else 0.0, float), w_ref.shape)
+    kw = as_shape(control.kW if control is not None else 0.0, w_ref.shape)
     if control is not None and f > 0 and np.any(kw > 0):
         if control.wob_source == "top":
             tmax = law.max_abs_torque(1.0)
@@ -202,7 +210,7 @@ def settle_spectrum(params: Parameters, control, w_ref, wob, wn=None, stable_onl
     shape = w_ref.shape
     sl, tw = _tangents(params, control, w_ref, wob, None, None)
     g = _gains(control, shape)
-    key = np.stack([np.broadcast_to(a, shape).ravel() for a in
+    key = np.stack([as_shape(a, shape).ravel() for a in
                     (sl, tw, g["kP1"], g["kP2"], g["kD1"], g["kD2"])], axis=1)
     uniq, inverse = np.unique(key, axis=0, return_inverse=True)
     inverse = np.asarray(inverse).ravel()

@@ -18,6 +18,7 @@ import numpy as np
 from . import validation as v
 from .controllers import ControlLaw
 from .parameters import Parameters
+from .linear import as_shape
 
 INITS = ("rest", "steady")
 RPM = np.pi / 30.0  # rad/s per RPM
@@ -80,8 +81,8 @@ def chain_equilibrium(chain, params: Parameters, control, w_ref, wob) -> np.ndar
     z = np.zeros((w_ref.size, 2 * n))
     z[:, n:] = w_ref[:, None]
     if control is not None:
-        kp2 = np.broadcast_to(np.asarray(control.kP2, float), shape).ravel()
-        prop = np.broadcast_to(np.asarray(control.proportional, float), shape).ravel()
+        kp2 = as_shape(control.kP2, shape).ravel()
+        prop = as_shape(control.proportional, shape).ravel()
         total = tau + w_ref * ca.sum()  # the top-drive's torque at the steady rotation
         with np.errstate(divide="ignore", invalid="ignore"):
             # (kP2 * sum(twist) - total) / prop, written as -total (1 - kP2 sum(load / total
