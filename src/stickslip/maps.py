@@ -88,17 +88,61 @@ class MapInterrupted(KeyboardInterrupt):
 
 
 # --- the result ---------------------------------------------------------------------------------
+class GridResult:
+    """A result on the (wob, rpm) grid held as ``self.dataset`` (dims ``("wob", "rpm")``):
+    its axes and arrays by name (MapResult and probabilistic.ProbMapResult)."""
+
+    @property
+    def strategy(self) -> str:
+        return self.dataset.attrs["strategy"]
+
+    @property
+    def rpm(self) -> np.ndarray:
+        return self.dataset["rpm"].values
+
+    @property
+    def wob(self) -> np.ndarray:
+        return self.dataset["wob"].values
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.wob.size, self.rpm.size)
+
+    def __getitem__(self, name) -> np.ndarray:
+        return self.dataset[name].values
+
+    def save(self, path):
+        """Write NetCDF (h5netcdf) atomically: the file is complete or absent."""
+        from .files import write_netcdf
+
+        write_netcdf(self.dataset, path, "map output")
+        return Path(path)
+
+    @staticmethod
+    def _read(path, is_ours, what: str) -> xr.Dataset:
+        """The dataset of a map file; ``is_ours(ds)`` tells whether it is ``what``."""
+        p = Path(path)
+        if not p.is_file():
+            raise v.InputError(f"map file not found: {p}")
+        try:
+            ds = xr.load_dataset(p, engine="h5netcdf")
+        except Exception as e:  # any reader failure means: not a readable map file
+            raise v.InputError(f"cannot read map file {p}: {e.__class__.__name__}") from None
+        if not is_ours(ds):
+            raise v.InputError(f"{p} is not a {what}")
+        for name, var in ds.data_vars.items():
+            if var.dtype.kind in "SUO":  # strings: object arrays of str, as when computed
+                ds[name] = var.astype(object)
+        return ds
+
+
 @dataclass(eq=False)
-class MapResult:
+class MapResult(GridResult):
     """A stability map: ``dataset`` with dims ``("wob", "rpm")`` and its metadata."""
 
     dataset: xr.Dataset
 
     # metadata
-    @property
-    def strategy(self) -> str:
-        return self.dataset.attrs["strategy"]
-
     @property
     def init(self) -> str:
         return self.dataset.attrs["init"]
@@ -122,22 +166,6 @@ class MapResult:
     @property
     def stable_tol(self) -> float:
         return float(self.settings.stable_tol)
-
-    # data
-    @property
-    def rpm(self) -> np.ndarray:
-        return self.dataset["rpm"].values
-
-    @property
-    def wob(self) -> np.ndarray:
-        return self.dataset["wob"].values
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return (self.wob.size, self.rpm.size)
-
-    def __getitem__(self, name) -> np.ndarray:
-        return self.dataset[name].values
 
     @property
     def sss(self) -> np.ndarray:
@@ -196,28 +224,10 @@ class MapResult:
             d["gains"] = {k: _json_list(a) for k, a in self.gains.items()}
         return d
 
-    def save(self, path):
-        """Write NetCDF (h5netcdf) atomically: the file is complete or absent."""
-        from .files import write_netcdf
-
-        write_netcdf(self.dataset, path, "map output")
-        return Path(path)
-
     @classmethod
     def load(cls, path) -> "MapResult":
-        p = Path(path)
-        if not p.is_file():
-            raise v.InputError(f"map file not found: {p}")
-        try:
-            ds = xr.load_dataset(p, engine="h5netcdf")
-        except Exception as e:  # any reader failure means: not a readable map file
-            raise v.InputError(f"cannot read map file {p}: {e.__class__.__name__}") from None
-        if ds.attrs.get("stickslip_map") != 1 or set(ds.dims) != {"wob", "rpm"}:
-            raise v.InputError(f"{p} is not a stickslip map file")
-        for name, var in ds.data_vars.items():
-            if var.dtype.kind in "SUO":  # strings: object arrays of str, as when computed
-                ds[name] = var.astype(object)
-        return cls(ds)
+        return cls(cls._read(path, lambda ds: ds.attrs.get("stickslip_map") == 1
+                             and set(ds.dims) == {"wob", "rpm"}, "stickslip map file"))
 
     def plot(self, path=None, **kw):
         from . import plotting
@@ -710,6 +720,14 @@ def _dataset(req: _Request, records: dict) -> xr.Dataset:
     attrs = {
         "stickslip_map": 1,
         "title": f"stickslip stability map: {req.strategy}, {req.method}, init {req.init}",
+        **request_attrs(req), "seed": int(req.seed),
+    }
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def request_attrs(req: _Request) -> dict:
+    """The global attributes a map file gives its request (a probabilistic map's too)."""
+    return {
         "strategy": req.strategy, "init": req.init, "method": req.method,
         "tuned": int(req.tuned),
         "parameters": json.dumps(req.params.to_dict(), sort_keys=True),
@@ -718,11 +736,10 @@ def _dataset(req: _Request, records: dict) -> xr.Dataset:
                             "units": {"rpm": "RPM", "wob": "kN"}}),
         "gains": json.dumps(req.gains, sort_keys=True),
         "tune_options": json.dumps(req.tune_options, sort_keys=True, default=repr),
-        "warm_start": int(req.warm_start), "seed": int(req.seed),
+        "warm_start": int(req.warm_start),
         "bounds": json.dumps(_bounds_record(req), sort_keys=True),
         "wob_limit_mode": req.wob_limit_mode,
         "stable_tol": float(req.settings.stable_tol),
         "units": "top-drive speed rpm [RPM], weight-on-bit wob [kN]",
         "versions": json.dumps(_versions(), sort_keys=True),
     }
-    return xr.Dataset(data, coords=coords, attrs=attrs)

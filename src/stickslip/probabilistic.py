@@ -39,6 +39,7 @@ from . import engine as E
 from . import validation as v
 from .checkpoint import Checkpoint, fingerprint
 from .controllers import get_strategy
+from .maps import GridResult
 from .progress import ProgressBar, wants_bar
 from .uncertainty import (SAMPLERS, Uncertainty, apply, check_samples, parameter_keys,
                           sss_quantiles, stick_slip_probability)
@@ -110,15 +111,11 @@ def check_sampling(uncertainty, samples, seed, sampling, keep_samples, method,
 
 # --- the result ---------------------------------------------------------------------------------
 @dataclass(eq=False)
-class ProbMapResult:
+class ProbMapResult(GridResult):
     """A probabilistic stability map: ``dataset`` with dims ``("wob", "rpm")`` (and
     ``sample`` for the kept samples)."""
 
     dataset: xr.Dataset
-
-    @property
-    def strategy(self) -> str:
-        return self.dataset.attrs["strategy"]
 
     @property
     def tuned(self) -> bool:
@@ -135,21 +132,6 @@ class ProbMapResult:
     @property
     def stable_tol(self) -> float:
         return float(self.dataset.attrs["stable_tol"])
-
-    @property
-    def rpm(self) -> np.ndarray:
-        return self.dataset["rpm"].values
-
-    @property
-    def wob(self) -> np.ndarray:
-        return self.dataset["wob"].values
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return (self.wob.size, self.rpm.size)
-
-    def __getitem__(self, name) -> np.ndarray:
-        return self.dataset[name].values
 
     @property
     def probability(self) -> np.ndarray:
@@ -183,28 +165,10 @@ class ProbMapResult:
             d[name] = _json_list(self[name])
         return d
 
-    def save(self, path):
-        """Write NetCDF (h5netcdf) atomically: the file is complete or absent."""
-        from .files import write_netcdf
-
-        write_netcdf(self.dataset, path, "map output")
-        return Path(path)
-
     @classmethod
     def load(cls, path) -> "ProbMapResult":
-        p = Path(path)
-        if not p.is_file():
-            raise v.InputError(f"map file not found: {p}")
-        try:
-            ds = xr.load_dataset(p, engine="h5netcdf")
-        except Exception as e:  # any reader failure means: not a readable map file
-            raise v.InputError(f"cannot read map file {p}: {e.__class__.__name__}") from None
-        if ds.attrs.get("stickslip_probabilistic_map") != 1:
-            raise v.InputError(f"{p} is not a stickslip probabilistic map file")
-        for name, var in ds.data_vars.items():
-            if var.dtype.kind in "SUO":  # strings: object arrays of str, as when computed
-                ds[name] = var.astype(object)
-        return cls(ds)
+        return cls(cls._read(path, lambda ds: ds.attrs.get("stickslip_probabilistic_map") == 1,
+                             "stickslip probabilistic map file"))
 
     def plot(self, path=None, **kw):
         from . import plotting
@@ -353,7 +317,7 @@ def variable_name(key: str) -> str:
 
 
 def _dataset(req, smp, values, sss, status, tuner) -> xr.Dataset:
-    from .maps import _bounds_record, _versions
+    from .maps import request_attrs
 
     shape = (req.wob.size, req.rpm.size)
     dims = ("wob", "rpm")
@@ -394,22 +358,9 @@ def _dataset(req, smp, values, sss, status, tuner) -> xr.Dataset:
         "stickslip_probabilistic_map": 1,
         "title": f"stickslip probabilistic stability map: {req.strategy}, {smp.samples} "
                  f"samples ({smp.method}, seed {smp.seed}), init {req.init}",
-        "strategy": req.strategy, "init": req.init, "method": req.method,
-        "tuned": int(req.tuned),
+        **request_attrs(req),
         "samples": int(smp.samples), "seed": int(smp.seed), "sampling": smp.method,
         "uncertainty": json.dumps(smp.uncertainty.to_dict()),
         "confidence": CONFIDENCE, "kept_samples": int(smp.keep_samples),
-        "parameters": json.dumps(req.params.to_dict(), sort_keys=True),
-        "settings": json.dumps(req.settings.to_dict(), sort_keys=True),
-        "grid": json.dumps({"rpm": req.rpm.tolist(), "wob": req.wob.tolist(),
-                            "units": {"rpm": "RPM", "wob": "kN"}}),
-        "gains": json.dumps(req.gains, sort_keys=True),
-        "tune_options": json.dumps(req.tune_options, sort_keys=True, default=repr),
-        "warm_start": int(req.warm_start),
-        "bounds": json.dumps(_bounds_record(req), sort_keys=True),
-        "wob_limit_mode": req.wob_limit_mode,
-        "stable_tol": float(req.settings.stable_tol),
-        "units": "top-drive speed rpm [RPM], weight-on-bit wob [kN]",
-        "versions": json.dumps(_versions(), sort_keys=True),
     }
     return xr.Dataset(data, coords=coords, attrs=attrs)
