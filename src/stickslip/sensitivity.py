@@ -284,6 +284,11 @@ def run_sensitivity(control=None, rpm=60.0, wob=100.0, *, params: Parameters | N
     law, label = _control(control)
 
     names = uncertainty.names
+    from . import budget
+    from .probabilistic import BYTES_PER_CASE
+    runs = samples * (len(names) + 2)
+    budget.check_memory("samples", f"Sobol' indices from {runs} runs at {rpm.size * wob.size} "
+                        "points", runs * rpm.size * wob.size, BYTES_PER_CASE)
     models = [apply(params, names, row) for row in design(uncertainty, samples, seed)]
     W, R = np.meshgrid(wob, rpm, indexing="ij")  # point k = i * n_rpm + j
     batch = prepare_samples(R.ravel(), W.ravel(), models, control=law, init=init,
