@@ -85,10 +85,7 @@ Everything here is SI: rad, rad/s, N·m, N, kg·m².
 """
 from __future__ import annotations
 
-import functools
 import math
-import os
-from concurrent.futures import Executor
 
 import numba
 import numpy as np
@@ -941,28 +938,17 @@ def _resolve_workers(workers):
     return max(1, min(int(workers), numba.config.NUMBA_NUM_THREADS))
 
 def run_arrays(fpar, ipar, z0, *, settle_tol=1e-6, settle_hold=0.0, cycle_tol=1e-5,
-               n_record=0, workers=None, executor: Executor | None = None, chunk=None):
+               n_record=0, workers=None):
     """Run a prepared batch. Returns ``(out[n, NO], status[n], rec[n, n_record, width])``.
 
     Every row is a chain's (:func:`chain_columns`; the lumped string's is its n = 2 chain,
     built by ``stickslip.cases``); a case records ``NCH + 2n + ns`` channels: the NCH
     channels, then the node speeds and angles, then the controller states.
-    ``workers`` threads share the batch inside this process (all cores by default); an
-    ``executor`` (``concurrent.futures.Executor`` or anything with ``submit``, e.g. a dask
-    client) receives chunks of the batch instead. The result is the same either way: each
-    case is integrated independently and deterministically.
+    ``workers`` threads share the batch inside this process (all cores by default). To run
+    on an executor (threads, processes, a dask cluster) use
+    :func:`stickslip.simulation.run_rows`, which sends chunks of the batch here.
     """
     n = fpar.shape[0]
-    if executor is not None:
-        size = chunk or max(1, math.ceil(n / (4 * (os.cpu_count() or 1))))
-        # the options bound first: a dask Client's submit reads workers= as "run on the
-        # worker named 1" (the engine's workers= is its thread count)
-        run = functools.partial(run_arrays, settle_tol=settle_tol, settle_hold=settle_hold,
-                                cycle_tol=cycle_tol, n_record=n_record, workers=1)
-        futs = [executor.submit(run, fpar[i:i + size], ipar[i:i + size], z0[i:i + size])
-                for i in range(0, n, size)]
-        parts = [f.result() for f in futs]
-        return tuple(np.concatenate([p[k] for p in parts]) for k in range(3))
     out = np.full((n, NO), np.nan)
     status = np.zeros(n, dtype=np.int64)
     nodes, ns = _batch_sizes(fpar, ipar, z0)

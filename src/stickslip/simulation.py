@@ -285,7 +285,8 @@ def _recorded(fp, ip, z0, n_record, run):
     Client's ``submit`` it would name the worker to run on)."""
     executor = run["executor"]
     if executor is None or fp.shape[0] == 0:
-        return E.run_arrays(fp, ip, z0, n_record=n_record, **{**run, "executor": None})[2]
+        return E.run_arrays(fp, ip, z0, n_record=n_record,
+                            **{k: x for k, x in run.items() if k != "executor"})[2]
     from .cluster import as_finished, chunk_runs
     step = chunk_runs(fp.shape[0], executor)
     starts = range(0, fp.shape[0], step)
