@@ -96,3 +96,18 @@ def test_imex_refused_without_a_field_controller():
     with pytest.raises(InputError, match="'implicit' does not integrate"):
         prepare(60.0, 100.0, control=get_strategy("pi").law({}),
                 settings=SimSettings(integrator="implicit"))
+
+
+@pytest.mark.parametrize("rpm, wob, tol", [(120.0, 245.0, 1e-5), (160.0, 100.0, 5e-4)])
+def test_torque_limit_in_the_implicit_stages(rpm, wob, tol):
+    """A stiff PI from rest against a 14 kN·m limit, where the stages' unsaturated solution
+    passes the limit and the saturated solve takes over: SSS on the IMEX step against RK4 at
+    its own 0.44 ms step (measured 2.4e-6 and 1.6e-4; without the saturated solve's torque
+    term 0.30 and 0.013)."""
+    law = get_strategy("pi").law({"torque_limit": 14e3})
+    sss = {}
+    for integrator in ("rk4", "imex"):
+        st = SimSettings(duration=40.0, integrator=integrator)
+        sss[integrator] = simulate(rpm, wob, control=law, settings=st, record=False).metrics["sss"]
+    assert sss["rk4"] > 0.015  # the limit matters: stick-slip, or a slow settle from rest
+    assert sss["imex"] == pytest.approx(sss["rk4"], abs=tol)

@@ -216,19 +216,21 @@ def _field(fp, ip, law, params, w_ref, wob, settings):
         from .validation import InputError
         raise InputError(f"integrator: 'implicit' does not integrate the {law.kind} "
                          "controller's states; use 'imex' (or 'auto') or 'rk4'")
-    step = [E.stable_step(r, settings.dt_max, settings.courant)
-            for r in FL.spectral_radius_bound(law, params, rules, w_ref, wob)]
+    def steps(rho):
+        return np.array([E.stable_step(r, settings.dt_max, settings.courant) for r in rho])
+
     ip[:, E.I_METHOD] = E.METHOD_RK4
-    fp[:, E.F_DT] = step
-    if settings.integrator != "rk4":
-        _imex_block(fp, c0 + E.CTRL_SCALE + ns, law, params, rules, w_ref, wob)
-        wide = [E.stable_step(r, settings.dt_max, settings.courant)
-                for r in FL.explicit_radius_bound(law, params, rules, w_ref, wob)]
+    if settings.integrator == "rk4":
+        fp[:, E.F_DT] = steps(FL.spectral_radius_bound(law, params, rules, w_ref, wob))
+    else:
+        rho, rho_e, block = FL.radius_bounds(law, params, rules, w_ref, wob)
+        step, wide = steps(rho), steps(rho_e)
+        _imex_block(fp, c0 + E.CTRL_SCALE + ns, params, block)
         # "auto": IMEX where it is the cheaper (imex.STEP_COST: an IMEX step in RK4 steps)
-        use = (np.ones(len(wide), dtype=bool) if settings.integrator == "imex"
-               else np.array(step) * STEP_COST < np.array(wide))
+        use = (np.ones(wide.size, dtype=bool) if settings.integrator == "imex"
+               else step * STEP_COST < wide)
         ip[use, E.I_METHOD] = E.METHOD_IMEX
-        fp[use, E.F_DT] = np.array(wide)[use]
+        fp[:, E.F_DT] = np.where(use, wide, step)
     if law.kind == "softtorque":
         from .field_control import check_tuning_frequency
         check_tuning_frequency(rules[0].f_c, float(fp[:, E.F_DT].max()))
@@ -241,12 +243,12 @@ def _field(fp, ip, law, params, w_ref, wob, settings):
     ip[:, E.I_SETTLE] = (stable & has_eq & np.isfinite(kappa)).astype(np.int64)
 
 
-def _imex_block(fp, off, law, params, rules, w_ref, wob):
+def _imex_block(fp, off, params, block):
     """The IMEX step's implicit block (imex.py) into the rows from column ``off``: the
-    block L row-major (field_linear.stiff_block), then its saturated L_00, the top-drive's
-    own damping -(c_0 + d_0) / I_0 (the controller's torque a constant at the limit)."""
+    block L row-major (field_linear.stiff_block, one per case), then its saturated L_00,
+    the top-drive's own damping -(c_0 + d_0) / I_0 (the controller's torque a constant at
+    the limit)."""
     chain = params.chain()
-    block = FL.stiff_block(law, params, rules, w_ref, wob)
     p = block.shape[-1]
     fp[:, off:off + p * p] = block.reshape(block.shape[0], p * p)
     fp[:, off + p * p] = -(chain.damping[0] + chain.absolute_damping[0]) / chain.inertia[0]

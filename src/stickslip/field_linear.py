@@ -119,21 +119,24 @@ def stiff_block(law, params, rules, w_ref, wob) -> np.ndarray:
     return jacobians(law, params, rules, w_ref, wob, 0.0)[:, s][:, :, s]
 
 
-def explicit_radius_bound(law, params, rules, w_ref, wob) -> np.ndarray:
-    """:func:`spectral_radius_bound` of the IMEX step's explicit part: the loop Jacobian
-    minus the implicit block (:func:`stiff_block`), at the same bit slopes. With the motor
-    saturated the controller's torque leaves both the Jacobian and the block, so the
-    difference, and this bound, are the same."""
+def radius_bounds(law, params, rules, w_ref, wob):
+    """``(rho, rho_explicit, block)``: :func:`spectral_radius_bound` (RK4's step), the same
+    bound of the IMEX step's explicit part (the loop Jacobian minus the implicit block), and
+    that block (:func:`stiff_block`), from one set of Jacobians at the bit slopes of
+    :func:`spectral_radius_bound`. With the motor saturated the controller's torque leaves
+    both the Jacobian and the block, so the explicit part's bound is the same."""
     n = params.chain().inertia.size
     s = stiff_indices(n, law.n_states)
     steep = -params.bit_rock.max_abs_slope(wob)
     block = stiff_block(law, params, rules, w_ref, wob)
     rho = np.zeros(w_ref.shape)
+    rho_e = np.zeros(w_ref.shape)
     for sl in (steep, 0.0, None):
         J = jacobians(law, params, rules, w_ref, wob, sl)
-        J[np.ix_(np.arange(J.shape[0]), s, s)] -= block
         rho = np.maximum(rho, np.abs(np.linalg.eigvals(J)).max(axis=-1))
-    return rho
+        J[np.ix_(np.arange(J.shape[0]), s, s)] -= block
+        rho_e = np.maximum(rho_e, np.abs(np.linalg.eigvals(J)).max(axis=-1))
+    return rho, rho_e, block
 
 
 def transient_bound(law, params, rules, w_ref, wob) -> np.ndarray:
