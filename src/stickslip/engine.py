@@ -558,17 +558,18 @@ def _rhs_call(fp, ip, coef, n, z, dz, te):
 
 
 @njit(cache=True, inline="always")
-def _step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk):
+def _step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk, tok):
     """The one dispatch point on the integrator ``ip[I_METHOD]``: every method has
     :func:`_chain_step`'s contract (``d = f(z)`` on entry, the new state into ``y``, returns
     the step's e2 increment). METHOD_RK4 is :func:`_chain_step`; METHOD_IMPLICIT the RODAS3
-    step of :mod:`stickslip.integrators` (``wk`` its work array)."""
+    step of :mod:`stickslip.integrators` (``wk`` its work array); METHOD_IMEX the ARS(3,4,3)
+    step of :mod:`stickslip.imex`, compiled for the size token ``tok`` (_run_case)."""
     if ip[I_METHOD] == METHOD_IMPLICIT:
         return _integrators.chain_implicit_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y,
                                                 a, b, c, ys, ds, te, wk)
     if ip[I_METHOD] == METHOD_IMEX:
         return _imex.chain_imex_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp,
-                                     ys, ds, te, wk)
+                                     ys, ds, te, wk, tok)
     return _chain_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te)
 
 
@@ -758,7 +759,7 @@ def _run_case(fp, ip, z_init, tok, settle_tol, settle_hold, cycle_tol, out, rec)
         tpeak = abs(ttop)
     while t < t_end - 1e-9 * dt:
         h = min(dt, t_end - t)
-        de2 = _step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk)
+        de2 = _step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk, tok)
         if not _chain_finite(y, n):
             status = ST_DIVERGED
             break

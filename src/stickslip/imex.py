@@ -22,13 +22,14 @@ the IMEX Runge-Kutta method ARS(3,4,3) of
 
 γ = 0.4358665215 (root of 6x³ - 18x² + 9x - 1), β1 = -3γ²/2 + 4γ - 1/4, β2 = 3γ²/2 - 5γ + 5/4.
 The explicit entries: the paper's â31 = 0.3212788860 and â42 = â43, with â32 and â41 from the
-row sums and â42 from the coupling condition b·Â c = 1/6 (the printed digits to 1e-10). The splitting is exact for any ``L``; ``L`` only
-decides stability, so at each stage the block follows the motor: solved for the unsaturated
-motor, and again with the block's first row without the controller's terms
-(``L_00 = -(c_0 + d_0) / I_0``, the rest of the row zero) where that solution puts the
-torque at its limit (the controller's torque is then a constant). The two LU
-factorisations (partial pivoting) of ``I - γ h L`` depend on h alone and are kept for the
-case's step; a stage is one p x p solve (two on the limit).
+row sums and â42 from the coupling condition b·Â c = 1/6 (the printed digits to 1e-10).
+The splitting is exact for any ``L``; ``L`` only decides stability, so at each stage the block
+follows the motor: solved for the unsaturated motor, and again with the block's first row
+without the controller's terms (``L_00 = -(c_0 + d_0) / I_0``, the rest of the row zero)
+where that solution puts the torque at its limit (the controller's torque is then a
+constant). The inverses of ``I - γ h L`` for both (Gauss-Jordan, partial pivoting) depend
+on h alone and are kept for the case's step; a stage's solve is then one p x p product
+(:func:`_implicit_stage`).
 
 The step contract is :func:`stickslip.engine._chain_step`'s (``d = f(z)`` on entry, the new
 state in ``y``, returns the step's ``∫ (w_ref - θ0')² dt``); that integral is the quadrature
@@ -39,7 +40,8 @@ saturation switches is taken in ``N_SUB`` equal substeps, as RK4's.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from . import control_parts as _cp
 from . import engine as E
@@ -81,18 +83,18 @@ def block_floats(ns: int) -> int:
 def work_size(ns):
     """Floats of a case's IMEX work array (the offsets of :func:`_offsets`)."""
     p = 1 + ns
-    return 2 * p * p + 7 * p + 1
+    return 3 * p * p + 2 * p + 1
 
 
 @njit(cache=True, inline="always")
 def _offsets(p):
     """Offsets in the work array (no slices in the step: a slice of an argument costs a
-    reference count each time): the LU factors of I - γhL unsaturated and saturated (p²
-    each, LINPACK's layout), their pivots, a scratch vector, a stage's right-hand side kept
-    for a re-solve, I_1..I_3 (p each); the last float is the h of the factors (0: none)."""
+    reference count each time): the inverses of I - γhL unsaturated and saturated (p²
+    each, row-major), a p² scratch for their elimination, the command's slope σ over the
+    block (p) and σ times the unsaturated inverse (p); the last float is the h of the
+    inverses (0: none)."""
     q = p * p
-    return 0, q, 2 * q, 2 * q + p, 2 * q + 2 * p, 2 * q + 3 * p, 2 * q + 4 * p, \
-        2 * q + 5 * p, 2 * q + 6 * p
+    return 0, q, 2 * q, 3 * q, 3 * q + p
 
 
 @njit(cache=True, inline="always")
@@ -121,156 +123,159 @@ def _command(fp, ip, n, z):
     return _cp.field_command(kind, fp, inv + 4 * n, fp[E.F_WREF], z[n], tpipe, z, 2 * n)
 
 
-@njit(cache=True, inline="always")
-def _torque_slope(fp, off, p, z, n):
-    """Σ_j (L_0j - Lsat_0j) z_S[j]: the command's part linear in the block, over I_0
-    (row 0 of L holds the command's derivatives over I_0; the saturated row does not)."""
-    s = (fp[off] - fp[off + p * p]) * z[n]
-    for j in range(1, p):
-        s += fp[off + j] * z[_s(n, j)]
-    return s
-
-
 @njit(cache=True)
-def _factor(fp, off, p, sat, gh, wk, lo, po):
-    """LU of I - gh L with partial pivoting into wk[lo:lo+p²], pivots at wk[po:po+p], in
-    LINPACK's layout (dgefa: a step's row swap leaves the earlier columns' multipliers in
-    place; :func:`_solve_block` is dgesl), the diagonal stored as its reciprocal."""
+def _invert(fp, off, p, sat, gh, wk, io, so):
+    """wk[io:io+p²] = (I - gh L)^-1 (row-major) by Gauss-Jordan elimination with partial
+    pivoting, wk[so:so+p²] its scratch. The explicit inverse makes a stage's solve one
+    p x p product, without the pivots' branches; I - γhL is well conditioned (its
+    eigenvalues 1 - γhλ, Re λ < 0 for the block's stiff loop)."""
     for i in range(p):
         for j in range(p):
-            wk[lo + i * p + j] = (1.0 if i == j else 0.0) - gh * _l(fp, off, p, sat, i, j)
+            wk[so + i * p + j] = (1.0 if i == j else 0.0) - gh * _l(fp, off, p, sat, i, j)
+            wk[io + i * p + j] = 1.0 if i == j else 0.0
     for k in range(p):
         r = k
         for i in range(k + 1, p):
-            if abs(wk[lo + i * p + k]) > abs(wk[lo + r * p + k]):
+            if abs(wk[so + i * p + k]) > abs(wk[so + r * p + k]):
                 r = i
-        wk[po + k] = r
         if r != k:
-            for j in range(k, p):
-                t = wk[lo + k * p + j]
-                wk[lo + k * p + j] = wk[lo + r * p + j]
-                wk[lo + r * p + j] = t
-        d = 1.0 / wk[lo + k * p + k]
-        wk[lo + k * p + k] = d
-        for i in range(k + 1, p):
-            f = wk[lo + i * p + k] * d
-            wk[lo + i * p + k] = f
-            for j in range(k + 1, p):
-                wk[lo + i * p + j] -= f * wk[lo + k * p + j]
-
-
-@njit(cache=True, inline="always")
-def _solve_block(p, wk, lo, po, xo, z, n):
-    """Solve (I - γhL) x = z_S (x at wk[xo:xo+p]) and put x into z's block variables."""
-    for k in range(p):
-        wk[xo + k] = z[_s(n, k)]
-    for k in range(p):
-        r = int(wk[po + k])
-        if r != k:
-            t = wk[xo + k]
-            wk[xo + k] = wk[xo + r]
-            wk[xo + r] = t
-        for i in range(k + 1, p):
-            wk[xo + i] -= wk[lo + i * p + k] * wk[xo + k]
-    for k in range(p - 1, -1, -1):
-        s = wk[xo + k]
-        for j in range(k + 1, p):
-            s -= wk[lo + k * p + j] * wk[xo + j]
-        wk[xo + k] = s * wk[lo + k * p + k]
-    for k in range(p):
-        z[_s(n, k)] = wk[xo + k]
-
-
-@njit(cache=True, inline="always")
-def _apply(fp, off, p, sat, z, n, wk, oo):
-    """wk[oo:oo+p] = L z_S."""
-    for i in range(p):
-        s = 0.0
+            for j in range(p):
+                t = wk[so + k * p + j]
+                wk[so + k * p + j] = wk[so + r * p + j]
+                wk[so + r * p + j] = t
+                t = wk[io + k * p + j]
+                wk[io + k * p + j] = wk[io + r * p + j]
+                wk[io + r * p + j] = t
+        d = 1.0 / wk[so + k * p + k]
         for j in range(p):
-            s += _l(fp, off, p, sat, i, j) * z[_s(n, j)]
-        wk[oo + i] = s
-
-
-@njit(cache=True, inline="always")
-def _implicit_part(fp, ip, n, p, off, z, wk, oo):
-    """G(z) = L z_S + (T(z) - T_lin(z)) / I_0 e_0 into wk[oo:oo+p], the implicit part at
-    ``z`` (T_lin the command, T its value after the limit: on the torque limit G holds the
-    constant torque, so f - G never holds the stiff loop)."""
-    _apply(fp, off, p, False, z, n, wk, oo)
-    inv = E.NF + 2 * n + ip[E.I_NCS]
-    tl = _command(fp, ip, n, z)
-    tmax = fp[inv + 4 * n + 2]
-    wk[oo] += (min(max(tl, -tmax), tmax) - tl) * fp[inv]
-
-
-@njit(cache=True, inline="always")
-def _implicit_stage(fp, ip, n, p, off, gh, wk, z, oo):
-    """Solve a stage's block, Z_S = r_S + gh G(Z) (``z`` holds r on entry, Z on exit; its
-    other variables are final), and put G(Z) into wk[oo:oo+p]. G is piecewise linear in
-    Z_S: the command T_lin = rest + I_0 (affine part) is tried unsaturated, and where that
-    solution puts it past the limit, the stage is solved with the torque at the limit."""
-    lu_u, lu_s, pv_u, pv_s, xo, ko, _, _, _ = _offsets(p)
-    inv = E.NF + 2 * n + ip[E.I_NCS]
-    inv0 = fp[inv]
-    tmax = fp[inv + 4 * n + 2]
-    i0 = 1.0 / inv0
-    rest = _command(fp, ip, n, z) - i0 * _torque_slope(fp, off, p, z, n)
-    for k in range(p):
-        wk[ko + k] = z[_s(n, k)]
-    _solve_block(p, wk, lu_u, pv_u, xo, z, n)
-    tl = rest + i0 * _torque_slope(fp, off, p, z, n)
-    if abs(tl) <= tmax:
-        _apply(fp, off, p, False, z, n, wk, oo)
-        return
-    t = tmax if tl > 0 else -tmax
-    for k in range(p):
-        z[_s(n, k)] = wk[ko + k]
-    z[n] += gh * inv0 * (t - rest)
-    _solve_block(p, wk, lu_s, pv_s, xo, z, n)
-    _apply(fp, off, p, True, z, n, wk, oo)
-    wk[oo] += inv0 * (t - rest)
+            wk[so + k * p + j] *= d
+            wk[io + k * p + j] *= d
+        for i in range(p):
+            if i != k:
+                f = wk[so + i * p + k]
+                for j in range(p):
+                    wk[so + i * p + j] -= f * wk[so + k * p + j]
+                    wk[io + i * p + j] -= f * wk[io + k * p + j]
 
 
 @njit(cache=True)
-def _ars343(fp, ip, coef, n, z, d, h, y, a, b, c, tmp, te, wk):
+def _setup(fp, off, p, gh, i0, wk):
+    """What depends on h alone (once per case, and for its last step): both inverses, the
+    command's slope over the block σ_j = I_0 (L_0j - Lsat_0j) [N·m per unit of z_j] (row 0
+    of L holds the command's derivatives over I_0, the saturated row does not; I_0 = ``i0``
+    the node-0 inertia) and σ W_u."""
+    wu, ws, so, sg, sw = _offsets(p)
+    _invert(fp, off, p, False, gh, wk, wu, so)
+    _invert(fp, off, p, True, gh, wk, ws, so)
+    for j in range(p):
+        wk[sg + j] = i0 * (fp[off + j] - (fp[off + p * p] if j == 0 else 0.0))
+    for j in range(p):
+        s = 0.0
+        for i in range(p):
+            s += wk[sg + i] * wk[wu + i * p + j]
+        wk[sw + j] = s
+
+
+@njit(cache=True, inline="always")
+def _implicit_part(fp, ip, n, p, off, z, g):
+    """G(z) = L z_S + (T(z) - T_lin(z)) / I_0 e_0 into g[:p], the implicit part at
+    ``z`` (T_lin the command, T its value after the limit: on the torque limit G holds the
+    constant torque, so f - G never holds the stiff loop)."""
+    for i in range(p):
+        s = 0.0
+        for j in range(p):
+            s += fp[off + i * p + j] * z[_s(n, j)]
+        g[i] = s
+    inv = E.NF + 2 * n + ip[E.I_NCS]
+    tl = _command(fp, ip, n, z)
+    tmax = fp[inv + 4 * n + 2]
+    g[0] += (min(max(tl, -tmax), tmax) - tl) * fp[inv]
+
+
+@njit(cache=True, inline="always")
+def _implicit_stage(fp, ip, n, p, gh, wk, z, g, r):
+    """Solve a stage's block, Z_S = r_S + gh G(Z) (``z`` holds r on entry, Z on exit; its
+    other variables are final), and put G(Z) = (Z_S - r_S) / gh into g[:p] (r_S into r). G is
+    piecewise linear in Z_S: the command T_lin = rest + σ·Z_S is tried unsaturated
+    (Z_S = W_u r_S), and where that puts it past the limit ±T_max the stage is solved with
+    the torque at the limit: (I - gh L_sat) Z_S = r_S + gh (±T_max - rest) / I_0 e_0."""
+    wu, ws, _, sg, sw = _offsets(p)
+    inv = E.NF + 2 * n + ip[E.I_NCS]
+    inv0 = fp[inv]
+    tmax = fp[inv + 4 * n + 2]
+    s_r = 0.0
+    s_u = 0.0
+    for k in range(p):
+        rk = z[_s(n, k)]
+        r[k] = rk
+        s_r += wk[sg + k] * rk
+        s_u += wk[sw + k] * rk
+    rest = _command(fp, ip, n, z) - s_r
+    tl = rest + s_u
+    mo = wu
+    cst = 0.0
+    if abs(tl) > tmax:
+        mo = ws
+        cst = gh * inv0 * ((tmax if tl > 0 else -tmax) - rest)
+    ig = 1.0 / gh
+    for i in range(p):
+        x = cst * wk[mo + i * p]
+        for j in range(p):
+            x += wk[mo + i * p + j] * r[j]
+        z[_s(n, i)] = x
+        g[i] = (x - r[i]) * ig
+
+
+@njit(cache=True, inline="always")
+def _ars343(fp, ip, coef, n, z, d, h, y, a, b, c, tmp, te, wk, tok):
     """One ARS(3,4,3) step from z (d = f(z)) into y; a, b, c receive f at stages 2-4, tmp
-    the stage points. Returns the step's e2 by the stage quadrature."""
-    m = z.size
-    ns = ip[E.I_NCS]
-    p = 1 + ns
-    off = E.NF + 2 * n + ns + 4 * n + E.CTRL_SCALE + ns  # the block in the row
-    lu_u, lu_s, pv_u, pv_s, _, _, i1, i2, i3 = _offsets(p)
+    the stage points. Returns the step's e2 by the stage quadrature. ``tok`` the engine's
+    size token (engine._run_case): for a sized case (the study's chain, n = 2) the sizes
+    are constants, so the loops over the state and the block unroll, and the stages' G and
+    r are buffers on the stack (engine._buffer), which the compiler keeps apart from the
+    row and the work array (in those, each store would force the row's entries to be
+    reloaded). The stages are written out, not looped over: a loop over the tableau's rows
+    (one copy of the right-hand side) measured twice the step's cost."""
+    if len(tok) > 0:
+        m = len(tok)
+        n = 2
+    else:
+        m = z.size
+    p = m - 2 * n + 1
+    off = E.NF + 2 * n + (p - 1) + 4 * n + E.CTRL_SCALE + (p - 1)  # the block in the row
+    g1 = E._buffer(tok, m)  # G at stages 1-3 (p <= m entries)
+    g2 = E._buffer(tok, m)
+    g3 = E._buffer(tok, m)
+    r = E._buffer(tok, m)
     key = wk.size - 1
     gh = GAMMA * h
-    if wk[key] != h:  # the factors depend on h alone: once per case (and its last step)
-        _factor(fp, off, p, False, gh, wk, lu_u, pv_u)
-        _factor(fp, off, p, True, gh, wk, lu_s, pv_s)
+    if wk[key] != h:  # depends on h alone: once per case (and its last step)
+        _setup(fp, off, p, gh, 1.0 / fp[E.NF + 2 * n + p - 1], wk)
         wk[key] = h
     wr = fp[E.F_WREF]
-    _implicit_part(fp, ip, n, p, off, z, wk, i1)
+    _implicit_part(fp, ip, n, p, off, z, g1)
     # stage 2: Z2 = z + h â21 E1 + h γ G(Z2), E_j = f(Z_j) - G(Z_j) on the block
     for i in range(m):
         tmp[i] = z[i] + h * H21 * d[i]
     for k in range(p):
-        tmp[_s(n, k)] -= h * H21 * wk[i1 + k]
-    _implicit_stage(fp, ip, n, p, off, gh, wk, tmp, i2)
+        tmp[_s(n, k)] -= h * H21 * g1[k]
+    _implicit_stage(fp, ip, n, p, gh, wk, tmp, g2, r)
     e2s = wr - tmp[n]
     E._chain_rhs(fp, ip, coef, n, tmp, a, te)
     # stage 3
     for i in range(m):
         tmp[i] = z[i] + h * (H31 * d[i] + H32 * a[i])
     for k in range(p):
-        tmp[_s(n, k)] += h * (-H31 * wk[i1 + k] + (A32 - H32) * wk[i2 + k])
-    _implicit_stage(fp, ip, n, p, off, gh, wk, tmp, i3)
+        tmp[_s(n, k)] += h * (-H31 * g1[k] + (A32 - H32) * g2[k])
+    _implicit_stage(fp, ip, n, p, gh, wk, tmp, g3, r)
     e3s = wr - tmp[n]
     E._chain_rhs(fp, ip, coef, n, tmp, b, te)
     # stage 4 (its G(Z4) is not needed: b4 multiplies f(Z4) whole)
     for i in range(m):
         tmp[i] = z[i] + h * (H41 * d[i] + H42 * a[i] + H43 * b[i])
     for k in range(p):
-        tmp[_s(n, k)] += h * (-H41 * wk[i1 + k] + (A42 - H42) * wk[i2 + k]
-                              + (A43 - H43) * wk[i3 + k])
-    _implicit_stage(fp, ip, n, p, off, gh, wk, tmp, i1)  # (I_1 is no longer needed)
+        tmp[_s(n, k)] += h * (-H41 * g1[k] + (A42 - H42) * g2[k] + (A43 - H43) * g3[k])
+    _implicit_stage(fp, ip, n, p, gh, wk, tmp, g1, r)  # (G_1 is no longer needed)
     e4s = wr - tmp[n]
     E._chain_rhs(fp, ip, coef, n, tmp, c, te)
     for i in range(m):
@@ -280,17 +285,74 @@ def _ars343(fp, ip, coef, n, z, d, h, y, a, b, c, tmp, te, wk):
 
 
 @njit(cache=True)
-def chain_imex_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk):
-    """engine._chain_step's contract with ARS(3,4,3); N_SUB substeps across a switch of the
-    weight-on-bit saturation (as RK4's)."""
-    de2 = _ars343(fp, ip, coef, n, z, d, h, y, a, b, c, tmp, te, wk)
-    if wsrc != 0 and E._wob_switches(fp, wsrc, wmode, z[n], E._wob_bit_speed(ip, n, z), y[n],
-                                     E._wob_bit_speed(ip, n, y)):
-        hs = h / E.N_SUB
-        ys[:] = z
-        de2 = 0.0
-        for _ in range(E.N_SUB):
-            E._chain_rhs(fp, ip, coef, n, ys, ds, te)
-            de2 += _ars343(fp, ip, coef, n, ys, ds, hs, y, a, b, c, tmp, te, wk)
-            ys[:] = y
+def _ars343_call(fp, ip, coef, n, z, d, h, y, a, b, c, tmp, te, wk, tok):
+    """:func:`_ars343` as a call: the general chain's step, and the rare substeps."""
+    return _ars343(fp, ip, coef, n, z, d, h, y, a, b, c, tmp, te, wk, tok)
+
+
+@njit(cache=True)
+def _switch_substeps(fp, ip, coef, n, z, h, y, a, b, c, tmp, ys, ds, te, wk, tok):
+    """N_SUB substeps of h from z into y across a switch of the weight-on-bit saturation
+    (as RK4's); returns their e2. Not inlined: rare."""
+    m = len(tok) if len(tok) > 0 else z.size
+    hs = h / E.N_SUB
+    for i in range(m):
+        ys[i] = z[i]
+    de2 = 0.0
+    for _ in range(E.N_SUB):
+        E._rhs_call(fp, ip, coef, n, ys, ds, te)
+        de2 += _ars343_call(fp, ip, coef, n, ys, ds, hs, y, a, b, c, tmp, te, wk, tok)
+        for i in range(m):
+            ys[i] = y[i]
     return de2
+
+
+@njit(cache=True, inline="always")
+def _switches(fp, ip, n, wsrc, wmode, z, y):
+    """The weight-on-bit saturation switches within the step from z to y."""
+    return wsrc != 0 and E._wob_switches(fp, wsrc, wmode, z[n], E._wob_bit_speed(ip, n, z),
+                                         y[n], E._wob_bit_speed(ip, n, y))
+
+
+#: the sized kernel (engine.SIZED_STATES) that gets the stages inlined: the study's chain with
+#: ZTorque's four states (m = 8). Inlined, a ZTorque step costs ~200 ns against ~560 ns as
+#: a call (benchmarks/bench_field.py; the state stays in registers), but the kernel's
+#: first compile takes ~6 minutes longer; the stiff PI (m = 5) keeps the call.
+INLINED_SIZE = 8
+
+
+def chain_imex_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk,
+                    tok):
+    """engine._chain_step's contract with ARS(3,4,3), for compiled callers (the engine's
+    _step): N_SUB substeps across a switch of the weight-on-bit saturation (as RK4's). The
+    size token ``tok`` picks the code at compile time (the overload below): the sized case
+    of INLINED_SIZE states gets the stages inlined; the study's chain without states (the
+    S1-S4 kernel, never IMEX) gets none, so its compile time is unchanged; every other
+    size calls them (:func:`_ars343_call`, compiled for its size)."""
+    raise NotImplementedError("chain_imex_step is called from compiled code only")
+
+
+@overload(chain_imex_step, inline="always")
+def _chain_imex_step_impl(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te,
+                          wk, tok):
+    size = len(tok) if isinstance(tok, types.BaseTuple) else 0
+    if size == 4:  # n = 2 without controller states: no IMEX case (engine._batch_sizes)
+        def none(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk, tok):
+            return np.nan
+        return none
+    if size == INLINED_SIZE:
+        def inlined(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk,
+                    tok):
+            de2 = _ars343(fp, ip, coef, n, z, d, h, y, a, b, c, tmp, te, wk, tok)
+            if _switches(fp, ip, n, wsrc, wmode, z, y):
+                de2 = _switch_substeps(fp, ip, coef, n, z, h, y, a, b, c, tmp, ys, ds, te, wk,
+                                       tok)
+            return de2
+        return inlined
+
+    def called(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk, tok):
+        de2 = _ars343_call(fp, ip, coef, n, z, d, h, y, a, b, c, tmp, te, wk, tok)
+        if _switches(fp, ip, n, wsrc, wmode, z, y):
+            de2 = _switch_substeps(fp, ip, coef, n, z, h, y, a, b, c, tmp, ys, ds, te, wk, tok)
+        return de2
+    return called
