@@ -6,7 +6,8 @@ cases      N operating points of the study's grid (40..160 RPM x 100..300 kN; de
            work whatever the dynamics), one thread.
 strategies s1 (kP = 1e4, kD = 100: the tuner's initial guess, the study's order of gains),
            pi, softtorque, ztorque (their rules' defaults: field_control, docs/model.md §14).
-reported   median wall time of --repeats batches after a warm-up (compile excluded), per run
+reported   median wall time of --repeats rounds after a warm-up (compile excluded; each
+           round runs every strategy once, interleaved), per run
            and per RK4 step, each with its ratio to S1. The step is each case's own (chosen
            from its spectral radius bound): the stiff PI's pole -Kp/I_TD and ZTorque's 1 ms
            filters force small steps, so the per-run ratio is mostly the step count's and the
@@ -41,17 +42,22 @@ def main():
     laws = {"s1": ControlLaw(kP1=1e4, kD1=100.0)}
     for name in ("pi", "softtorque", "ztorque"):
         laws[name] = get_strategy(name).law({})
-    rows = {}
-    for name, law in laws.items():
+    for law in laws.values():
         simulate_batch(r, w, control=law, settings=st, workers=1)  # warm-up (compile)
-        times, steps = [], None
-        for _ in range(repeats):
+    # interleaved: each round runs every strategy once, so a change of the machine's load
+    # during the benchmark shifts them alike and the ratios stay comparable
+    times = {name: [] for name in laws}
+    steps = {}
+    for _ in range(repeats):
+        for name, law in laws.items():
             t0 = time.perf_counter()
             b = simulate_batch(r, w, control=law, settings=st, workers=1)
-            times.append(time.perf_counter() - t0)
-            steps = b.steps.sum()
-        t = statistics.median(times)
-        rows[name] = (t / r.size, t / steps, steps / r.size, None)
+            times[name].append(time.perf_counter() - t0)
+            steps[name] = b.steps.sum()
+    rows = {}
+    for name in laws:
+        t = statistics.median(times[name])
+        rows[name] = (t / r.size, t / steps[name], steps[name] / r.size, None)
     base = rows["s1"]
     print(f"{r.size} runs of 200 s from rest, early exits off, 1 thread, median of {repeats}")
     print(f"{'strategy':>10} {'ms/run':>9} {'x S1':>6} {'ns/step':>8} {'x S1':>6} "

@@ -111,3 +111,19 @@ def test_torque_limit_in_the_implicit_stages(rpm, wob, tol):
         sss[integrator] = simulate(rpm, wob, control=law, settings=st, record=False).metrics["sss"]
     assert sss["rk4"] > 0.015  # the limit matters: stick-slip, or a slow settle from rest
     assert sss["imex"] == pytest.approx(sss["rk4"], abs=tol)
+
+
+def test_torque_limit_in_the_inlined_stages():
+    """ZTorque, whose step is inlined into the 8-state sized kernel (imex.INLINED_SIZE),
+    against a 12 kN·m limit at 120 RPM, 245 kN from rest: the limit turns the unlimited
+    loop's stick-slip (SSS 1.157) into a slow settle (0.0038), so the stages' saturated
+    solve carries the run. SSS on the IMEX step against RK4 at its own 0.66 ms step:
+    measured 2.4e-7."""
+    st = {i: SimSettings(duration=40.0, integrator=i) for i in ("rk4", "imex")}
+    law = get_strategy("ztorque").law({"torque_limit": 12e3})
+    sss = {i: simulate(120.0, 245.0, control=law, settings=s, record=False).metrics["sss"]
+           for i, s in st.items()}
+    free = simulate(120.0, 245.0, control=get_strategy("ztorque").law({}), settings=st["imex"],
+                    record=False).metrics["sss"]
+    assert free > 1.0 and sss["rk4"] < 0.01  # the limit matters
+    assert sss["imex"] == pytest.approx(sss["rk4"], abs=1e-6)

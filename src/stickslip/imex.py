@@ -69,7 +69,7 @@ Q1, Q2, Q3, Q4 = np.linalg.solve(np.vander(_NODES, 4, increasing=True).T,
 #: an IMEX step's cost in RK4 steps of the same case (benchmarks/bench_field.py): "auto"
 #: integrates a field controller with IMEX where RK4's stable step is more than this many
 #: times shorter than IMEX's (the stiff PI and ZTorque; SoftTorque's loop is not stiff)
-STEP_COST = 4.0
+STEP_COST = 2.4
 
 
 def block_floats(ns: int) -> int:
@@ -315,10 +315,10 @@ def _switches(fp, ip, n, wsrc, wmode, z, y):
 
 
 #: the sized kernel (engine.SIZED_STATES) that gets the stages inlined: the study's chain with
-#: ZTorque's four states (m = 8). Inlined, a ZTorque step costs ~200 ns against ~560 ns as
-#: a call (benchmarks/bench_field.py; the state stays in registers), but the kernel's
-#: first compile takes ~6 minutes longer; the stiff PI (m = 5) keeps the call.
-INLINED_SIZE = 8
+#: ZTorque's four states (m = 8). Inlined, a ZTorque step costs ~210 ns against ~560 ns as
+#: a call (benchmarks/bench_field.py; the state stays in registers), but that kernel's
+#: first compile takes longer (docs/choices.md); the stiff PI (m = 5) keeps the call.
+INLINED_SIZE = 2 * 2 + _cp.NCS[_cp.CTRL_ZTORQUE]
 
 
 def chain_imex_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk,
