@@ -1,11 +1,11 @@
 """Before/after timing of the study's 2-DOF paths on two source trees (interleaved).
 
-    python benchmarks/bench_ab.py OLD_SRC NEW_SRC [--rounds 3] [--cpu]
+    python benchmarks/bench_ab.py OLD_SRC NEW_SRC [--rounds 3] [--calls 7] [--cpu]
 
 Each round runs, for OLD then NEW, a fresh interpreter with ``PYTHONPATH=<src>`` that times
-(after a warm-up, one thread): a 20-case imposed batch, a 10 x 10 imposed map, a 10 x 10 S3
-map at fixed gains (200 s, from rest) and one S2 tuning (40 s horizon, 3 starts). Medians
-over the rounds; the load average is printed with each round (the machine may be shared).
+(after a warm-up, one thread, the median of --calls calls): a 20-case imposed batch, a
+10 x 10 imposed map, a 10 x 10 S3 map at fixed gains (200 s, from rest) and one S2 tuning
+(40 s horizon, 3 starts). Medians over the rounds; the load average is printed with each round (the machine may be shared).
 ``--cpu`` times the child's CPU time (``time.process_time``) instead of the wall clock: on a
 shared machine the wall clock also counts the time the child waited for a core.
 """
@@ -20,6 +20,7 @@ import sys
 CHILD = r'''
 import json, sys, time, numpy as np
 clock = time.process_time if "--cpu" in sys.argv else time.perf_counter
+CALLS = int(sys.argv[sys.argv.index("--calls") + 1])
 from stickslip.simulation import simulate_batch, SimSettings
 from stickslip.maps import run_map
 from stickslip.tuning import tune
@@ -38,14 +39,18 @@ out = {}
 for name, f in (("batch20", batch), ("map_imposed_10x10", imap), ("map_s3_10x10", s3map),
                 ("tune_s2", tun)):
     f()
-    t = clock(); f(); out[name] = clock() - t
+    ts = []
+    for _ in range(CALLS):  # a single call of tens of ms scatters by 30 % on a shared VM
+        t = clock(); f(); ts.append(clock() - t)
+    out[name] = sorted(ts)[len(ts) // 2]
 print(json.dumps(out))
 '''
 
 
-def run(src, cpu=False):
+def run(src, cpu=False, calls=7):
     env = {**os.environ, "PYTHONPATH": src}
-    r = subprocess.run([sys.executable, "-c", CHILD] + (["--cpu"] if cpu else []), env=env,
+    r = subprocess.run([sys.executable, "-c", CHILD, "--calls", str(calls)]
+                       + (["--cpu"] if cpu else []), env=env,
                        capture_output=True, text=True, check=True)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -53,10 +58,11 @@ def run(src, cpu=False):
 def main():
     old, new = sys.argv[1], sys.argv[2]
     rounds = int(sys.argv[sys.argv.index("--rounds") + 1]) if "--rounds" in sys.argv else 3
+    calls = int(sys.argv[sys.argv.index("--calls") + 1]) if "--calls" in sys.argv else 7
     res = {"old": [], "new": []}
     for k in range(rounds):
         for tag, src in (("old", old), ("new", new)):
-            res[tag].append(run(src, "--cpu" in sys.argv))
+            res[tag].append(run(src, "--cpu" in sys.argv, calls))
             print(f"round {k} {tag}: {res[tag][-1]}  load {os.getloadavg()[0]:.2f}", flush=True)
     print(f"{'case':22s} {'before s':>9s} {'after s':>9s} {'after/before':>12s}")
     for name in res["old"][0]:
