@@ -652,10 +652,6 @@ def _stack_like(typingctx, tok):
 
     def codegen(context, builder, sig, args):
         ptr = cgutils.alloca_once(builder, llvm_ir.ArrayType(llvm_ir.DoubleType(), count))
-        # a cache line's alignment: at the default 8 bytes the buffers' offset within a line
-        # follows the process's randomised stack address, and the study's batches then ran
-        # at ~14 ms or ~20 ms from one process to the next (benchmarks/bench_ab.py)
-        ptr.align = 64
         return builder.bitcast(ptr, llvm_ir.DoubleType().as_pointer())
     return types.CPointer(types.float64)(tok), codegen
 
