@@ -60,12 +60,15 @@ def slip_state(params, control, n):
     return z
 
 
+@pytest.mark.parametrize("elements", [1, 2, 3, 8])
 @pytest.mark.parametrize("control", [None, S2, S4_PD], ids=["imposed", "s2", "s4_pd"])
-def test_stage_solve_equals_dense_solve(control):
-    """One stage: (I − γhJ) U = R solved by _prepare/_stage_solve (Thomas + Sherman-Morrison)
-    against numpy's dense solve with J = linear.chain_jacobian at the same state (bit tangent
-    and the weight-on-bit loop at the state's own command, unsaturated here)."""
-    params = SHORT
+def test_stage_solve_equals_dense_solve(control, elements):
+    """One stage: (I − γhJ) U = R solved by _prepare/_stage_solve (the twisted factorisation
+    of A0 + Woodbury for the bit's tangent and the corners) against numpy's dense solve with
+    J = linear.chain_jacobian at the same state (bit tangent and the weight-on-bit loop at the
+    state's own command, unsaturated here). 1, 2, 3 and 8 elements: both parities of the
+    twisted halves, imposed (node 0 dropped) and controlled (node 0 in)."""
+    params = Parameters(string=rc.short_string(elements))
     fp, ip = rows(params, control)
     chain = params.chain()
     n = chain.inertia.size
@@ -74,14 +77,16 @@ def test_stage_solve_equals_dense_solve(control):
     h = 0.0117
     g = I.GAMMA * h
     wk = np.zeros(I.work_size(n))
-    ratio, vq = I._prepare(fp, ip, coef, n, z, h, wk)
-    assert (vq != 0.0) == (control is not None)  # the corners are in use under control
+    cor = I._prepare(fp, ip, coef, n, z, h, wk)
+    # the corners are in use: A[bit, 0] under S2 (weight-on-bit from the top-drive speed),
+    # A[0, bit] under S4's PD law (kD2, kP2)
+    assert (cor[2] != 0.0) == (control is S2) and (cor[1] != 0.0) == (control is S4_PD)
     rng = np.random.default_rng(7)
     r = rng.standard_normal(2 * n)
     if control is None:
         r[0] = r[n] = 0.0
     u = r.copy()
-    I._stage_solve(fp, ip, n, g, wk, ratio, vq, u)
+    I._stage_solve(fp, ip, n, g, wk, cor, u)
 
     law = params.bit_rock
     wb, wt = z[2 * n - 1], z[n]
@@ -100,8 +105,9 @@ def test_stage_solve_equals_dense_solve(control):
 
 
 def test_speed_system_equals_solve_banded():
-    """The eliminated speed system (M + g C' + g² K', tridiagonal under imposed speed) solved
-    by the module's Thomas algorithm against scipy.linalg.solve_banded."""
+    """The speed system (M + g C' + g² K', tridiagonal under imposed speed) solved by the
+    module's twisted factorisation and the bit tangent's correction against
+    scipy.linalg.solve_banded."""
     params = SHORT
     fp, ip = rows(params, None)
     chain = params.chain()
@@ -111,7 +117,7 @@ def test_speed_system_equals_solve_banded():
     h = 0.0117
     g = I.GAMMA * h
     wk = np.zeros(I.work_size(n))
-    I._prepare(fp, ip, coef, n, z, h, wk)
+    cor = I._prepare(fp, ip, coef, n, z, h, wk)
     M, K, C = chain.matrices()
     A = M + g * C + g * g * K
     A[-1, -1] -= g * params.bit_rock.slope(z[2 * n - 1], 245.0)
@@ -124,9 +130,8 @@ def test_speed_system_equals_solve_banded():
     b = np.random.default_rng(5).standard_normal(n)
     b[0] = 0.0
     want = scipy.linalg.solve_banded((1, 1), ab, b)
-    ipiv, upp, _, _, lo, _ = I._views(wk, n)
     x = b.copy()
-    I._tri_solve(n, lo, ipiv, upp, x)
+    I._speed_solve(ip, n, wk, cor, x)
     np.testing.assert_allclose(x, want, rtol=1e-12, atol=1e-14 * np.abs(want).max())
 
 

@@ -382,19 +382,25 @@ def _plant(fp, n, inv, z, dz, te):
     scratch ``te``, n - 1 entries; ``te[0]`` is the surface pipe torque), then each node's
     balance of the elements above and below (``inv``: the row's offset of 1/inertia). The end
     nodes' sums are left undivided: they get the external torques. Both loops are free of
-    dependences between iterations, so the compiler can vectorise them."""
-    kk = inv + n
-    cc = kk + n
-    ca = cc + n
+    dependences between iterations, so the compiler can vectorise them; they index views by
+    the loop counter alone (an index ``offset + i`` with an offset of unknown sign gets
+    numba's negative-index wraparound select on every access, about 3x the loops' time)."""
+    im = fp[inv:inv + n]
+    kv = fp[inv + n:inv + 2 * n]
+    cv = fp[inv + 2 * n:inv + 3 * n]
+    av = fp[inv + 3 * n:inv + 4 * n]
+    ph = z[:n]
+    w = z[n:2 * n]
+    dw = dz[n:2 * n]
     wr = fp[F_WREF]
     for e in range(n - 1):
-        te[e] = fp[kk + e] * (z[e] - z[e + 1]) + fp[cc + e] * (z[n + e] - z[n + e + 1])
+        te[e] = kv[e] * (ph[e] - ph[e + 1]) + cv[e] * (w[e] - w[e + 1])
     for i in range(n):
-        dz[i] = z[n + i] - wr
-    dz[n] = 0.0 - te[0] - fp[ca] * z[n]
+        dz[i] = w[i] - wr
+    dw[0] = 0.0 - te[0] - av[0] * w[0]
     for i in range(1, n - 1):
-        dz[n + i] = (te[i - 1] - te[i] - fp[ca + i] * z[n + i]) * fp[inv + i]
-    dz[2 * n - 1] = te[n - 2] - 0.0 - fp[ca + n - 1] * z[2 * n - 1]
+        dw[i] = (te[i - 1] - te[i] - av[i] * w[i]) * im[i]
+    dw[n - 1] = te[n - 2] - 0.0 - av[n - 1] * w[n - 1]
 
 
 

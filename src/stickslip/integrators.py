@@ -86,31 +86,50 @@ def _wob_gain(fp, ip, wtop, wbit):
 
 
 # --- the speed system: build, factor, solve ---------------------------------------------------
-# The case's persistent work array ``wk`` (zeros at the case's start, work_size(n) floats)
-# caches what depends on the step h alone: the chain part of the matrix and its Thomas
-# elimination of rows 0..n-2. Only the last row (the bit node) changes from step to step.
-W_KEY, W_DLAST, W_LOB, W_S, W_CTOP = range(5)  # h cached for; bit row's base diagonal and
-W0 = 5                                          # sub-diagonal; Sherman-Morrison s, corner
+# The speed system's matrix is A = A0 + E: A0 = M + g C' + g² K' (the chain, the PD gains'
+# diagonal on node 0) is symmetric tridiagonal and depends on the step h alone; E lives on
+# rows and columns {0, bit} only (the bit's tangent on the bit's diagonal, the corners) and
+# changes every step. A0 is factored once per h from BOTH ends towards the middle (a twisted
+# factorisation: two serial chains of N/2 that the processor runs side by side, where one
+# Thomas sweep is a chain of N), and E enters each step by the Woodbury identity through
+# A0^-1 e_0 and A0^-1 e_bit (cached with the factors), so nothing of size N is refactored
+# per step. The case's persistent work array ``wk`` (zeros at the case's start,
+# work_size(n) floats):
+W_KEY, W_DLAST, W_CTOP, W_MID, W_PMID, W_OFFL, W_OFFR = range(7)  # h cached for; A0's bit
+W0 = 7  # diagonal; A[0, bit]; the middle row, its 1/pivot, its sub- and super-diagonal
 
 
 @njit(cache=True)
 def work_size(n):
     """Floats of a chain case's implicit work array (engine allocates it, zeroed)."""
-    return W0 + 10 * n
+    return W0 + 11 * n
 
 
 @njit(cache=True, inline="always")
 def _views(wk, n):
+    """(1/pivot, multiplier, elimination factor, M, g k_e, A0^-1 e_0, A0^-1 e_bit): n each;
+    the rows above the middle hold the downward sweep's factors, the rows below it the
+    upward sweep's (see _refresh)."""
     b = W0
     return (wk[b:b + n], wk[b + n:b + 2 * n], wk[b + 2 * n:b + 3 * n], wk[b + 3 * n:b + 4 * n],
-            wk[b + 4 * n:b + 5 * n], wk[b + 5 * n:b + 6 * n])
+            wk[b + 4 * n:b + 5 * n], wk[b + 5 * n:b + 6 * n], wk[b + 6 * n:b + 7 * n])
+
+
+@njit(cache=True, inline="always")
+def _first_row(ip):
+    """The speed system's first unknown: node 1 under imposed speed (node 0 held, U_w0 = 0,
+    its row and column dropped), else node 0."""
+    return 1 if ip[E.I_MODEL] == E.MODEL_IMPOSED else 0
 
 
 @njit(cache=True)
 def _refresh(fp, ip, n, h, wk):
-    """The chain part for step h: inertias, g k_e, the matrix M + g C' + g² K' but for the
-    bit row's tangent, eliminated (Thomas) over rows 0..n-2; the corners' constants."""
-    ipiv, upp, q, ine, lo, gk = _views(wk, n)
+    """A0 for step h (inertias, g k_e, M + g C' + g² K' with the bit's base diagonal, no
+    tangent, no corners), its twisted factorisation about the middle row k: rows i0..k-1
+    eliminated downwards (``x_i = y_i − f_i x_{i+1}``), rows k+1..bit upwards (``x_i = y_i −
+    f_i x_{i−1}``); then A0^-1 e_0 and A0^-1 e_bit for the per-step corrections."""
+    ipv, ml, fe, ine, gk, q0, qb = _views(wk, n)
+    dg, off = ipv, q0   # the diagonal and off-diagonal before elimination (overwritten)
     inv = E.NF + 2 * n
     kk = inv + n
     cc = kk + n
@@ -119,70 +138,104 @@ def _refresh(fp, ip, n, h, wk):
     nb = n - 1
     for i in range(n):
         ine[i] = 1.0 / fp[inv + i]
-        ipiv[i] = ine[i] + g * fp[ca + i]   # the diagonal, eliminated below
-        upp[i] = 0.0
-        lo[i] = 0.0
+        dg[i] = ine[i] + g * fp[ca + i]
+        off[i] = 0.0
         gk[i] = 0.0
+        ml[i] = 0.0
+        fe[i] = 0.0
     for e in range(n - 1):
         gk[e] = g * fp[kk + e]
         a = g * fp[cc + e] + g * gk[e]
-        ipiv[e] += a
-        ipiv[e + 1] += a
-        upp[e] = -a
-        lo[e + 1] = -a
-    s = 0.0
+        dg[e] += a
+        dg[e + 1] += a
+        off[e] = -a   # A0[e, e+1] = A0[e+1, e]
+    i0 = _first_row(ip)
     c_top = 0.0
-    if ip[E.I_MODEL] == E.MODEL_IMPOSED:
-        ipiv[0] = 1.0   # node 0 held: U_w0 = 0
-        upp[0] = 0.0
-    else:
-        ipiv[0] += g * fp[E.F_KD1] + g * g * fp[E.F_KP1]
+    if i0 == 0:
+        dg[0] += g * fp[E.F_KD1] + g * g * fp[E.F_KP1]
         c_top = g * fp[E.F_KD2] + g * g * fp[E.F_KP2]   # A[0, bit]
-        feed_top = ip[E.I_WSRC] == 1 and fp[E.F_KW] != 0.0  # A[bit, 0] may be non-zero
-        if n == 2:
-            upp[0] += c_top   # the corners are the off-diagonal entries
-            c_top = 0.0
-        elif c_top != 0.0 or feed_top:
-            # Numerical Recipes' cyclic form A = T' + u v^T, u = (s, 0.., A[bit, 0]),
-            # v = (1, 0.., A[0, bit] / s), T' = T with T'00 = T00 - s, T'bb = Tbb - A A / s
-            s = -ipiv[0]
-            ipiv[0] -= s
-    wk[W_DLAST] = ipiv[nb]
-    wk[W_LOB] = lo[nb]
-    wk[W_S] = s
+    wk[W_DLAST] = dg[nb]
     wk[W_CTOP] = c_top
-    p = ipiv[0]
-    ipiv[0] = 1.0 / p
-    upp[0] = upp[0] / p
-    for i in range(1, nb):
-        p = ipiv[i] - lo[i] * upp[i - 1]
-        ipiv[i] = 1.0 / p
-        upp[i] = upp[i] * ipiv[i]
-        lo[i] = lo[i] * ipiv[i]   # from here on lo holds the multipliers lo_i / p_i
+    k = i0 + (n - i0) // 2
+    for i in range(i0, k):   # downwards: the top rows
+        p = dg[i] - (off[i - 1] * fe[i - 1] if i > i0 else 0.0)
+        ipv[i] = 1.0 / p
+        fe[i] = off[i] * ipv[i]
+        ml[i] = off[i - 1] * ipv[i] if i > i0 else 0.0
+    for i in range(nb, k, -1):   # upwards: the bottom rows
+        p = dg[i] - (off[i] * fe[i + 1] if i < nb else 0.0)
+        ipv[i] = 1.0 / p
+        fe[i] = off[i - 1] * ipv[i]
+        ml[i] = off[i] * ipv[i] if i < nb else 0.0
+    offl = off[k - 1] if k > i0 else 0.0
+    offr = off[k] if k < nb else 0.0
+    p = dg[k] - (offl * fe[k - 1] if k > i0 else 0.0) - (offr * fe[k + 1] if k < nb else 0.0)
+    ipv[k] = 1.0 / p
+    wk[W_MID] = k
+    wk[W_PMID] = 1.0 / p
+    wk[W_OFFL] = offl
+    wk[W_OFFR] = offr
+    for i in range(n):
+        q0[i] = 0.0
+        qb[i] = 0.0
+    qb[nb] = 1.0
+    _a0_solve(n, i0, wk, qb)
+    if i0 == 0:
+        q0[0] = 1.0
+        _a0_solve(n, i0, wk, q0)
     wk[W_KEY] = h
 
 
-@njit(cache=True, fastmath={"contract"})
-def _tri_solve(n, el, ipiv, upp, x):
-    """Solve the eliminated tridiagonal system in place on x (n entries)."""
-    prev = x[0] * ipiv[0]
-    x[0] = prev
-    for i in range(1, n):
-        prev = x[i] * ipiv[i] - el[i] * prev
-        x[i] = prev
-    for i in range(n - 2, -1, -1):
-        prev = x[i] - upp[i] * prev
-        x[i] = prev
+@njit(cache=True, fastmath={"contract"}, inline="always")
+def _a0_solve(n, i0, wk, x):
+    """Solve A0 x = r in place on x[i0:n] (x[:i0] untouched) with the twisted factors: the
+    two half sweeps to the middle row, then outwards; each loop runs both halves. (Both
+    loops are bound by the latency of their two recurrences; the index arithmetic and
+    numba's wraparound selects run beside them. Four chains, two such blocks coupled by
+    Woodbury, measured slower: the loop is then bound by its instruction count.)"""
+    ipv, ml, fe, ine, gk, q0, qb = _views(wk, n)
+    nb = n - 1
+    k = int(wk[W_MID])
+    nt = k - i0        # top rows i0..k-1; nt == nbot or nbot + 1
+    nbot = nb - k      # bottom rows k+1..nb
+    yt = 0.0
+    yb = 0.0
+    for j in range(nbot):   # towards the middle: top rows downwards, bottom rows upwards
+        it = i0 + j
+        ib = nb - j
+        yt = x[it] * ipv[it] - ml[it] * yt
+        x[it] = yt
+        yb = x[ib] * ipv[ib] - ml[ib] * yb
+        x[ib] = yb
+    if nt > nbot:
+        it = k - 1
+        yt = x[it] * ipv[it] - ml[it] * yt
+        x[it] = yt
+    xm = (x[k] - wk[W_OFFL] * yt - wk[W_OFFR] * yb) * wk[W_PMID]
+    x[k] = xm
+    vt = xm
+    vb = xm
+    for j in range(nbot):   # outwards
+        it = k - 1 - j
+        vt = x[it] - fe[it] * vt
+        x[it] = vt
+        ib = k + 1 + j
+        vb = x[ib] - fe[ib] * vb
+        x[ib] = vb
+    if nt > nbot:
+        x[i0] = x[i0] - fe[i0] * vt
 
 
 @njit(cache=True)
 def _prepare(fp, ip, coef, n, z, h, wk):
-    """The step's speed system at state z: the cached chain part (refreshed when h
-    changes) plus the bit row's tangent, and the Sherman-Morrison vector q when the
-    corners are in use. Returns (v_bit = A[0, bit] / s, 1 + v·q), (0, 0) without them."""
+    """The step's speed system at state z: A0 (refreshed when h changes) plus E on rows and
+    columns {0, bit}: ``E = [[0, A[0, bit]], [A[bit, 0], δ]]`` with δ the bit's tangent
+    (``−g ∂T/∂w``, and ``−g ∂T/∂W · kW`` under weight-on-bit feedback from the bit speed) and
+    A[bit, 0] that feedback from the top-drive speed. Returns Woodbury's 2 x 2 ``(I + E P)^-1
+    E`` (P = the {0, bit} rows of A0^-1 [e_0, e_bit]) as (m00, m01, m10, m11)."""
     if wk[W_KEY] != h:
         _refresh(fp, ip, n, h, wk)
-    ipiv, upp, q, ine, lo, gk = _views(wk, n)
+    ipv, ml, fe, ine, gk, q0, qb = _views(wk, n)
     g = GAMMA * h
     nb = n - 1
     wtop, wbit = z[n], z[2 * n - 1]
@@ -190,68 +243,58 @@ def _prepare(fp, ip, coef, n, z, h, wk):
     slope = compiled_slope(ip[E.I_LAW], coef, wbit, wob)
     dtw = compiled_torque(ip[E.I_LAW], coef, wbit, 1.0) * _wob_gain(fp, ip, wtop, wbit)
     src = ip[E.I_WSRC]
-    dnb = wk[W_DLAST] - g * slope
-    if src == 2:
-        dnb -= g * dtw
-    c_bit = -g * dtw if (src == 1 and ip[E.I_MODEL] != E.MODEL_IMPOSED) else 0.0  # A[bit, 0]
-    lo[nb] = wk[W_LOB]
-    s = wk[W_S]
-    if n == 2:
-        lo[nb] += c_bit
-    elif s != 0.0:
-        dnb -= c_bit * wk[W_CTOP] / s
-    ipiv[nb] = 1.0 / (dnb - lo[nb] * upp[nb - 1])
-    lo[nb] = lo[nb] * ipiv[nb]   # the bit row's multiplier (lo[nb] is rebuilt each step)
-    if s == 0.0:
-        return 0.0, 0.0
-    for i in range(n):
-        q[i] = 0.0
-    q[0] = s
-    q[nb] = c_bit
-    _tri_solve(n, lo, ipiv, upp, q)
-    ratio = wk[W_CTOP] / s
-    return ratio, 1.0 + q[0] + ratio * q[nb]
+    dl = -g * slope - (g * dtw if src == 2 else 0.0)
+    cb = -g * dtw if (src == 1 and ip[E.I_MODEL] != E.MODEL_IMPOSED) else 0.0  # A[bit, 0]
+    ct = wk[W_CTOP]
+    # C = I + E P
+    c00 = 1.0 + ct * q0[nb]
+    c01 = ct * qb[nb]
+    c10 = cb * q0[0] + dl * q0[nb]
+    c11 = 1.0 + cb * qb[0] + dl * qb[nb]
+    det = c00 * c11 - c01 * c10
+    return (-c01 * cb / det, (c11 * ct - c01 * dl) / det,
+            c00 * cb / det, (c00 * dl - c10 * ct) / det)
+
+
+@njit(cache=True, fastmath={"contract"}, inline="always")
+def _speed_solve(ip, n, wk, cor, x):
+    """x (the n speeds, x[0] = 0 under imposed speed) := A^-1 x: A0's solve, then Woodbury's
+    correction ``x −= A0^-1 [e_0, e_bit] cor [x_0, x_bit]`` (``cor`` from :func:`_prepare`)."""
+    ipv, ml, fe, ine, gk, q0, qb = _views(wk, n)
+    i0 = _first_row(ip)
+    nb = n - 1
+    _a0_solve(n, i0, wk, x)
+    t0 = x[0] if i0 == 0 else 0.0
+    tb = x[nb]
+    c0 = cor[0] * t0 + cor[1] * tb
+    c1 = cor[2] * t0 + cor[3] * tb
+    for i in range(i0, n):
+        x[i] -= q0[i] * c0 + qb[i] * c1
 
 
 @njit(cache=True, fastmath={"contract"})
-def _stage_solve(fp, ip, n, g, wk, ratio, vq, u):
+def _stage_solve(fp, ip, n, g, wk, cor, u):
     """``u`` holds R = g · (the stage's right-hand side); replace it by U solving
-    (I − g J) U = R. One pass forms M R_w + g P R_φ (P = −(K + K_c)) row by row and runs
-    the Thomas forward sweep; the backward sweep also sets U_φ = R_φ + g U_w."""
-    ipiv, upp, q, ine, el, gk = _views(wk, n)   # el: lo's multipliers (_refresh)
+    (I − g J) U = R: the speeds' right-hand side M R_w + g P R_φ (P = −(K + K_c)) row by
+    row, the speed system (:func:`_speed_solve`), then U_φ = R_φ + g U_w."""
+    ipv, ml, fe, ine, gk, q0, qb = _views(wk, n)
     nb = n - 1
     imposed = ip[E.I_MODEL] == E.MODEL_IMPOSED
+    ph = u[:n]
+    w = u[n:]
     if imposed:
-        prev = 0.0
+        w[0] = 0.0
     else:
-        r = (ine[0] * u[n] - gk[0] * (u[0] - u[1])
-             - g * (fp[E.F_KP1] * u[0] + fp[E.F_KP2] * u[nb]))
-        prev = r * ipiv[0]
-    u[n] = prev
+        w[0] = (ine[0] * w[0] - gk[0] * (ph[0] - ph[1])
+                - g * (fp[E.F_KP1] * ph[0] + fp[E.F_KP2] * ph[nb]))
     for i in range(1, nb):
-        r = ine[i] * u[n + i] + gk[i - 1] * (u[i - 1] - u[i]) - gk[i] * (u[i] - u[i + 1])
-        prev = r * ipiv[i] - el[i] * prev
-        u[n + i] = prev
-    r = ine[nb] * u[n + nb] + gk[nb - 1] * (u[nb - 1] - u[nb])
-    prev = r * ipiv[nb] - el[nb] * prev
-    u[n + nb] = prev
-    if vq == 0.0:
-        u[nb] += g * prev
-        for i in range(nb - 1, -1, -1):
-            prev = u[n + i] - upp[i] * prev
-            u[n + i] = prev
-            u[i] += g * prev
-    else:
-        for i in range(nb - 1, -1, -1):
-            prev = u[n + i] - upp[i] * prev
-            u[n + i] = prev
-        f = (u[n] + ratio * u[n + nb]) / vq
-        for i in range(n):
-            u[n + i] -= f * q[i]
-            u[i] += g * u[n + i]
+        w[i] = ine[i] * w[i] + gk[i - 1] * (ph[i - 1] - ph[i]) - gk[i] * (ph[i] - ph[i + 1])
+    w[nb] = ine[nb] * w[nb] + gk[nb - 1] * (ph[nb - 1] - ph[nb])
+    _speed_solve(ip, n, wk, cor, w)
+    for i in range(n):
+        ph[i] += g * w[i]
     if imposed:
-        u[0] = 0.0
-        u[n] = 0.0
+        ph[0] = 0.0
 
 
 @njit(cache=True)
@@ -260,26 +303,26 @@ def _rodas3(fp, ip, coef, n, z, d, h, y, u1, u2, u3, fs, u4, te, wk):
     vectors in u1..u4, the stages' right-hand side in fs."""
     m = 2 * n
     g = GAMMA * h
-    ratio, vq = _prepare(fp, ip, coef, n, z, h, wk)
+    cor = _prepare(fp, ip, coef, n, z, h, wk)
     ih = 1.0 / h
     for i in range(m):
         u1[i] = g * d[i]
-    _stage_solve(fp, ip, n, g, wk, ratio, vq, u1)
+    _stage_solve(fp, ip, n, g, wk, cor, u1)
     for i in range(m):
         u2[i] = g * (d[i] + C21 * ih * u1[i])
-    _stage_solve(fp, ip, n, g, wk, ratio, vq, u2)
+    _stage_solve(fp, ip, n, g, wk, cor, u2)
     for i in range(m):
         y[i] = z[i] + 2.0 * u1[i]
     E._chain_rhs(fp, ip, coef, n, y, fs, te)
     for i in range(m):
         u3[i] = g * (fs[i] + ih * (C31 * u1[i] + C32 * u2[i]))
-    _stage_solve(fp, ip, n, g, wk, ratio, vq, u3)
+    _stage_solve(fp, ip, n, g, wk, cor, u3)
     for i in range(m):
         y[i] += u3[i]
     E._chain_rhs(fp, ip, coef, n, y, fs, te)
     for i in range(m):
         u4[i] = g * (fs[i] + ih * (C41 * u1[i] + C42 * u2[i] + C43 * u3[i]))
-    _stage_solve(fp, ip, n, g, wk, ratio, vq, u4)
+    _stage_solve(fp, ip, n, g, wk, cor, u4)
     for i in range(m):
         y[i] += u4[i]
 
@@ -305,14 +348,16 @@ def _error(fp, n, u4):
     # four running maxima, not one: a single one is a chain of dependent max operations
     # (the loop's latency); the maximum of the same numbers is the same number
     e0, e1, e2, e3 = 0.0, 0.0, 0.0, 0.0
+    ph = u4[:n]
+    w = u4[n:]
     for i in range(0, n - 1, 2):
-        e0 = max(e0, abs(u4[n + i]) * sc)
-        e1 = max(e1, abs(u4[i]) * wn * sc)
-        e2 = max(e2, abs(u4[n + i + 1]) * sc)
-        e3 = max(e3, abs(u4[i + 1]) * wn * sc)
+        e0 = max(e0, abs(w[i]) * sc)
+        e1 = max(e1, abs(ph[i]) * wn * sc)
+        e2 = max(e2, abs(w[i + 1]) * sc)
+        e3 = max(e3, abs(ph[i + 1]) * wn * sc)
     if n % 2 == 1:
-        e0 = max(e0, abs(u4[2 * n - 1]) * sc)
-        e1 = max(e1, abs(u4[n - 1]) * wn * sc)
+        e0 = max(e0, abs(w[n - 1]) * sc)
+        e1 = max(e1, abs(ph[n - 1]) * wn * sc)
     return max(max(e0, e1), max(e2, e3))
 
 
@@ -322,8 +367,8 @@ def _substeps(fp, ip, coef, n, z, d, h, err, y, a, b, c, ys, ds, te, wk):
     was above 1: the bit law's bend): the standard controller h_new = h (0.9 / err)^(1/3)
     (the estimate is O(h³)), factors in [0.2, 2], ending exactly at h. Returns the cost."""
     m = 2 * n
-    zz = wk[W0 + 6 * n:W0 + 6 * n + m]
-    dd = wk[W0 + 8 * n:W0 + 8 * n + m]
+    zz = wk[W0 + 7 * n:W0 + 7 * n + m]
+    dd = wk[W0 + 9 * n:W0 + 9 * n + m]
     zz[:] = z
     dd[:] = d
     de2 = 0.0
@@ -366,8 +411,8 @@ def chain_implicit_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, ys, d
             return 0.0
         E._chain_rhs(fp, ip, coef, n, y, ys, te)
         return _cost(fp, ip, n, z, d, y, ys, h)
-    zz = wk[W0 + 6 * n:W0 + 6 * n + m]
-    dd = wk[W0 + 8 * n:W0 + 8 * n + m]
+    zz = wk[W0 + 7 * n:W0 + 7 * n + m]
+    dd = wk[W0 + 9 * n:W0 + 9 * n + m]
     hs = h / E.N_SUB
     zz[:] = z
     dd[:] = d
