@@ -28,15 +28,23 @@ substituting them into the speed rows leaves ONE system in the speeds:
 
     (M + g (C + C_c − D_b) + g² (K + K_c)) U_w = M R_w + g P R_φ.
 
-That matrix is tridiagonal but for two corners: the PD law puts ``g kD2 + g² kP2`` at
-(0, bit), weight-on-bit feedback from the top-drive speed puts ``−g ∂T/∂W kW`` at (bit, 0).
-It is solved by the Thomas algorithm with the Sherman-Morrison correction for a cyclic
-tridiagonal matrix (Press et al., *Numerical Recipes*, §2.7 "cyclic tridiagonal systems":
-the two corners are ONE rank-one update after modifying the first and last diagonal
-entries). Under imposed speed node 0 is held (its row is the identity with right-hand side
-0) and the corners are zero. The Jacobian is exact at each step's start: the chain part is
-the case's constant, only the bit node's tangent ``∂T/∂w + ∂T/∂W · ∂W/∂w`` (with the
-saturation's ∂W/∂w = 0 outside the band) is evaluated, by :func:`bitrock.compiled_slope`.
+That matrix is ``A = A0 + E``. ``A0 = M + g C + g² K`` (plus the PD law's ``g kD1 + g² kP1``
+on node 0) is symmetric tridiagonal, positive definite and depends on h alone. ``E`` lives
+on the rows and columns {0, bit}: the bit's tangent ``−g D_b`` on the bit's diagonal, and
+two corners, ``g kD2 + g² kP2`` at (0, bit) from the PD law and ``−g ∂T/∂W kW`` at (bit, 0)
+from weight-on-bit feedback on the top-drive speed. A0 is factored once per step size by a
+twisted factorisation (Thomas elimination from both ends to the middle row, then outwards:
+two independent recurrences of N/2, which the processor overlaps, where one Thomas sweep is
+one recurrence of N). E enters by the Woodbury identity,
+
+    A^-1 r = y − Q (I + E_2 P)^-1 E_2 (y_0, y_bit),   y = A0^-1 r,  Q = A0^-1 [e_0, e_bit],
+
+with E_2 the 2 x 2 block of E, P the {0, bit} rows of Q, and Q cached with the factors. So
+a step costs a 2 x 2 inverse and, per stage, one A0 solve and one axpy; nothing of size N
+is refactored. Under imposed speed node 0 is held (``U_w0 = 0``, its row and column
+dropped) and the corners are zero. The Jacobian is exact at each step's start: the chain
+part is the case's constant, only the bit node's tangent ``∂T/∂w + ∂T/∂W · ∂W/∂w`` (with
+the saturation's ∂W/∂w = 0 outside the band) is evaluated, by :func:`bitrock.compiled_slope`.
 
 **The cost quadrature.** ``∫ (w_ref − θ0')² dt`` over a step from its end values and
 derivatives (the corrected trapezoid, fourth order: ``h/2 (g0 + g1) + h²/12 (g0' − g1')``);
@@ -256,19 +264,24 @@ def _prepare(fp, ip, coef, n, z, h, wk):
             c00 * cb / det, (c00 * dl - c10 * ct) / det)
 
 
+@njit(cache=True, inline="always")
+def _woodbury(ip, n, cor, x):
+    """Woodbury's coefficients ``cor [x_0, x_bit]`` of the columns A0^-1 e_0, A0^-1 e_bit,
+    x = A0^-1 r (``cor`` from :func:`_prepare`; x_0 = 0 under imposed speed)."""
+    t0 = x[0] if _first_row(ip) == 0 else 0.0
+    tb = x[n - 1]
+    return cor[0] * t0 + cor[1] * tb, cor[2] * t0 + cor[3] * tb
+
+
 @njit(cache=True, fastmath={"contract"}, inline="always")
 def _speed_solve(ip, n, wk, cor, x):
     """x (the n speeds, x[0] = 0 under imposed speed) := A^-1 x: A0's solve, then Woodbury's
-    correction ``x −= A0^-1 [e_0, e_bit] cor [x_0, x_bit]`` (``cor`` from :func:`_prepare`)."""
+    correction ``x −= A0^-1 [e_0, e_bit] cor [x_0, x_bit]`` (``cor`` from :func:`_prepare`;
+    A0^-1 e_0 = 0 under imposed speed, and A0^-1 e_bit is 0 at node 0)."""
     ipv, ml, fe, ine, gk, q0, qb = _views(wk, n)
-    i0 = _first_row(ip)
-    nb = n - 1
-    _a0_solve(n, i0, wk, x)
-    t0 = x[0] if i0 == 0 else 0.0
-    tb = x[nb]
-    c0 = cor[0] * t0 + cor[1] * tb
-    c1 = cor[2] * t0 + cor[3] * tb
-    for i in range(i0, n):
+    _a0_solve(n, _first_row(ip), wk, x)
+    c0, c1 = _woodbury(ip, n, cor, x)
+    for i in range(n):
         x[i] -= q0[i] * c0 + qb[i] * c1
 
 
@@ -276,7 +289,8 @@ def _speed_solve(ip, n, wk, cor, x):
 def _stage_solve(fp, ip, n, g, wk, cor, u):
     """``u`` holds R = g · (the stage's right-hand side); replace it by U solving
     (I − g J) U = R: the speeds' right-hand side M R_w + g P R_φ (P = −(K + K_c)) row by
-    row, the speed system (:func:`_speed_solve`), then U_φ = R_φ + g U_w."""
+    row, the speed system (:func:`_speed_solve`, its correction in one pass with
+    U_φ = R_φ + g U_w)."""
     ipv, ml, fe, ine, gk, q0, qb = _views(wk, n)
     nb = n - 1
     imposed = ip[E.I_MODEL] == E.MODEL_IMPOSED
@@ -290,8 +304,10 @@ def _stage_solve(fp, ip, n, g, wk, cor, u):
     for i in range(1, nb):
         w[i] = ine[i] * w[i] + gk[i - 1] * (ph[i - 1] - ph[i]) - gk[i] * (ph[i] - ph[i + 1])
     w[nb] = ine[nb] * w[nb] + gk[nb - 1] * (ph[nb - 1] - ph[nb])
-    _speed_solve(ip, n, wk, cor, w)
+    _a0_solve(n, _first_row(ip), wk, w)
+    c0, c1 = _woodbury(ip, n, cor, w)
     for i in range(n):
+        w[i] -= q0[i] * c0 + qb[i] * c1
         ph[i] += g * w[i]
     if imposed:
         ph[0] = 0.0
