@@ -1,11 +1,15 @@
 """Before/after timing of the study's 2-DOF paths on two source trees (interleaved).
 
-    python benchmarks/bench_ab.py OLD_SRC NEW_SRC [--rounds 3] [--calls 7] [--cpu]
+    python benchmarks/bench_ab.py OLD_SRC NEW_SRC [--rounds 3] [--calls 7] [--cpu] [--chain]
 
 Each round runs, for OLD then NEW, a fresh interpreter with ``PYTHONPATH=<src>`` that times
 (after a warm-up, one thread, the median of --calls calls): a 20-case imposed batch, a
 10 x 10 imposed map, a 10 x 10 S3 map at fixed gains (200 s, from rest) and one S2 tuning
-(40 s horizon, 3 starts). Medians over the rounds; the load average is printed with each round (the machine may be shared).
+(40 s horizon, 3 starts). Medians over the rounds, and the median of the rounds' after/before ratios (one round's
+two trees run minutes apart at most); the load average is printed with each round (the machine may be shared).
+``--chain`` times instead the 100-element string of ``bench_chain.py`` (the implicit
+integrator, one ``simulate_batch`` call: the whole run, its set-up and its kernel, medians
+of --calls; both trees must know strings from geometry).
 ``--cpu`` times the child's CPU time (``time.process_time``) instead of the wall clock: on a
 shared machine the wall clock also counts the time the child waited for a core.
 """
@@ -47,10 +51,24 @@ print(json.dumps(out))
 '''
 
 
-def run(src, cpu=False, calls=7):
+CHAIN_CHILD = r'''
+import json, os, sys
+for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[v] = "1"
+sys.path.insert(0, sys.argv[sys.argv.index("--bench") + 1])
+import bench_chain as B
+CALLS = int(sys.argv[sys.argv.index("--calls") + 1])
+r = B.engine_runs(B.params_100(), CALLS, "implicit")
+w = dict(zip(("run", "setup", "kernel"), r[6:9] if "--cpu" in sys.argv else r[0:3]))
+print(json.dumps(w))
+'''
+
+
+def run(src, cpu=False, calls=7, chain=False):
     env = {**os.environ, "PYTHONPATH": src}
-    r = subprocess.run([sys.executable, "-c", CHILD, "--calls", str(calls)]
-                       + (["--cpu"] if cpu else []), env=env,
+    extra = ["--bench", os.path.dirname(os.path.abspath(__file__))] if chain else []
+    r = subprocess.run([sys.executable, "-c", CHAIN_CHILD if chain else CHILD, "--calls",
+                        str(calls)] + (["--cpu"] if cpu else []) + extra, env=env,
                        capture_output=True, text=True, check=True)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -62,13 +80,17 @@ def main():
     res = {"old": [], "new": []}
     for k in range(rounds):
         for tag, src in (("old", old), ("new", new)):
-            res[tag].append(run(src, "--cpu" in sys.argv, calls))
+            res[tag].append(run(src, "--cpu" in sys.argv, calls, "--chain" in sys.argv))
             print(f"round {k} {tag}: {res[tag][-1]}  load {os.getloadavg()[0]:.2f}", flush=True)
-    print(f"{'case':22s} {'before s':>9s} {'after s':>9s} {'after/before':>12s}")
+    # the machine's speed drifts over minutes: the ratio of the two trees within a round
+    # (adjacent in time) is steadier than the ratio of the two medians
+    print(f"{'case':22s} {'before s':>9s} {'after s':>9s} {'after/before':>12s} "
+          f"{'median of rounds':>16s}")
     for name in res["old"][0]:
         a = statistics.median(r[name] for r in res["old"])
         b = statistics.median(r[name] for r in res["new"])
-        print(f"{name:22s} {a:9.3f} {b:9.3f} {b / a:12.3f}")
+        paired = statistics.median(n[name] / o[name] for o, n in zip(res["old"], res["new"]))
+        print(f"{name:22s} {a:9.3f} {b:9.3f} {b / a:12.3f} {paired:16.3f}")
 
 
 if __name__ == "__main__":
