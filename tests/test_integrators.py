@@ -107,7 +107,8 @@ def test_stage_solve_equals_dense_solve(control, elements):
 def test_speed_system_equals_solve_banded():
     """The speed system (M + g C' + g² K', tridiagonal under imposed speed) solved by the
     module's twisted factorisation and the bit tangent's correction against
-    scipy.linalg.solve_banded."""
+    scipy.linalg.solve_banded: a stage with R_φ = 0 and R_w = M^-1 b, whose speed system's
+    right-hand side is then b (and U_φ = g U_w)."""
     params = SHORT
     fp, ip = rows(params, None)
     chain = params.chain()
@@ -130,9 +131,11 @@ def test_speed_system_equals_solve_banded():
     b = np.random.default_rng(5).standard_normal(n)
     b[0] = 0.0
     want = scipy.linalg.solve_banded((1, 1), ab, b)
-    x = b.copy()
-    I._speed_solve(ip, n, wk, cor, x)
-    np.testing.assert_allclose(x, want, rtol=1e-12, atol=1e-14 * np.abs(want).max())
+    u = np.zeros(2 * n)
+    u[n:] = b / np.diag(M)
+    I._stage_solve(fp, ip, n, g, wk, cor, u)
+    np.testing.assert_allclose(u[n:], want, rtol=1e-12, atol=1e-14 * np.abs(want).max())
+    np.testing.assert_allclose(u[:n], g * want, rtol=1e-12, atol=1e-14 * g * np.abs(want).max())
 
 
 def _linear_run(fp, ip, n, z0, h, steps):

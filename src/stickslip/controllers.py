@@ -364,17 +364,13 @@ STRATEGIES: dict[str, Strategy] = {s.name: s for s in (
 
 
 def _observed_strategies():
-    """S3 and S4 on the observer's estimates (docs/model.md §14.6): the same free gains,
-    bounds and cost; ``s3-observed``, ``s4-observed``. (Only for a law with a bit term, which
-    both have: the guard keeps the module importable when one is edited to lose it, as the
-    mutation check does, so the tests, not the import, report the edit.)"""
+    """Every strategy whose law has a bit term (S3, S4) also on the observer's estimates
+    (docs/model.md §14.6): the same free gains, bounds and cost; ``s3-observed``,
+    ``s4-observed``. The rule is :func:`observed_name`'s, which refuses the others."""
     import dataclasses
-    for base in ("s3", "s4"):
-        s = STRATEGIES[base]
-        if not s.uses_bit_speed:
-            continue
-        STRATEGIES[f"{base}-observed"] = dataclasses.replace(
-            s, name=f"{base}-observed", bit_speed="observed",
+    for s in [s for s in STRATEGIES.values() if s.uses_bit_speed]:
+        STRATEGIES[f"{s.name}-observed"] = dataclasses.replace(
+            s, name=f"{s.name}-observed", bit_speed="observed",
             description=s.description + ", the bit speed from the observer")
 
 

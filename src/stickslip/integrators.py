@@ -273,24 +273,13 @@ def _woodbury(ip, n, cor, x):
     return cor[0] * t0 + cor[1] * tb, cor[2] * t0 + cor[3] * tb
 
 
-@njit(cache=True, fastmath={"contract"}, inline="always")
-def _speed_solve(ip, n, wk, cor, x):
-    """x (the n speeds, x[0] = 0 under imposed speed) := A^-1 x: A0's solve, then Woodbury's
-    correction ``x −= A0^-1 [e_0, e_bit] cor [x_0, x_bit]`` (``cor`` from :func:`_prepare`;
-    A0^-1 e_0 = 0 under imposed speed, and A0^-1 e_bit is 0 at node 0)."""
-    ipv, ml, fe, ine, gk, q0, qb = _views(wk, n)
-    _a0_solve(n, _first_row(ip), wk, x)
-    c0, c1 = _woodbury(ip, n, cor, x)
-    for i in range(n):
-        x[i] -= q0[i] * c0 + qb[i] * c1
-
-
 @njit(cache=True, fastmath={"contract"})
 def _stage_solve(fp, ip, n, g, wk, cor, u):
     """``u`` holds R = g · (the stage's right-hand side); replace it by U solving
     (I − g J) U = R: the speeds' right-hand side M R_w + g P R_φ (P = −(K + K_c)) row by
-    row, the speed system (:func:`_speed_solve`, its correction in one pass with
-    U_φ = R_φ + g U_w)."""
+    row; the speed system A U_w = (that): A0's solve, then Woodbury's correction ``U_w −=
+    A0^-1 [e_0, e_bit] cor [x_0, x_bit]`` (``cor`` from :func:`_prepare`; A0^-1 e_0 = 0 under
+    imposed speed, A0^-1 e_bit is 0 at node 0), in one pass with U_φ = R_φ + g U_w."""
     ipv, ml, fe, ine, gk, q0, qb = _views(wk, n)
     nb = n - 1
     imposed = ip[E.I_MODEL] == E.MODEL_IMPOSED
