@@ -32,7 +32,7 @@ try:
     from selenium.webdriver.chrome.service import Service
     from selenium.webdriver.common.by import By
     from selenium.webdriver.common.keys import Keys
-    from selenium.common.exceptions import StaleElementReferenceException
+    from selenium.common.exceptions import NoSuchElementException, StaleElementReferenceException
     from selenium.webdriver.support.ui import WebDriverWait
     MISSING = None
 except ImportError as e:
@@ -107,10 +107,19 @@ def page(server):
 
 def _wait(drv, cond, what):
     # Dash re-renders components: an element found a moment ago may be replaced (stale)
-    # before it is read; the condition is then simply evaluated again
+    # before it is read; and its dcc components (Dropdown, Slider, Graph, Upload) are loaded
+    # lazily, so one may not be in the page yet when a plain html element already is (seen
+    # in CI under load). The condition is then simply evaluated again.
     return WebDriverWait(drv, WAIT, poll_frequency=0.2,
-                         ignored_exceptions=(StaleElementReferenceException,)).until(
+                         ignored_exceptions=(StaleElementReferenceException,
+                                             NoSuchElementException)).until(
         lambda d: cond(d), message=f"timed out waiting for {what}")
+
+
+def _find(drv, css):
+    """The element matching ``css`` once it is in the page and shown."""
+    return _wait(drv, lambda d: next((e for e in d.find_elements(By.CSS_SELECTOR, css)
+                                      if e.is_displayed()), False), css)
 
 
 def _displayed(drv, id_):
@@ -133,7 +142,7 @@ def _upload_input(drv, id_="map-upload"):
 
 def _type(drv, id_, text):
     """Replace a text field's value (select all, type, Enter: debounced fields update)."""
-    box = drv.find_element(By.ID, id_)
+    box = _find(drv, f"#{id_}")
     box.click()
     box.send_keys(Keys.CONTROL, "a")
     box.send_keys(text, Keys.ENTER)
@@ -141,7 +150,7 @@ def _type(drv, id_, text):
 
 def _choose(drv, dropdown_id, label_part):
     """Pick an option of a dcc.Dropdown by (part of) its label."""
-    drv.find_element(By.ID, dropdown_id).click()
+    _find(drv, f"#{dropdown_id}").click()
     opt = _wait(drv, lambda d: [o for o in d.find_elements(By.XPATH, f"//*[@role='option']")
                                 if label_part in o.text], f"option {label_part}")
     opt[0].click()
@@ -150,7 +159,7 @@ def _choose(drv, dropdown_id, label_part):
 def test_slider_moves_the_response_to_the_apis_value(page, tmp_path):
     first = _wait(page, lambda d: _sss_shown(d) or False, "the first response")
     assert float(first) == simulate(100.0, 245.0).sss  # the page's initial point
-    handle = page.find_element(By.CSS_SELECTOR, "#rpm [role='slider']")
+    handle = _find(page, "#rpm [role='slider']")
     handle.click()
     for _ in range(20):
         handle.send_keys(Keys.ARROW_RIGHT)
@@ -173,8 +182,7 @@ def test_slider_moves_the_response_to_the_apis_value(page, tmp_path):
 def test_invalid_gain_shows_its_message_beside_the_field(page):
     _wait(page, lambda d: _sss_shown(d) or False, "the first response")
     _choose(page, "strategy", "s1:")
-    box = _wait(page, lambda d: d.find_element(By.ID, "kP") if d.find_element(By.ID, "kP").is_displayed()
-                else False, "the kP field")
+    _find(page, "#kP")  # shown once s1 is chosen
     expected = simulate(100.0, 245.0, control=get_strategy("s1").law({"kP": 1e4, "kD": 100.0})).sss
     _wait(page, lambda d: _sss_shown(d) == repr(float(expected)), "the s1 response")
     _type(page, "kP", "abc")
@@ -230,12 +238,12 @@ def test_background_map_cancel_and_tab_close(page, server):
     long = SimSettings(duration=2000.0)
     _wait(page, lambda d: _sss_shown(d) == repr(float(
         simulate(100.0, 245.0, control=law, settings=long).sss)), "the s1 response")
-    page.find_element(By.CSS_SELECTOR, "#map_tuned input").click()
+    _find(page, "#map_tuned input").click()
     page.find_element(By.ID, "map-start").click()
     _wait(page, lambda d: _text(d, "map-progress").startswith("computing"),
           "the map started")  # (the message, if any, is shown beside the grid fields)
     # the server answers while the map runs: a slider move still updates the response
-    handle = page.find_element(By.CSS_SELECTOR, "#wob [role='slider']")
+    handle = _find(page, "#wob [role='slider']")
     handle.click()
     handle.send_keys(Keys.ARROW_LEFT)
     expected = simulate(100.0, 240.0, control=law, settings=long).sss
