@@ -25,6 +25,8 @@ CHILD = r'''
 import json, sys, time, numpy as np
 clock = time.process_time if "--cpu" in sys.argv else time.perf_counter
 CALLS = int(sys.argv[sys.argv.index("--calls") + 1])
+# the flat layout's module names: they import in every tree, before and after the
+# subpackages (stickslip.MOVED), so one child script times both
 from stickslip.simulation import simulate_batch, SimSettings
 from stickslip.maps import run_map
 from stickslip.tuning import tune

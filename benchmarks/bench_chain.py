@@ -44,6 +44,8 @@ import scipy  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
+# the flat layout's module names (stickslip.MOVED): bench_ab.py --chain imports this file in
+# trees from before the subpackages too
 from stickslip.parameters import Parameters  # noqa: E402
 from stickslip.validation import InputError  # noqa: E402
 

@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from stickslip.compare import run_compare
+from stickslip.sweeps.compare import run_compare
 
 
 def main():
@@ -40,7 +40,7 @@ def main():
         maps[s] = run_compare([s], rpm, wob, workers=a.workers, progress=False).maps[s]
         times[s] = (time.perf_counter() - t0, time.process_time() - c0)
     total = time.perf_counter() - t_all
-    from stickslip.compare import CompareResult, SCORE_KEYS
+    from stickslip.sweeps.compare import CompareResult, SCORE_KEYS
     board = CompareResult(maps).scoreboard()
     print(f"compare of {len(names)} strategies on a {a.n} x {a.n} grid of the study's string, "
           f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}")

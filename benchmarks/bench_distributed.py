@@ -7,7 +7,7 @@ Work: --runs runs (default 20 000) of the study's 2-DOF at imposed speed, the 10
 prepared once. Each round, interleaved: ``run_rows(..., workers=2)`` (numba threads in this
 process), then ``run_rows(..., executor=client, chunk_size=c)`` for every --chunks c on a
 ``LocalCluster(n_workers=2, threads_per_worker=1, processes=True)``, and once with the
-default chunk (stickslip.cluster.chunk_runs). Medians over --rounds rounds after one warm-up
+default chunk (stickslip.core.cluster.chunk_runs). Medians over --rounds rounds after one warm-up
 (numba's cache loaded in every worker); each cluster result is checked bit-identical to the
 threads'.
 
@@ -54,13 +54,13 @@ def main():
     p.add_argument("--study-runs", type=float, default=1e7)
     p.add_argument("--study-cores", type=int, default=100)
     p.add_argument("--chunk", type=int, default=None,
-                   help="chunk size of the estimate (default stickslip.cluster.CHUNK_RUNS)")
+                   help="chunk size of the estimate (default stickslip.core.cluster.CHUNK_RUNS)")
     a = p.parse_args()
     from distributed import Client, LocalCluster
 
-    from stickslip import cluster
-    from stickslip import engine as E
-    from stickslip.simulation import SimSettings, prepare, run_rows
+    from stickslip.core import cluster
+    from stickslip.core import engine as E
+    from stickslip.core.simulation import SimSettings, prepare, run_rows
 
     chunks = [int(c) for c in a.chunks.split(",")]
     slots = 2

@@ -32,9 +32,9 @@ import scipy
 from scipy.integrate import solve_ivp
 
 import stickslip
-from stickslip.models import RPM
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate_batch
+from stickslip.models.systems import RPM
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate_batch
 
 DURATION = 200.0
 

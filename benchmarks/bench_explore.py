@@ -23,7 +23,7 @@ from plotly.io.json import to_json_plotly
 
 from stickslip.app import compute as C
 from stickslip.app.callbacks import response_figure
-from stickslip.parameters import Parameters
+from stickslip.models.parameters import Parameters
 
 PAGE = dict(rpm=100, wob=245, init="rest", duration="200", window_start="", kP="1e4",
             kD="100", kW="10")

@@ -24,9 +24,9 @@ import time
 
 import numpy as np
 
-from stickslip import engine as E
-from stickslip.controllers import ControlLaw, get_strategy
-from stickslip.simulation import SimSettings, simulate_batch
+from stickslip.core import engine as E
+from stickslip.control.controllers import ControlLaw, get_strategy
+from stickslip.core.simulation import SimSettings, simulate_batch
 
 
 def main():

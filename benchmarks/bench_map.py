@@ -30,10 +30,10 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from stickslip.maps import run_map
-from stickslip.models import RPM
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings
+from stickslip.sweeps.maps import run_map
+from stickslip.models.systems import RPM
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings
 
 
 def _timed(fn, repeats):

@@ -1,10 +1,10 @@
 """Benchmark: which optimiser tunes the gains best per unit of time (docs/model.md §8, issue 4).
 
-Every candidate minimises the same cost (:class:`stickslip.tuning.CostFunction`: the study's
+Every candidate minimises the same cost (:class:`stickslip.sweeps.tuning.CostFunction`: the study's
 J on the full 200 s horizon, from rest, unit-cube gains) from the same starts (the study's
 guess plus seeded Latin-hypercube points), at the same operating points:
 
-  pattern      stickslip.tuning: lockstep multi-start compass search, one engine call/round
+  pattern      stickslip.sweeps.tuning: lockstep multi-start compass search, one engine call/round
   pattern-4    the same with 4 starts instead of 8
   pattern-nocut  the same (8 starts) with the cost cutoff off: every run to its end
   de           scipy differential_evolution, vectorized=True (one engine call per
@@ -34,10 +34,10 @@ import time
 import numpy as np
 from scipy import optimize
 
-from stickslip import tuning as T
-from stickslip.controllers import get_strategy
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings
+from stickslip.sweeps import tuning as T
+from stickslip.control.controllers import get_strategy
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings
 
 POINTS = [(60.0, 245.0), (100.0, 245.0), (140.0, 150.0)]
 SEED = 0

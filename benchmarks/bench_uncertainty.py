@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from stickslip import uncertainty as U
-from stickslip.maps import run_map
+from stickslip.models import uncertainty as U
+from stickslip.sweeps.maps import run_map
 
 CONFIG = Path(__file__).resolve().parents[1] / "examples" / "study_uncertain.toml"
 
@@ -36,7 +36,7 @@ def main(argv=None):
     p.add_argument("--workers", type=int, default=None, help="threads (default all cores)")
     a = p.parse_args(argv)
 
-    from stickslip.parameters import Parameters
+    from stickslip.models.parameters import Parameters
     params = Parameters.from_toml(CONFIG)
     unc = U.from_toml(CONFIG, params)
     rpm = np.linspace(40.0, 160.0, a.grid)

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from stickslip.modes import continuum_frequencies, natural_frequencies, uniform_tip_frequencies
-from stickslip.parameters import Parameters
-from stickslip.strings import INCH, GeometryString, Section
+from stickslip.models.modes import (
+    continuum_frequencies, natural_frequencies, uniform_tip_frequencies)
+from stickslip.models.parameters import Parameters
+from stickslip.models.strings import INCH, GeometryString, Section
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 MODES = 5

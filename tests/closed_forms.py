@@ -70,7 +70,7 @@ def lumped_rows(fp, params, control, w_ref, wob):
     """The rows of the lumped string written from the closed forms (the two-inertia model's
     I0, I, k, c and its equilibrium) into the n = 2 chain block, in place of the builder's:
     what the former four-state kernel ran on."""
-    from stickslip import engine as E
+    from stickslip.core import engine as E
 
     s = params.string
     f = fp.copy()

@@ -1,7 +1,7 @@
 """Fixtures shared by several test files."""
 import pytest
 
-from stickslip import engine as E
+from stickslip.core import engine as E
 
 
 @pytest.fixture

@@ -2,7 +2,7 @@
 
 Written from docs/model.md §13.2 (the chain's equations), §5 (imposed top-drive speed), §6
 (initial states, metrics) and §7 (the general control law), NOT from the engine: nothing here
-imports stickslip.engine, models, simulation or linear. From the package it reads only the
+imports stickslip.core.engine, models, simulation or linear. From the package it reads only the
 chain's *numbers* (``Chain.inertia``, ``stiffness``, ``damping``, ``absolute_damping``), the
 bit-rock law's ``.torque()``/``.slope()`` (the shared definition of §3) and the gains of a
 ControlLaw.
@@ -42,7 +42,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.integrate import solve_ivp, simpson
 
-from stickslip.strings import INCH, Damping, GeometryString, Section
+from stickslip.models.strings import INCH, Damping, GeometryString, Section
 
 from reference import _refined  # the parabola-refined extremum of the 2-DOF reference
 
@@ -57,8 +57,8 @@ class ChainModel:
     stiffness: np.ndarray    # (N,) N·m/rad
     damping: np.ndarray      # (N,) N·m·s/rad, on the element twist rates
     absolute: np.ndarray     # (N+1,) N·m·s/rad, on the node speeds
-    law: object              # a stickslip.bitrock law: .torque(w, W), .slope(w, W)
-    control: object = None   # a stickslip.controllers.ControlLaw, or None (imposed speed)
+    law: object              # a stickslip.models.bitrock law: .torque(w, W), .slope(w, W)
+    control: object = None   # a stickslip.control.controllers.ControlLaw, or None (imposed speed)
 
     @property
     def n(self) -> int:

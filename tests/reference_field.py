@@ -8,7 +8,7 @@ at −Kp/I0 ≈ −3400 1/s on the study's string, ZTorque's filters at −1/(1 
 tolerance with dense output. The bit law and the string come from ``tests/reference.py``.
 From the package only *numbers* are read: the rule's gains and filter constants, and the
 observer's gain matrix L (its A, B, C are rebuilt here from k, c, I, I0, so a test can
-compare them). Nothing here imports stickslip.control_parts or the engine.
+compare them). Nothing here imports stickslip.control.parts or the engine.
 
 Controllers:
 - ``pi``: T = sat(Kp e + Ki q), q' = e = w_ref − w0;
@@ -60,7 +60,7 @@ class FieldLoop:
 
 
 def loop_from_rule(m: ref.Model, rule) -> FieldLoop:
-    """Copy the numbers of a stickslip.field_control rule."""
+    """Copy the numbers of a stickslip.control.field rule."""
     kind = rule.kind
     extra = {}
     if kind == "softtorque":

@@ -17,9 +17,9 @@ import pytest
 
 import reference as ref
 from test_early_exit import EARLY_EXIT_SSS_BOUND
-from stickslip.controllers import ControlLaw
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate, simulate_batch
+from stickslip.control.controllers import ControlLaw
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate, simulate_batch
 
 #: SSS vs the reference, imposed speed (stick-slip and stable points, both inits);
 #: measured <= 1.4e-5 (40 RPM / 100 kN from rest)

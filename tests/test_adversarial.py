@@ -111,8 +111,8 @@ def test_config_with_a_100000_digit_integer_is_one_line(tmp_path, capsys):
 def test_rk4_order_with_a_stiff_string_is_skipped_not_failed():
     """With natural_frequency = 1e4 rad/s the stability bound sets the step below every h
     of the check: the three runs were identical and the check said FAIL (order NaN)."""
-    from stickslip.parameters import Parameters
-    from stickslip.selfcheck import rk4_order
+    from stickslip.models.parameters import Parameters
+    from stickslip.core.selfcheck import rk4_order
 
     stiff = Parameters.from_dict({"string": {"natural_frequency": 1e4}})
     r = rk4_order(stiff)
@@ -124,10 +124,10 @@ def test_rk4_order_with_a_stiff_string_is_skipped_not_failed():
 def _tuned_checkpoint(path, bad, bounds=None):
     """A 2 x 2 tuned (s1) map's checkpoint, recomputed checksum, point 3 replaced by ``bad``
     (``bounds``: the map's gain bounds, as run_map's argument)."""
-    from stickslip import maps
-    from stickslip.checkpoint import Checkpoint, fingerprint
-    from stickslip.parameters import Parameters
-    from stickslip.simulation import SimSettings
+    from stickslip.sweeps import maps
+    from stickslip.sweeps.checkpoint import Checkpoint, fingerprint
+    from stickslip.models.parameters import Parameters
+    from stickslip.core.simulation import SimSettings
 
     short = SimSettings(duration=4.0)
     req = maps._request("s1", [60.0, 100.0], [200.0, 250.0], "rest", "nonlinear",
@@ -154,7 +154,7 @@ def test_tuned_checkpoint_values_beyond_the_schema(tmp_path, bad, match):
     an OverflowError traceback while building the dataset; a gain outside the study's bounds
     passed the schema and was then reported as if the user had typed it ("kP must be in
     [0, 100000] N·m/rad")."""
-    from stickslip.maps import run_map
+    from stickslip.sweeps.maps import run_map
     from stickslip.validation import CheckpointError
 
     ckpt = tmp_path / "m.nc.ckpt"
@@ -169,7 +169,7 @@ def test_tuned_checkpoint_values_beyond_the_schema(tmp_path, bad, match):
 def test_tuned_checkpoint_gains_are_checked_against_the_maps_own_bounds(tmp_path):
     """A map tuned within user bounds (kP up to 2e5) keeps gains beyond the study's 1e5: its
     checkpoint resumes; a gain beyond the map's own bound is refused, naming that bound."""
-    from stickslip.maps import run_map
+    from stickslip.sweeps.maps import run_map
     from stickslip.validation import CheckpointError
 
     wide = {"kP": (0.0, 2e5)}

@@ -10,12 +10,12 @@ import pytest
 from stickslip.analysis import Log, analyze, calibrate
 from stickslip.analysis.logs import detect, tokens, unit_from_name
 from stickslip.analysis.synthetic import synthetic_log, write_log
-from stickslip.bitrock import TanhRationalLaw
+from stickslip.models.bitrock import TanhRationalLaw
 from stickslip.cli import main
-from stickslip.controllers import ControlLaw
-from stickslip.models import RPM
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate
+from stickslip.control.controllers import ControlLaw
+from stickslip.models.systems import RPM
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate
 from stickslip.validation import InputError
 
 NOISY = dict(noise_rpm=1.0, noise_torque=100.0, spikes=20, jitter=0.5, gaps=[(50.0, 55.0)],

@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from stickslip.bitrock import NoTorqueLaw, ViscousLaw
-from stickslip.controllers import ControlLaw
-from stickslip.models import RPM, ImposedSpeed, TwoDOF, initial_state
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate
+from stickslip.models.bitrock import NoTorqueLaw, ViscousLaw
+from stickslip.control.controllers import ControlLaw
+from stickslip.models.systems import RPM, ImposedSpeed, TwoDOF, initial_state
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate
 from stickslip.validation import NoEquilibriumError
 
 NO_TORQUE = Parameters(bit_rock=NoTorqueLaw())
@@ -205,8 +205,8 @@ def test_no_proportional_gain_has_no_steady_state(law):
 def test_untwisted_start_stalls_like_rest():
     """The trap docs/model.md §6 names: the bit at w_ref with an untwisted pipe stalls within a second
     (which is why `steady` pre-twists the pipe)."""
-    from stickslip import engine as E
-    from stickslip.simulation import prepare
+    from stickslip.core import engine as E
+    from stickslip.core.simulation import prepare
     settings = SimSettings(duration=1.0, window_start=0.0)
     fp, ip, z0 = prepare(100.0, 245.0, settings=settings)
     w = 100 * RPM

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from stickslip.bitrock import (LAWS, N_COEF, NoTorqueLaw, TanhRationalLaw, ViscousLaw,
-                               compiled_torque)
+from stickslip.models.bitrock import (
+    LAWS, N_COEF, NoTorqueLaw, TanhRationalLaw, ViscousLaw, compiled_torque)
 
 W = np.concatenate([np.linspace(-20.0, 20.0, 4001), [-1e-3, 0.0, 1e-3, 1 / math.sqrt(4.5595)]])
 LAW_OBJECTS = [TanhRationalLaw(), TanhRationalLaw(b0=3000.0, b1=1.2, b2=2.0, b3=0.7,
@@ -80,7 +80,7 @@ def test_compiled_torque_equals_numpy_torque(law):
 def test_engine_tanh_is_within_a_few_1e_16_of_numpy_everywhere():
     from numba import njit
 
-    from stickslip.bitrock import tanh
+    from stickslip.models.bitrock import tanh
 
     @njit
     def many(x):

@@ -9,12 +9,12 @@ import sys
 import numpy as np
 import pytest
 
-from stickslip import engine as E
-from stickslip.controllers import check_bounds, get_strategy
-from stickslip.maps import run_map
-from stickslip.parameters import ConfigError, tuning_from_dict
-from stickslip.simulation import SimSettings, simulate
-from stickslip.tuning import tune
+from stickslip.core import engine as E
+from stickslip.control.controllers import check_bounds, get_strategy
+from stickslip.sweeps.maps import run_map
+from stickslip.models.parameters import ConfigError, tuning_from_dict
+from stickslip.core.simulation import SimSettings, simulate
+from stickslip.sweeps.tuning import tune
 from stickslip.validation import InputError
 
 SHORT = SimSettings(duration=60.0)
@@ -129,6 +129,6 @@ def test_constraint_reading_never_accepts_a_run_leaving_the_band(strategy):
 
 
 def test_infeasible_is_never_stable():
-    from stickslip.metrics import is_stable
+    from stickslip.core.metrics import is_stable
     assert not is_stable([0.0], ["infeasible"], 0.1)[0]
     assert E.STATUS_NAMES[E.ST_INFEASIBLE] == "infeasible"

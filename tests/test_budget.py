@@ -7,10 +7,11 @@ import os
 import numpy as np
 import pytest
 
-from stickslip import budget, cli
-from stickslip.maps import run_map
-from stickslip.simulation import SimSettings, simulate_batch
-from stickslip.tuning import tune_grid
+from stickslip.core import budget
+from stickslip import cli
+from stickslip.sweeps.maps import run_map
+from stickslip.core.simulation import SimSettings, simulate_batch
+from stickslip.sweeps.tuning import tune_grid
 from stickslip.validation import InputError
 
 SHORT = SimSettings(duration=5.0)

@@ -13,11 +13,11 @@ import pytest
 from stickslip.analysis import calibrate
 from stickslip.analysis.calibration import first_mode_ratio, with_modal_ratio
 from stickslip.analysis.synthetic import synthetic_log, write_log
-from stickslip.bitrock import TanhRationalLaw
+from stickslip.models.bitrock import TanhRationalLaw
 from stickslip.cli import main
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate
-from stickslip.strings import GeometryString
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate
+from stickslip.models.strings import GeometryString
 
 ROOT = Path(__file__).resolve().parents[1]
 XI_TRUE, XI_CONFIGURED = 0.05, 0.15

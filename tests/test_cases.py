@@ -1,21 +1,21 @@
-"""The one builder of a case's record (stickslip.cases) and the one batch entry point
+"""The one builder of a case's record (stickslip.core.cases) and the one batch entry point
 (simulation.run_batch): every path builds its rows there and runs through it; the lumped
 string's rows are the n = 2 chain's; the cutoff and the chunked runs of a map change
 nothing but what they are for."""
 import numpy as np
 import pytest
 
-from stickslip import cases
-from stickslip import engine as E
-from stickslip import simulation
-from stickslip.cases import Cutoff
-from stickslip.controllers import get_strategy
-from stickslip.maps import run_map
-from stickslip.models import RPM, chain_equilibrium
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, prepare, run_batch, simulate_batch
-from stickslip.strings import Chain
-from stickslip.tuning import CostFunction
+from stickslip.core import cases
+from stickslip.core import engine as E
+from stickslip.core import simulation
+from stickslip.core.cases import Cutoff
+from stickslip.control.controllers import get_strategy
+from stickslip.sweeps.maps import run_map
+from stickslip.models.systems import RPM, chain_equilibrium
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, prepare, run_batch, simulate_batch
+from stickslip.models.strings import Chain
+from stickslip.sweeps.tuning import CostFunction
 
 SHORT = SimSettings(duration=30.0)
 S3 = get_strategy("s3")
@@ -49,8 +49,8 @@ def calls(monkeypatch):
     monkeypatch.setattr(cases, "rows", rows_spy)
     monkeypatch.setattr(simulation, "run_batch", batch_spy)
     monkeypatch.setattr(E, "run_arrays", engine_spy)
-    import stickslip.maps as maps
-    import stickslip.tuning as tuning
+    import stickslip.sweeps.maps as maps
+    import stickslip.sweeps.tuning as tuning
     monkeypatch.setattr(maps, "run_batch", batch_spy)
     monkeypatch.setattr(tuning, "run_batch", batch_spy)
     return n

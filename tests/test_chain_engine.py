@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 import reference_chain as rc
-from stickslip.bitrock import NoTorqueLaw
-from stickslip.controllers import ControlLaw
-from stickslip.parameters import DrillString, Parameters
-from stickslip.simulation import SimSettings, simulate
-from stickslip.strings import Damping, GeometryString, Section
+from stickslip.models.bitrock import NoTorqueLaw
+from stickslip.control.controllers import ControlLaw
+from stickslip.models.parameters import DrillString, Parameters
+from stickslip.core.simulation import SimSettings, simulate
+from stickslip.models.strings import Damping, GeometryString, Section
 from stickslip.validation import InputError
 
 SSS_TOL = 1e-4          # first estimate: 5x the 2-DOF engine's measured 2e-5

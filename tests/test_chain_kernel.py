@@ -12,15 +12,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stickslip import engine as E
-from stickslip.controllers import ControlLaw, get_strategy
-from stickslip.linear import chain_jacobian, jacobian_rows
-from stickslip.metrics import energy_residual, energy_terms
-from stickslip.cases import recording
-from stickslip.models import RPM, ImposedSpeed, TwoDOF, chain_equilibrium
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, prepare, simulate, simulate_batch
-from stickslip.strings import Chain, Damping, GeometryString, Section
+from stickslip.core import engine as E
+from stickslip.control.controllers import ControlLaw, get_strategy
+from stickslip.models.linear import chain_jacobian, jacobian_rows
+from stickslip.core.metrics import energy_residual, energy_terms
+from stickslip.core.cases import recording
+from stickslip.models.systems import RPM, ImposedSpeed, TwoDOF, chain_equilibrium
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, prepare, simulate, simulate_batch
+from stickslip.models.strings import Chain, Damping, GeometryString, Section
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "data"))
 import make_n1_regression as M  # noqa: E402
@@ -268,7 +268,7 @@ def test_imposed_speed_holds_node_0_and_records_it():
 
 
 def test_the_plot_of_a_multi_node_run_adds_the_space_time_panel():
-    from stickslip import plotting
+    from stickslip.plotting import figures as plotting
     r = simulate(60.0, 200.0, params=SHORT_GEO, settings=SimSettings(duration=5.0))
     lumped = simulate(60.0, 200.0, settings=SimSettings(duration=5.0))
     fig = plotting.plot_runs([r])
@@ -283,8 +283,8 @@ def test_maps_and_tuning_take_a_string_from_geometry(tmp_path, capsys):
     """A map cell is the same case as simulate_batch's (bit for bit), a tuning on a chain
     returns gains within bounds at a finite cost, and the CLI runs a geometry config."""
     from stickslip import cli
-    from stickslip.maps import run_map
-    from stickslip.tuning import tune
+    from stickslip.sweeps.maps import run_map
+    from stickslip.sweeps.tuning import tune
     s = SimSettings(duration=20.0)
     m = run_map("imposed", rpm=[40.0, 80.0], wob=[150.0, 250.0], params=SHORT_GEO, settings=s,
                 progress=False, checkpoint=False)

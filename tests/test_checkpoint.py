@@ -13,11 +13,11 @@ import time
 import numpy as np
 import pytest
 
-from stickslip import maps
-from stickslip.checkpoint import Checkpoint, fingerprint
-from stickslip.maps import MapResult, run_map
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings
+from stickslip.sweeps import maps
+from stickslip.sweeps.checkpoint import Checkpoint, fingerprint
+from stickslip.sweeps.maps import MapResult, run_map
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings
 from stickslip.validation import CheckpointError
 
 RPM3 = [60.0, 100.0, 140.0]
@@ -211,8 +211,8 @@ def test_cli_reports_a_corrupt_checkpoint_in_one_line(tmp_path):
 
 _KILL_SCRIPT = textwrap.dedent("""
     import sys, time
-    from stickslip.maps import run_map
-    from stickslip.simulation import SimSettings
+    from stickslip.sweeps.maps import run_map
+    from stickslip.core.simulation import SimSettings
     run_map(rpm={rpm}, wob={wob}, settings=SimSettings(duration=60.0), out=sys.argv[1],
             chunk_size=1, workers=1, on_chunk=lambda done, total: time.sleep(0.15))
 """)

@@ -8,11 +8,12 @@ import sys
 import numpy as np
 import pytest
 
-from stickslip import compare as C
-from stickslip import controllers, maps
-from stickslip.compare import CompareResult, run_compare
-from stickslip.maps import run_map
-from stickslip.simulation import SimSettings
+from stickslip.sweeps import compare as C
+from stickslip.control import controllers
+from stickslip.sweeps import maps
+from stickslip.sweeps.compare import CompareResult, run_compare
+from stickslip.sweeps.maps import run_map
+from stickslip.core.simulation import SimSettings
 from stickslip.validation import InputError
 
 SHORT = SimSettings(duration=40.0)

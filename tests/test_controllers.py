@@ -10,15 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stickslip import engine as E
+from stickslip.core import engine as E
 from stickslip import validation as v
-from stickslip.controllers import (LawBatch, STRATEGIES, ControlLaw, parameters,
-                                   get_strategy)
-from stickslip.linear import jacobian_rows, max_real_eigenvalue
-from stickslip.cases import rows
-from stickslip.models import RPM, TwoDOF, initial_state
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, prepare, simulate, simulate_batch
+from stickslip.control.controllers import LawBatch, STRATEGIES, ControlLaw, parameters, get_strategy
+from stickslip.models.linear import jacobian_rows, max_real_eigenvalue
+from stickslip.core.cases import rows
+from stickslip.models.systems import RPM, TwoDOF, initial_state
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, prepare, simulate, simulate_batch
 
 import reference as ref
 
@@ -258,7 +257,7 @@ def test_gain_checks():
 # --- plot and CLI -------------------------------------------------------------------------------
 
 def test_controlled_plot_has_top_drive_and_wob_panels(tmp_path):
-    from stickslip import plotting
+    from stickslip.plotting import figures as plotting
     r = simulate(100, 245, control=law("s2", kP=1e4, kD=100.0, kW=50.0), settings=SHORT)
     fig = plotting.plot_runs([r], path=tmp_path / "run.png")
     labels = [ax.get_ylabel() for ax in fig.axes]
@@ -304,7 +303,7 @@ def test_cli_simulate_bad_control_input(args, needle):
 
 @pytest.mark.parametrize("bad", [["x"], [10 ** 400], [float("nan")], [2e7]])
 def test_law_batch_names_a_bad_gain(bad):
-    from stickslip.controllers import LawBatch
+    from stickslip.control.controllers import LawBatch
     from stickslip.validation import InputError
     with pytest.raises(InputError, match="kP1"):
         LawBatch(kP1=bad, kP2=[0.0], kD1=[0.0], kD2=[0.0], kW=[0.0])

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from stickslip import cli
-from stickslip.controllers import (KD, KP, STRATEGIES, Param, Strategy, check_bounds,
-                                   get_strategy, parameters)
-from stickslip.parameters import ConfigError, tuning_from_dict
-from stickslip.simulation import SimSettings
-from stickslip.tuning import tune
+from stickslip.control.controllers import (
+    KD, KP, STRATEGIES, Param, Strategy, check_bounds, get_strategy, parameters)
+from stickslip.models.parameters import ConfigError, tuning_from_dict
+from stickslip.core.simulation import SimSettings
+from stickslip.sweeps.tuning import tune
 from stickslip.validation import InputError
 
 SHORT = SimSettings(duration=60.0)

@@ -14,9 +14,9 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 from stickslip import cli  # noqa: E402
-from stickslip import cluster  # noqa: E402
-from stickslip.maps import MapInterrupted, run_map  # noqa: E402
-from stickslip.simulation import SimSettings, prepare, run_rows  # noqa: E402
+from stickslip.core import cluster  # noqa: E402
+from stickslip.sweeps.maps import MapInterrupted, run_map  # noqa: E402
+from stickslip.core.simulation import SimSettings, prepare, run_rows  # noqa: E402
 
 # a 10 x 10 grid of the study's 2-DOF at imposed speed, most of it in stick-slip
 RPM = np.linspace(40.0, 160.0, 10)
@@ -252,8 +252,8 @@ def test_reproduce_refuses_a_bad_cluster_before_writing(tmp_path, capsys):
 
 
 def test_recorded_batch_on_the_cluster_equals_local(client):
-    from stickslip.parameters import Parameters
-    from stickslip.simulation import run_batch
+    from stickslip.models.parameters import Parameters
+    from stickslip.core.simulation import run_batch
     kw = dict(rpm=[50.0, 80.0, 120.0], wob=[250.0, 200.0, 150.0], settings=SHORT, record=True,
               sample_interval=0.05, params=Parameters())
     local = run_batch(workers=2, **kw)

@@ -6,10 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from stickslip.linear import max_real_eigenvalue
-from stickslip.models import RPM
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate_batch
+from stickslip.models.linear import max_real_eigenvalue
+from stickslip.models.systems import RPM
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate_batch
 
 FULL = SimSettings(early_exit=False)
 
@@ -52,7 +52,7 @@ RECORD_CASES = [(60.0, 245.0, None), (160.0, 100.0, None), (140.0, 245.0, None),
 
 
 def _law(which):
-    from stickslip.controllers import get_strategy
+    from stickslip.control.controllers import get_strategy
     if which == "s3":
         return get_strategy("s3").law({"kP": 1e4, "kD": 100.0, "kW": 50.0})
     if which == "stall":
@@ -62,7 +62,7 @@ def _law(which):
 
 @pytest.mark.parametrize("rpm, wob, which", RECORD_CASES)
 def test_recording_gives_bit_identical_metrics(rpm, wob, which):
-    from stickslip.simulation import simulate
+    from stickslip.core.simulation import simulate
     law = _law(which)
     plain = simulate_batch(rpm, wob, control=law)[0]
     rec = simulate(rpm, wob, control=law)                 # records by default
@@ -96,8 +96,8 @@ _GRID_WOB = [100.0, 200.0, 300.0]
 
 
 def _config(name):
-    from stickslip.controllers import get_strategy
-    from stickslip.parameters import DrillString
+    from stickslip.control.controllers import get_strategy
+    from stickslip.models.parameters import DrillString
     modal = {"xi0.02": {"damping_ratio": 0.02}, "xi0.05": {"damping_ratio": 0.05},
              "xi0.1": {"damping_ratio": 0.1}, "xi0.5": {"damping_ratio": 0.5},
              "wn0.5": {"natural_frequency": 0.5}, "wn1.5": {"natural_frequency": 1.5},

@@ -16,13 +16,13 @@ recording interval).
 """
 import pytest
 
-from stickslip import engine as E
-from stickslip.controllers import ControlLaw
-from stickslip.metrics import energy_residual
-from stickslip.metrics import energy_terms as metrics_energy_terms
-from stickslip.parameters import Parameters
-from stickslip.cases import recording
-from stickslip.simulation import SimSettings, prepare, simulate
+from stickslip.core import engine as E
+from stickslip.control.controllers import ControlLaw
+from stickslip.core.metrics import energy_residual
+from stickslip.core.metrics import energy_terms as metrics_energy_terms
+from stickslip.models.parameters import Parameters
+from stickslip.core.cases import recording
+from stickslip.core.simulation import SimSettings, prepare, simulate
 
 PARAMS = Parameters()
 SETTINGS = SimSettings(duration=60.0)

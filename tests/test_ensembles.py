@@ -3,10 +3,10 @@ running each model alone; the [uncertainty] table in a config file."""
 import numpy as np
 import pytest
 
-from stickslip import ensembles as En
-from stickslip import uncertainty as U
-from stickslip.parameters import Parameters
-from stickslip.simulation import run_batch
+from stickslip.sweeps import ensembles as En
+from stickslip.models import uncertainty as U
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import run_batch
 from stickslip.validation import ConfigError, InputError
 
 RPM = np.array([40.0, 60.0, 120.0])

@@ -1,10 +1,10 @@
-"""The small exit criteria and output functionals the kernel is built from (stickslip.engine),
+"""The small exit criteria and output functionals the kernel is built from (stickslip.core.engine),
 each on hand-computed cases: a change to one of them changes every run, so each is pinned here."""
 import math
 
 import pytest
 
-from stickslip import engine as E
+from stickslip.core import engine as E
 
 
 def test_in_window_counts_a_step_ending_on_the_window_start():

@@ -14,10 +14,10 @@ import pytest
 
 from stickslip import cli
 from stickslip.app import compute as C
-from stickslip.controllers import get_strategy
-from stickslip.maps import run_map
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate
+from stickslip.control.controllers import get_strategy
+from stickslip.sweeps.maps import run_map
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate
 
 PAGE = dict(rpm=100, wob=245, init="rest", duration="200", window_start="", strategy="s1",
             kP="1e4", kD="100", kW="10", kP1="1e4", kP2="0", kD1="100", kD2="0")
@@ -155,7 +155,7 @@ def test_background_map_completes_as_run_map(tmp_path, string):
     """The page's background map equals run_map's, for the study's string and for a string
     from geometry (the N-node engine; a short horizon keeps it quick)."""
     from stickslip.app.jobs import Jobs
-    from stickslip.maps import MapResult
+    from stickslip.sweeps.maps import MapResult
     jobs = Jobs(tmp_path)
     params = (Parameters() if string == "study"
               else Parameters.from_toml(C.EXAMPLES / f"{string}.toml"))
@@ -251,7 +251,7 @@ def test_map_figure_never_colours_a_stalled_point():
 def test_space_time_figure_is_the_runs_node_speed_over_depth():
     pytest.importorskip("dash")
     from stickslip.app.callbacks import is_multi_node, space_time_figure
-    from stickslip.models import RPM
+    from stickslip.models.systems import RPM
     geo = C.load_string("example:land_well_5km.toml")
     run = C.simulate_point(C.read_point(dict(PAGE, strategy="imposed", duration="30"), geo))
     assert is_multi_node(run)

@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 
 from stickslip.app import compute as C
-from stickslip.controllers import get_strategy
-from stickslip.maps import run_map
-from stickslip.simulation import SimSettings, simulate
+from stickslip.control.controllers import get_strategy
+from stickslip.sweeps.maps import run_map
+from stickslip.core.simulation import SimSettings, simulate
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 DRIVER = "/usr/bin/chromedriver" if os.path.exists("/usr/bin/chromedriver") else shutil.which("chromedriver")
@@ -264,7 +264,7 @@ def test_background_map_cancel_and_tab_close(page, server):
 
 
 def test_geometry_string_is_simulated_with_its_space_time_panel(page):
-    from stickslip.parameters import Parameters
+    from stickslip.models.parameters import Parameters
     _wait(page, lambda d: _sss_shown(d) or False, "the first response")
     _wait(page, lambda d: not _displayed(d, "space-time"), "no panel for the 2-DOF")
     _type(page, "duration", "30")  # a short horizon: 105 nodes
@@ -303,7 +303,7 @@ def test_measured_log_severity_and_calibrated_overlay(page, tmp_path):
 
 
 def test_uploaded_toml_becomes_the_string(page, tmp_path):
-    from stickslip.parameters import Parameters
+    from stickslip.models.parameters import Parameters
     _wait(page, lambda d: _sss_shown(d) or False, "the first response")
     toml = tmp_path / "stiff.toml"
     toml.write_text("[string]\ninertia_bit = 383.0\ninertia_top = 9.58\n"

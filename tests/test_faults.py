@@ -16,8 +16,8 @@ import pytest
 
 
 from stickslip import cli  # noqa: E402
-from stickslip.maps import MapResult, run_map  # noqa: E402
-from stickslip.simulation import SimSettings  # noqa: E402
+from stickslip.sweeps.maps import MapResult, run_map  # noqa: E402
+from stickslip.core.simulation import SimSettings  # noqa: E402
 
 EXE = shutil.which("stickslip", path=str(Path(sys.executable).parent))
 CMD = [EXE] if EXE else [sys.executable, "-m", "stickslip.cli"]
@@ -157,7 +157,7 @@ def small_ref():
 
 def partial_checkpoint(out: Path) -> bytes:
     """A genuine checkpoint of the SMALL map with some points done (Ctrl-C after a chunk)."""
-    from stickslip.maps import MapInterrupted
+    from stickslip.sweeps.maps import MapInterrupted
 
     def stop(done, total):
         if done >= 4:
@@ -232,8 +232,8 @@ def test_checkpoint_is_not_reused_after_the_config_file_changes(tmp_path, capsys
     cfg.write_text("[string]\ndamping_ratio = 0.25\n")
     out = tmp_path / "m.nc"
     argv = ["map", *SMALL, "--config", str(cfg), "--out", str(out)]
-    from stickslip.maps import MapInterrupted
-    from stickslip.parameters import Parameters
+    from stickslip.sweeps.maps import MapInterrupted
+    from stickslip.models.parameters import Parameters
 
     def stop(done, total):
         raise KeyboardInterrupt
@@ -255,7 +255,7 @@ def test_checkpoint_is_not_reused_after_the_config_file_changes(tmp_path, capsys
 
 
 def test_checkpoint_of_another_version_is_not_reused(tmp_path, capsys, monkeypatch):
-    import stickslip.maps as maps
+    import stickslip.sweeps.maps as maps
     out = tmp_path / "m.nc"
     partial_checkpoint(out)
     monkeypatch.setattr(maps, "__version__", "999.0")
@@ -351,12 +351,12 @@ def test_tuned_map_without_warm_start_killed_midway_resumes_equal(tmp_path):
 def test_reproduce_killed_as_a_stage_hands_over_loses_nothing(tmp_path):
     """SIGKILL right after the first tuned stage's checkpoint is removed: its data file is
     already in place (with its fingerprint), so the rerun reuses the stage."""
-    from stickslip.reproduce import Plan, _stage_fingerprint, stages
-    from stickslip.parameters import Parameters
+    from stickslip.study.reproduce import Plan, _stage_fingerprint, stages
+    from stickslip.models.parameters import Parameters
     import xarray as xr
     script = (
         "import os, signal, sys\n"
-        "import stickslip.checkpoint as c\n"
+        "import stickslip.sweeps.checkpoint as c\n"
         "real = c.Checkpoint.remove\n"
         "def remove(self):\n"
         "    real(self)\n"
@@ -371,7 +371,7 @@ def test_reproduce_killed_as_a_stage_hands_over_loses_nothing(tmp_path):
     st = next(s for s in stages(Plan.make(True, 0)) if s.key == "s1")
     with xr.open_dataset(tmp_path / "fig06a_s1.nc", engine="h5netcdf") as ds:
         fp = ds.attrs["reproduce_fingerprint"]
-    from stickslip.simulation import SimSettings as S
+    from stickslip.core.simulation import SimSettings as S
     assert fp == _stage_fingerprint(st, Parameters(), S())
     p = subprocess.run(CMD + ["reproduce", "--quick", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=600)

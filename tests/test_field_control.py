@@ -20,12 +20,12 @@ import scipy.linalg
 
 import reference as ref
 import reference_field as rf
-from stickslip import control_parts as cp
-from stickslip import field_control as fc
-from stickslip import observer as ob
-from stickslip.modes import continuum_frequencies, natural_frequencies
-from stickslip.parameters import DrillString, Parameters
-from stickslip.strings import Chain
+from stickslip.control import parts as cp
+from stickslip.control import field as fc
+from stickslip.control import observer as ob
+from stickslip.models.modes import continuum_frequencies, natural_frequencies
+from stickslip.models.parameters import DrillString, Parameters
+from stickslip.models.strings import Chain
 from stickslip.validation import ControllerError, InputError
 
 PARAMS = Parameters()
@@ -540,7 +540,7 @@ def test_reference_stiff_pi_approaches_imposed_speed():
 
 # --- the figure, and computation without plotting -------------------------------------------
 def test_reflection_figure(tmp_path):
-    from stickslip.plot_field import plot_reflection
+    from stickslip.plotting.field import plot_reflection
     path = tmp_path / "r.png"
     rules = {n: fc.make_rule(n, IMP) for n in fc.RULES}
     plot_reflection(rules, IMP.zeta, IMP.f_c, path=path)
@@ -551,7 +551,7 @@ def test_reflection_figure(tmp_path):
 def test_computation_does_not_import_plotting():
     import subprocess
     import sys
-    code = ("import sys, stickslip.field_control, stickslip.observer, stickslip.control_parts;"
+    code = ("import sys, stickslip.control.field, stickslip.control.observer, stickslip.control.parts;"
             "sys.exit('matplotlib' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
@@ -675,8 +675,8 @@ def test_reflection_command_json_is_the_closed_form(capsys, tmp_path):
     from pathlib import Path
 
     from stickslip import cli
-    from stickslip.field_control import make_rule, reflection, string_impedance
-    from stickslip.parameters import Parameters
+    from stickslip.control.field import make_rule, reflection, string_impedance
+    from stickslip.models.parameters import Parameters
 
     cfg = Path(__file__).resolve().parents[1] / "examples" / "land_well_5km.toml"
     png = tmp_path / "r.png"

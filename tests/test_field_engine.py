@@ -25,15 +25,15 @@ import pytest
 import reference as ref
 import reference_field as rf
 from stickslip import cli
-from stickslip import engine as E
-from stickslip import field_control as fc
-from stickslip import field_linear as FL
-from stickslip.controllers import get_strategy
-from stickslip.linear import max_real_eigenvalue
-from stickslip.maps import run_map
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, prepare, simulate, simulate_batch
-from stickslip.tuning import tune
+from stickslip.core import engine as E
+from stickslip.control import field as fc
+from stickslip.control import field_linear as FL
+from stickslip.control.controllers import get_strategy
+from stickslip.models.linear import max_real_eigenvalue
+from stickslip.sweeps.maps import run_map
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, prepare, simulate, simulate_batch
+from stickslip.sweeps.tuning import tune
 from stickslip.validation import InputError
 
 P = Parameters()

@@ -16,7 +16,7 @@ import pytest
 
 import stickslip
 from stickslip import files
-from stickslip.simulation import SimSettings, simulate, simulate_batch
+from stickslip.core.simulation import SimSettings, simulate, simulate_batch
 from stickslip.validation import InputError
 
 SRC = Path(stickslip.__file__).parent
@@ -219,12 +219,12 @@ def test_no_eval_no_pickle_anywhere():
 
 
 def test_config_is_parsed_with_tomllib_as_data(tmp_path):
-    src = (SRC / "parameters.py").read_text()
+    src = (SRC / "models" / "parameters.py").read_text()
     assert "tomllib.loads" in src
     cfg = tmp_path / "c.toml"
     marker = tmp_path / "pwned"
     cfg.write_text(f'[string]\ninertia_bit = "__import__(\'pathlib\').Path({str(marker)!r}).touch()"\n')
-    from stickslip.parameters import Parameters
+    from stickslip.models.parameters import Parameters
     with pytest.raises(InputError, match="string.inertia_bit must be a finite number"):
         Parameters.from_toml(cfg)
     assert not marker.exists()
@@ -237,13 +237,13 @@ def run():
 
 
 def _writers(run, tmp_path):
-    from stickslip.plotting import plot_bit_rock
-    from stickslip.results import runs_to_csv
+    from stickslip.plotting.figures import plot_bit_rock
+    from stickslip.core.results import runs_to_csv
     w = {"csv": lambda p: runs_to_csv([run], p),
          "png": lambda p: run.plot(p),
-         "bit_rock_png": lambda p: plot_bit_rock(stickslip.parameters.Parameters().bit_rock, path=p)}
+         "bit_rock_png": lambda p: plot_bit_rock(stickslip.models.parameters.Parameters().bit_rock, path=p)}
     try:
-        from stickslip.maps import run_map
+        from stickslip.sweeps.maps import run_map
         m = run_map("imposed", [60.0, 100.0], [200.0], settings=SimSettings(duration=4.0),
                     progress=False)
         w["netcdf"] = lambda p: m.save(p)
@@ -251,7 +251,7 @@ def _writers(run, tmp_path):
     except ImportError:
         pass
     try:
-        from stickslip.checkpoint import Checkpoint
+        from stickslip.sweeps.checkpoint import Checkpoint
 
         def ckpt(p):
             c = Checkpoint(p, "f" * 64, 4)
@@ -369,7 +369,7 @@ def test_two_cli_runs_into_the_same_outputs(tmp_path):
 
 def test_batch_csv_round_trip(tmp_path):
     """The CSV holds exactly the recorded series (units in the names), one block per run."""
-    from stickslip.results import runs_to_csv
+    from stickslip.core.results import runs_to_csv
     b = simulate_batch([60.0, 140.0], [245.0, 245.0], settings=SimSettings(duration=3.0),
                        record=True, sample_interval=0.1)
     runs_to_csv(list(b), tmp_path / "b.csv")

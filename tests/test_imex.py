@@ -1,15 +1,15 @@
-"""The IMEX step of the field controllers (stickslip/imex.py, docs/model.md §14.11): its
+"""The IMEX step of the field controllers (stickslip/core/imex.py, docs/model.md §14.11): its
 tableau's order conditions, its observed order, the implicit block against finite
 differences of the engine's right-hand side, "auto"'s choice, and bad input."""
 import numpy as np
 import pytest
 
-from stickslip import engine as E
-from stickslip import field_linear as FL
-from stickslip import imex as X
-from stickslip.controllers import get_strategy
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, prepare, simulate
+from stickslip.core import engine as E
+from stickslip.control import field_linear as FL
+from stickslip.core import imex as X
+from stickslip.control.controllers import get_strategy
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, prepare, simulate
 from stickslip.validation import InputError
 
 P = Parameters()

@@ -1,4 +1,4 @@
-"""The chain kernel's linearly implicit integrator (stickslip.integrators: RODAS3 with one
+"""The chain kernel's linearly implicit integrator (stickslip.core.integrators: RODAS3 with one
 O(N) tridiagonal solve per stage; docs/model.md §13.7).
 
 - the stage solve equals a dense solve of (I − γhJ) U = R with J from linear.chain_jacobian
@@ -19,15 +19,15 @@ import pytest
 import scipy.linalg
 
 import reference_chain as rc
-from stickslip import engine as E
-from stickslip import cases
-from stickslip import integrators as I
-from stickslip import models
-from stickslip.bitrock import ViscousLaw
-from stickslip.controllers import ControlLaw
-from stickslip.linear import chain_jacobian
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate
+from stickslip.core import engine as E
+from stickslip.core import cases
+from stickslip.core import integrators as I
+from stickslip.models import systems as models
+from stickslip.models.bitrock import ViscousLaw
+from stickslip.control.controllers import ControlLaw
+from stickslip.models.linear import chain_jacobian
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate
 from stickslip.validation import InputError
 
 W_REF = 60.0 * math.pi / 30.0
@@ -243,7 +243,7 @@ def test_method_choice():
     fp, ip = rows(SHORT, None, "rk4")
     assert ip[E.I_METHOD] == E.METHOD_RK4
     # the tridiagonal ω_max against the dense pencil, both tops, on the 104-element land well
-    from stickslip.modes import natural_frequencies
+    from stickslip.models.modes import natural_frequencies
     chain = Parameters.from_toml(
         Path(__file__).parents[1] / "examples" / "land_well_5km.toml").chain()
     for top, count in (("fixed", chain.elements), ("free", chain.elements)):

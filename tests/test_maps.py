@@ -12,15 +12,15 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from stickslip import engine as E
-from stickslip import maps
-from stickslip.controllers import ControlLaw, get_strategy
-from stickslip.linear import jacobian_rows, max_real_eigenvalue
-from stickslip.maps import DEFAULT_RPM, DEFAULT_WOB, MapResult, run_map
-from stickslip.cases import rows
-from stickslip.models import RPM, ImposedSpeed, TwoDOF
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate
+from stickslip.core import engine as E
+from stickslip.sweeps import maps
+from stickslip.control.controllers import ControlLaw, get_strategy
+from stickslip.models.linear import jacobian_rows, max_real_eigenvalue
+from stickslip.sweeps.maps import DEFAULT_RPM, DEFAULT_WOB, MapResult, run_map
+from stickslip.core.cases import rows
+from stickslip.models.systems import RPM, ImposedSpeed, TwoDOF
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate
 from stickslip.validation import InputError
 from test_early_exit import EARLY_EXIT_SSS_BOUND
 
@@ -110,7 +110,7 @@ def test_whole_unfinished_grid_goes_through_the_engine_in_chunks(monkeypatch):
 
 # --- linear map -----------------------------------------------------------------------------
 def _spec_torque(w, wob):
-    """Spec §3 written out again here (complex-safe), independent of stickslip.bitrock."""
+    """Spec §3 written out again here (complex-safe), independent of stickslip.models.bitrock."""
     b0, b1, b2, b3, wcal = 5671.0, 0.4775, 8.7854, 4.5595, 245.0
     return -b0 * (wob / wcal) * (np.tanh(b1 * w) + b2 * w / (1.0 + b3 * w * w))
 
@@ -377,7 +377,7 @@ def test_interrupt_while_the_map_is_written_is_held_until_it_is_in_place(tmp_pat
 
 
 def test_tuned_map_with_the_real_tuner_matches_tune_grid():
-    from stickslip import tuning
+    from stickslip.sweeps import tuning
     s = SimSettings(duration=30.0)
     m = run_map("s1", rpm=[80.0], wob=[150.0, 250.0], settings=s, tune_options={"xtol": 1 / 64})
     direct = tuning.tune_grid("s1", [80.0, 80.0], [150.0, 250.0], params=Parameters(),

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 from scipy.integrate import simpson
 
-from stickslip import engine as E
-from stickslip import metrics as M
-from stickslip.controllers import ControlLaw
-from stickslip.models import RPM
-from stickslip.parameters import Parameters
-from stickslip.results import BatchResult
-from stickslip.cases import recording
-from stickslip.simulation import SimSettings, prepare
+from stickslip.core import engine as E
+from stickslip.core import metrics as M
+from stickslip.control.controllers import ControlLaw
+from stickslip.models.systems import RPM
+from stickslip.models.parameters import Parameters
+from stickslip.core.results import BatchResult
+from stickslip.core.cases import recording
+from stickslip.core.simulation import SimSettings, prepare
 
 
 # --- synthetic signals ---------------------------------------------------------------------

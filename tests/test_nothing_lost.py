@@ -17,12 +17,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stickslip import files, maps
-from stickslip.checkpoint import Checkpoint, fingerprint
-from stickslip.maps import MapResult, run_map
-from stickslip.metrics import WINDOW_SCORES
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate
+from stickslip import files
+from stickslip.sweeps import maps
+from stickslip.sweeps.checkpoint import Checkpoint, fingerprint
+from stickslip.sweeps.maps import MapResult, run_map
+from stickslip.core.metrics import WINDOW_SCORES
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate
 from stickslip.validation import CheckpointError, ConfigError, InputError
 
 EXE = shutil.which("stickslip", path=str(Path(sys.executable).parent))
@@ -117,7 +118,7 @@ def test_full_disk_cli_is_one_line_exit_1(small_fs):
 def test_full_disk_plot_and_csv_are_clean_oserrors(small_fs):
     run = simulate(100.0, 245.0, settings=SimSettings(duration=20.0), sample_interval=0.01)
     fill(small_fs, 0)
-    from stickslip.results import runs_to_csv
+    from stickslip.core.results import runs_to_csv
     for write, name in ((lambda p: runs_to_csv([run], p), "a.csv"),
                         (lambda p: run.plot(p), "a.png"), (lambda p: run.plot(p), "a.pdf")):
         with pytest.raises(OSError) as info:

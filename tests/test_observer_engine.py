@@ -22,15 +22,15 @@ import scipy.linalg
 
 import reference as ref
 import reference_field as rf
-from stickslip import cases
-from stickslip import engine as E
-from stickslip import observer as ob
-from stickslip.bitrock import NoTorqueLaw
-from stickslip.controllers import STRATEGIES, get_strategy
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, prepare, simulate
-from stickslip.strings import Chain
-from stickslip.tuning import tune
+from stickslip.core import cases
+from stickslip.core import engine as E
+from stickslip.control import observer as ob
+from stickslip.models.bitrock import NoTorqueLaw
+from stickslip.control.controllers import STRATEGIES, get_strategy
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, prepare, simulate
+from stickslip.models.strings import Chain
+from stickslip.sweeps.tuning import tune
 from stickslip.validation import InputError
 
 PARAMS = Parameters()

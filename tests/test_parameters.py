@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from stickslip.bitrock import NoTorqueLaw, TanhRationalLaw, ViscousLaw
-from stickslip.parameters import DrillString, Parameters
+from stickslip.models.bitrock import NoTorqueLaw, TanhRationalLaw, ViscousLaw
+from stickslip.models.parameters import DrillString, Parameters
 from stickslip.validation import ConfigError, InputError
 
 STUDY_TOML = Path(__file__).resolve().parents[1] / "src" / "stickslip" / "data" / "study.toml"

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 import reference as ref
-from stickslip import tuning as T
-from stickslip.bitrock import TanhRationalLaw
-from stickslip.controllers import ControlLaw, get_strategy
-from stickslip.parameters import DrillString, Parameters
-from stickslip.simulation import SimSettings, simulate, simulate_batch
+from stickslip.sweeps import tuning as T
+from stickslip.models.bitrock import TanhRationalLaw
+from stickslip.control.controllers import ControlLaw, get_strategy
+from stickslip.models.parameters import DrillString, Parameters
+from stickslip.core.simulation import SimSettings, simulate, simulate_batch
 
 PARAMS = Parameters()
 RPM = np.pi / 30.0
@@ -167,7 +167,7 @@ def test_transient_bound_bounds_the_linear_growth_in_scaled_coordinates(lam):
     their growth (27-149), at 8.5 it is 8.6-16x the growth."""
     from scipy.linalg import expm
 
-    from stickslip import linear as L
+    from stickslip.models import linear as L
     p, _ = scaled_time(lam)
     wn = p.string.natural_frequency
     w_ref, wob = np.array([100.0 * RPM / lam]), np.array([200.0])

@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from stickslip import cli, maps
-from stickslip import uncertainty as U
-from stickslip.controllers import get_strategy
-from stickslip.parameters import Parameters
-from stickslip.probabilistic import JSON_KEYS, ProbMapResult, reduce, variable_name
-from stickslip.simulation import SimSettings, run_batch
+from stickslip import cli
+from stickslip.sweeps import maps
+from stickslip.models import uncertainty as U
+from stickslip.control.controllers import get_strategy
+from stickslip.models.parameters import Parameters
+from stickslip.sweeps.probabilistic import JSON_KEYS, ProbMapResult, reduce, variable_name
+from stickslip.core.simulation import SimSettings, run_batch
 from stickslip.validation import CheckpointError, InputError
 
 RPM = [60.0, 100.0, 140.0]          # 3 rpm x 2 wob: stick-slip at 60 RPM, both at 100/140

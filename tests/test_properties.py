@@ -17,10 +17,11 @@ from hypothesis import strategies as st
 
 from stickslip import cli
 from stickslip import validation as v
-from stickslip.controllers import STRATEGIES, ControlLaw, FieldStrategy, get_strategy, parameter
-from stickslip.engine import STATUS_NAMES
-from stickslip.parameters import DrillString, Parameters
-from stickslip.simulation import SimSettings, simulate, simulate_batch
+from stickslip.control.controllers import (
+    STRATEGIES, ControlLaw, FieldStrategy, get_strategy, parameter)
+from stickslip.core.engine import STATUS_NAMES
+from stickslip.models.parameters import DrillString, Parameters
+from stickslip.core.simulation import SimSettings, simulate, simulate_batch
 from stickslip.validation import ConfigError, InputError
 
 #: STICKSLIP_PROPERTY_SCALE=20 runs twenty times more examples (a deeper search, off CI)
@@ -334,8 +335,8 @@ def test_any_physical_parameters_give_a_result_or_an_input_error(monkeypatch, i,
     would need too many steps are refused (the limit lowered here to keep the test fast)."""
     import warnings
 
-    from stickslip import simulation
-    from stickslip.bitrock import TanhRationalLaw
+    from stickslip.core import simulation
+    from stickslip.models.bitrock import TanhRationalLaw
     monkeypatch.setattr(simulation, "MAX_STEPS", 200_000)
     try:
         p = Parameters(string=DrillString(inertia_bit=i, inertia_top=i0, stiffness=k, damping=c),
@@ -452,7 +453,7 @@ small_options = mostly(st.fixed_dictionaries({"max_evals": st.integers(1, 8)}),
        gains_kind=st.sampled_from(["good", "good", "none", "bad"]), options=small_options)
 def test_run_map_gives_a_map_or_an_input_error(strategy, rpm, wob, method, init, gains_kind,
                                                options):
-    from stickslip.maps import run_map
+    from stickslip.sweeps.maps import run_map
     gains = {"good": GOOD_GAINS.get(strategy), "none": None,
              "bad": {"kP": -1.0, "kD": 1.0}}[gains_kind]
     tuned = strategy in GOOD_GAINS and gains is None and method == "nonlinear"
@@ -487,7 +488,7 @@ def test_run_map_gives_a_map_or_an_input_error(strategy, rpm, wob, method, init,
        options=small_options)
 def test_tune_gives_gains_within_bounds_or_an_input_error(strategy, rpm, wob, starts, seed,
                                                           options):
-    from stickslip.tuning import tune
+    from stickslip.sweeps.tuning import tune
     opts = options if options is not None else {"max_evals": 4}
     try:
         r = tune(strategy, rpm, wob, settings=SimSettings(duration=3.0), starts=starts, seed=seed,

@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 import reference_chain as rc
-from stickslip.bitrock import NoTorqueLaw, TanhRationalLaw
-from stickslip.controllers import ControlLaw
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate
+from stickslip.models.bitrock import NoTorqueLaw, TanhRationalLaw
+from stickslip.control.controllers import ControlLaw
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate
 
 PARAMS = Parameters()
 DURATION = 100.0

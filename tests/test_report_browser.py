@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from stickslip.plotting import plot_bit_rock
-from stickslip.parameters import Parameters
-from stickslip.report import Figure, Heading, Para, Report, Table, to_html, to_markdown
+from stickslip.plotting.figures import plot_bit_rock
+from stickslip.models.parameters import Parameters
+from stickslip.study.report import Figure, Heading, Para, Report, Table, to_html, to_markdown
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from stickslip.maps import MapResult
-from stickslip.reproduce import Plan, map_summary, stages
+from stickslip.sweeps.maps import MapResult
+from stickslip.study.reproduce import Plan, map_summary, stages
 
 KEYS = {"imposed", "imposed_steady", "linear", "s1", "s1_warm", "s2", "s3", "s4"}
 
@@ -181,7 +181,7 @@ def test_bad_input_is_one_line(tmp_path):
 
 def test_a_second_run_into_the_same_folder_is_refused(tmp_path, capsys):
     from stickslip import cli
-    from stickslip.reproduce import _folder_lock
+    from stickslip.study.reproduce import _folder_lock
     with _folder_lock(tmp_path):  # as a running reproduce holds it
         code = cli.main(["reproduce", "--quick", "--out", str(tmp_path)])
     err = capsys.readouterr().err
@@ -195,7 +195,7 @@ def test_summary_is_not_written_over_data_another_run_replaced(quick_run, tmp_pa
     """A stage file replaced during the run (another run's data, another fingerprint): the
     summary and report are refused, not written over data they do not describe."""
     import shutil
-    from stickslip import reproduce as R
+    from stickslip.study import reproduce as R
     from stickslip.validation import InputError
     out = tmp_path / "r"
     shutil.copytree(quick_run[0], out)
@@ -222,7 +222,7 @@ def test_sensitivity_block_matches_maps_computed_directly(quick_run):
     """The summary's sensitivity numbers equal tuned maps run directly on its grid: one that
     the stage computed (S2, constrain, kW <= 10) and one it reused from the S3 map
     (saturate, kW <= 1e3, the study's reading and bound)."""
-    from stickslip.maps import run_map
+    from stickslip.sweeps.maps import run_map
     out, _ = quick_run
     sens = json.loads((out / "summary.json").read_text())["sensitivity"]
     plan = Plan.make(True, 0)

@@ -10,11 +10,11 @@ import pytest
 import xarray as xr
 
 from stickslip import cli
-from stickslip import reproduce as R
-from stickslip.models import RPM
-from stickslip.linear import max_real_eigenvalue
-from stickslip.parameters import Parameters
-from stickslip.simulation import simulate, simulate_batch
+from stickslip.study import reproduce as R
+from stickslip.models.systems import RPM
+from stickslip.models.linear import max_real_eigenvalue
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import simulate, simulate_batch
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stickslip import engine as E
-from stickslip import robust as R
-from stickslip import tuning as T
-from stickslip import uncertainty as U
+from stickslip.core import engine as E
+from stickslip.sweeps import robust as R
+from stickslip.sweeps import tuning as T
+from stickslip.models import uncertainty as U
 from stickslip import validation as v
-from stickslip.controllers import get_strategy
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, run_batch
+from stickslip.control.controllers import get_strategy
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, run_batch
 
 #: a shorter horizon where the property tested does not depend on it (as tests/test_tuning.py)
 SHORT = SimSettings(duration=40.0)

@@ -7,9 +7,10 @@ import sys
 
 import pytest
 
-from stickslip import cli, selfcheck
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate
+from stickslip import cli
+from stickslip.core import selfcheck
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate
 
 
 def test_cli_selfcheck_json_all_pass():
@@ -60,7 +61,7 @@ def test_energy_residual_has_teeth():
     """Evaluated with the wrong damping, the balance is off by far more than its threshold."""
     params = Parameters()
     run = simulate(60.0, 245.0, settings=SimSettings(duration=30.0))
-    from stickslip.metrics import energy_residual, energy_terms
+    from stickslip.core.metrics import energy_residual, energy_terms
     terms = energy_terms(run, params)
     res, w_in = energy_residual(terms), terms["w_in"]
     assert abs(res) / w_in < 1e-5
@@ -72,8 +73,8 @@ def test_energy_residual_has_teeth():
 def test_scipy_solution_reproduces_the_steady_rotation():
     """The self-check's own scipy model: from rest under a stiff S1 loop at a stable point it
     ends turning at w_ref with the pipe twisted by -T_bit(w_ref) / k (docs/model.md §6)."""
-    from stickslip.controllers import ControlLaw
-    from stickslip.models import RPM
+    from stickslip.control.controllers import ControlLaw
+    from stickslip.models.systems import RPM
     params = Parameters()
     sol = selfcheck.scipy_solution(params, 100.0, 200.0,
                                    ControlLaw(kP1=1e4, kD1=100.0, kW=100.0, wob_source="bit"),
@@ -103,7 +104,7 @@ def test_tiny_top_drive_inertia_runs_every_check(tmp_path, capsys):
 
 def test_default_reference_is_dop853():
     params = Parameters()
-    from stickslip.controllers import ControlLaw
+    from stickslip.control.controllers import ControlLaw
     g = ControlLaw(kP1=1e4, kD1=100.0, kW=10.0, wob_source="top")
     # the default s2 case: ~7e4 evaluations at the stability limit, far below a minute
     assert selfcheck.reference_method(params, 60.0, 245.0, g, 200.0, 30e-6) == "DOP853"
@@ -112,7 +113,7 @@ def test_default_reference_is_dop853():
 
 
 def test_reference_past_its_time_bound_is_skipped_with_the_reason():
-    from stickslip.controllers import ControlLaw
+    from stickslip.control.controllers import ControlLaw
     g = ControlLaw(kP1=1e4, kD1=100.0, kW=10.0, wob_source="top")
     r = selfcheck.scipy_agreement("scipy_s2", 60.0, 245.0, g, max_seconds=0.05)
     assert r.status == "skipped" and not r.passed and math.isnan(r.value)

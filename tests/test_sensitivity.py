@@ -1,4 +1,4 @@
-"""Sobol' sensitivity of SSS (stickslip.sensitivity, `stickslip sensitivity`): the unit cube ->
+"""Sobol' sensitivity of SSS (stickslip.sweeps.sensitivity, `stickslip sensitivity`): the unit cube ->
 ppf -> SALib chain against the Ishigami function's closed-form indices, the indices of SSS
 at a stick-slip point of the study, seeding, the JSON round trip and bad input."""
 import json
@@ -8,12 +8,12 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from stickslip import sensitivity as S
-from stickslip import uncertainty as U
+from stickslip.sweeps import sensitivity as S
+from stickslip.models import uncertainty as U
 from stickslip.cli import main
-from stickslip.parameters import Parameters
-from stickslip.simulation import run_batch
-from stickslip.uncertainty import Distribution, Uncertainty
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import run_batch
+from stickslip.models.uncertainty import Distribution, Uncertainty
 from stickslip.validation import InputError
 
 P = Parameters()
@@ -288,7 +288,7 @@ def test_computation_does_not_import_plotting():
     import subprocess
     import sys
     code = ("import sys; from stickslip import sensitivity as S, uncertainty as U;"
-            "from stickslip.parameters import Parameters; p = Parameters();"
+            "from stickslip.models.parameters import Parameters; p = Parameters();"
             "u = U.from_dict({'bit_rock.b0': {'dist': 'uniform', 'low': 5000.0, 'high': 6000.0},"
             " 'string.damping_ratio': {'dist': 'uniform', 'low': 0.2, 'high': 0.3}}, p);"
             "S.run_sensitivity(None, 60.0, 100.0, uncertainty=u, samples=2, progress=False);"

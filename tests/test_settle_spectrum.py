@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stickslip import linear as L
-from stickslip.controllers import LawBatch
-from stickslip.parameters import Parameters
+from stickslip.models import linear as L
+from stickslip.control.controllers import LawBatch
+from stickslip.models.parameters import Parameters
 
 RPM = np.pi / 30.0
 #: 40, 60 (twice) RPM at 245 kN: unstable (stick-slip); 150 RPM at 100 kN: stable

@@ -10,15 +10,15 @@ import pytest
 matplotlib.use("Agg")
 
 from stickslip import cli  # noqa: E402
-from stickslip import engine as E  # noqa: E402
-from stickslip.controllers import get_strategy  # noqa: E402
-from stickslip.maps import run_map  # noqa: E402
-from stickslip.metrics import is_stable  # noqa: E402
-from stickslip.models import RPM  # noqa: E402
-from stickslip.parameters import Parameters  # noqa: E402
-from stickslip.reproduce import map_summary  # noqa: E402
-from stickslip.simulation import SimSettings, prepare, simulate, simulate_batch  # noqa: E402
-from stickslip.tuning import PENALTY, CostFunction  # noqa: E402
+from stickslip.core import engine as E  # noqa: E402
+from stickslip.control.controllers import get_strategy  # noqa: E402
+from stickslip.sweeps.maps import run_map  # noqa: E402
+from stickslip.core.metrics import is_stable  # noqa: E402
+from stickslip.models.systems import RPM  # noqa: E402
+from stickslip.models.parameters import Parameters  # noqa: E402
+from stickslip.study.reproduce import map_summary  # noqa: E402
+from stickslip.core.simulation import SimSettings, prepare, simulate, simulate_batch  # noqa: E402
+from stickslip.sweeps.tuning import PENALTY, CostFunction  # noqa: E402
 
 #: measured: 5e-7 for a full run (the series is a second run on the sample grid); 2.8e-5
 #: with early exits, whose window starts on a step grid shifted by the skipped periods

@@ -6,11 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stickslip.modes import (continuum_frequencies, modes, natural_frequencies,
-                             uniform_tip_frequencies)
-from stickslip.parameters import DrillString, Parameters
-from stickslip.strings import (DEFAULT_ELEMENTS, INCH, MAX_ELEMENTS, Chain, Damping,
-                               GeometryString, Section)
+from stickslip.models.modes import (
+    continuum_frequencies, modes, natural_frequencies, uniform_tip_frequencies)
+from stickslip.models.parameters import DrillString, Parameters
+from stickslip.models.strings import (
+    DEFAULT_ELEMENTS, INCH, MAX_ELEMENTS, Chain, Damping, GeometryString, Section)
 from stickslip.validation import ConfigError, InputError
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stickslip import engine as E
-from stickslip import tuning as T
+from stickslip.core import engine as E
+from stickslip.sweeps import tuning as T
 from stickslip import validation as v
-from stickslip.controllers import STRATEGIES, get_strategy
-from stickslip.models import RPM
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings, simulate
+from stickslip.control.controllers import STRATEGIES, get_strategy
+from stickslip.models.systems import RPM
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings, simulate
 
 #: a shorter horizon where the property tested does not depend on it
 SHORT = SimSettings(duration=40.0)
@@ -112,8 +112,8 @@ def test_cost_cutoff_stops_a_run_only_once_its_cost_provably_exceeds_it(strategy
 def test_engine_cutoff_stops_later_for_a_higher_cutoff_and_bounds_the_cost():
     """Run the engine directly: the stop time grows with the cutoff, the bound at the stop is
     above the cutoff and below the full run's cost; without I_CUT the row is ignored."""
-    from stickslip.metrics import summarize
-    from stickslip.simulation import prepare
+    from stickslip.core.metrics import summarize
+    from stickslip.core.simulation import prepare
     law = get_strategy("s3").law({"kP": 3e4, "kD": 300.0, "kW": 300.0})
     fp, ip, z0 = prepare(np.full(4, 100.0), np.full(4, 245.0), controls=[law] * 4,
                          params=Parameters(), settings=SHORT)
@@ -337,7 +337,7 @@ def test_cli_tune_text_and_bad_input():
 
 
 def test_starts_is_bounded():
-    from stickslip.tuning import MAX_STARTS, tune
+    from stickslip.sweeps.tuning import MAX_STARTS, tune
     from stickslip.validation import InputError
     with pytest.raises(InputError, match="starts"):
         tune("s1", 60.0, 245.0, starts=MAX_STARTS + 1)

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from scipy.optimize import differential_evolution
 
-from stickslip import tuning as T
-from stickslip.controllers import get_strategy
-from stickslip.parameters import Parameters
-from stickslip.simulation import SimSettings
+from stickslip.sweeps import tuning as T
+from stickslip.control.controllers import get_strategy
+from stickslip.models.parameters import Parameters
+from stickslip.core.simulation import SimSettings
 
 SHORT = SimSettings(duration=40.0)
 SPEC = SimSettings()
@@ -82,7 +82,7 @@ def test_s4_tuned_point_beats_a_scan_of_every_gain():
 # --- mechanics on synthetic costs ---------------------------------------------------------
 
 class SyntheticCost:
-    """Stands in for :class:`stickslip.tuning.CostFunction` in ``_pattern_search``: a
+    """Stands in for :class:`stickslip.sweeps.tuning.CostFunction` in ``_pattern_search``: a
     function of the unit-cube point, with every call's polls recorded."""
 
     def __init__(self, f, n):

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from stickslip import uncertainty as U
-from stickslip.parameters import Parameters
-from stickslip.uncertainty import UncertaintyError
+from stickslip.models import uncertainty as U
+from stickslip.models.parameters import Parameters
+from stickslip.models.uncertainty import UncertaintyError
 
 ISSUE_TABLE = {
     "bit_rock.b0": {"dist": "normal", "mean": 5671.0, "std": 500.0, "low": 1000.0},

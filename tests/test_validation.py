@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from stickslip import validation as v
-from stickslip.bitrock import NoTorqueLaw, TanhRationalLaw, ViscousLaw
-from stickslip.controllers import STRATEGIES, ControlLaw, get_strategy
-from stickslip.parameters import DrillString, Parameters
-from stickslip.simulation import SimSettings, prepare, simulate, simulate_batch
+from stickslip.models.bitrock import NoTorqueLaw, TanhRationalLaw, ViscousLaw
+from stickslip.control.controllers import STRATEGIES, ControlLaw, get_strategy
+from stickslip.models.parameters import DrillString, Parameters
+from stickslip.core.simulation import SimSettings, prepare, simulate, simulate_batch
 from stickslip.validation import ConfigError, InputError
 
 
@@ -409,7 +409,7 @@ def test_simulate_batch_rejects():
 
 
 def test_unrecorded_runs_cannot_be_written(tmp_path):
-    from stickslip.results import runs_to_csv
+    from stickslip.core.results import runs_to_csv
     r = simulate(100.0, 245.0, settings=SimSettings(duration=2.0), record=False)
     with raises("^runs_to_csv needs recorded time series"):
         runs_to_csv([r], tmp_path / "x.csv")

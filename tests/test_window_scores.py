@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy.integrate import trapezoid
 
-from stickslip import engine as E
-from stickslip.controllers import get_strategy
-from stickslip.metrics import WINDOW_SCORES
-from stickslip.models import RPM
-from stickslip.simulation import SimSettings, prepare, simulate, simulate_batch
+from stickslip.core import engine as E
+from stickslip.control.controllers import get_strategy
+from stickslip.core.metrics import WINDOW_SCORES
+from stickslip.models.systems import RPM
+from stickslip.core.simulation import SimSettings, prepare, simulate, simulate_batch
 
 FULL = SimSettings(early_exit=False)
 S1 = ("s1", {"kP": 1e4, "kD": 100.0})

@@ -1,2 +1,60 @@
-"""stickslip: torsional stick-slip of drill-strings."""
+"""stickslip: torsional stick-slip of drill-strings.
+
+The package's parts (each a subpackage): :mod:`.models` (string, bit law, parameters,
+linearisation), :mod:`.control` (strategies, field controllers, observer), :mod:`.core`
+(the compiled engine and the batch entry point ``simulate_batch``), :mod:`.sweeps` (maps,
+tuning, ensembles, sensitivity, robust gains, compare), :mod:`.analysis` (measured logs),
+:mod:`.plotting`, :mod:`.study` (the reproduction and its report), :mod:`.app` (the
+explorer); the CLI (:mod:`.cli`) is a thin layer over them.
+"""
+import importlib
+import importlib.abc
+import importlib.util
+import sys
+
 __version__ = "0.1.0"
+
+#: where each module of the flat layout (before the subpackages) lives now: ``import
+#: stickslip.simulation`` still gives ``stickslip.core.simulation`` itself (one module
+#: object, so monkeypatching either name patches both). ``stickslip.models`` and
+#: ``stickslip.plotting`` are now packages that forward to ``.systems`` and ``.figures``.
+MOVED = {
+    "bitrock": "models.bitrock", "strings": "models.strings", "modes": "models.modes",
+    "parameters": "models.parameters", "linear": "models.linear",
+    "uncertainty": "models.uncertainty", "controllers": "control.controllers",
+    "control_parts": "control.parts", "field_control": "control.field",
+    "field_linear": "control.field_linear", "observer": "control.observer",
+    "engine": "core.engine", "integrators": "core.integrators", "imex": "core.imex",
+    "cases": "core.cases", "metrics": "core.metrics", "simulation": "core.simulation",
+    "results": "core.results", "budget": "core.budget", "cluster": "core.cluster",
+    "selfcheck": "core.selfcheck", "maps": "sweeps.maps", "tuning": "sweeps.tuning",
+    "robust": "sweeps.robust", "probabilistic": "sweeps.probabilistic",
+    "sensitivity": "sweeps.sensitivity", "ensembles": "sweeps.ensembles",
+    "checkpoint": "sweeps.checkpoint", "compare": "sweeps.compare",
+    "plot_field": "plotting.field", "plot_logs": "plotting.logs",
+    "plot_robust": "plotting.robust", "plot_sobol": "plotting.sobol",
+    "reproduce": "study.reproduce", "report": "study.report",
+    "report_study": "study.narrative",
+}
+
+
+class _FlatLayout(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Resolves ``stickslip.<old>`` to the module's new place (see MOVED)."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        pkg, _, name = fullname.rpartition(".")
+        if pkg != __name__ or name not in MOVED:
+            return None
+        return importlib.util.spec_from_loader(fullname, self)
+
+    def create_module(self, spec):
+        module = importlib.import_module(f"{__name__}.{MOVED[spec.name.rpartition('.')[2]]}")
+        spec.loader_state = module.__spec__
+        return module
+
+    def exec_module(self, module):
+        # the import system has set __spec__ to the alias's: give the module its own back
+        module.__spec__ = module.__spec__.loader_state
+
+
+sys.meta_path.append(_FlatLayout())

@@ -71,7 +71,7 @@ def parse_gains(text: str | None) -> dict:
 
 def parse_bounds(items) -> dict:
     """``["kW=0:200", ...]`` (``--bounds``, repeatable) -> {"kW": (0.0, 200.0)}; the values
-    are checked against the strategy later (:func:`stickslip.controllers.check_bounds`)."""
+    are checked against the strategy later (:func:`stickslip.control.controllers.check_bounds`)."""
     out = {}
     for item in items or []:
         name, sep, rng = item.partition("=")
@@ -92,8 +92,8 @@ def tuning_choices(a, strategy=None) -> tuple[dict, str]:
     """(bounds, wob_limit_mode) from the config's [tuning] table and --bounds/--wob-limit
     (the command line wins, gain by gain). With ``strategy``, the config's bounds of gains
     that strategy lacks are left out (a config serves every strategy); --bounds are not."""
-    from .controllers import WOB_LIMIT_MODES, get_strategy
-    from .parameters import tuning_from_toml
+    from .control.controllers import WOB_LIMIT_MODES, get_strategy
+    from .models.parameters import tuning_from_toml
     cli = parse_bounds(a.bounds)
     if a.wob_limit is not None:
         v.choice("--wob-limit", a.wob_limit, WOB_LIMIT_MODES)
@@ -109,14 +109,14 @@ def tuning_choices(a, strategy=None) -> tuple[dict, str]:
 def load_params(path):
     """The config's parameters (the study's without a config); every command takes a
     lumped string and a string from geometry alike."""
-    from .parameters import Parameters
+    from .models.parameters import Parameters
     return Parameters() if path is None else Parameters.from_toml(path)
 
 
 def apply_bit_speed(a) -> str:
     """``--strategy`` with ``--bit-speed`` applied: ``observed`` maps s3 -> s3-observed,
     s4 -> s4-observed; refused (one line, exit 2) for a strategy without a bit term."""
-    from .controllers import BIT_SPEEDS, STRATEGIES, bit_speed_name
+    from .control.controllers import BIT_SPEEDS, STRATEGIES, bit_speed_name
     bit = v.choice("--bit-speed", a.bit_speed, BIT_SPEEDS)
     if bit == "measured":
         return a.strategy
@@ -129,14 +129,14 @@ def apply_bit_speed(a) -> str:
 
 def control_from_args(strategy: str, gains_text: str | None):
     """The control law for ``--strategy``/``--gains`` (None for the imposed-speed model)."""
-    from .controllers import STRATEGIES, get_strategy
+    from .control.controllers import STRATEGIES, get_strategy
     v.choice("--strategy", strategy, ("imposed", *STRATEGIES))
     gains = parse_gains(gains_text)
     if strategy == "imposed":
         if gains:
             raise v.InputError("--gains is not allowed with --strategy imposed (it has no controller)")
         return None
-    from .controllers import FieldStrategy
+    from .control.controllers import FieldStrategy
     if isinstance(get_strategy(strategy), FieldStrategy):  # its rule's numbers, overridable
         return get_strategy(strategy).law(gains)
     if not gains:
@@ -157,7 +157,7 @@ def _executor(a):
     None (local threads, --workers), a Client of the running scheduler, or a Client of a
     LocalCluster started here and closed on the way out (also on Ctrl-C). Bad values, an
     unreachable scheduler or no dask.distributed: an InputError (one line, exit 2)."""
-    from .cluster import start
+    from .core.cluster import start
     with start(getattr(a, "scheduler", None), getattr(a, "cluster", None)) as client:
         yield client
 
@@ -188,7 +188,7 @@ def check_outputs(*pairs, inputs=(), stdout=()):
 
 
 def cmd_simulate(a) -> int:
-    from .simulation import SimSettings, simulate_batch
+    from .core.simulation import SimSettings, simulate_batch
 
     params = load_params(a.config)
     control = control_from_args(apply_bit_speed(a), a.gains)
@@ -231,10 +231,10 @@ def cmd_simulate(a) -> int:
                   f"(t >= {settings.window:g} s, recorded samples): RMS {e[0] * 30 / math.pi:.3g} RPM, "
                   f"max {e[1] * 30 / math.pi:.3g} RPM")
     if a.csv:
-        from .results import runs_to_csv
+        from .core.results import runs_to_csv
         runs_to_csv(runs, a.csv)
     if a.plot:
-        from .plotting import plot_runs
+        from .plotting.figures import plot_runs
         plot_runs(runs, path=a.plot)
     return 0
 
@@ -279,7 +279,7 @@ def _check_sampling_options(a, tuned):
             raise v.InputError("--seed needs --samples N (it seeds the sampling) or a tuned "
                                "map (it seeds the tuning)")
         return
-    from .uncertainty import SAMPLERS
+    from .models.uncertainty import SAMPLERS
     v.integer("--samples", a.samples, minimum=1)
     if a.sampling is not None:
         v.choice("--sampling", a.sampling, SAMPLERS)
@@ -293,7 +293,7 @@ def _check_sampling_options(a, tuned):
 
 
 def cmd_map(a) -> int:
-    from .controllers import STRATEGIES
+    from .control.controllers import STRATEGIES
 
     # cheap checks first: bad input is reported before the numerical stack is imported
     v.choice("--strategy", a.strategy, ("imposed", *STRATEGIES))
@@ -308,13 +308,13 @@ def cmd_map(a) -> int:
     tuned = a.strategy != "imposed" and a.method == "nonlinear" and not gains
     _check_sampling_options(a, tuned)
     check_outputs((a.out, "--out"), (a.plot, "--plot"), inputs=[(a.config, "--config")])
-    from .maps import MapInterrupted, run_map
-    from .simulation import SimSettings
+    from .sweeps.maps import MapInterrupted, run_map
+    from .core.simulation import SimSettings
 
     params = load_params(a.config)
     uncertainty = None
     if a.samples is not None:
-        from .uncertainty import from_toml
+        from .models.uncertainty import from_toml
         uncertainty = from_toml(a.config, params)
         if uncertainty is None:
             raise v.InputError(f"--samples needs an [uncertainty] table in --config; "
@@ -326,7 +326,7 @@ def cmd_map(a) -> int:
                            integrator=a.integrator)
     workers = workers_arg(a)
     if a.method == "linear":  # eigenvalues, no simulations: nothing for a cluster to run
-        from .cluster import parse_cluster
+        from .core.cluster import parse_cluster
         if a.cluster is not None:
             parse_cluster(a.cluster)  # still a bad value is refused
         a.scheduler = a.cluster = None
@@ -365,9 +365,9 @@ TUNE_KEYS = ("strategy", "gains", "cost", "sss", "status", "evaluations")
 
 
 def cmd_tune(a) -> int:
-    from .controllers import STRATEGIES
-    from .simulation import SimSettings
-    from .tuning import tune
+    from .control.controllers import STRATEGIES
+    from .core.simulation import SimSettings
+    from .sweeps.tuning import tune
 
     v.choice("--strategy", a.strategy, tuple(STRATEGIES))
     a.strategy = apply_bit_speed(a)
@@ -432,8 +432,8 @@ def _robust_args(a):
     """``(robust keyword arguments of tune, compare grid (rpm, wob) or None)`` from --samples,
     --objective, --sampling, --plot-compare, --compare-rpm/--compare-wob, all checked before
     any run (the [uncertainty] table too)."""
-    from . import robust
-    from .uncertainty import from_toml
+    from .sweeps import robust
+    from .models.uncertainty import from_toml
     if a.samples is None:
         for flag, x in (("--objective", a.objective), ("--sampling", a.sampling),
                         ("--plot-compare", a.plot_compare), ("--compare-rpm", a.compare_rpm),
@@ -464,9 +464,9 @@ def _robust_args(a):
 def _robust_compare(a, r, kw, robust, grid) -> dict:
     """Tune the nominal gains too, and map P(stick-slip) over the samples for both gain
     sets on ``grid``; write the --plot-compare figure."""
-    from . import robust as R
-    from .plot_robust import plot_probability_compare
-    from .tuning import tune
+    from .sweeps import robust as R
+    from .plotting.robust import plot_probability_compare
+    from .sweeps.tuning import tune
     nominal = tune(a.strategy, a.rpm, a.wob, **kw)
     models = R.draw_models(kw["params"], robust["uncertainty"], robust["samples"], a.seed,
                            robust["sampling"])
@@ -495,10 +495,10 @@ def _robust_compare(a, r, kw, robust, grid) -> dict:
 
 
 def cmd_reproduce(a) -> int:
-    from .maps import MapInterrupted
-    from .reproduce import run_reproduce
+    from .sweeps.maps import MapInterrupted
+    from .study.reproduce import run_reproduce
 
-    from .reproduce import check_plan_bounds
+    from .study.reproduce import check_plan_bounds
 
     params = load_params(a.config)
     v.integer("seed", a.seed, minimum=0)  # before --out is created
@@ -524,7 +524,7 @@ def cmd_reproduce(a) -> int:
 
 def _print_scoreboard(result):
     """The compare's scoreboard as a table: one row per strategy."""
-    from .compare import SCORE_KEYS
+    from .sweeps.compare import SCORE_KEYS
     heads = ("strategy", "stable", "max SSS", "mean SSS", "mean WOB", "peak T_top",
              "RMS T_top", "RMS speed err")
     units = ("", "fraction", "", "", "[kN]", "[kN m]", "[kN m]", "[RPM]")
@@ -538,7 +538,7 @@ def _print_scoreboard(result):
 
 
 def cmd_compare(a) -> int:
-    from .compare import FIGURE_NAME, check_strategies
+    from .sweeps.compare import FIGURE_NAME, check_strategies
 
     # cheap checks first: bad input is reported before the numerical stack is imported
     names = check_strategies(a.strategies)
@@ -547,10 +547,10 @@ def cmd_compare(a) -> int:
     wob = v.grid_range("--wob", a.wob, unit="kN", minimum=0.0)
     if a.out is not None and os.path.exists(a.out) and not os.path.isdir(a.out):
         raise v.InputError(f"--out must be a folder; {a.out} is not one")
-    from .maps import MapInterrupted
-    from .compare import run_compare
-    from .parameters import tuning_from_toml
-    from .simulation import SimSettings
+    from .sweeps.maps import MapInterrupted
+    from .sweeps.compare import run_compare
+    from .models.parameters import tuning_from_toml
+    from .core.simulation import SimSettings
 
     params = load_params(a.config)
     cfg = tuning_from_toml(a.config)  # the config's [tuning] serves the tuned maps
@@ -579,7 +579,7 @@ def cmd_compare(a) -> int:
 
 
 def cmd_selfcheck(a) -> int:
-    from .selfcheck import run_all
+    from .core.selfcheck import run_all
 
     results = run_all(load_params(a.config))
     if a.json:
@@ -718,7 +718,7 @@ def _log_options(p):
 
 
 def cmd_modes(a) -> int:
-    from .modes import TOPS, modes
+    from .models.modes import TOPS, modes
 
     v.choice("--top", a.top, TOPS)
     if a.count is not None:
@@ -743,13 +743,13 @@ def cmd_modes(a) -> int:
             print(f"section {i}: impedance {s.impedance:.5g} N·m·s/rad, wave speed "
                   f"{s.wave_speed:.5g} m/s{' (rigid)' if s.rigid else ''}")
     if a.plot:
-        from .plotting import plot_modes
+        from .plotting.figures import plot_modes
         plot_modes(r, path=a.plot)
     return 0
 
 
 def cmd_reflection(a) -> int:
-    from .field_control import RULES, reflection_table
+    from .control.field import RULES, reflection_table
 
     names = [x.strip() for x in a.strategies.split(",") if x.strip()]
     if not names:
@@ -768,13 +768,13 @@ def cmd_reflection(a) -> int:
     else:
         print(f"zeta = {t['zeta']:.5g} N·m·s/rad, f_c = {t['f_c']:.4g} Hz")
         at = np.array([0.5 * t["f_c"], t["f_c"], 2 * t["f_c"], 5 * t["f_c"]])
-        from .field_control import reflection
+        from .control.field import reflection
         print(f"{'strategy':>10} " + " ".join(f"|R| at {x:.3g} Hz" for x in at))
         for n, rule in t["rules"].items():
             print(f"{n:>10} " + " ".join(f"{r:>{len(f'|R| at {x:.3g} Hz')}.3f}"
                                          for r, x in zip(reflection(rule, t["zeta"], at), at)))
     if a.plot:
-        from .plot_field import plot_reflection
+        from .plotting.field import plot_reflection
         plot_reflection(t["rules"], t["zeta"], f_c=t["f_c"], f=f, path=a.plot)
     return 0
 
@@ -821,7 +821,7 @@ def _print_sensitivity(r):
 
 
 def cmd_sensitivity(a) -> int:
-    from .sensitivity import DEFAULT_SAMPLES, check_samples, check_uncertainty, require_salib
+    from .sweeps.sensitivity import DEFAULT_SAMPLES, check_samples, check_uncertainty, require_salib
 
     # cheap checks first: bad input is reported before the numerical stack runs
     require_salib()
@@ -838,14 +838,14 @@ def cmd_sensitivity(a) -> int:
                            "the uncertain parameters")
     check_outputs((a.out, "--out"), (a.plot, "--plot"), inputs=[(a.config, "--config")])
     if a.plot:
-        from .plot_sobol import MAX_PANELS
+        from .plotting.sobol import MAX_PANELS
     if a.plot and rpm.size * wob.size > MAX_PANELS:  # before the runs, not after them
         raise v.InputError(f"--plot draws a panel per point, at most {MAX_PANELS}; the grid "
                            f"has {rpm.size * wob.size} (leave out --plot; --json and --out "
                            "hold every point)")
-    from .sensitivity import run_sensitivity
-    from .simulation import SimSettings
-    from .uncertainty import from_toml
+    from .sweeps.sensitivity import run_sensitivity
+    from .core.simulation import SimSettings
+    from .models.uncertainty import from_toml
 
     params = load_params(a.config)
     unc = from_toml(a.config, params)
@@ -897,19 +897,19 @@ def _bit_speed_option(p):
 
 def _strategy_names() -> str:
     """``s1, s2, s3, s4``: the registered strategies, for help texts."""
-    from .controllers import STRATEGIES
+    from .control.controllers import STRATEGIES
     return ", ".join(STRATEGIES)
 
 
 def _gain_units() -> str:
     """``kP N·m/rad, kD N·m·s/rad, ...``: each declared gain's unit, for help texts."""
-    from .controllers import parameters
+    from .control.controllers import parameters
     return ", ".join(f"{p.name} {p.unit}" for p in parameters().values())
 
 
 def _tuning_options(p):
     """The study's unstated choices as inputs (docs/model.md §7, §8)."""
-    from .controllers import bounds_help
+    from .control.controllers import bounds_help
     p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
                    help="tuning bounds of a gain, e.g. kW=0:200 (within the gain's physical "
                         "limits, 100x the study's bound for the PD and weight-on-bit gains); "

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from stickslip.controllers import get_strategy
-from stickslip.maps import run_map
-from stickslip.simulation import SimSettings, simulate_batch
-from stickslip.tuning import tune
+from stickslip.control.controllers import get_strategy
+from stickslip.sweeps.maps import run_map
+from stickslip.core.simulation import SimSettings, simulate_batch
+from stickslip.sweeps.tuning import tune
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "n1_regression.json"

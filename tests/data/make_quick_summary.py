@@ -11,7 +11,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from stickslip.reproduce import run_reproduce
+from stickslip.study.reproduce import run_reproduce
 
 HERE = Path(__file__).resolve().parent
 

@@ -28,10 +28,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..bitrock import TanhRationalLaw, ViscousLaw
-from ..models import RPM
-from ..parameters import DrillString, Parameters
-from ..strings import Damping, GeometryString
+from ..models.bitrock import TanhRationalLaw, ViscousLaw
+from ..models.systems import RPM
+from ..models.parameters import DrillString, Parameters
+from ..models.strings import Damping, GeometryString
 from ..validation import InputError, choice, positive
 from .logs import Log
 from .severity import STICK_THRESHOLD, STABLE_TOL, analyze, despike, segments
@@ -196,9 +196,9 @@ def _simulate_candidates(cands, law, rpm, wob, inertia_top, settings):
 def _simulate_params(cands, rpm, wob, settings):
     """SSS, period, stick fraction of candidate :class:`Parameters` (strings of one size)
     under imposed speed, in one engine call."""
-    from .. import engine as E
-    from ..metrics import summarize
-    from ..simulation import prepare
+    from ..core import engine as E
+    from ..core.metrics import summarize
+    from ..core.simulation import prepare
 
     rows = [prepare(rpm, wob, params=p, settings=settings) for p in cands]
     fp, ip, z0 = (np.concatenate(x) for x in zip(*rows))
@@ -222,7 +222,7 @@ def _match_cost(m, target, prior):
 def first_mode_ratio(string: GeometryString) -> float:
     """The damping ratio of the string's first fixed-top mode (its ``modal_ratio`` when
     damped that way; φᵀCφ / (2 ω φᵀMφ) otherwise, docs/model.md §13.5)."""
-    from ..modes import modes
+    from ..models.modes import modes
     return float(modes(string.chain(), "fixed", 1).damping_ratios[0])
 
 
@@ -303,7 +303,7 @@ class CalibrationResult:
     def _string_dict(self) -> dict:
         s = self.params.string
         if self.geometry:
-            from ..modes import natural_frequencies
+            from ..models.modes import natural_frequencies
             return {"geometry": True, "elements": s.element_count,
                     "modal_ratio": s.damping.value[0],
                     "natural_frequency": float(natural_frequencies(s.chain(), "fixed", 1)[0]),
@@ -333,7 +333,7 @@ class CalibrationResult:
         atomic_write_text(path, self.to_toml(), name="--out")
 
     def plot(self, path=None):
-        from ..plot_logs import plot_calibration
+        from ..plotting.logs import plot_calibration
         return plot_calibration(self, path=path)
 
 
@@ -348,7 +348,7 @@ def calibrate(log: Log, window=None, *, law="tanh_rational", wob=None, params=No
     inertia is kept (the imposed-speed model does not depend on it). With a string from
     geometry in ``params``, its pipe is kept and its damping calibrated (``modal_ratio``;
     see the module docstring)."""
-    from ..simulation import SimSettings
+    from ..core.simulation import SimSettings
 
     if not isinstance(log, Log):
         raise InputError(f"log must be a Log, got {type(log).__name__}")

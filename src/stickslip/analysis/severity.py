@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import metrics
-from ..models import RPM
+from ..core import metrics
+from ..models.systems import RPM
 from ..validation import InputError, choice, fraction, positive
 from .logs import Log
 
@@ -232,7 +232,7 @@ class AnalysisResult:
         return d
 
     def plot(self, path=None):
-        from ..plot_logs import plot_analysis
+        from ..plotting.logs import plot_analysis
         return plot_analysis(self, path=path)
 
     def write_csv(self, path):

@@ -10,8 +10,8 @@ import re
 
 import numpy as np
 
-from ..models import RPM
-from ..parameters import Parameters
+from ..models.systems import RPM
+from ..models.parameters import Parameters
 from .logs import UNITS, KIND, Log
 
 #: naming styles: channel -> (column name, unit written)
@@ -41,7 +41,7 @@ def synthetic_log(rpm=100.0, wob=245.0, params: Parameters | None = None, *, con
     samples of each speed jump by +-``spike_rpm``; ``gaps`` ``[(a, b), ...]`` [s] are cut
     out; a share ``nan_fraction`` of each channel's samples is NaN.
     """
-    from ..simulation import SimSettings, simulate
+    from ..core.simulation import SimSettings, simulate
 
     rng = np.random.default_rng(seed)
     total = transient + duration

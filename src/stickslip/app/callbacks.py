@@ -16,7 +16,7 @@ from plotly.subplots import make_subplots
 
 from .. import validation as v
 from ..files import atomic_write_bytes
-from ..models import RPM
+from ..models.systems import RPM
 from . import compute as C
 from .layout import MAP_FIELDS, POINT_FIELDS, SPACE_TIME_STYLE
 
@@ -313,7 +313,7 @@ def register(app, state) -> None:
         if job.state == "running":
             return no_update, f"computing: {job.done} of {job.total} points", False
         if job.state == "done":
-            from ..maps import MapResult
+            from ..sweeps.maps import MapResult
             try:
                 result = MapResult.load(job.out)
             except v.InputError as e:
@@ -330,7 +330,7 @@ def register(app, state) -> None:
                   State("session", "data"), prevent_initial_call=True)
     @guarded(2, MAP_FIELDS)
     def load_map(contents, filename, session):
-        from ..maps import MapResult
+        from ..sweeps.maps import MapResult
         data = C.decode_upload(contents, "map_file", "map_file")
         tmp = state.workdir / f"upload_{session}.nc"
         atomic_write_bytes(tmp, data, name="upload")  # the page's upload, in its own work folder

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import validation as v
-from ..controllers import STRATEGIES, gain_bounds, get_strategy
-from ..parameters import DrillString, Parameters
-from ..simulation import SimSettings
+from ..control.controllers import STRATEGIES, gain_bounds, get_strategy
+from ..models.parameters import DrillString, Parameters
+from ..core.simulation import SimSettings
 
 #: the page's horizon limit [s]: a longer run is `stickslip simulate`'s job
 MAX_DURATION = 2000.0
@@ -199,7 +199,7 @@ def read_point(values: dict, params: Parameters) -> Point:
 def simulate_point(p: Point, sample_interval: float | None = None):
     """The run of ``p`` (recorded: ``DISPLAY_SAMPLES`` samples over the horizon unless
     ``sample_interval`` [s] is given). The metrics never depend on the sampling."""
-    from ..simulation import simulate
+    from ..core.simulation import simulate
     si = sample_interval or p.settings.duration / DISPLAY_SAMPLES
     try:
         return simulate(p.rpm, p.wob, control=p.control, params=p.params, init=p.init,
@@ -228,7 +228,7 @@ def verdict(sss, status, stable_tol: float) -> str:
 
 def modes_lines(params: Parameters, count: int = 5) -> list[str]:
     """The string's first natural frequencies (fixed top), for a string from geometry."""
-    from ..modes import modes
+    from ..models.modes import modes
     chain = params.chain()
     r = modes(chain, "fixed", min(count, chain.elements))
     return [f"mode {j}: {w / (2 * np.pi):.4g} Hz ({w:.4g} rad/s, period {2 * np.pi / w:.4g} s)"
@@ -306,15 +306,15 @@ def command_line(p: Point, config: str = "stickslip_settings.toml",
 
 def csv_text(p: Point) -> str:
     """The time series of ``p`` as ``stickslip simulate --csv`` writes it (0.01 s)."""
-    from ..results import runs_csv_text
+    from ..core.results import runs_csv_text
     return runs_csv_text([simulate_point(p, CSV_SAMPLE_INTERVAL)])
 
 
 # --- maps --------------------------------------------------------------------------------------
 def map_request(p: Point, rpm_text: str, wob_text: str, method: str, tuned: bool) -> dict:
-    """Keyword arguments of :func:`stickslip.maps.run_map` for the page's map settings,
+    """Keyword arguments of :func:`stickslip.sweeps.maps.run_map` for the page's map settings,
     validated (same grid syntax as ``stickslip map``) and within the page's limits."""
-    from ..maps import _request
+    from ..sweeps.maps import _request
     try:
         method = v.choice("map_method", method, ("nonlinear", "linear"))
     except v.InputError as e:

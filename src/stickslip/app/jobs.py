@@ -26,7 +26,7 @@ class _Cancelled(Exception):
 
 def _worker(kwargs: dict, out: str, q, cancel) -> None:  # runs in the child process
     from .. import validation as v
-    from ..maps import run_map
+    from ..sweeps.maps import run_map
 
     def on_chunk(done, total):
         q.put(("progress", done, total))

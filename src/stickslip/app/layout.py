@@ -5,7 +5,7 @@ import uuid
 
 from dash import dcc, html
 
-from ..controllers import gain_bounds
+from ..control.controllers import gain_bounds
 from . import compute as C
 
 #: the fields whose one-line message the response callback shows beside them

@@ -31,7 +31,7 @@ class State:
 
 def _warm_up(state: State) -> None:
     """Compile (or load from the cache) the engine before the first slider move."""
-    from ..simulation import SimSettings, simulate
+    from ..core.simulation import SimSettings, simulate
     try:
         simulate(100.0, 245.0, settings=SimSettings(duration=1.0), sample_interval=0.5)
     finally:
@@ -48,7 +48,7 @@ def create_app(config=None, workdir=None, idle_timeout: float = 90.0):
     from .jobs import Jobs
 
     if config is not None:
-        from ..parameters import Parameters
+        from ..models.parameters import Parameters
         Parameters.from_toml(config)  # a bad --config is a one-line error before serving
     workdir = Path(workdir or tempfile.mkdtemp(prefix="stickslip_explore_"))
     state = State(config=None if config is None else str(config), workdir=workdir)

@@ -1,0 +1,139 @@
+"""Batches on an executor: a ``concurrent.futures.Executor`` or a dask.distributed ``Client``.
+
+:func:`as_finished` submits every chunk at once and hands each result back as it finishes
+(the run loop, :func:`stickslip.core.simulation.run_rows`, uses it); :func:`start` connects to a
+running scheduler or starts a ``LocalCluster`` (the CLI's ``--scheduler`` / ``--cluster``).
+dask.distributed is optional (``pip install 'stickslip[distributed]'``): nothing here
+imports it unless a cluster is asked for.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import logging
+import math
+import os
+import sys
+from contextlib import contextmanager
+
+from .. import validation as v
+
+# runs per chunk sent to an executor, at most (fewer when the batch is small: every slot
+# gets CHUNKS_PER_SLOT chunks). Chosen from benchmarks/bench_distributed.py (docs/choices.md,
+# "Running on a cluster")
+CHUNK_RUNS = 1000
+CHUNKS_PER_SLOT = 4
+# seconds to reach a scheduler before --scheduler gives up
+CONNECT_TIMEOUT = 5.0
+INSTALL = "pip install 'stickslip[distributed]'"
+
+
+def is_dask_client(executor) -> bool:
+    """Whether ``executor`` is a dask.distributed Client (without importing distributed: if
+    it is not imported, nothing can be one of its clients)."""
+    dist = sys.modules.get("distributed")
+    return dist is not None and isinstance(executor, dist.Client)
+
+
+def slots(executor) -> int:
+    """Tasks the executor runs at once: a cluster's worker threads, a pool's workers."""
+    if is_dask_client(executor):
+        return max(1, sum(executor.nthreads().values()))
+    return int(getattr(executor, "_max_workers", 0) or os.cpu_count() or 1)
+
+
+def chunk_runs(n: int, executor) -> int:
+    """The default chunk of ``n`` runs on ``executor``: CHUNK_RUNS, or fewer so that every
+    slot gets CHUNKS_PER_SLOT chunks (cases end early at different times)."""
+    return max(1, min(CHUNK_RUNS, math.ceil(n / (CHUNKS_PER_SLOT * slots(executor)))))
+
+
+def as_finished(executor, fn, jobs):
+    """Submit ``fn(*args)`` for every ``args`` of ``jobs`` at once; yield ``(j, result)`` (j
+    the job's position) as each finishes, every job exactly once.
+
+    A dask Client: ``pure=False`` (no hashing of the rows; two equal chunks are two tasks)
+    and no ``retries``: the engine is deterministic, so a task that raised would raise
+    again; a worker that dies mid-task is the scheduler's business (it reruns the task on
+    another worker, up to its ``allowed-failures``) and the future finishes once either way.
+    Any other executor with ``submit``: its futures in order, if they are not
+    ``concurrent.futures`` ones. On an error or an interrupt the unfinished jobs are
+    cancelled."""
+    if is_dask_client(executor):
+        from distributed import as_completed
+        futs = [executor.submit(fn, *args, pure=False) for args in jobs]
+        pos = {f.key: j for j, f in enumerate(futs)}
+        try:
+            # this client's loop: it need not be the default client
+            for f, result in as_completed(futs, loop=executor.loop, with_results=True):
+                yield pos[f.key], result
+        finally:
+            executor.cancel([f for f in futs if not f.done()])
+        return
+    futs = [executor.submit(fn, *args) for args in jobs]
+    try:
+        if all(isinstance(f, cf.Future) for f in futs):
+            pos = {id(f): j for j, f in enumerate(futs)}
+            for f in cf.as_completed(futs):
+                yield pos[id(f)], f.result()
+        else:
+            for j, f in enumerate(futs):
+                yield j, f.result()
+    finally:
+        for f in futs:
+            f.cancel()  # a no-op on finished or running ones
+
+
+# --- the CLI's clusters -------------------------------------------------------------------------
+def parse_cluster(text: str) -> int:
+    """``local:N`` (N >= 1 worker processes) -> N."""
+    kind, _, n = str(text).partition(":")
+    if kind != "local" or not n.strip().isdigit() or int(n) < 1:
+        raise v.InputError(f"--cluster must be local:N with N >= 1 worker processes, got "
+                           f"{text!r}")
+    return int(n)
+
+
+def _require_distributed(option: str):
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise v.InputError(f"{option} needs dask.distributed: {INSTALL}") from None
+
+
+@contextmanager
+def start(scheduler: str | None = None, cluster: str | None = None,
+          timeout: float = CONNECT_TIMEOUT):
+    """A dask Client for ``scheduler`` (an address of a running scheduler) or ``cluster``
+    (``local:N``: a LocalCluster of N worker processes of one thread each, closed at the end,
+    also on an interrupt); None if neither. An unreachable scheduler is an InputError after
+    ``timeout`` seconds."""
+    if scheduler is None and cluster is None:
+        yield None
+        return
+    if scheduler is not None and cluster is not None:
+        raise v.InputError("--scheduler and --cluster exclude each other; give one")
+    n = parse_cluster(cluster) if cluster is not None else None
+    _require_distributed("--cluster" if cluster is not None else "--scheduler")
+    from distributed import Client, LocalCluster
+
+    local = None
+    if n is not None:
+        # its workers' warnings (e.g. a task cancelled by Ctrl-C) are not the user's
+        local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                             dashboard_address=":0", silence_logs=logging.ERROR)
+        client = Client(local, set_as_default=False)
+    else:
+        try:
+            client = Client(scheduler, timeout=timeout, set_as_default=False)
+        except (ValueError, TypeError) as e:  # not an address at all
+            raise v.InputError(f"--scheduler: {scheduler!r} is not a scheduler address such "
+                               f"as tcp://HOST:8786 ({v.one_line(e)})") from None
+        except (OSError, TimeoutError) as e:
+            raise v.InputError(f"--scheduler: cannot reach a dask scheduler at {scheduler} "
+                               f"within {timeout:g} s ({v.one_line(e)})") from None
+    try:
+        yield client
+    finally:
+        client.close()
+        if local is not None:
+            local.close()

@@ -1,0 +1,367 @@
+"""Probabilistic stability maps (issue 13, item 2; docs/model.md §15).
+
+``run_map(..., uncertainty=U, samples=N, seed=S, sampling="mc"|"sobol"|"lhs")`` draws N
+models from the ``[uncertainty]`` table U around the nominal parameters (one seeded draw for
+the whole map, :meth:`stickslip.models.uncertainty.Uncertainty.sample`), runs every model at every
+grid point as one sample-major batch (:mod:`stickslip.sweeps.ensembles`) and reduces the samples of
+each point to
+
+* the probability of stick-slip P(SSS >= stable_tol) with its 95 % Clopper-Pearson interval
+  (:func:`stickslip.models.uncertainty.stick_slip_probability`), and
+* the mean and the 5 / 50 / 95 % quantiles of SSS (:func:`stickslip.models.uncertainty.sss_quantiles`).
+
+A stalled sample (the bit stuck over the window) counts as stick-slip, as it counts as not
+stable in the nominal map (:func:`stickslip.core.metrics.is_stable`); a diverged or infeasible
+sample has no SSS and is left out of the count (``samples_counted``).
+
+A tuned strategy (a controlled strategy without fixed gains) is tuned on the nominal model
+at every point, exactly as the tuned map does (:func:`stickslip.sweeps.tuning.tune_grid`); every
+sample then runs with that point's gains. Checkpoints hold the tuned points (indices
+``0..n_points-1``, tuned maps only) and then every finished case, so an interrupted map
+resumes where it stopped and equals the uninterrupted one bit for bit.
+
+The result is a :class:`ProbMapResult`, an ``xarray.Dataset`` with dims ``("wob", "rpm")``
+(kN, RPM) and, with ``keep_samples=True``, the per-sample SSS and status over
+``("sample", "wob", "rpm")`` and the sampled parameter values over ``("sample",)``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from ..core import engine as E
+from .. import validation as v
+from .checkpoint import Checkpoint, fingerprint
+from ..control.controllers import get_strategy
+from .maps import GridResult
+from ..progress import ProgressBar, wants_bar
+from ..models.uncertainty import (
+    SAMPLERS, Uncertainty, apply, check_samples, parameter_keys, sss_quantiles,
+    stick_slip_probability)
+
+#: the confidence of the probability's interval
+CONFIDENCE = 0.95
+#: the reduced variables over (wob, rpm): (units, long name)
+REDUCED_VARS = {
+    "probability": ("1", "probability of stick-slip P(SSS >= stable_tol) over the counted "
+                         "samples (a stalled bit counts as stick-slip)"),
+    "probability_low": ("1", "lower end of the 95 % Clopper-Pearson interval of probability"),
+    "probability_high": ("1", "upper end of the 95 % Clopper-Pearson interval of probability"),
+    "sss_mean": ("1", "mean stick-slip severity over the counted samples"),
+    "sss_q05": ("1", "5 % quantile of the stick-slip severity over the counted samples"),
+    "sss_q50": ("1", "median stick-slip severity over the counted samples"),
+    "sss_q95": ("1", "95 % quantile of the stick-slip severity over the counted samples"),
+}
+#: memory per (sample, point) case, for budget.check_memory: measured peak (tracemalloc,
+#: 10 x 10 x 100 and x 200 samples with the checkpoint and the kept samples) 1190-1480 B
+BYTES_PER_CASE = 1500
+JSON_KEYS = ("rpm", "wob", "samples", "probability", "probability_ci", "sss_mean", "sss_q05",
+             "sss_q50", "sss_q95")
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """A checked sampling request of a probabilistic map."""
+
+    uncertainty: Uncertainty
+    samples: int
+    seed: int
+    method: str
+    keep_samples: bool
+
+    def identity(self) -> dict:
+        """What of the sampling determines the results (``keep_samples`` does not: every
+        case is computed and checkpointed either way)."""
+        return {"uncertainty": self.uncertainty.to_dict(), "samples": self.samples,
+                "seed": self.seed, "sampling": self.method}
+
+
+def check_sampling(uncertainty, samples, seed, sampling, keep_samples, method,
+                   params) -> Sampling | None:
+    """The probabilistic part of a ``run_map`` call (None: a nominal map)."""
+    if samples is None:
+        for name, given in (("uncertainty", uncertainty is not None),
+                            ("sampling", sampling is not None),
+                            ("keep_samples", keep_samples is not False)):
+            if given:
+                raise v.InputError(f"{name} applies to probabilistic maps only (give samples)")
+        return None
+    n = check_samples(samples)
+    if not isinstance(uncertainty, Uncertainty):
+        raise v.InputError("samples need an uncertainty (an [uncertainty] table: "
+                           "stickslip.models.uncertainty.from_toml), got "
+                           f"{type(uncertainty).__name__}")
+    known = parameter_keys(params)
+    for name in uncertainty.names:
+        if name not in known:
+            raise v.InputError(f"uncertainty: unknown parameter {name!r} for these parameters")
+    method_ = v.choice("sampling", "mc" if sampling is None else sampling, SAMPLERS)
+    if not isinstance(keep_samples, bool):
+        raise v.InputError(f"keep_samples must be true or false, got {keep_samples!r}")
+    if method == "linear":
+        raise v.InputError("samples need method nonlinear: a probabilistic map is of the "
+                           "simulated SSS (a linear map per sample is not supported)")
+    return Sampling(uncertainty, n, v.integer("seed", seed, minimum=0), method_, keep_samples)
+
+
+# --- the result ---------------------------------------------------------------------------------
+@dataclass(eq=False)
+class ProbMapResult(GridResult):
+    """A probabilistic stability map: ``dataset`` with dims ``("wob", "rpm")`` (and
+    ``sample`` for the kept samples)."""
+
+    dataset: xr.Dataset
+
+    @property
+    def tuned(self) -> bool:
+        return bool(self.dataset.attrs["tuned"])
+
+    @property
+    def samples(self) -> int:
+        return int(self.dataset.attrs["samples"])
+
+    @property
+    def kept_samples(self) -> bool:
+        return "sample" in self.dataset.dims
+
+    @property
+    def stable_tol(self) -> float:
+        return float(self.dataset.attrs["stable_tol"])
+
+    @property
+    def probability(self) -> np.ndarray:
+        return self["probability"]
+
+    @property
+    def probability_ci(self) -> np.ndarray:
+        """(wob, rpm, 2): the interval's low and high ends."""
+        return np.stack([self["probability_low"], self["probability_high"]], axis=-1)
+
+    def identical(self, other) -> bool:
+        return isinstance(other, ProbMapResult) and self.dataset.identical(other.dataset)
+
+    def __eq__(self, other):
+        return self.identical(other)
+
+    def __repr__(self):
+        return (f"<ProbMapResult {self.strategy} {self.samples} samples "
+                f"{self.shape[0]} wob x {self.shape[1]} rpm>")
+
+    def to_json_dict(self) -> dict:
+        """``{"rpm", "wob", "samples", "probability", "probability_ci", "sss_mean",
+        "sss_q05", "sss_q50", "sss_q95"}``, each ``[i][j]`` at ``wob[i]``, ``rpm[j]``
+        (``probability_ci[i][j] = [low, high]``). NaN -> None."""
+        from .maps import _json_list
+
+        d = {"rpm": _json_list(self.rpm), "wob": _json_list(self.wob), "samples": self.samples,
+             "probability": _json_list(self.probability),
+             "probability_ci": _json_list(self.probability_ci)}
+        for name in ("sss_mean", "sss_q05", "sss_q50", "sss_q95"):
+            d[name] = _json_list(self[name])
+        return d
+
+    @classmethod
+    def load(cls, path) -> "ProbMapResult":
+        return cls(cls._read(path, lambda ds: ds.attrs.get("stickslip_probabilistic_map") == 1,
+                             "stickslip probabilistic map file"))
+
+    def plot(self, path=None, **kw):
+        from ..plotting import figures as plotting
+        return plotting.plot_probability_map(self, path=path, **kw)
+
+
+# --- running ------------------------------------------------------------------------------------
+def _case_validator(req, offset):
+    """Checker of a checkpointed record: a tuned point (index < offset, the tuned map's
+    layout) or one case ``{"sss", "status"}``."""
+    from .maps import _is_float, _record_validator
+
+    tuned_check = _record_validator(req) if offset else None
+
+    def check(k, rec):
+        if k < offset:
+            return tuned_check(k, rec)
+        if set(rec) != {"sss", "status"}:
+            raise ValueError("a case record has exactly sss and status")
+        status, sss = rec["status"], rec["sss"]
+        if not isinstance(status, str) or status not in E.STATUS_NAMES:
+            raise ValueError(f"status must be one of {', '.join(E.STATUS_NAMES)}")
+        if not _is_float(sss) or not (math.isnan(sss) or (math.isfinite(sss) and sss >= 0)):
+            raise ValueError("sss must be a float >= 0 or NaN")
+        if math.isnan(sss) != (status in ("diverged", "infeasible")):
+            raise ValueError("sss is NaN exactly when the run diverged or was infeasible")
+
+    return check
+
+
+def run(req, smp: Sampling, *, ckpt_path, restart, progress, workers, executor, chunk_size,
+        on_chunk, out, attrs) -> ProbMapResult:
+    """The probabilistic map of the checked request ``req`` (maps._Request) and ``smp``
+    (called by :func:`stickslip.sweeps.maps.run_map`, which documents the arguments)."""
+    from ..core import budget
+    from .ensembles import prepare_samples, run_samples
+    from .maps import MapInterrupted, _finish, _run_tuned
+
+    n, S = req.n, smp.samples
+    total = n * S
+    budget.check_memory("samples", f"a probabilistic map of {S} samples x {n} points", total,
+                        BYTES_PER_CASE)
+    values = smp.uncertainty.sample(S, smp.seed, smp.method)
+    models = [apply(req.params, smp.uncertainty.names, row) for row in values]
+    offset = n if req.tuned else 0  # checkpoint indices: tuned points, then the cases
+    ck = (Checkpoint(ckpt_path, fingerprint({**req.identity(), "probabilistic": smp.identity()}),
+                     offset + total, restart=bool(restart), validate=_case_validator(req, offset))
+          if ckpt_path is not None else None)
+    records = ck.records if ck is not None else {}
+    tuner = {k: r for k, r in records.items() if k < offset}
+    sss = np.full(total, np.nan)
+    status = np.full(total, "", dtype=object)
+    done = np.zeros(total, dtype=bool)
+    for k, r in records.items():
+        if k >= offset:
+            sss[k - offset], status[k - offset], done[k - offset] = r["sss"], r["status"], True
+    show = wants_bar(progress)
+    try:
+        try:
+            if req.tuned:
+                bar = ProgressBar(n, f"map {req.strategy}: tuning the nominal model",
+                                  enabled=show, initial=len(tuner))
+                try:
+                    _run_tuned(req, tuner, ck, bar, on_chunk, workers, executor)
+                finally:
+                    bar.close()
+            _run_cases(req, smp, models, tuner, ck, sss, status, done, offset, show,
+                       workers, executor, chunk_size, on_chunk, prepare_samples, run_samples)
+        except KeyboardInterrupt as e:
+            raise MapInterrupted(len(records), offset + total,
+                                 ckpt_path if ck is not None else None,
+                                 unit="tuned points and cases" if offset else "cases") from e
+        result = ProbMapResult(_dataset(req, smp, values, sss, status, tuner))
+        return _finish(result, attrs, out, ck, offset + total, "cases")
+    finally:
+        if ck is not None:
+            ck.close()
+
+
+def _laws(req, tuner):
+    """The control laws per point: the fixed law, or each point's tuned gains."""
+    if not req.tuned:
+        return dict(control=req.control)
+    s = get_strategy(req.strategy)
+    return dict(controls=[s.law(tuner[k]["gains"], wob_limit_mode=req.wob_limit_mode)
+                          for k in range(req.n)])
+
+
+def _run_cases(req, smp, models, tuner, ck, sss, status, done, offset, show, workers,
+               executor, chunk_size, on_chunk, prepare_samples, run_samples):
+    """Every unfinished (sample, point) case, sample-major, ``chunk_size`` cases at a time;
+    each chunk goes to the checkpoint before the next starts."""
+    total = sss.size
+    todo = np.flatnonzero(~done)
+    if todo.size == 0:
+        return
+    rpm, wob = req.points()
+    batch = prepare_samples(rpm, wob, models, init=req.init, settings=req.settings,
+                            **_laws(req, tuner))
+    if chunk_size is None:
+        # ~20 checkpoints per map, but chunks big enough to keep every thread busy
+        threads = E._resolve_workers(workers)
+        chunk_size = max(4 * threads, math.ceil(total / 20))
+    count = [int(done.sum())]
+    bar = ProgressBar(total, f"map {req.strategy}: {smp.samples} samples", enabled=show,
+                      initial=count[0], unit="runs")
+
+    def save(idx, m):
+        sss[idx], status[idx] = m["sss"], m["status"].astype(object)
+        if ck is not None:
+            for c in idx:
+                ck.add(offset + int(c), {"sss": float(sss[c]), "status": str(status[c])})
+            ck.save()
+        count[0] += idx.size
+        bar.update(idx.size)
+        if on_chunk is not None:
+            on_chunk(count[0], total)
+
+    try:
+        run_samples(batch, req.settings, todo=todo, chunk_size=chunk_size, on_chunk=save,
+                    workers=workers, executor=executor)
+    finally:
+        bar.close()
+
+
+# --- reductions and the dataset --------------------------------------------------------------
+def reduce(sss, status, stable_tol):
+    """Per point (axis 1 of the (samples, points) arrays): the reduced variables of
+    :data:`REDUCED_VARS` and ``samples_counted``. A stalled sample counts as stick-slip
+    whatever its SSS; NaN SSS (diverged, infeasible) is left out."""
+    sss = np.asarray(sss, float)
+    # (the largest float, not inf: the count leaves out every non-finite SSS)
+    stalled = (np.asarray(status) == "stalled") & np.isfinite(sss)
+    counted = np.where(stalled, np.finfo(float).max, sss)
+    p, low, high = stick_slip_probability(counted, stable_tol, CONFIDENCE, axis=0)
+    mean, q = sss_quantiles(sss, (0.05, 0.5, 0.95), axis=0)
+    return {"probability": p, "probability_low": low, "probability_high": high,
+            "sss_mean": mean, "sss_q05": q[0], "sss_q50": q[1], "sss_q95": q[2],
+            "samples_counted": np.isfinite(sss).sum(axis=0).astype(np.int64)}
+
+
+def variable_name(key: str) -> str:
+    """A NetCDF variable name for a sampled parameter: ``"string.section[1].od"`` ->
+    ``"sampled_string_section_1_od"`` (the key itself is the variable's ``parameter``)."""
+    return "sampled_" + re.sub(r"_+", "_", re.sub(r"[^0-9A-Za-z]", "_", key)).strip("_")
+
+
+def _dataset(req, smp, values, sss, status, tuner) -> xr.Dataset:
+    from .maps import request_attrs
+
+    shape = (req.wob.size, req.rpm.size)
+    dims = ("wob", "rpm")
+    grid_sss = sss.reshape(smp.samples, req.n)
+    grid_status = status.reshape(smp.samples, req.n)
+    red = reduce(grid_sss, grid_status, req.settings.stable_tol)
+    data = {}
+    for name, (units, long_name) in REDUCED_VARS.items():
+        data[name] = (dims, red[name].reshape(shape), {"units": units, "long_name": long_name})
+    data["samples_counted"] = (dims, red["samples_counted"].reshape(shape),
+                               {"long_name": "samples with an SSS (not diverged, not "
+                                             "infeasible): the count of the probability"})
+    if req.tuned:
+        s = get_strategy(req.strategy)
+        data["cost"] = (dims, np.array([tuner[k]["cost"] for k in range(req.n)]).reshape(shape),
+                        {"units": "rad/s", "long_name": f"tuning cost ({s.cost}) of the "
+                         "nominal model at the tuned gains"})
+        for g in s.gains:
+            data[f"gain_{g}"] = (dims, np.array([tuner[k]["gains"][g] for k in range(req.n)])
+                                 .reshape(shape), {"units": s.param(g).unit, "long_name":
+                                 f"gain {g} tuned on the nominal model, used by every sample"})
+    coords = {"wob": ("wob", req.wob.copy(), {"units": "kN", "long_name": "weight-on-bit"}),
+              "rpm": ("rpm", req.rpm.copy(), {"units": "RPM", "long_name": "top-drive speed"})}
+    if smp.keep_samples:
+        sdims = ("sample", *dims)
+        data["sss"] = (sdims, grid_sss.reshape(smp.samples, *shape),
+                       {"units": "1", "long_name": "stick-slip severity of each sample"})
+        data["status"] = (sdims, grid_status.reshape(smp.samples, *shape),
+                          {"long_name": "how each sample's run ended (as a map's status)"})
+        units = parameter_keys(req.params)
+        for j, key in enumerate(smp.uncertainty.names):
+            data[variable_name(key)] = (("sample",), values[:, j].copy(),
+                                        {"units": units[key] or "1", "parameter": key,
+                                         "long_name": f"sampled value of {key}"})
+        coords["sample"] = ("sample", np.arange(smp.samples, dtype=np.int64),
+                            {"long_name": "sample index (row of the seeded draw)"})
+    attrs = {
+        "stickslip_probabilistic_map": 1,
+        "title": f"stickslip probabilistic stability map: {req.strategy}, {smp.samples} "
+                 f"samples ({smp.method}, seed {smp.seed}), init {req.init}",
+        **request_attrs(req),
+        "samples": int(smp.samples), "seed": int(smp.seed), "sampling": smp.method,
+        "uncertainty": json.dumps(smp.uncertainty.to_dict()),
+        "confidence": CONFIDENCE, "kept_samples": int(smp.keep_samples),
+    }
+    return xr.Dataset(data, coords=coords, attrs=attrs)
