@@ -58,3 +58,16 @@ class _FlatLayout(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
 
 sys.meta_path.append(_FlatLayout())
+
+
+def _forward(package: str, module: str):
+    """A package's ``__getattr__`` (PEP 562) that finds a missing name in its submodule
+    ``module``, imported only then: ``stickslip.models.TwoDOF`` and
+    ``stickslip.plotting.plot_map`` of the flat layout, where these were modules."""
+    def __getattr__(name):
+        target = importlib.import_module(f"{package}.{module}")
+        try:
+            return getattr(target, name)
+        except AttributeError:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}") from None
+    return __getattr__

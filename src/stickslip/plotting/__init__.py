@@ -4,13 +4,6 @@ delegate here. :mod:`.figures` draws simulations, maps, tuning and the study's r
 
 ``stickslip.plotting.X`` for a name of :mod:`.figures` (the module ``stickslip.plotting``
 was before the package was grouped) still resolves to it."""
-import importlib
+from .. import _forward
 
-
-def __getattr__(name):
-    # the flat layout's ``stickslip.plotting.plot_map`` keeps working (PEP 562)
-    figures = importlib.import_module(f"{__name__}.figures")
-    try:
-        return getattr(figures, name)
-    except AttributeError:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+__getattr__ = _forward(__name__, "figures")
