@@ -26,6 +26,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..core.spans import tail
+
 # CTRL_PD = 0 is the engine's general PD law of S1–S4
 CTRL_PI, CTRL_SOFTTORQUE, CTRL_ZTORQUE = 1, 2, 3
 KINDS = {"pi": CTRL_PI, "softtorque": CTRL_SOFTTORQUE, "ztorque": CTRL_ZTORQUE}
@@ -117,7 +119,7 @@ def field_control(kind, cp, wr, z, n, tpipe, dz):
     """The engine's view (docs/model.md §14.10): the controller's states are
     ``z[2n:2n+ns]``, their derivatives go to ``dz[2n:2n+ns]``, the top-drive speed is
     ``z[n]``; returns T_top."""
-    return field_torque(kind, cp, wr, z[n], tpipe, z[2 * n:], dz[2 * n:])
+    return field_torque(kind, cp, wr, z[n], tpipe, tail(z, 2 * n), tail(dz, 2 * n))
 
 
 @njit(cache=True, inline="always")
@@ -125,7 +127,7 @@ def observer_part(co, z, n, dz, u, tpipe):
     """The engine's view of the observer: its 2n states at ``z[2n:4n]``, derivatives into
     ``dz[2n:4n]``, measurements z[n] (top-drive speed) and ``tpipe``; ``u`` the motor
     torque (computed first, from the estimates: no algebraic loop)."""
-    observer_update(co, 2 * n, z[2 * n:], dz[2 * n:], u, z[n], tpipe)
+    observer_update(co, 2 * n, tail(z, 2 * n), tail(dz, 2 * n), u, z[n], tpipe)
 
 
 @njit(cache=True, inline="always")

@@ -97,6 +97,7 @@ from numba.extending import intrinsic
 
 from ..control import parts as _cp
 from ..models.bitrock import N_COEF, compiled_torque
+from .spans import keep, span, stack_like, tail
 
 # --- layout of the per-case parameter rows ------------------------------------------------
 F_I, F_I0, F_K, F_C, F_WREF, F_WOB, F_KP1, F_KP2, F_KD1, F_KD2, F_KW, F_WLIM = range(12)
@@ -385,22 +386,22 @@ def _plant(fp, n, inv, z, dz, te):
     dependences between iterations, so the compiler can vectorise them; they index views by
     the loop counter alone (an index ``offset + i`` with an offset of unknown sign gets
     numba's negative-index wraparound select on every access, about 3x the loops' time)."""
-    im = fp[inv:inv + n]
-    kv = fp[inv + n:inv + 2 * n]
-    cv = fp[inv + 2 * n:inv + 3 * n]
-    av = fp[inv + 3 * n:inv + 4 * n]
-    ph = z[:n]
-    w = z[n:2 * n]
-    dw = dz[n:2 * n]
+    im = span(fp, inv, n)
+    kv = span(fp, inv + n, n)
+    cv = span(fp, inv + 2 * n, n)
+    av = span(fp, inv + 3 * n, n)
+    ph = span(z, 0, n)
+    w = span(z, n, n)
+    dwv = span(dz, n, n)
     wr = fp[F_WREF]
     for e in range(n - 1):
         te[e] = kv[e] * (ph[e] - ph[e + 1]) + cv[e] * (w[e] - w[e + 1])
     for i in range(n):
         dz[i] = w[i] - wr
-    dw[0] = 0.0 - te[0] - av[0] * w[0]
+    dwv[0] = 0.0 - te[0] - av[0] * w[0]
     for i in range(1, n - 1):
-        dw[i] = (te[i - 1] - te[i] - av[i] * w[i]) * im[i]
-    dw[n - 1] = te[n - 2] - 0.0 - av[n - 1] * w[n - 1]
+        dwv[i] = (te[i - 1] - te[i] - av[i] * w[i]) * im[i]
+    dwv[n - 1] = te[n - 2] - 0.0 - av[n - 1] * w[n - 1]
 
 
 
@@ -418,7 +419,7 @@ def _control(fp, ip, wr, z, n, tpipe, dz):
     if z.size > 2 * n and kind == CTRL_OBSERVED:  # (z.size folds for a sized case)
         return _observed_pd(fp, ip, wr, z, n, tpipe, dz)
     inv = NF + 2 * n + ip[I_NCS]
-    cp = fp[inv + 4 * n:inv + 4 * n + NCP]
+    cp = span(fp, inv + 4 * n, NCP)
     if kind == CTRL_SOFTTORQUE:
         # the inertia compensation solves node 0's acceleration exactly: node 0's absolute
         # damping belongs with the pipe torque there (control_parts' docstring)
@@ -433,13 +434,13 @@ def _observed_pd(fp, ip, wr, z, n, tpipe, dz):
     signals only, the top-drive speed z[n] and the pipe torque ``tpipe``, with the motor
     torque just computed as its input u (docs/model.md §14.6)."""
     xo = 2 * n
-    co = fp[NF + 2 * n + ip[I_NCS] + 4 * n:]
-    xh = z[xo:]
+    co = tail(fp, NF + 2 * n + ip[I_NCS] + 4 * n)
+    xh = tail(z, xo)
     wb_hat = _cp.observed_bit_speed(xh, n)
     thb_hat = _cp.observed_bit_angle(z[0], xh, n)
     u = (-fp[F_KP1] * z[0] - fp[F_KP2] * thb_hat + fp[F_KD1] * (wr - z[n])
          + fp[F_KD2] * (wr - wb_hat))
-    _cp.observer_update(co, 2 * n, xh, dz[xo:], u, z[n], tpipe)
+    _cp.observer_update(co, 2 * n, xh, tail(dz, xo), u, z[n], tpipe)
     return u
 
 
@@ -650,25 +651,15 @@ def _chain_record(rec, j, z, n, ttop, wob, tb):
 
 # --- the kernel ------------------------------------------------------------------------------
 
-@intrinsic
-def _stack_like(typingctx, tok):
-    """A pointer to len(tok) float64 on the stack frame of the function the call is compiled
-    into (alloca in its entry block: the compiler can keep such a buffer in registers)."""
-    count = max(len(tok), 1)
-
-    def codegen(context, builder, sig, args):
-        ptr = cgutils.alloca_once(builder, llvm_ir.ArrayType(llvm_ir.DoubleType(), count))
-        return builder.bitcast(ptr, llvm_ir.DoubleType().as_pointer())
-    return types.CPointer(types.float64)(tok), codegen
-
-
 @njit(cache=True, inline="always")
-def _buffer(tok, m):
-    """A work vector of the state's size m: on the caller's stack for a sized case (``tok``
-    of length m; inlined, so the stack is _run_case's), else on the heap."""
+def _buffer(tok, own, k, m):
+    """Work vector k of the state's size m: on the caller's stack for a sized case (``tok``
+    of length m; inlined, so the stack is _run_case's), else a span of the heap block
+    ``own`` (room for k + 1 vectors at least). Either way a view with no owner's reference:
+    the inlined parts bind it without reference counting (spans.py)."""
     if len(tok) > 0:
-        return numba.carray(_stack_like(tok), len(tok))
-    return np.empty(m)
+        return numba.carray(stack_like(tok), len(tok))
+    return span(own, k * m, m)
 
 
 @njit(cache=True)
@@ -686,7 +677,10 @@ def _run_case(fp, ip, z_init, tok, settle_tol, settle_hold, cycle_tol, out, rec)
     else:
         m = z_init.size
         n = (m - ip[I_NCS]) // 2
-    coef = fp[F_COEF:F_COEF + N_COEF]
+    # the rows as spans too (the caller holds them): see _buffer
+    fp = span(fp, 0, fp.size)
+    ip = span(ip, 0, ip.size)
+    coef = span(fp, F_COEF, N_COEF)
     wr = fp[F_WREF]
     dt = fp[F_DT]
     t_end = fp[F_T]
@@ -704,35 +698,39 @@ def _run_case(fp, ip, z_init, tok, settle_tol, settle_hold, cycle_tol, out, rec)
     wstop = wmode == WMODE_CONSTRAIN and rec_every == 0
     wlim = fp[F_WLIM]
     ib = 2 * n - 1  # the bit speed's index
-    zq = fp[NF:NF + m]
+    zq = span(fp, NF, m)
     kappa = fp[F_KAPPA]
     c0 = NF + 6 * n + (m - 2 * n) + CTRL_SCALE  # the controller states' scales (ns)
-    sc = fp[c0:c0 + (m - 2 * n)]
+    sc = span(fp, c0, m - 2 * n)
     rel = False
     for k in CTRL_ANGLE_FREE:
         if ip[I_MODEL] != MODEL_IMPOSED and ip[I_CTRL] == k:
             rel = True
 
-    z = _buffer(tok, m)
+    # the work vectors' memory: the stack (a sized case) or ``own``, and ``own_wk`` (kept to
+    # the case's end: keep() below)
+    own = np.empty(0 if len(tok) > 0 else 13 * m)
+    own_wk = np.zeros(_integrators.work_size(n) if ip[I_METHOD] == METHOD_IMPLICIT else
+                      _imex.work_size(m - 2 * n) if ip[I_METHOD] == METHOD_IMEX else 0)
+    wk = span(own_wk, 0, own_wk.size)
+    z = _buffer(tok, own, 0, m)
     for i in range(m):
         z[i] = z_init[i]
     if imposed:
         z[0], z[n] = 0.0, wr
-    d = _buffer(tok, m)
-    nd = _buffer(tok, m)
-    y = _buffer(tok, m)
-    a = _buffer(tok, m)
-    b = _buffer(tok, m)
-    c = _buffer(tok, m)
-    tmp = _buffer(tok, m)
-    ys = _buffer(tok, m)
-    ds = _buffer(tok, m)
-    q = _buffer(tok, m)
-    pc = _buffer(tok, m)
+    d = _buffer(tok, own, 1, m)
+    nd = _buffer(tok, own, 2, m)
+    y = _buffer(tok, own, 3, m)
+    a = _buffer(tok, own, 4, m)
+    b = _buffer(tok, own, 5, m)
+    c = _buffer(tok, own, 6, m)
+    tmp = _buffer(tok, own, 7, m)
+    ys = _buffer(tok, own, 8, m)
+    ds = _buffer(tok, own, 9, m)
+    q = _buffer(tok, own, 10, m)
+    pc = _buffer(tok, own, 11, m)
     pc[:] = 0.0
-    te = _buffer(tok, m)  # the element torques (n - 1 <= m)
-    wk = np.zeros(_integrators.work_size(n) if ip[I_METHOD] == METHOD_IMPLICIT else
-                  _imex.work_size(m - 2 * n) if ip[I_METHOD] == METHOD_IMEX else 0)
+    te = _buffer(tok, own, 12, m)  # the element torques (n - 1 <= m)
 
     wmin, wmax = np.inf, -np.inf
     stick = 0.0
@@ -917,6 +915,7 @@ def _run_case(fp, ip, z_init, tok, settle_tol, settle_hold, cycle_tol, out, rec)
     out[O_TSTOP] = t
     out[O_STEPS] = step
     out[O_BITRANGE_T] = t_end - t_win
+    keep(own, own_wk)
     return status
 
 

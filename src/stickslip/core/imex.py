@@ -243,10 +243,11 @@ def _ars343(fp, ip, coef, n, z, d, h, y, a, b, c, tmp, te, wk, tok):
         m = z.size
     p = m - 2 * n + 1
     off = E.NF + 2 * n + (p - 1) + 4 * n + E.CTRL_SCALE + (p - 1)  # the block in the row
-    g1 = E._buffer(tok, m)  # G at stages 1-3 (p <= m entries)
-    g2 = E._buffer(tok, m)
-    g3 = E._buffer(tok, m)
-    r = E._buffer(tok, m)
+    own = np.empty(0 if len(tok) > 0 else 4 * m)
+    g1 = E._buffer(tok, own, 0, m)  # G at stages 1-3 (p <= m entries)
+    g2 = E._buffer(tok, own, 1, m)
+    g3 = E._buffer(tok, own, 2, m)
+    r = E._buffer(tok, own, 3, m)
     key = wk.size - 1
     gh = GAMMA * h
     if wk[key] != h:  # depends on h alone: once per case (and its last step)
@@ -281,6 +282,7 @@ def _ars343(fp, ip, coef, n, z, d, h, y, a, b, c, tmp, te, wk, tok):
     for i in range(m):
         y[i] = z[i] + h * (B1 * a[i] + B2 * b[i] + GAMMA * c[i])
     e1 = wr - z[n]
+    E.keep(own, own)
     return h * (Q1 * e1 * e1 + Q2 * e2s * e2s + Q3 * e3s * e3s + Q4 * e4s * e4s)
 
 

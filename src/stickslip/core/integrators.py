@@ -62,6 +62,7 @@ from numba import njit
 
 from . import engine as E
 from ..models.bitrock import compiled_slope, compiled_torque
+from .spans import span, tail
 
 #: RODAS3's coefficients (module docstring); GAMMA is the method's diagonal γ
 GAMMA = 0.5
@@ -119,8 +120,9 @@ def _views(wk, n):
     the rows above the middle hold the downward sweep's factors, the rows below it the
     upward sweep's (see _refresh)."""
     b = W0
-    return (wk[b:b + n], wk[b + n:b + 2 * n], wk[b + 2 * n:b + 3 * n], wk[b + 3 * n:b + 4 * n],
-            wk[b + 4 * n:b + 5 * n], wk[b + 5 * n:b + 6 * n], wk[b + 6 * n:b + 7 * n])
+    return (span(wk, b, n), span(wk, b + n, n), span(wk, b + 2 * n, n),
+            span(wk, b + 3 * n, n), span(wk, b + 4 * n, n), span(wk, b + 5 * n, n),
+            span(wk, b + 6 * n, n))
 
 
 @njit(cache=True, inline="always")
@@ -283,8 +285,8 @@ def _stage_solve(fp, ip, n, g, wk, cor, u):
     ipv, ml, fe, ine, gk, q0, qb = _views(wk, n)
     nb = n - 1
     imposed = ip[E.I_MODEL] == E.MODEL_IMPOSED
-    ph = u[:n]
-    w = u[n:]
+    ph = span(u, 0, n)
+    w = tail(u, n)
     if imposed:
         w[0] = 0.0
     else:
@@ -353,8 +355,8 @@ def _error(fp, n, u4):
     # four running maxima, not one: a single one is a chain of dependent max operations
     # (the loop's latency); the maximum of the same numbers is the same number
     e0, e1, e2, e3 = 0.0, 0.0, 0.0, 0.0
-    ph = u4[:n]
-    w = u4[n:]
+    ph = span(u4, 0, n)
+    w = tail(u4, n)
     for i in range(0, n - 1, 2):
         e0 = max(e0, abs(w[i]) * sc)
         e1 = max(e1, abs(ph[i]) * wn * sc)
@@ -372,8 +374,8 @@ def _substeps(fp, ip, coef, n, z, d, h, err, y, a, b, c, ys, ds, te, wk):
     was above 1: the bit law's bend): the standard controller h_new = h (0.9 / err)^(1/3)
     (the estimate is O(h³)), factors in [0.2, 2], ending exactly at h. Returns the cost."""
     m = 2 * n
-    zz = wk[W0 + 7 * n:W0 + 7 * n + m]
-    dd = wk[W0 + 9 * n:W0 + 9 * n + m]
+    zz = span(wk, W0 + 7 * n, m)
+    dd = span(wk, W0 + 9 * n, m)
     zz[:] = z
     dd[:] = d
     de2 = 0.0
@@ -416,8 +418,8 @@ def chain_implicit_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, ys, d
             return 0.0
         E._chain_rhs(fp, ip, coef, n, y, ys, te)
         return _cost(fp, ip, n, z, d, y, ys, h)
-    zz = wk[W0 + 7 * n:W0 + 7 * n + m]
-    dd = wk[W0 + 9 * n:W0 + 9 * n + m]
+    zz = span(wk, W0 + 7 * n, m)
+    dd = span(wk, W0 + 9 * n, m)
     hs = h / E.N_SUB
     zz[:] = z
     dd[:] = d
