@@ -8,7 +8,8 @@ case        imposed top-drive speed 60 RPM, 245 kN, from rest, 200 s, SSS over t
 stickslip   ``simulate_batch([60], [245], workers=1, record=False)`` with each integrator
             (SimSettings.integrator "rk4" and "implicit", docs/model.md §13.7), median of
             --repeats after one warm-up (JIT compile excluded); its set-up (``prepare``: rows,
-            step rule, the settle test's eigen-decomposition) and kernel (``run_arrays``)
+            step rule, as run_batch builds them: a long string's settle test deferred, its
+            eigen-decomposition only if the run comes near its equilibrium) and kernel (``run_arrays``)
             timed apart. Wall clock and CPU time (``time.process_time``: one thread, so on a
             shared machine the CPU time is the number to compare; both printed).
 scipy       what a Python user would write: the free nodes' M θ'' + C θ' + K θ = τ with the
@@ -117,7 +118,11 @@ def engine_runs(params, repeats, integrator):
         res = go()
         t.append(time.perf_counter())
         c.append(time.process_time())
-        fp, ip, z0 = prepare([RPM_60], [WOB], params=params, settings=settings)
+        try:  # the rows as run_batch builds them (a long string's settle test deferred)
+            fp, ip, z0 = prepare([RPM_60], [WOB], params=params, settings=settings,
+                                 lazy_settle=True)
+        except TypeError:  # a tree from before the deferred settle test
+            fp, ip, z0 = prepare([RPM_60], [WOB], params=params, settings=settings)
         t.append(time.perf_counter())
         c.append(time.process_time())
         E.run_arrays(fp, ip, z0, workers=1)

@@ -50,9 +50,10 @@ def n_states(control, params: Parameters) -> int:
     return control.n_states if isinstance(control, FieldLaw) else 0
 
 
-def rows(control, params: Parameters, w_ref, wob, settings):
+def rows(control, params: Parameters, w_ref, wob, settings, lazy=False):
     """Engine rows ``(fp, ip)`` for cases at ``w_ref`` [rad/s] and ``wob`` [kN] (broadcast);
-    ``control`` None (imposed speed), a ControlLaw or a LawBatch (one gain set per case)."""
+    ``control`` None (imposed speed), a ControlLaw or a LawBatch (one gain set per case).
+    ``lazy``: a long chain's settle test may be left pending (:func:`_settle`)."""
     w_ref = np.atleast_1d(np.asarray(w_ref, float))
     wob = np.atleast_1d(np.asarray(wob, float))
     w_ref, wob = np.broadcast_arrays(w_ref, wob)
@@ -72,8 +73,17 @@ def rows(control, params: Parameters, w_ref, wob, settings):
         _observed(fp, ip, control, params, w_ref, wob, settings, ns)
         return fp, ip
     _step(fp, ip, control, params, w_ref, wob, settings)
-    _settle(fp, ip, control, params, w_ref, wob)
+    _settle(fp, ip, control, params, w_ref, wob, lazy)
     return fp, ip
+
+
+def resolve_pending(fp, ip, eager_rows):
+    """Arm the deferred settle tests of rows ``fp, ip`` (in place) from ``eager_rows() ->
+    (fp, ip)``, the same batch's rows built with the eigendecomposition."""
+    fe, ie = eager_rows()
+    todo = ip[:, E.I_SETTLE] == E.SETTLE_PENDING
+    fp[todo, E.F_KAPPA] = fe[todo, E.F_KAPPA]
+    ip[todo, E.I_SETTLE] = ie[todo, E.I_SETTLE]
 
 
 def _observed(fp, ip, control, params, w_ref, wob, settings, ns):
@@ -310,9 +320,18 @@ def _settings(fp, ip, settings, w_ref):
     ip[:, E.I_EXIT] = (E.EXIT_SETTLE | E.EXIT_CYCLE) if settings.early_exit else 0
 
 
-def _settle(fp, ip, control, params, w_ref, wob):
+#: a chain of at least this many states defers its settle test's eigendecomposition when
+#: the caller can run a case again (``rows(..., lazy=True)``): a 100-element string's takes
+#: ~9 ms, a quarter of its stick-slip run, which never comes near its equilibrium
+LAZY_SETTLE_STATES = 64
+
+
+def _settle(fp, ip, control, params, w_ref, wob, lazy=False):
     """The equilibrium, its eigenvector condition number kappa and whether the settle test
-    is armed (a linearly stable equilibrium with a finite kappa)."""
+    is armed (a linearly stable equilibrium with a finite kappa). ``lazy`` (a chain of
+    LAZY_SETTLE_STATES states or more): kappa and the stability are left for later
+    (:func:`resolve_pending`); the test is armed with kappa = 1 and a case that passes it
+    stops as pending (engine.ST_PENDING)."""
     n = fp.shape[0]
     if control is None:
         has_eq = np.ones(n, dtype=bool)
@@ -323,6 +342,10 @@ def _settle(fp, ip, control, params, w_ref, wob):
     chain = params.chain()
     zeq = chain_equilibrium(chain, params, control, w_ref, wob)
     fp[has_eq, E.chain_columns(chain.inertia.size)["zeq"]] = zeq[has_eq]
+    if lazy and 2 * chain.inertia.size >= LAZY_SETTLE_STATES:
+        fp[has_eq, E.F_KAPPA] = 1.0
+        ip[:, E.I_SETTLE] = np.where(has_eq, E.SETTLE_PENDING, 0)
+        return
     lam, kappa = settle_spectrum(params, control, w_ref, wob, fp[0, E.F_WN] if n else None,
                                  stable_only=True)
     stable = lam < 0

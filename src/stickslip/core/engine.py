@@ -164,6 +164,11 @@ NO = 15
 ST_OK, ST_SETTLED, ST_PERIODIC, ST_DIVERGED, ST_EXCEEDED, ST_STALLED = 0, 1, 2, 3, 4, 5
 ST_INFEASIBLE = 6  # constraint reading: the weight-on-bit left the band (tuning: infeasible)
 STATUS_NAMES = ("ok", "settled", "periodic", "diverged", "exceeded", "stalled", "infeasible")
+#: internal, never reported: a case whose settle test is deferred (ip[I_SETTLE] ==
+#: SETTLE_PENDING, kappa 1, the least a condition number can be) came within settle_tol of its
+#: equilibrium; its kappa is computed and it is run again (simulation.run_rows)
+ST_PENDING = 7
+SETTLE_PENDING = 2
 
 #: recorded channels: top-drive speed, bit speed [rad/s], twist th0 - thb [rad],
 #: top-drive torque [N·m], weight-on-bit [N], bit torque [N·m]
@@ -688,7 +693,8 @@ def _run_case(fp, ip, z_init, tok, settle_tol, settle_hold, cycle_tol, out, rec)
     thr = fp[F_STICK]
     wn = fp[F_WN]
     imposed = ip[I_MODEL] == MODEL_IMPOSED
-    can_settle = ip[I_SETTLE] == 1 and (ip[I_EXIT] & EXIT_SETTLE) != 0
+    can_settle = ip[I_SETTLE] >= 1 and (ip[I_EXIT] & EXIT_SETTLE) != 0
+    pending = ip[I_SETTLE] == SETTLE_PENDING
     can_cycle = (ip[I_EXIT] & EXIT_CYCLE) != 0
     rec_every = ip[I_REC]
     wsrc = ip[I_WSRC] if fp[F_KW] > 0 and fp[F_WLIM] > 0 and fp[F_WOB] > 0 else 0
@@ -859,6 +865,10 @@ def _run_case(fp, ip, z_init, tok, settle_tol, settle_hold, cycle_tol, out, rec)
 
         if can_settle and rec_every == 0:
             dev = _chain_settle_dev(z, zq, n, wn, wr, kappa, sc, rel)
+            if dev <= settle_tol and pending:
+                # kappa >= 1: no earlier step passed the test the true kappa would have
+                status = ST_PENDING
+                break
             if dev <= settle_tol:
                 if t_settled < 0:
                     t_settled = t

@@ -130,8 +130,10 @@ def _check_points(rpm, wob):
 
 
 def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",
-            settings: SimSettings | None = None, controls=None):
+            settings: SimSettings | None = None, controls=None, lazy_settle=False):
     """Validated engine input for a batch: ``(fpar, ipar, z0)``; see :func:`_prepare`.
+    ``lazy_settle``: a long chain's settle test may be left pending (cases._settle); such
+    rows must run through :func:`run_rows` with ``resolve``.
 
     Values so extreme that setting up the case overflows (e.g. a coefficient of 1e300) are
     reported as an InputError instead of being carried into the run as inf or NaN.
@@ -139,7 +141,7 @@ def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="r
     try:
         with np.errstate(over="raise", invalid="raise"):
             return _prepare(rpm, wob, control=control, params=params, init=init,
-                            settings=settings, controls=controls)
+                            settings=settings, controls=controls, lazy=lazy_settle)
     except (FloatingPointError, np.linalg.LinAlgError) as e:
         raise v.InputError(f"the parameters, gains or operating points are too extreme for "
                            f"floating point (set-up gave {v.one_line(e)}); check their "
@@ -147,7 +149,7 @@ def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="r
 
 
 def _prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",
-             settings: SimSettings | None = None, controls=None):
+             settings: SimSettings | None = None, controls=None, lazy=False):
     """Validated engine input for a batch: ``(fpar, ipar, z0)``, every case a chain (the
     lumped string's of n = 2 nodes): rows from :func:`stickslip.core.cases.rows`, z0 of 2n
     columns.
@@ -181,7 +183,7 @@ def _prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="
     z0 = np.zeros((r.size, nn + ns))
     # cases sharing a law family are filled in one vectorised pass (tuning builds hundreds)
     for idx, laws in groups:
-        fp[idx], ip[idx] = cases.rows(laws, params, w_ref[idx], w[idx], settings)
+        fp[idx], ip[idx] = cases.rows(laws, params, w_ref[idx], w[idx], settings, lazy)
         zi = initial_states(laws, params, w_ref[idx], w[idx], init, settings.perturbation)
         z0[idx, :zi.shape[-1]] = zi  # a field controller's states come with its nodes'
         if zi.shape[-1] == nn:
@@ -262,9 +264,15 @@ def run_batch(rpm, wob, *, control=None, controls=None, params: Parameters | Non
     exits), so keeping a time series never changes them (docs/choices.md, "Recorded runs").
     """
     settings = SimSettings() if settings is None else settings
-    fp, ip, z0 = prepare(rpm, wob, control=control, controls=controls, params=params,
-                         init=init, settings=settings)
+    kw = dict(control=control, controls=controls, params=params, init=init, settings=settings)
+    fp, ip, z0 = prepare(rpm, wob, lazy_settle=True, **kw)
     cases.set_cutoff(fp, ip, cutoff)
+    armed = []
+
+    def resolve():  # the deferred settle tests, once: the batch's eigendecompositions
+        if not armed:
+            cases.resolve_pending(fp, ip, lambda: prepare(rpm, wob, **kw)[:2])
+            armed.append(True)
     run = dict(settle_tol=settings.settle_tol, settle_hold=settings.settle_hold,
                cycle_tol=settings.cycle_tol, workers=workers, executor=executor)
     t, rec = None, None
@@ -275,7 +283,8 @@ def run_batch(rpm, wob, *, control=None, controls=None, params: Parameters | Non
             rec = rec[:, :, :E.NCH]  # the lumped string's record: its NCH channels, as ever
         # (with controller states, they follow the node channels: results reads them)
     out, status, metrics = run_rows(fp, ip, z0, settings, todo=todo, chunk_size=chunk_size,
-                                    on_chunk=on_chunk, workers=workers, executor=executor)
+                                    on_chunk=on_chunk, workers=workers, executor=executor,
+                                    resolve=resolve)
     return Batch(fp, ip, z0, out, status, metrics, t, rec)
 
 
@@ -299,7 +308,7 @@ def _recorded(fp, ip, z0, n_record, run):
 
 
 def run_rows(fp, ip, z0, settings: SimSettings, *, todo=None, chunk_size=None, on_chunk=None,
-             workers=None, executor=None):
+             workers=None, executor=None, resolve=None):
     """Run prepared rows (``todo``, default all, ``chunk_size`` at a time; ``on_chunk(idx,
     metrics)`` after each chunk): ``(out, status, metrics)``, the metrics None unless every
     case ran. The run loop of :func:`run_batch`, shared with the sampled studies.
@@ -307,7 +316,11 @@ def run_rows(fp, ip, z0, settings: SimSettings, *, todo=None, chunk_size=None, o
     ``executor`` (a ``concurrent.futures.Executor`` or a dask.distributed ``Client``):
     every chunk (default :func:`stickslip.core.cluster.chunk_runs` runs) is submitted at once as
     ``engine.run_arrays(..., workers=1)`` and ``on_chunk`` is called as each one finishes,
-    in any order, exactly once per chunk; the results are those of the local run."""
+    in any order, exactly once per chunk; the results are those of the local run.
+
+    ``resolve()``: arms the rows' deferred settle tests (``prepare(..., lazy_settle=True)``);
+    a case that stopped pending runs again here with its test armed, before its chunk's
+    ``on_chunk``, so its results are those of rows built with the test armed."""
     from .metrics import summarize
 
     run = dict(settle_tol=settings.settle_tol, settle_hold=settings.settle_hold,
@@ -321,6 +334,7 @@ def run_rows(fp, ip, z0, settings: SimSettings, *, todo=None, chunk_size=None, o
         for start in range(0, todo.size, step):
             idx = todo[start:start + step]
             out[idx], status[idx], _ = E.run_arrays(fp[idx], ip[idx], z0[idx], **run)
+            _rerun_pending(fp, ip, z0, idx, out, status, resolve, run)
             if on_chunk is not None:
                 on_chunk(idx, summarize(fp[idx], out[idx], status[idx], settings.stable_tol))
     else:
@@ -337,11 +351,24 @@ def run_rows(fp, ip, z0, settings: SimSettings, *, todo=None, chunk_size=None, o
         for j, (o, st, _) in as_finished(executor, task, jobs):
             idx = chunks[j]
             out[idx], status[idx] = o, st
+            _rerun_pending(fp, ip, z0, idx, out, status, resolve, run)
             if on_chunk is not None:
                 on_chunk(idx, summarize(fp[idx], out[idx], status[idx], settings.stable_tol))
     metrics = (summarize(fp, out, status, settings.stable_tol) if todo.size == n
                else None)
     return out, status, metrics
+
+
+def _rerun_pending(fp, ip, z0, idx, out, status, resolve, run):
+    """The cases of ``idx`` that stopped pending (engine.ST_PENDING) run again, in this
+    process, once ``resolve()`` has armed their settle tests (run_rows)."""
+    pend = idx[status[idx] == E.ST_PENDING]
+    if pend.size == 0:
+        return
+    if resolve is None:
+        raise RuntimeError("rows with a deferred settle test need run_rows(..., resolve=...)")
+    resolve()
+    out[pend], status[pend], _ = E.run_arrays(fp[pend], ip[pend], z0[pend], **run)
 
 
 def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters | None = None,
