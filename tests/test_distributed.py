@@ -96,7 +96,10 @@ def test_cluster_runs_a_subset_in_small_chunks(client):
 
 
 def test_worker_killed_mid_run_loses_nothing_and_counts_nothing_twice(client):
-    long = SimSettings(duration=200.0, window_start=100.0)
+    # every case to its horizon (no early exit): ~60 ms a chunk, so the other chunks are
+    # still running when the first one reports (with the early exits a chunk of the study's
+    # cases takes ~2 ms, about the scheduler's own latency)
+    long = SimSettings(duration=2000.0, window_start=1000.0, early_exit=False)
     fp, ip, z0 = _rows(long)
     local = run_rows(fp, ip, z0, long, workers=2)
     killed = []

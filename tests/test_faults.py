@@ -23,10 +23,12 @@ EXE = shutil.which("stickslip", path=str(Path(sys.executable).parent))
 CMD = [EXE] if EXE else [sys.executable, "-m", "stickslip.cli"]
 
 #: big enough that the compiled map takes a few seconds on one thread (~20 checkpointed
-#: chunks; 3600 points: ~3.5 s, measured; the 1600 of earlier versions came down to ~1 s
-#: as the engine got faster, too little room for the tests that interrupt it after its
-#: first chunk), small enough for CI; the study's default horizon
-BIG = ["--rpm", "40:160:60", "--wob", "100:300:60"]
+#: chunks; 4800 points: ~3.1 s of work after the first chunk, measured; the 1600 of earlier
+#: versions came down to ~1 s as the engine got faster, and the 3600 after them to ~2.3 s
+#: once the kernel lost its reference counting: too little room, in a loaded suite, for
+#: the tests that interrupt it after its first chunk), small enough for CI; the study's
+#: default horizon
+BIG = ["--rpm", "40:160:80", "--wob", "100:300:60"]
 #: a small map for the corruption cases
 SMALL = ["--rpm", "60:140:3", "--wob", "120:300:4", "--duration", "60"]
 
@@ -145,7 +147,7 @@ def test_a_second_run_on_the_same_output_is_refused_while_the_first_runs(tmp_pat
     assert proc.returncode == 0
     assert running  # the first run held the checkpoint lock (~20 chunks still to go) ...
     assert_one_line_error(code, o, e, "in use")  # ... so the second was refused at once
-    assert MapResult.load(out).shape == (60, 60)
+    assert MapResult.load(out).shape == (60, 80)
 
 
 # --- corrupt and foreign checkpoints through the CLI ---------------------------------------------
