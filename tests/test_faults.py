@@ -294,15 +294,21 @@ def test_output_killed_before_rename_never_looks_finished(tmp_path):
 
 
 # --- signals, tuned maps, reproduce's stage hand-over (issue 15) ----------------------------------
+def _default_sigint():
+    """In the child before exec: SIGINT handled by default and not blocked."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_ctrl_c_and_sigterm_keep_the_checkpoint_and_remove_the_lock(tmp_path, sig, status):
     out = tmp_path / "m.nc"
-    # the child starts with SIGINT at its default, as under a user's shell: a child inherits
-    # an ignored SIGINT, and in a full CI suite the parent had it ignored by then (the map
-    # ran to its end through the Ctrl-C and exited 0, in the suite only; SIGTERM passed)
+    # the child starts with SIGINT at its default and unblocked, as under a user's shell: a
+    # child inherits an ignored (or blocked) SIGINT, and in a full CI suite the map ran to
+    # its end through the Ctrl-C and exited 0 (in the suite only; SIGTERM passed; the same
+    # failure as under a parent that ignores SIGINT)
     proc = subprocess.Popen(map_cmd(out, "--workers", "1"), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
     try:
         deadline = time.monotonic() + 120
         while proc.poll() is None and points_in(ckpt_of(out)) == 0 and time.monotonic() < deadline:
