@@ -86,3 +86,9 @@ def test_pending_rows_need_a_resolver(params):
                          lazy_settle=True)
     with pytest.raises(RuntimeError, match="resolve"):
         run_rows(fp, ip, z0, s, workers=1)
+
+
+def test_lazy_settle_must_be_a_bool():
+    from stickslip.validation import InputError
+    with pytest.raises(InputError, match="lazy_settle must be True or False"):
+        prepare([60.0], [245.0], lazy_settle="yes")

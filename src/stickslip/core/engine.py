@@ -91,9 +91,6 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from llvmlite import ir as llvm_ir
-from numba.core import cgutils, types
-from numba.extending import intrinsic
 
 from ..control import parts as _cp
 from ..models.bitrock import N_COEF, compiled_torque
@@ -397,16 +394,16 @@ def _plant(fp, n, inv, z, dz, te):
     av = span(fp, inv + 3 * n, n)
     ph = span(z, 0, n)
     w = span(z, n, n)
-    dwv = span(dz, n, n)
+    dw = span(dz, n, n)
     wr = fp[F_WREF]
     for e in range(n - 1):
         te[e] = kv[e] * (ph[e] - ph[e + 1]) + cv[e] * (w[e] - w[e + 1])
     for i in range(n):
         dz[i] = w[i] - wr
-    dwv[0] = 0.0 - te[0] - av[0] * w[0]
+    dw[0] = 0.0 - te[0] - av[0] * w[0]
     for i in range(1, n - 1):
-        dwv[i] = (te[i - 1] - te[i] - av[i] * w[i]) * im[i]
-    dwv[n - 1] = te[n - 2] - 0.0 - av[n - 1] * w[n - 1]
+        dw[i] = (te[i - 1] - te[i] - av[i] * w[i]) * im[i]
+    dw[n - 1] = te[n - 2] - 0.0 - av[n - 1] * w[n - 1]
 
 
 

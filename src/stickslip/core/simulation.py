@@ -138,6 +138,8 @@ def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="r
     Values so extreme that setting up the case overflows (e.g. a coefficient of 1e300) are
     reported as an InputError instead of being carried into the run as inf or NaN.
     """
+    if not isinstance(lazy_settle, (bool, np.bool_)):
+        raise v.InputError(f"lazy_settle must be True or False, got {lazy_settle!r}")
     try:
         with np.errstate(over="raise", invalid="raise"):
             return _prepare(rpm, wob, control=control, params=params, init=init,
@@ -267,12 +269,10 @@ def run_batch(rpm, wob, *, control=None, controls=None, params: Parameters | Non
     kw = dict(control=control, controls=controls, params=params, init=init, settings=settings)
     fp, ip, z0 = prepare(rpm, wob, lazy_settle=True, **kw)
     cases.set_cutoff(fp, ip, cutoff)
-    armed = []
 
-    def resolve():  # the deferred settle tests, once: the batch's eigendecompositions
-        if not armed:
-            cases.resolve_pending(fp, ip, lambda: prepare(rpm, wob, **kw)[:2])
-            armed.append(True)
+    @functools.cache  # the deferred settle tests, once: the batch's eigendecompositions
+    def resolve():
+        cases.resolve_pending(fp, ip, lambda: prepare(rpm, wob, **kw)[:2])
     run = dict(settle_tol=settings.settle_tol, settle_hold=settings.settle_hold,
                cycle_tol=settings.cycle_tol, workers=workers, executor=executor)
     t, rec = None, None
