@@ -86,7 +86,13 @@ def test_stage_solve_equals_dense_solve(control, elements):
     if control is None:
         r[0] = r[n] = 0.0
     u = r.copy()
-    I._stage_solve(fp, ip, n, g, wk, cor, u)
+    y0 = rng.standard_normal(2 * n)
+    y = y0.copy()
+    I._stage_solve(fp, ip, n, g, wk, cor, u, y, False)
+    assert np.array_equal(y, y0)  # into=False: y untouched
+    u2 = r.copy()
+    I._stage_solve(fp, ip, n, g, wk, cor, u2, y, True)
+    assert np.array_equal(u2, u) and np.array_equal(y, y0 + u)  # into=True: y += U, fused
 
     law = params.bit_rock
     wb, wt = z[2 * n - 1], z[n]
@@ -133,7 +139,7 @@ def test_speed_system_equals_solve_banded():
     want = scipy.linalg.solve_banded((1, 1), ab, b)
     u = np.zeros(2 * n)
     u[n:] = b / np.diag(M)
-    I._stage_solve(fp, ip, n, g, wk, cor, u)
+    I._stage_solve(fp, ip, n, g, wk, cor, u, u, False)
     np.testing.assert_allclose(u[n:], want, rtol=1e-12, atol=1e-14 * np.abs(want).max())
     np.testing.assert_allclose(u[:n], g * want, rtol=1e-12, atol=1e-14 * g * np.abs(want).max())
 
@@ -242,13 +248,18 @@ def test_method_choice():
     assert fp[E.F_DT] == pytest.approx(min(0.02, 1.5 / w_max), rel=1e-12)
     fp, ip = rows(SHORT, None, "rk4")
     assert ip[E.I_METHOD] == E.METHOD_RK4
-    # the tridiagonal ω_max against the dense pencil, both tops, on the 104-element land well
+    # the tridiagonal ω_max and lowest frequencies against the dense pencil (scipy's
+    # generalized eigh), both tops, on the 104-element land well
     from stickslip.models.modes import natural_frequencies
     chain = Parameters.from_toml(
         Path(__file__).parents[1] / "examples" / "land_well_5km.toml").chain()
-    for top, count in (("fixed", chain.elements), ("free", chain.elements)):
-        want = natural_frequencies(chain, top, count)[-1]
-        assert I.highest_frequency(chain, top) == pytest.approx(want, rel=1e-12)
+    M, K, _ = chain.matrices()
+    for top, r0, skip in (("fixed", 1, 0), ("free", 0, 1)):
+        dense = np.sqrt(np.clip(scipy.linalg.eigh(K[r0:, r0:], M[r0:, r0:], eigvals_only=True),
+                                0.0, None))
+        assert I.highest_frequency(chain, top) == pytest.approx(dense[-1], rel=1e-12)
+        np.testing.assert_allclose(natural_frequencies(chain, top, 5), dense[skip:skip + 5],
+                                   rtol=1e-11)
     fp, ip = rows(Parameters(), None, "auto")
     assert ip[E.I_METHOD] == E.METHOD_RK4
     with pytest.raises(InputError, match="integrator: 'implicit' integrates a string from"):

@@ -117,6 +117,18 @@ def test_a_blow_up_is_reported_as_diverged():
     assert b.metrics["sss"][1] == simulate(100.0, 245.0, control=S3A, record=False).sss
 
 
+def test_a_chain_blow_up_is_reported_as_diverged():
+    """The same unstable loop on an 8-element string from geometry (the implicit kernel and
+    the long state's divergence test, engine._chain_finite_long): diverged, in a batch
+    whose other case is not."""
+    import reference_chain as rc
+    params = Parameters(string=rc.short_string(8))
+    b = simulate_batch([100.0, 100.0], [245.0, 245.0], controls=[UNSTABLE, S3A], params=params,
+                       settings=SimSettings(duration=40.0))
+    assert list(b.metrics["status"][:1]) == ["diverged"] and b.metrics["status"][1] != "diverged"
+    assert np.isnan(b.metrics["sss"][0]) and np.isfinite(b.metrics["sss"][1])
+
+
 def test_tuning_cost_of_a_real_divergence_is_the_penalty():
     c = T.CostFunction(get_strategy("s4"), [100.0], [245.0], params=PARAMS,
                        settings=SimSettings(duration=40.0), init="rest")

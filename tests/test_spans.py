@@ -6,12 +6,19 @@ parent's memory, of floats and of integers, and they are registered with numba a
 their array. Without that registration numba's dead-code elimination, after inlining the
 right-hand side into the kernel, dropped the bit node's stores made through a span (a
 100-node RK4 run then diverged in its first step); the small functions here do not trigger
-that elimination, so the registration is checked directly."""
+that elimination, so the registration is checked directly. The bit-pattern views
+(``bit_span``) carry the kernel's vectorised maxima: the implicit step's error estimate and
+the long state's divergence test, checked here against their float definitions on states
+with NaN, ±inf and values at the 1e9 bound."""
 import numpy as np
 from numba import njit
 from numba.core import ir_utils
 
-from stickslip.core.spans import span, tail
+import pytest
+
+from stickslip.core import engine as E
+from stickslip.core import integrators as I
+from stickslip.core.spans import bit_span, from_bits, span, tail
 
 
 @njit
@@ -64,5 +71,73 @@ def test_stores_through_a_span_reach_the_array():
 
 
 def test_spans_are_registered_as_views_of_their_array():
-    for name in ("span", "tail"):
+    for name in ("span", "tail", "bit_span"):
         assert (name, "stickslip.core.spans") in ir_utils.alias_func_extensions
+
+
+@njit
+def _bits_back(a, i):
+    return from_bits(bit_span(a, 0, a.size)[i])
+
+
+def test_bit_span_reads_the_doubles_bits():
+    a = np.array([1.5, -0.0, np.inf, np.nan, 1e-310])
+    np.testing.assert_array_equal(_bit_view(a), a.view(np.int64))
+    for i in range(a.size):
+        assert np.array_equal(np.float64(_bits_back(a, i)), a[i], equal_nan=True)
+
+
+@njit
+def _bit_view(a):
+    return bit_span(a, 0, a.size).copy()
+
+
+def _states(n, rng):
+    """Random chain states (angles, speeds, 3 controller states) with one bad entry."""
+    for bad in (None, np.nan, np.inf, -np.inf, 1e9, -1e9, np.nextafter(1e9, 2e9), 5e300):
+        for where in ("angle", "speed", "ctrl"):
+            z = rng.standard_normal(2 * n + 3) * 10.0
+            if bad is not None:
+                z[{"angle": 2, "speed": n + 1, "ctrl": 2 * n + 1}[where]] = bad
+            yield z
+
+
+@njit
+def _finite_long(y, n):
+    return E._chain_finite_long(y, n)
+
+
+@njit
+def _finite(y, n):
+    return E._chain_finite(y, n)
+
+
+def test_long_divergence_test_equals_the_float_one():
+    """_chain_finite_long (bit maxima) against _chain_finite (float comparisons) and their
+    definition: all entries finite and every node speed within 1e9."""
+    rng = np.random.default_rng(11)
+    n = 7
+    for z in _states(n, rng):
+        want = bool(np.all(np.isfinite(z)) and np.all(np.abs(z[n:2 * n]) <= 1e9))
+        assert _finite_long(z, n) == want == _finite(z, n), z
+
+
+@pytest.mark.parametrize("n", [2, 5, 101])
+def test_error_estimate_equals_the_float_maximum(n):
+    """The implicit step's error estimate (bit maxima) against max(|U_w|, wn |U_φ|) /
+    (LOCAL_TOL w_ref) in floats, NaN left out (as numba's max leaves it out)."""
+    rng = np.random.default_rng(n)
+    fp = np.zeros(E.NF)
+    fp[E.F_WREF], fp[E.F_WN] = 2 * np.pi, 0.81
+    for z in _states(n, rng):
+        u = z[:2 * n]
+        a = np.abs(u)
+        sc = 1.0 / (I.LOCAL_TOL * fp[E.F_WREF])  # the estimate's own scaling, as written
+        w = np.max(np.where(np.isnan(a[n:]), 0.0, a[n:])) * sc
+        p = np.max(np.where(np.isnan(a[:n]), 0.0, a[:n])) * fp[E.F_WN] * sc
+        assert _error(fp, n, u.copy()) == max(w, p)
+
+
+@njit
+def _error(fp, n, u):
+    return I._error(fp, n, u)

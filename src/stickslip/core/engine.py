@@ -94,7 +94,7 @@ from numba import njit, prange
 
 from ..control import parts as _cp
 from ..models.bitrock import N_COEF, compiled_torque
-from .spans import keep, span, stack_like, tail
+from .spans import bit_span, keep, span, stack_like, tail
 
 # --- layout of the per-case parameter rows ------------------------------------------------
 F_I, F_I0, F_K, F_C, F_WREF, F_WOB, F_KP1, F_KP2, F_KD1, F_KD2, F_KW, F_WLIM = range(12)
@@ -506,6 +506,11 @@ def rhs_point(fp, ip, z):
 # --- the step ------------------------------------------------------------------------------
 
 N_SUB = 32  # RK4 substeps of a step in which the weight-on-bit saturation switches
+#: a double's bits (see _chain_finite_long): the mask that clears the sign; inf's pattern; 1e9's,
+#: the node speed [rad/s] above which a run counts as diverged
+_ABS_BITS = np.int64(0x7FFFFFFFFFFFFFFF)
+_INF_BITS = np.int64(0x7FF0000000000000)
+_WMAX_BITS = np.float64(1e9).view(np.int64)
 
 
 @njit(cache=True, inline="always")
@@ -585,7 +590,8 @@ def _step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk
 
 @njit(cache=True, inline="always")
 def _chain_finite(y, n):
-    """The state is finite and no node speed absurdly large (else: diverged)."""
+    """The state is finite and no node speed absurdly large (|w| <= 1e9; else: diverged).
+    (A sized case's state, a few numbers that stay in registers.)"""
     for i in range(y.size):
         if not math.isfinite(y[i]):
             return False
@@ -593,6 +599,23 @@ def _chain_finite(y, n):
         if abs(y[i]) > 1e9:
             return False
     return True
+
+
+@njit(cache=True, inline="always")
+def _chain_finite_long(y, n):
+    """:func:`_chain_finite` for a long state: as integer maxima of the bit patterns with
+    the sign cleared (spans.bit_span: the order of non-negative doubles, inf above them,
+    NaN above inf), in one pass with no early exit: those loops vectorise, where float
+    comparisons with an exit do not (a 101-node chain: 0.19 → 0.025 µs a step)."""
+    b = bit_span(y, 0, y.size)
+    ma = 0
+    ms = 0
+    for i in range(n):
+        ma = max(ma, b[i] & _ABS_BITS)
+        ms = max(ms, b[n + i] & _ABS_BITS)
+    for i in range(2 * n, y.size):
+        ma = max(ma, b[i] & _ABS_BITS)
+    return ma < _INF_BITS and ms <= _WMAX_BITS
 
 
 @njit(cache=True, inline="always")
@@ -767,7 +790,7 @@ def _run_case(fp, ip, z_init, tok, settle_tol, settle_hold, cycle_tol, out, rec)
     while t < t_end - 1e-9 * dt:
         h = min(dt, t_end - t)
         de2 = _step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk, tok)
-        if not _chain_finite(y, n):
+        if not (_chain_finite(y, n) if len(tok) > 0 else _chain_finite_long(y, n)):
             status = ST_DIVERGED
             break
         t_new = t + h
@@ -851,9 +874,13 @@ def _run_case(fp, ip, z_init, tok, settle_tol, settle_hold, cycle_tol, out, rec)
             t_prev_cross = tc + shift  # the same phase, after the skipped periods
             have_prev = True
 
-        for i in range(m):  # (copies, not swaps: a sized case's buffers stay in registers)
-            z[i] = y[i]
-            d[i] = nd[i]
+        if len(tok) > 0:  # copies: a sized case's buffers stay in registers
+            for i in range(m):
+                z[i] = y[i]
+                d[i] = nd[i]
+        else:  # swaps: spans of the case's memory block, no pass over the state
+            z, y = y, z
+            d, nd = nd, d
         t = t_new
         if rec_every > 0 and step % rec_every == 0:
             j = step // rec_every

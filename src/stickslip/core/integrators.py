@@ -57,12 +57,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.linalg
 from numba import njit
 
 from . import engine as E
 from ..models.bitrock import compiled_slope, compiled_torque
-from .spans import span, tail
+from ..models.modes import frequencies_by_index
+from .spans import _address, bit_span, from_bits, span, tail
 
 #: RODAS3's coefficients (module docstring); GAMMA is the method's diagonal γ
 GAMMA = 0.5
@@ -74,6 +74,9 @@ INTEGRATORS = ("auto", "rk4", "implicit", "imex")
 LOCAL_TOL = 1e-4
 #: the smallest error-controlled substep, as a fraction of the step (then accepted as is)
 MIN_SUBSTEP = 1e-6
+#: a double's bits: the mask that clears the sign, and inf's pattern (NaN's lie above it)
+_ABS = np.int64(0x7FFFFFFFFFFFFFFF)
+_INF = np.int64(0x7FF0000000000000)
 
 
 # --- the bit node's tangent -----------------------------------------------------------------
@@ -167,16 +170,13 @@ def _refresh(fp, ip, n, h, wk):
     wk[W_DLAST] = dg[nb]
     wk[W_CTOP] = c_top
     k = i0 + (n - i0) // 2
-    for i in range(i0, k):   # downwards: the top rows
-        p = dg[i] - (off[i - 1] * fe[i - 1] if i > i0 else 0.0)
-        ipv[i] = 1.0 / p
-        fe[i] = off[i] * ipv[i]
-        ml[i] = off[i - 1] * ipv[i] if i > i0 else 0.0
-    for i in range(nb, k, -1):   # upwards: the bottom rows
-        p = dg[i] - (off[i] * fe[i + 1] if i < nb else 0.0)
-        ipv[i] = 1.0 / p
-        fe[i] = off[i - 1] * ipv[i]
-        ml[i] = off[i] * ipv[i] if i < nb else 0.0
+    nbot = nb - k
+    # both halves in one loop (two chains of divisions side by side, as in _a0_sweeps)
+    for j in range(nbot):
+        _eliminate_down(i0 + j, i0, dg, off, ipv, fe, ml)
+        _eliminate_up(nb - j, nb, dg, off, ipv, fe, ml)
+    if k - i0 > nbot:
+        _eliminate_down(k - 1, i0, dg, off, ipv, fe, ml)
     offl = off[k - 1] if k > i0 else 0.0
     offr = off[k] if k < nb else 0.0
     p = dg[k] - (offl * fe[k - 1] if k > i0 else 0.0) - (offr * fe[k + 1] if k < nb else 0.0)
@@ -196,14 +196,53 @@ def _refresh(fp, ip, n, h, wk):
     wk[W_KEY] = h
 
 
-@njit(cache=True, fastmath={"contract"}, inline="always")
+@njit(cache=True, inline="always")
+def _eliminate_down(i, i0, dg, off, ipv, fe, ml):
+    """Row i of the top half (rows i0..k-1) eliminated downwards: pivot, its factor
+    ``f_i = A0[i, i+1] / p_i`` and multiplier ``A0[i, i-1] / p_i``."""
+    p = dg[i] - (off[i - 1] * fe[i - 1] if i > i0 else 0.0)
+    ipv[i] = 1.0 / p
+    fe[i] = off[i] * ipv[i]
+    ml[i] = off[i - 1] * ipv[i] if i > i0 else 0.0
+
+
+@njit(cache=True, inline="always")
+def _eliminate_up(i, nb, dg, off, ipv, fe, ml):
+    """Row i of the bottom half (rows k+1..nb) eliminated upwards."""
+    p = dg[i] - (off[i] * fe[i + 1] if i < nb else 0.0)
+    ipv[i] = 1.0 / p
+    fe[i] = off[i - 1] * ipv[i]
+    ml[i] = off[i] * ipv[i] if i < nb else 0.0
+
+
+@njit(cache=True, inline="always")
 def _a0_solve(n, i0, wk, x):
-    """Solve A0 x = r in place on x[i0:n] (x[:i0] untouched) with the twisted factors: the
-    two half sweeps to the middle row, then outwards; each loop runs both halves. (Both
-    loops are bound by the latency of their two recurrences; the index arithmetic and
-    numba's wraparound selects run beside them. Four chains, two such blocks coupled by
-    Woodbury, measured slower: the loop is then bound by its instruction count.)"""
-    ipv, ml, fe, ine, gk, q0, qb = _views(wk, n)
+    """Solve A0 x = r in place on x[i0:n] (x[:i0] untouched) with the twisted factors:
+    each row scaled by its 1/pivot, then :func:`_a0_sweeps`."""
+    ipv = span(wk, W0, n)
+    for i in range(i0, n):
+        x[i] *= ipv[i]
+    _a0_sweeps(n, i0, wk, x)
+
+
+@njit(cache=True, fastmath={"contract"}, inline="always")
+def _a0_sweeps(n, i0, wk, x):
+    """:func:`_a0_solve`'s two sweeps on x[i0:n], each row already scaled by its 1/pivot:
+    the two half sweeps to the middle row, then outwards; each loop runs both halves.
+
+    Both loops are bound by the latency of their two recurrences, one fused multiply-add a
+    row: the scaling is done before, in a loop that vectorises (in :func:`_stage_solve`,
+    fused into the loop that builds the right-hand side), so the recurrence is ``y_i = x_i
+    − l_i y_{i−1}`` and not ``x_i/p_i − l_i y_{i−1}``, which the compiler had fused the
+    wrong way: a multiply and a fused multiply-subtract on the chain. The rows are read
+    through raw pointers: an array's index gets numba's negative-index wraparound select,
+    which made these loops bound by their instruction count instead. (Four chains, two
+    such blocks coupled by Woodbury, measured slower, with the wraparound selects and
+    again without them: their short remainders and the coupling's pass cost more than the
+    shorter recurrences save.)"""
+    px = _address(x, 0)
+    ml = _address(wk, W0 + n)
+    fe = _address(wk, W0 + 2 * n)
     nb = n - 1
     k = int(wk[W_MID])
     nt = k - i0        # top rows i0..k-1; nt == nbot or nbot + 1
@@ -213,27 +252,28 @@ def _a0_solve(n, i0, wk, x):
     for j in range(nbot):   # towards the middle: top rows downwards, bottom rows upwards
         it = i0 + j
         ib = nb - j
-        yt = x[it] * ipv[it] - ml[it] * yt
-        x[it] = yt
-        yb = x[ib] * ipv[ib] - ml[ib] * yb
-        x[ib] = yb
+        yt = px[it] - ml[it] * yt
+        px[it] = yt
+        yb = px[ib] - ml[ib] * yb
+        px[ib] = yb
     if nt > nbot:
         it = k - 1
-        yt = x[it] * ipv[it] - ml[it] * yt
-        x[it] = yt
-    xm = (x[k] - wk[W_OFFL] * yt - wk[W_OFFR] * yb) * wk[W_PMID]
-    x[k] = xm
+        yt = px[it] - ml[it] * yt
+        px[it] = yt
+    # the middle row (scaled by its 1/pivot as the others): x_k/p − (l y_{k−1} + r y_{k+1})/p
+    xm = px[k] - (wk[W_OFFL] * yt + wk[W_OFFR] * yb) * wk[W_PMID]
+    px[k] = xm
     vt = xm
     vb = xm
     for j in range(nbot):   # outwards
         it = k - 1 - j
-        vt = x[it] - fe[it] * vt
-        x[it] = vt
+        vt = px[it] - fe[it] * vt
+        px[it] = vt
         ib = k + 1 + j
-        vb = x[ib] - fe[ib] * vb
-        x[ib] = vb
+        vb = px[ib] - fe[ib] * vb
+        px[ib] = vb
     if nt > nbot:
-        x[i0] = x[i0] - fe[i0] * vt
+        px[i0] = px[i0] - fe[i0] * vt
 
 
 @njit(cache=True)
@@ -276,12 +316,13 @@ def _woodbury(ip, n, cor, x):
 
 
 @njit(cache=True, fastmath={"contract"})
-def _stage_solve(fp, ip, n, g, wk, cor, u):
+def _stage_solve(fp, ip, n, g, wk, cor, u, y, into):
     """``u`` holds R = g · (the stage's right-hand side); replace it by U solving
     (I − g J) U = R: the speeds' right-hand side M R_w + g P R_φ (P = −(K + K_c)) row by
     row; the speed system A U_w = (that): A0's solve, then Woodbury's correction ``U_w −=
     A0^-1 [e_0, e_bit] cor [x_0, x_bit]`` (``cor`` from :func:`_prepare`; A0^-1 e_0 = 0 under
-    imposed speed, A0^-1 e_bit is 0 at node 0), in one pass with U_φ = R_φ + g U_w."""
+    imposed speed, A0^-1 e_bit is 0 at node 0), in one pass with U_φ = R_φ + g U_w, and with
+    ``y += U`` if ``into`` (the stage point's update, fused into that pass)."""
     ipv, ml, fe, ine, gk, q0, qb = _views(wk, n)
     nb = n - 1
     imposed = ip[E.I_MODEL] == E.MODEL_IMPOSED
@@ -291,17 +332,50 @@ def _stage_solve(fp, ip, n, g, wk, cor, u):
         w[0] = 0.0
     else:
         w[0] = (ine[0] * w[0] - gk[0] * (ph[0] - ph[1])
-                - g * (fp[E.F_KP1] * ph[0] + fp[E.F_KP2] * ph[nb]))
+                - g * (fp[E.F_KP1] * ph[0] + fp[E.F_KP2] * ph[nb])) * ipv[0]
     for i in range(1, nb):
-        w[i] = ine[i] * w[i] + gk[i - 1] * (ph[i - 1] - ph[i]) - gk[i] * (ph[i] - ph[i + 1])
-    w[nb] = ine[nb] * w[nb] + gk[nb - 1] * (ph[nb - 1] - ph[nb])
-    _a0_solve(n, _first_row(ip), wk, w)
+        w[i] = (ine[i] * w[i] + gk[i - 1] * (ph[i - 1] - ph[i])
+                - gk[i] * (ph[i] - ph[i + 1])) * ipv[i]
+    w[nb] = (ine[nb] * w[nb] + gk[nb - 1] * (ph[nb - 1] - ph[nb])) * ipv[nb]
+    _a0_sweeps(n, _first_row(ip), wk, w)
     c0, c1 = _woodbury(ip, n, cor, w)
-    for i in range(n):
-        w[i] -= q0[i] * c0 + qb[i] * c1
-        ph[i] += g * w[i]
-    if imposed:
-        ph[0] = 0.0
+    w[0] -= q0[0] * c0 + qb[0] * c1
+    ph[0] = 0.0 if imposed else ph[0] + g * w[0]
+    if into:
+        y[0] += ph[0]
+        y[n] += w[0]
+    if c0 == 0.0:   # no top-drive column (imposed speed): its loads left out
+        _correct(ph, w, qb, qb, n, 0.0, c1, g, y, into, False)
+    else:
+        _correct(ph, w, q0, qb, n, c0, c1, g, y, into, True)
+
+
+@njit(cache=True, fastmath={"contract"}, inline="always")
+def _correct(ph, w, q0, qb, n, c0, c1, g, y, into, top):
+    """:func:`_stage_solve`'s last pass, rows 1..n-1: U_w −= c0 A0^-1 e_0 + c1 A0^-1 e_bit
+    (the first term only if ``top``), U_φ += g U_w, and y += U if ``into``."""
+    yph = span(y, 0, n)
+    yw = tail(y, n)
+    if top and into:
+        for i in range(1, n):
+            w[i] -= q0[i] * c0 + qb[i] * c1
+            ph[i] += g * w[i]
+            yph[i] += ph[i]
+            yw[i] += w[i]
+    elif top:
+        for i in range(1, n):
+            w[i] -= q0[i] * c0 + qb[i] * c1
+            ph[i] += g * w[i]
+    elif into:
+        for i in range(1, n):
+            w[i] -= qb[i] * c1
+            ph[i] += g * w[i]
+            yph[i] += ph[i]
+            yw[i] += w[i]
+    else:
+        for i in range(1, n):
+            w[i] -= qb[i] * c1
+            ph[i] += g * w[i]
 
 
 @njit(cache=True)
@@ -314,24 +388,19 @@ def _rodas3(fp, ip, coef, n, z, d, h, y, u1, u2, u3, fs, u4, te, wk):
     ih = 1.0 / h
     for i in range(m):
         u1[i] = g * d[i]
-    _stage_solve(fp, ip, n, g, wk, cor, u1)
+    _stage_solve(fp, ip, n, g, wk, cor, u1, y, False)
     for i in range(m):
         u2[i] = g * (d[i] + C21 * ih * u1[i])
-    _stage_solve(fp, ip, n, g, wk, cor, u2)
-    for i in range(m):
         y[i] = z[i] + 2.0 * u1[i]
+    _stage_solve(fp, ip, n, g, wk, cor, u2, y, False)
     E._chain_rhs(fp, ip, coef, n, y, fs, te)
     for i in range(m):
         u3[i] = g * (fs[i] + ih * (C31 * u1[i] + C32 * u2[i]))
-    _stage_solve(fp, ip, n, g, wk, cor, u3)
-    for i in range(m):
-        y[i] += u3[i]
+    _stage_solve(fp, ip, n, g, wk, cor, u3, y, True)
     E._chain_rhs(fp, ip, coef, n, y, fs, te)
     for i in range(m):
         u4[i] = g * (fs[i] + ih * (C41 * u1[i] + C42 * u2[i] + C43 * u3[i]))
-    _stage_solve(fp, ip, n, g, wk, cor, u4)
-    for i in range(m):
-        y[i] += u4[i]
+    _stage_solve(fp, ip, n, g, wk, cor, u4, y, True)
 
 
 @njit(cache=True, inline="always")
@@ -352,20 +421,18 @@ def _error(fp, n, u4):
     and |U_4,φ| wn / w_ref (the settle norm's scaling, wn the first mode), over LOCAL_TOL."""
     sc = 1.0 / (LOCAL_TOL * fp[E.F_WREF])
     wn = fp[E.F_WN]
-    # four running maxima, not one: a single one is a chain of dependent max operations
-    # (the loop's latency); the maximum of the same numbers is the same number
-    e0, e1, e2, e3 = 0.0, 0.0, 0.0, 0.0
-    ph = span(u4, 0, n)
-    w = tail(u4, n)
-    for i in range(0, n - 1, 2):
-        e0 = max(e0, abs(w[i]) * sc)
-        e1 = max(e1, abs(ph[i]) * wn * sc)
-        e2 = max(e2, abs(w[i + 1]) * sc)
-        e3 = max(e3, abs(ph[i + 1]) * wn * sc)
-    if n % 2 == 1:
-        e0 = max(e0, abs(w[n - 1]) * sc)
-        e1 = max(e1, abs(ph[n - 1]) * wn * sc)
-    return max(max(e0, e1), max(e2, e3))
+    # max |U_4,φ| and max |U_4,w| as integer maxima of the bit patterns (bit_span: they
+    # vectorise, a float maximum does not; NaN left out, as numba's max leaves it out); the
+    # scalings are monotone, so max(|x|) · s is max(|x| · s) exactly
+    bits = bit_span(u4, 0, 2 * n)
+    mp = 0
+    mw = 0
+    for i in range(n):
+        a = bits[i] & _ABS
+        b = bits[n + i] & _ABS
+        mp = max(mp, a if a <= _INF else 0)
+        mw = max(mw, b if b <= _INF else 0)
+    return max(from_bits(mw) * sc, from_bits(mp) * wn * sc)
 
 
 @njit(cache=True)
@@ -465,24 +532,9 @@ def method_id(method: str, chain) -> int:
 
 def highest_frequency(chain, top: str) -> float:
     """ω_max [rad/s] of the undamped chain (``top`` "fixed": node 0 held; "free"): the
-    largest eigenvalue of M^-1/2 K M^-1/2, which is tridiagonal (an O(N) selection, where
-    modes.natural_frequencies factors the dense pencil; the two agree to rounding, tested)."""
-    k = np.asarray(chain.stiffness, float)
-    m = np.asarray(chain.inertia, float)
-    diag = np.zeros(m.size)
-    diag[:-1] += k
-    diag[1:] += k
-    off = -k
-    if top == "fixed":
-        diag, off, m = diag[1:], off[1:], m[1:]
-    s = 1.0 / np.sqrt(m)
-    diag = diag * s * s
-    off = off * s[:-1] * s[1:]
-    if diag.size == 1:
-        return math.sqrt(max(float(diag[0]), 0.0))
-    w2 = scipy.linalg.eigh_tridiagonal(diag, off, eigvals_only=True, select="i",
-                                       select_range=(diag.size - 1, diag.size - 1))
-    return math.sqrt(max(float(w2[0]), 0.0))
+    largest eigenvalue of M^-1/2 K M^-1/2, which is tridiagonal (an O(N) selection)."""
+    size = chain.inertia.size - (1 if top == "fixed" else 0)
+    return float(frequencies_by_index(chain, top, size - 1, size - 1)[0])
 
 
 def implicit_step(chain, control, dt_max: float) -> float:

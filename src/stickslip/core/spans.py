@@ -65,12 +65,48 @@ def keep(a, b):
     return None
 
 
+@intrinsic
+def _bits_address(typingctx, arr, start):
+    """A pointer to ``arr[start]`` of a contiguous 1-d float64 array, read as int64."""
+    if not (isinstance(arr, types.Array) and arr.ndim == 1 and arr.layout == "C"
+            and arr.dtype == types.float64 and isinstance(start, types.Integer)):
+        return None
+
+    def codegen(context, builder, sig, args):
+        ary = context.make_array(sig.args[0])(context, builder, args[0])
+        i = context.cast(builder, args[1], sig.args[1], types.intp)
+        ptr = builder.gep(ary.data, [i])
+        return builder.bitcast(ptr, llvm_ir.IntType(64).as_pointer())
+    return types.CPointer(types.int64)(arr, start), codegen
+
+
+@njit(cache=True)
+def bit_span(a, start, length):
+    """The float64 ``a[start:start + length]`` as int64 bit patterns, a :func:`span`. For a
+    double x >= 0 (sign bit cleared), the bits' integer order is x's order, with inf above
+    every finite x and NaN above inf: integer maxima of such bits vectorise, where a float
+    maximum (NaN-aware) does not."""
+    return numba.carray(_bits_address(a, start), length)
+
+
+@intrinsic
+def from_bits(typingctx, bits):
+    """The float64 whose bit pattern is the int64 ``bits``."""
+    if not (isinstance(bits, types.Integer) and bits.bitwidth == 64):
+        return None
+
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], llvm_ir.DoubleType())
+    return types.float64(bits), codegen
+
+
 def _aliases_first(lhs, args, alias_map, arg_aliases):
     ir_utils._add_alias(lhs, args[0].name, alias_map, arg_aliases)
 
 
 # numba's dead-code elimination (run after its IR inlining) drops stores into an array it
 # believes fresh: a call's result is, unless the call is known to return a view of its
-# argument. span and tail are such views: say so, as numba does for numpy's view functions
-for _f in ("span", "tail"):
+# argument. span, tail and bit_span are such views: say so, as numba does for numpy's view
+# functions
+for _f in ("span", "tail", "bit_span"):
     ir_utils.alias_func_extensions[(_f, __name__)] = _aliases_first

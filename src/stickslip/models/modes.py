@@ -1,6 +1,7 @@
 """Natural frequencies and mode shapes of a torsional chain; the continuum references.
 
-Lumped: K φ = ω² M φ (scipy.linalg.eigh, generalized symmetric) on the undamped chain,
+Lumped: K φ = ω² M φ (scipy.linalg.eigh, generalized symmetric; the frequencies alone from
+the equivalent tridiagonal M^-1/2 K M^-1/2, scipy.linalg.eigh_tridiagonal) on the undamped chain,
 with the top held (``top="fixed"``: node 0 removed, as under imposed top-drive speed) or free
 (``top="free"``: node 0 with its inertia; the rigid-body mode ω = 0 is left out).
 Continuum: the exact frequencies of the sections as continuous shafts (transfer matrices),
@@ -81,10 +82,36 @@ def modes(chain: Chain, top: str = "fixed", count: int | None = None) -> ModalRe
 
 
 def natural_frequencies(chain: Chain, top: str = "fixed", count: int | None = None) -> np.ndarray:
-    """The ``count`` lowest natural frequencies [rad/s] (eigenvalues only)."""
-    m, k, _, _, skip = _reduced(chain, top)
-    count = _count("count", count, m.shape[0] - skip)
-    w2 = scipy.linalg.eigh(k, m, eigvals_only=True, subset_by_index=[skip, skip + count - 1])
+    """The ``count`` lowest natural frequencies [rad/s] (eigenvalues only): those of the
+    symmetric tridiagonal M^-1/2 K M^-1/2 (M the lumped inertias, diagonal), selected by
+    index in O(N) per eigenvalue, where the dense pencil of :func:`modes` costs O(N³) (the
+    two agree to rounding, tested)."""
+    v.choice("top", top, TOPS)
+    skip = 0 if top == "fixed" else 1
+    size = chain.inertia.size - (1 if top == "fixed" else 0)
+    count = _count("count", count, size - skip)
+    return frequencies_by_index(chain, top, skip, skip + count - 1)
+
+
+def frequencies_by_index(chain: Chain, top: str, lo: int, hi: int) -> np.ndarray:
+    """Natural frequencies [rad/s] number lo..hi (from 0, ascending; with a free top number
+    0 is the rigid-body mode) of the undamped chain, by the tridiagonal M^-1/2 K M^-1/2."""
+    k = np.asarray(chain.stiffness, float)
+    m = np.asarray(chain.inertia, float)
+    diag = np.zeros(m.size)
+    diag[:-1] += k
+    diag[1:] += k
+    off = -k
+    if top == "fixed":
+        diag, off, m = diag[1:], off[1:], m[1:]
+    s = 1.0 / np.sqrt(m)
+    diag = diag * s * s
+    off = off * s[:-1] * s[1:]
+    if diag.size == 1:
+        w2 = diag[lo:hi + 1]
+    else:
+        w2 = scipy.linalg.eigh_tridiagonal(diag, off, eigvals_only=True, select="i",
+                                           select_range=(lo, hi))
     return np.sqrt(np.clip(w2, 0.0, None))
 
 
