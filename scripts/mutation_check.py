@@ -178,7 +178,7 @@ MUTATIONS: list[Mutation] = [
        f"{T_PG}::test_tuning_cost_of_a_real_divergence_is_the_penalty"],
       "divergence guard removed (non-finite or huge states are integrated on)"),
     M("engine-divergence-guard-long", "core/engine.py",
-      "return ma < _INF_BITS and ms <= _WMAX_BITS",
+      "return ma < INF_BITS and ms <= _WMAX_BITS",
       "return True",
       ["tests/test_spans.py::test_long_divergence_test_equals_the_float_one",
        f"{T_PG}::test_a_chain_blow_up_is_reported_as_diverged"],

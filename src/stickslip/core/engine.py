@@ -91,10 +91,9 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-
 from ..control import parts as _cp
 from ..models.bitrock import N_COEF, compiled_torque
-from .spans import bit_span, keep, span, stack_like, tail
+from .spans import ABS_MASK, INF_BITS, bit_span, keep, span, stack_like, tail
 
 # --- layout of the per-case parameter rows ------------------------------------------------
 F_I, F_I0, F_K, F_C, F_WREF, F_WOB, F_KP1, F_KP2, F_KD1, F_KD2, F_KW, F_WLIM = range(12)
@@ -506,10 +505,8 @@ def rhs_point(fp, ip, z):
 # --- the step ------------------------------------------------------------------------------
 
 N_SUB = 32  # RK4 substeps of a step in which the weight-on-bit saturation switches
-#: a double's bits (see _chain_finite_long): the mask that clears the sign; inf's pattern; 1e9's,
-#: the node speed [rad/s] above which a run counts as diverged
-_ABS_BITS = np.int64(0x7FFFFFFFFFFFFFFF)
-_INF_BITS = np.int64(0x7FF0000000000000)
+#: the bits of 1e9, the node speed [rad/s] above which a run counts as diverged
+#: (_chain_finite_long)
 _WMAX_BITS = np.float64(1e9).view(np.int64)
 
 
@@ -611,11 +608,11 @@ def _chain_finite_long(y, n):
     ma = 0
     ms = 0
     for i in range(n):
-        ma = max(ma, b[i] & _ABS_BITS)
-        ms = max(ms, b[n + i] & _ABS_BITS)
+        ma = max(ma, b[i] & ABS_MASK)
+        ms = max(ms, b[n + i] & ABS_MASK)
     for i in range(2 * n, y.size):
-        ma = max(ma, b[i] & _ABS_BITS)
-    return ma < _INF_BITS and ms <= _WMAX_BITS
+        ma = max(ma, b[i] & ABS_MASK)
+    return ma < INF_BITS and ms <= _WMAX_BITS
 
 
 @njit(cache=True, inline="always")

@@ -62,7 +62,7 @@ from numba import njit
 from . import engine as E
 from ..models.bitrock import compiled_slope, compiled_torque
 from ..models.modes import frequencies_by_index
-from .spans import _address, bit_span, from_bits, span, tail
+from .spans import ABS_MASK, INF_BITS, _address, bit_span, from_bits, span, tail
 
 #: RODAS3's coefficients (module docstring); GAMMA is the method's diagonal γ
 GAMMA = 0.5
@@ -74,9 +74,6 @@ INTEGRATORS = ("auto", "rk4", "implicit", "imex")
 LOCAL_TOL = 1e-4
 #: the smallest error-controlled substep, as a fraction of the step (then accepted as is)
 MIN_SUBSTEP = 1e-6
-#: a double's bits: the mask that clears the sign, and inf's pattern (NaN's lie above it)
-_ABS = np.int64(0x7FFFFFFFFFFFFFFF)
-_INF = np.int64(0x7FF0000000000000)
 
 
 # --- the bit node's tangent -----------------------------------------------------------------
@@ -107,8 +104,8 @@ def _wob_gain(fp, ip, wtop, wbit):
 # A0^-1 e_0 and A0^-1 e_bit (cached with the factors), so nothing of size N is refactored
 # per step. The case's persistent work array ``wk`` (zeros at the case's start,
 # work_size(n) floats):
-W_KEY, W_DLAST, W_CTOP, W_MID, W_PMID, W_OFFL, W_OFFR = range(7)  # h cached for; A0's bit
-W0 = 7  # diagonal; A[0, bit]; the middle row, its 1/pivot, its sub- and super-diagonal
+W_KEY, W_CTOP, W_MID, W_PMID, W_OFFL, W_OFFR = range(6)  # h cached for; A[0, bit]; the
+W0 = 6  # middle row, its 1/pivot, its sub- and super-diagonal
 
 
 @njit(cache=True)
@@ -167,7 +164,6 @@ def _refresh(fp, ip, n, h, wk):
     if i0 == 0:
         dg[0] += g * fp[E.F_KD1] + g * g * fp[E.F_KP1]
         c_top = g * fp[E.F_KD2] + g * g * fp[E.F_KP2]   # A[0, bit]
-    wk[W_DLAST] = dg[nb]
     wk[W_CTOP] = c_top
     k = i0 + (n - i0) // 2
     nbot = nb - k
@@ -230,8 +226,8 @@ def _a0_sweeps(n, i0, wk, x):
     """:func:`_a0_solve`'s two sweeps on x[i0:n], each row already scaled by its 1/pivot:
     the two half sweeps to the middle row, then outwards; each loop runs both halves.
 
-    Both loops are bound by the latency of their two recurrences, one fused multiply-add a
-    row: the scaling is done before, in a loop that vectorises (in :func:`_stage_solve`,
+    In isolation both loops are bound by the latency of their two recurrences, one fused
+    multiply-add a row (in the kernel that latency overlaps the work around it): the scaling is done before, in a loop that vectorises (in :func:`_stage_solve`,
     fused into the loop that builds the right-hand side), so the recurrence is ``y_i = x_i
     − l_i y_{i−1}`` and not ``x_i/p_i − l_i y_{i−1}``, which the compiler had fused the
     wrong way: a multiply and a fused multiply-subtract on the chain. The rows are read
@@ -428,10 +424,10 @@ def _error(fp, n, u4):
     mp = 0
     mw = 0
     for i in range(n):
-        a = bits[i] & _ABS
-        b = bits[n + i] & _ABS
-        mp = max(mp, a if a <= _INF else 0)
-        mw = max(mw, b if b <= _INF else 0)
+        a = bits[i] & ABS_MASK
+        b = bits[n + i] & ABS_MASK
+        mp = max(mp, a if a <= INF_BITS else 0)
+        mw = max(mw, b if b <= INF_BITS else 0)
     return max(from_bits(mw) * sc, from_bits(mp) * wn * sc)
 
 

@@ -13,6 +13,7 @@ made and dropped inside a call that holds ``a``, never returned out of the kerne
 from __future__ import annotations
 
 import numba
+import numpy as np
 from llvmlite import ir as llvm_ir
 from numba import njit
 from numba.core import cgutils, ir_utils, types
@@ -63,6 +64,11 @@ def keep(a, b):
     """Nothing: a use of ``a`` and ``b``, so that numba, which frees an array after its last
     use, keeps the memory of spans over them until this call."""
     return None
+
+
+#: a double's bits: the mask that clears the sign, and inf's pattern (NaN's lie above it)
+ABS_MASK = np.int64(0x7FFFFFFFFFFFFFFF)
+INF_BITS = np.int64(0x7FF0000000000000)
 
 
 @intrinsic
