@@ -42,7 +42,8 @@ DEFAULT_GAINS = {"kP": 1e4, "kD": 100.0, "kW": 10.0, "kP1": 1e4, "kP2": 0.0, "kD
                  "kD2": 0.0}
 FIELDS = ("rpm", "wob", "init", "duration", "window_start", "strategy", "string",
           *GAIN_FIELDS, "map_rpm", "map_wob", "map_method", "map_file", "log_file")
-EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
+#: the example strings, shipped with the package (the repository's ``examples/`` links here)
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "examples"
 
 
 class FieldError(v.InputError):
