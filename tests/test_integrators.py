@@ -60,7 +60,7 @@ def slip_state(params, control, n):
     return z
 
 
-@pytest.mark.parametrize("elements", [1, 2, 3, 8])
+@pytest.mark.parametrize("elements", [1, 2, 3, 4, 5, 6, 7, 8, 13])
 @pytest.mark.parametrize("control", [None, S2, S4_PD], ids=["imposed", "s2", "s4_pd"])
 def test_stage_solve_equals_dense_solve(control, elements):
     """One stage: (I − γhJ) U = R solved by _prepare/_stage_solve (the twisted factorisation

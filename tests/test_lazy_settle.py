@@ -92,3 +92,35 @@ def test_lazy_settle_must_be_a_bool():
     from stickslip.validation import InputError
     with pytest.raises(InputError, match="lazy_settle must be True or False"):
         prepare([60.0], [245.0], lazy_settle="yes")
+
+
+@pytest.mark.parametrize("rel", [False, True])
+def test_the_vectorised_pretest_skips_only_settle_tests_that_fail(rel):
+    """engine._chain_settle_far (the same sum of squares reassociated, so that it vectorises)
+    says "far" only where the ordered engine._chain_settle_dev is above the tolerance, and
+    says it wherever that is above it by more than the 1e-9 margin: deviations from 1e-3 to
+    1e3 times the tolerance, and at the tolerance within ±1e-12 and ±1e-7 relative, on a
+    101-node chain with 4 controller states."""
+    rng = np.random.default_rng(3)
+    n, ns = 101, 4
+    m = 2 * n + ns
+    wn, wr, kappa, tol = 2.3, 6.28, 7.0, 1e-6
+    zq = rng.standard_normal(m)
+    zq[n:2 * n] = wr
+    sc = rng.uniform(0.5, 2.0, ns)
+    near = [1 - 1e-7, 1 - 1e-12, 1 + 1e-12, 1 + 1e-7]
+    factors = np.concatenate([10.0 ** rng.uniform(-3, 3, 200), np.repeat(near, 25)])
+    far_seen = near_seen = 0
+    for f in factors:
+        d = rng.standard_normal(m) * 10.0 ** rng.uniform(-2, 2, m)  # mixed magnitudes
+        unit = E._chain_settle_dev(zq + d, zq, n, wn, wr, kappa, sc, rel)
+        z = zq + d * (f * tol / unit)
+        dev = E._chain_settle_dev(z, zq, n, wn, wr, kappa, sc, rel)
+        far = E._chain_settle_far(z, zq, n, wn, wr, kappa, sc, rel, tol)
+        if far:
+            assert dev > tol
+            far_seen += 1
+        if dev > tol * (1 + 1e-8):
+            assert far, (f, dev / tol)
+        near_seen += dev <= tol
+    assert far_seen > 100 and near_seen > 100

@@ -655,6 +655,39 @@ def _chain_settle_dev(z, zq, n, wn, wr, kappa, sc, rel):
     return kappa * math.sqrt(s) / wr
 
 
+@njit(cache=True, fastmath={"reassoc"})
+def _chain_settle_far(z, zq, n, wn, wr, kappa, sc, rel, tol):
+    """True when :func:`_chain_settle_dev` is surely above ``tol``: the same sum of squares
+    in any order (reassociated, so it vectorises, where the ordered sum is a serial chain
+    of additions: ~6 % of a 101-node chain's kernel), compared with a margin of 1e-9 that
+    is far above the two sums' difference: the same terms (not contracted), all
+    non-negative, so at most ~2 m eps relative, and both sums are 0 only together. A long
+    case far from its equilibrium, the usual step, then skips the ordered sum; one that may
+    be within ``tol`` gets it, so the test's outcome and ``dev`` are unchanged. (Not
+    inlined: an inlined function is compiled with its caller's flags, without reassoc;
+    its loops index spans from 0, so that no index gets numba's wraparound select.)"""
+    ns = z.size - 2 * n
+    zc = span(z, 2 * n, ns)
+    qc = span(zq, 2 * n, ns)
+    w = span(z, n, n)
+    s = 0.0
+    for i in range(ns):
+        s += ((zc[i] - qc[i]) * sc[i]) ** 2
+    for i in range(n):
+        s += (w[i] - wr) ** 2
+    if rel:
+        a = span(z, 1, n - 1)
+        b = span(zq, 1, n - 1)
+        d0 = z[0]
+        q0 = zq[0]
+        for i in range(n - 1):
+            s += ((a[i] - d0 - (b[i] - q0)) * wn) ** 2
+    else:
+        for i in range(n):
+            s += ((z[i] - zq[i]) * wn) ** 2
+    return kappa / wr * math.sqrt(s) > tol * (1.0 + 1e-9)
+
+
 @njit(cache=True, inline="always")
 def _chain_record(rec, j, z, n, ttop, wob, tb):
     rec[j, 0] = z[n]
@@ -885,7 +918,11 @@ def _run_case(fp, ip, z_init, tok, settle_tol, settle_hold, cycle_tol, out, rec)
                 _chain_record(rec, j, z, n, ttop, wob, tb)
 
         if can_settle and rec_every == 0:
-            dev = _chain_settle_dev(z, zq, n, wn, wr, kappa, sc, rel)
+            if len(tok) == 0 and _chain_settle_far(z, zq, n, wn, wr, kappa, sc, rel,
+                                                   settle_tol):
+                dev = np.inf   # (a long state: the ordered sum only near the equilibrium)
+            else:
+                dev = _chain_settle_dev(z, zq, n, wn, wr, kappa, sc, rel)
             if dev <= settle_tol and pending:
                 # kappa >= 1: no earlier step passed the test the true kappa would have
                 status = ST_PENDING

@@ -352,26 +352,34 @@ def _correct(ph, w, q0, qb, n, c0, c1, g, y, into, top):
     (the first term only if ``top``), U_φ += g U_w, and y += U if ``into``."""
     yph = span(y, 0, n)
     yw = tail(y, n)
+    # each row's new U_w and U_φ held in locals: read back from memory after the stores that
+    # may alias them (the compiler cannot tell), they would wait on those stores
     if top and into:
         for i in range(1, n):
-            w[i] -= q0[i] * c0 + qb[i] * c1
-            ph[i] += g * w[i]
-            yph[i] += ph[i]
-            yw[i] += w[i]
+            wi = w[i] - (q0[i] * c0 + qb[i] * c1)
+            w[i] = wi
+            pi = ph[i] + g * wi
+            ph[i] = pi
+            yph[i] += pi
+            yw[i] += wi
     elif top:
         for i in range(1, n):
-            w[i] -= q0[i] * c0 + qb[i] * c1
-            ph[i] += g * w[i]
+            wi = w[i] - (q0[i] * c0 + qb[i] * c1)
+            w[i] = wi
+            ph[i] += g * wi
     elif into:
         for i in range(1, n):
-            w[i] -= qb[i] * c1
-            ph[i] += g * w[i]
-            yph[i] += ph[i]
-            yw[i] += w[i]
+            wi = w[i] - qb[i] * c1
+            w[i] = wi
+            pi = ph[i] + g * wi
+            ph[i] = pi
+            yph[i] += pi
+            yw[i] += wi
     else:
         for i in range(1, n):
-            w[i] -= qb[i] * c1
-            ph[i] += g * w[i]
+            wi = w[i] - qb[i] * c1
+            w[i] = wi
+            ph[i] += g * wi
 
 
 @njit(cache=True)
