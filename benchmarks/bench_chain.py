@@ -21,8 +21,10 @@ scipy       what a Python user would write: the free nodes' M θ'' + C θ' + K �
             * RK45, rtol 1e-6 (the default method; --rk45, slow: the stuck bit is stiff).
             One core (OMP/OPENBLAS threads 1); median of --repeats (wall clock and CPU time).
 accuracy    each method's SSS against BDF at rtol = atol = 1e-9 (not timed).
+paired      --paired rounds of one BDF run next to stickslip implicit: the median of the
+            rounds' ratios (the machine's speed drifts between the medians above).
 
-    python benchmarks/bench_chain.py                 # BDF and LSODA, 5 repeats
+    python benchmarks/bench_chain.py                 # BDF and LSODA, 5 repeats, 5 paired rounds
     python benchmarks/bench_chain.py --repeats 1 --rk45
 """
 from __future__ import annotations
@@ -135,10 +137,40 @@ def engine_runs(params, repeats, integrator):
             int(res.steps[0]), c[0], c[1], c[2])
 
 
+def paired_ratios(params, rounds):
+    """Per-round CPU-time ratios BDF / stickslip implicit: a round is one BDF run and, next
+    to it in time, the median of 3 ``simulate_batch`` calls (the order alternating between
+    rounds). The machine's speed drifts over seconds to minutes and moves both, so it
+    cancels in each round's ratio, where the medians above are taken tens of seconds
+    apart."""
+    from stickslip.simulation import SimSettings, simulate_batch
+    settings = SimSettings(duration=DURATION, integrator="implicit")
+
+    def ours():
+        c = time.process_time()
+        simulate_batch([RPM_60], [WOB], params=params, settings=settings, record=False,
+                       workers=1)
+        return time.process_time() - c
+
+    ours()  # warm-up: JIT compile
+    ratios = []
+    for r in range(rounds):
+        if r % 2 == 0:
+            bdf = scipy_run(params, "BDF", 1e-6)[3]
+            mine = statistics.median(ours() for _ in range(3))
+        else:
+            mine = statistics.median(ours() for _ in range(3))
+            bdf = scipy_run(params, "BDF", 1e-6)[3]
+        ratios.append(bdf / mine)
+    return ratios
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--rk45", action="store_true", help="also time RK45 (slow)")
+    ap.add_argument("--paired", type=int, default=5,
+                    help="rounds of BDF next to stickslip implicit (0: none)")
     a = ap.parse_args()
     params = params_100()
     print(f"python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
@@ -170,6 +202,11 @@ def main():
               f"(|err| {abs(sss - sss_ref):.1e}), status {status}; target <= 50 ms; "
               f"{best / t:.1f}x the fastest scipy method (CPU time: {best_cpu / c:.1f}x; "
               f"target >= 100x)")
+    if a.paired > 0:
+        r = paired_ratios(params, a.paired)
+        print(f"paired rounds (BDF rtol 1e-6 next to stickslip implicit, CPU time): median "
+              f"ratio {statistics.median(r):.1f}x over {len(r)} rounds (range "
+              f"{min(r):.1f}-{max(r):.1f}x); target >= 100x")
     print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} on "
           f"{os.cpu_count()} cores")
 
