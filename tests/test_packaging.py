@@ -1,5 +1,5 @@
 """The package as a user's ``pip install .`` (not editable) installs it: the files it reads at
-run time are inside it (the explorer's example strings, the study's data)."""
+run time are inside it (the explorer's example strings)."""
 from __future__ import annotations
 
 import json
@@ -17,7 +17,8 @@ from stickslip.app import compute as C
 from stickslip.parameters import Parameters
 land = C.load_string("example:land_well_5km.toml")
 print(json.dumps({"package": stickslip.__file__, "examples": [p.name for p in C.examples()],
-                  "elements": land.chain().elements, "study": Parameters() == C.load_string("study")}))
+                  "elements": land.chain().elements,
+                  "study": C.load_string("example:study.toml") == Parameters()}))
 """
 
 
@@ -29,9 +30,10 @@ def test_a_non_editable_install_ships_the_example_strings(tmp_path):
     for f in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / f, src / f)
     target = tmp_path / "site"
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps",
-                    "--no-build-isolation", "--target", str(target), str(src)],
-                   check=True, capture_output=True, timeout=300)
+    pip = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps",
+                          "--no-build-isolation", "--target", str(target), str(src)],
+                         capture_output=True, text=True, timeout=300)
+    assert pip.returncode == 0, pip.stderr
     env = dict(os.environ, PYTHONPATH=str(target))
     r = subprocess.run([sys.executable, "-c", PROBE], cwd=tmp_path, env=env,
                        capture_output=True, text=True, timeout=300)
@@ -42,4 +44,4 @@ def test_a_non_editable_install_ships_the_example_strings(tmp_path):
     assert len(shipped) >= 5
     assert got["examples"] == shipped
     assert got["elements"] == 104   # land_well_5km.toml: 5000 m + 200 m at 50 m elements
-    assert got["study"] is True
+    assert got["study"] is True   # the shipped study.toml is the study's calibration
