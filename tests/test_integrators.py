@@ -144,6 +144,73 @@ def test_speed_system_equals_solve_banded():
     np.testing.assert_allclose(u[:n], g * want, rtol=1e-12, atol=1e-14 * g * np.abs(want).max())
 
 
+def _textbook_rodas3(fp, ip, params, control, z, h):
+    """One RODAS3 step as the module docstring writes it, dense: ``(I/(γh) − J) U_i =
+    f(z + Σ a_ij U_j) + Σ (c_ij / h) U_j`` with f evaluated afresh at every stage point
+    (E.rhs_point) and J = linear.chain_jacobian at z; returns (y, U_4)."""
+    chain = params.chain()
+    n = chain.inertia.size
+    law = params.bit_rock
+    wb, wt = z[2 * n - 1], z[n]
+    coef = fp[E.F_COEF:E.F_COEF + 6]
+    wob = E._chain_wob(fp, ip, wt, wb) / 1e3
+    saturated = control is None or control.wob_source == "none" or not (
+        abs(wob - 245.0) < control.wob_limit * 245.0)
+    dtw = 0.0 if saturated else law.dtorque_dwob(wb, wob) * control.kW
+    J = chain_jacobian(chain, control, np.array(law.slope(wb, wob)), np.array(dtw))
+    keep = [i for i in range(2 * n) if control is not None or i not in (0, n)]
+    lhs = np.eye(len(keep)) / (I.GAMMA * h) - J
+    a = {1: {}, 2: {}, 3: {1: 2.0, 2: 0.0}, 4: {1: 2.0, 2: 0.0, 3: 1.0}}
+    c = {1: {}, 2: {1: I.C21}, 3: {1: I.C31, 2: I.C32}, 4: {1: I.C41, 2: I.C42, 3: I.C43}}
+    U = {}
+    for i in (1, 2, 3, 4):
+        point = z.copy()
+        for j, aij in a[i].items():
+            point += aij * U[j]
+        r = E.rhs_point(fp, ip, point)[:2 * n] + sum(cij / h * U[j] for j, cij in c[i].items())
+        U[i] = np.zeros(2 * n)
+        U[i][keep] = np.linalg.solve(lhs, r[keep])
+    return z + 2.0 * U[1] + U[3] + U[4], U[4]
+
+
+@pytest.mark.parametrize("elements", [1, 2, 8])
+@pytest.mark.parametrize("control", [None, S2, S3, S4_PD], ids=["imposed", "s2", "s3", "s4_pd"])
+def test_step_equals_textbook_rodas3(control, elements):
+    """One kernel step (_rodas3: stages 3 and 4's right-hand sides from the affine rows'
+    J U_j = (U_j − R_j) / g, only the bit's speed row evaluated) against the textbook step
+    with f afresh at every stage point, from a slip state where the bit law bends (bit at
+    0.8 rad/s; S3's weight-on-bit command saturated there, S2's not), and f(y) at its end
+    (_end_rates, _chain_ends) against f afresh. Measured: y and U_4 within 5.6e-15 of the
+    step's increment, f(y) within 5.7e-15 of max |f|, (T_top, W, T_bit) equal; asserted
+    3e-14 and 1e-15."""
+    params = Parameters(string=rc.short_string(elements))
+    fp, ip = rows(params, control)
+    n = params.chain().inertia.size
+    coef = fp[E.F_COEF:E.F_COEF + 6]
+    z = slip_state(params, control, n)
+    h = 0.0117
+    want_y, want_u4 = _textbook_rodas3(fp, ip, params, control, z, h)
+    d, y = np.empty(2 * n), np.empty(2 * n)
+    a, b, c, ys, ds = (np.empty(2 * n) for _ in range(5))
+    te, wk = np.empty(n), np.zeros(I.work_size(n))
+    E._chain_rhs(fp, ip, coef, n, z, d, te)
+    I._rodas3(fp, ip, coef, n, z, d, h, y, a, b, c, ds, wk)
+    step = np.abs(want_y - z).max()
+    assert step > 1e-3  # a real step, not a settled point
+    np.testing.assert_allclose(y - z, want_y - z, rtol=0, atol=3e-14 * step)
+    np.testing.assert_allclose(ds, want_u4, rtol=0, atol=3e-14 * step)
+    assert np.abs(want_u4).max() > 1e-3 * step  # the bend: the error estimate is not ~0
+    # f(y), the next step's f(z), from the stages (_end_rates) and the bit's row and the
+    # returned (T_top, W, T_bit) from _chain_ends, against f evaluated afresh at y
+    fy = np.full(2 * n, np.nan)
+    I._end_rates(n, I.GAMMA * h, a, b, c, ds, fy)
+    ends = E._chain_ends(fp, ip, coef, n, y, fy)
+    want = E.rhs_point(fp, ip, y)
+    scale = np.abs(want[:2 * n]).max()
+    np.testing.assert_allclose(fy, want[:2 * n], rtol=0, atol=3e-14 * scale)
+    np.testing.assert_allclose(ends, want[2 * n:], rtol=1e-15)
+
+
 def _linear_run(fp, ip, n, z0, h, steps):
     """``steps`` plain RODAS3 steps (the error-controlled substeps of chain_implicit_step
     would blur the order)."""
@@ -153,7 +220,7 @@ def _linear_run(fp, ip, n, z0, h, steps):
     te, wk = np.empty(n), np.zeros(I.work_size(n))
     for _ in range(steps):
         E._chain_rhs(fp, ip, coef, n, z, d, te)
-        I._rodas3(fp, ip, coef, n, z, d, h, y, a, b, c, ys, ds, te, wk)  # no substeps
+        I._rodas3(fp, ip, coef, n, z, d, h, y, a, b, c, ds, wk)  # no substeps
         z[:] = y
     return z
 

@@ -455,16 +455,23 @@ def _wob_bit_speed(ip, n, z):
 
 
 @njit(cache=True, inline="always")
+def _bit_load(fp, ip, coef, n, z):
+    """(W, T_bit) at ``z``: the actuator's weight-on-bit command and the bit law's torque."""
+    wtop = z[n]
+    wbit = z[2 * n - 1]
+    wob = _chain_wob(fp, ip, wtop, _wob_bit_speed(ip, n, z))
+    tb = compiled_torque(ip[I_LAW], coef, wbit, wob)
+    return wob, tb
+
+
+@njit(cache=True, inline="always")
 def _chain_rhs(fp, ip, coef, n, z, dz, te):
     """Derivatives of the state ``z`` into ``dz``; returns (T_top, W, T_bit): the parts
     composed. Under imposed speed node 0 is held: its rates are 0 and T_top is the torque the
     motor must give to hold w_ref exactly."""
     inv = NF + 2 * n + ip[I_NCS]
     _plant(fp, n, inv, z, dz, te)
-    wtop = z[n]
-    wbit = z[2 * n - 1]
-    wob = _chain_wob(fp, ip, wtop, _wob_bit_speed(ip, n, z))
-    tb = compiled_torque(ip[I_LAW], coef, wbit, wob)
+    wob, tb = _bit_load(fp, ip, coef, n, z)
     dz[2 * n - 1] = (dz[2 * n - 1] + tb) * fp[inv + n - 1]
     if ip[I_MODEL] == MODEL_IMPOSED:
         ttop = -dz[n]
@@ -475,6 +482,32 @@ def _chain_rhs(fp, ip, coef, n, z, dz, te):
         ttop = _control(fp, ip, fp[F_WREF], z, n, te[0], dz)
         dz[n] = (dz[n] + ttop) * fp[inv]
     return ttop, wob, tb
+
+
+@njit(cache=True, inline="always")
+def _bit_rate(fp, ip, coef, n, z):
+    """Row 2n - 1 of :func:`_chain_rhs` alone, O(1): the bit's acceleration at ``z`` (the
+    last element's torque, the bit's absolute damping and the bit law, the same operations
+    in the same order, so the same number), then (W, T_bit)."""
+    inv = NF + 2 * n + ip[I_NCS]
+    e = n - 2
+    # (the element torque of _plant's first loop, for the last element)
+    tel = fp[inv + n + e] * (z[e] - z[e + 1]) + fp[inv + 2 * n + e] * (z[n + e] - z[n + e + 1])
+    wob, tb = _bit_load(fp, ip, coef, n, z)
+    return (tel - 0.0 - fp[inv + 4 * n - 1] * z[2 * n - 1] + tb) * fp[inv + n - 1], wob, tb
+
+
+@njit(cache=True, inline="always")
+def _chain_ends(fp, ip, coef, n, z, dz):
+    """What :func:`_chain_rhs` returns, (T_top, W, T_bit), and the bit's speed row of ``dz``,
+    O(1), for a case without controller states (imposed speed or CTRL_PD: the implicit
+    method's cases, whose step gives the other rows, :func:`_step`)."""
+    dz[2 * n - 1], wob, tb = _bit_rate(fp, ip, coef, n, z)
+    inv = NF + 2 * n + ip[I_NCS]
+    te0 = fp[inv + n] * (z[0] - z[1]) + fp[inv + 2 * n] * (z[n] - z[n + 1])
+    if ip[I_MODEL] == MODEL_IMPOSED:
+        return -(0.0 - te0 - fp[inv + 3 * n] * z[n]), wob, tb  # -dz[n] of _chain_rhs
+    return _control(fp, ip, fp[F_WREF], z, n, te0, dz), wob, tb
 
 
 @njit(cache=True)
@@ -569,19 +602,26 @@ def _rhs_call(fp, ip, coef, n, z, dz, te):
 
 
 @njit(cache=True, inline="always")
-def _step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk, tok):
-    """The one dispatch point on the integrator ``ip[I_METHOD]``: every method has
-    :func:`_chain_step`'s contract (``d = f(z)`` on entry, the new state into ``y``, returns
-    the step's e2 increment). METHOD_RK4 is :func:`_chain_step`; METHOD_IMPLICIT the RODAS3
-    step of :mod:`stickslip.core.integrators` (``wk`` its work array); METHOD_IMEX the ARS(3,4,3)
-    step of :mod:`stickslip.core.imex`, compiled for the size token ``tok`` (_run_case)."""
+def _step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, nd, a, b, c, tmp, ys, ds, te, wk, tok):
+    """The one dispatch point on the integrator ``ip[I_METHOD]``: ``d = f(z)`` on entry;
+    the new state into ``y`` and ``f(y)`` into ``nd``; returns the step's e2 increment and
+    (T_top, W, T_bit) at ``y``. METHOD_RK4 is :func:`_chain_step`; METHOD_IMPLICIT the RODAS3
+    step of :mod:`stickslip.core.integrators` (``wk`` its work array), which gives ``f(y)``
+    from its stages but on the bit's speed row (:func:`_chain_ends`); METHOD_IMEX the
+    ARS(3,4,3) step of :mod:`stickslip.core.imex`, compiled for the size token ``tok``
+    (_run_case). The others evaluate ``f(y)`` (:func:`_chain_rhs`)."""
     if ip[I_METHOD] == METHOD_IMPLICIT:
-        return _integrators.chain_implicit_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y,
-                                                a, b, c, ys, ds, te, wk)
+        de2 = _integrators.chain_implicit_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y,
+                                               a, b, c, nd, ds, te, wk)
+        ttop, wob, tb = _chain_ends(fp, ip, coef, n, y, nd)
+        return de2, ttop, wob, tb
     if ip[I_METHOD] == METHOD_IMEX:
-        return _imex.chain_imex_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp,
-                                     ys, ds, te, wk, tok)
-    return _chain_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te)
+        de2 = _imex.chain_imex_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp,
+                                    ys, ds, te, wk, tok)
+    else:
+        de2 = _chain_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te)
+    ttop, wob, tb = _chain_rhs(fp, ip, coef, n, y, nd, te)
+    return de2, ttop, wob, tb
 
 
 
@@ -819,15 +859,15 @@ def _run_case(fp, ip, z_init, tok, settle_tol, settle_hold, cycle_tol, out, rec)
         tpeak = abs(ttop)
     while t < t_end - 1e-9 * dt:
         h = min(dt, t_end - t)
-        de2 = _step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, tmp, ys, ds, te, wk, tok)
+        ttop0, wob0 = ttop, wob
+        de2, ttop, wob, tb = _step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, nd, a, b, c, tmp,
+                                   ys, ds, te, wk, tok)
         if not (_chain_finite(y, n) if len(tok) > 0 else _chain_finite_long(y, n)):
             status = ST_DIVERGED
             break
         t_new = t + h
         step += 1
         e2 += de2
-        ttop0, wob0 = ttop, wob
-        ttop, wob, tb = _chain_rhs(fp, ip, coef, n, y, nd, te)
         dt2 = 0.5 * h * (ttop0 * ttop0 + ttop * ttop)  # trapezoids of the window integrals
         dw = 0.5 * h * (wob0 + wob)
         wexc = max(wexc, _excursion(fp, ip, y[n], _wob_bit_speed(ip, n, y)))

@@ -4,7 +4,8 @@ The explicit RK4 step of a long string is bound by its stiffest eigenvalues — 
 steep slope near w = 0 on the light bottom node, the modal damping's overdamped top modes —
 not by its highest natural frequency. This module integrates the same right-hand side
 (:func:`stickslip.core.engine._chain_rhs`) with **RODAS3**, the stiffly accurate, L-stable
-Rosenbrock method of order 3 with four stages (three new right-hand sides a step) of
+Rosenbrock method of order 3 with four stages (three new right-hand sides a step, on the
+chain's affine rows taken from the stages: below) of
 
     A. Sandu, J. G. Verwer, J. G. Blom, E. J. Spee, G. R. Carmichael, F. A. Potra,
     "Benchmarking stiff ODE solvers for atmospheric chemistry problems II: Rosenbrock
@@ -19,6 +20,21 @@ transformed stages ``U_i``, exact Jacobian ``J`` at the step's start, ``γ = 1/2
 
 Stage 2 evaluates at z itself (a21 = 0), so it reuses f(z); stage 4's point is
 ``y − U_4`` (a4j = m_j for j < 4: stiffly accurate).
+
+**The stages' right-hand sides.** Every row of f but the bit's speed is affine in the state
+(the chain's torques, the PD law on node 0; the bit law and the weight-on-bit actuator act
+on the bit's speed row alone). On those rows ``f(z + ΔU) = f(z) + J ΔU`` exactly, and each
+stage's own system gives ``J U_j = (U_j − R_j) / g`` (``R_j = g · (its right-hand side)``),
+so no right-hand side is evaluated there: with ``R_1 = g f(z)``,
+
+    R_3 = (2 + γ c31) U_1 + γ c32 U_2 − g f(z),     R_4 = (1 + γ c43) U_3
+
+(the second as c41 = c31, c42 = c32), while the bit's speed row takes f at the stage
+point (:func:`stickslip.core.engine._bit_rate`). So does f(y) at the step's end, the next
+step's f(z): ``(FU1 U_1 + FU2 U_2 + FU3 U_3 + U_4) / g`` on the affine rows
+(:func:`_end_rates`), the bit's row from :func:`stickslip.core.engine._chain_ends`; a step
+refined in substeps evaluates f afresh. These differ from f evaluated afresh by rounding
+only (tests/test_integrators.py: the textbook step, 3e-14).
 
 **The stage solve, O(N).** With z = (angles φ, speeds w), ``J = [[0, I], [M⁻¹P, M⁻¹Q]]``
 (P = −(K + K_c), Q = −(C + C_c) + D_b: the chain's stiffness and damping, the PD law's
@@ -67,6 +83,13 @@ from .spans import ABS_MASK, INF_BITS, _address, bit_span, from_bits, span, tail
 #: RODAS3's coefficients (module docstring); GAMMA is the method's diagonal γ
 GAMMA = 0.5
 C21, C31, C32, C41, C42, C43 = 4.0, 1.0, -1.0, 1.0, -1.0, -8.0 / 3.0
+#: the affine rows' stage right-hand sides R_3 = S3U1 U_1 + S3U2 U_2 − g f(z) and
+#: R_4 = S4U3 U_3 (module docstring, "The stages' right-hand sides")
+S3U1, S3U2 = 2.0 + GAMMA * C31, GAMMA * C32
+S4U3 = 1.0 + GAMMA * C43
+#: and their f(y) = (FU1 U_1 + FU2 U_2 + FU3 U_3 + U_4) / g (y = z + 2 U_1 + U_3 + U_4)
+FU1, FU2, FU3 = 2.0 - S3U1, -S3U2, 1.0 - S4U3
+assert C41 == C31 and C42 == C32  # what R_4 = S4U3 U_3 takes
 
 #: SimSettings.integrator / the CLI's --integrator
 INTEGRATORS = ("auto", "rk4", "implicit", "imex")
@@ -383,9 +406,9 @@ def _correct(ph, w, q0, qb, n, c0, c1, g, y, into, top):
 
 
 @njit(cache=True)
-def _rodas3(fp, ip, coef, n, z, d, h, y, u1, u2, u3, fs, u4, te, wk):
+def _rodas3(fp, ip, coef, n, z, d, h, y, u1, u2, u3, u4, wk):
     """One RODAS3 step from z (d = f(z)) into y (also the stage points); the stage
-    vectors in u1..u4, the stages' right-hand side in fs."""
+    vectors in u1..u4."""
     m = 2 * n
     g = GAMMA * h
     cor = _prepare(fp, ip, coef, n, z, h, wk)
@@ -397,14 +420,31 @@ def _rodas3(fp, ip, coef, n, z, d, h, y, u1, u2, u3, fs, u4, te, wk):
         u2[i] = g * (d[i] + C21 * ih * u1[i])
         y[i] = z[i] + 2.0 * u1[i]
     _stage_solve(fp, ip, n, g, wk, cor, u2, y, False)
-    E._chain_rhs(fp, ip, coef, n, y, fs, te)
+    # stages 3 and 4 by the chain's linearity (module docstring): every row but the bit's
+    # speed is affine, so f(z + ΔU) = d + J ΔU there, with J U_j = (U_j − R_j) / g from the
+    # stage's own system; the bit's row is evaluated (E._bit_rate)
+    b = m - 1
     for i in range(m):
-        u3[i] = g * (fs[i] + ih * (C31 * u1[i] + C32 * u2[i]))
+        u3[i] = S3U1 * u1[i] + S3U2 * u2[i] - g * d[i]
+    u3[b] = g * (E._bit_rate(fp, ip, coef, n, y)[0] + ih * (C31 * u1[b] + C32 * u2[b]))
     _stage_solve(fp, ip, n, g, wk, cor, u3, y, True)
-    E._chain_rhs(fp, ip, coef, n, y, fs, te)
     for i in range(m):
-        u4[i] = g * (fs[i] + ih * (C41 * u1[i] + C42 * u2[i] + C43 * u3[i]))
+        u4[i] = S4U3 * u3[i]
+    # the bit's row: f_b(y) + (C41 U1 + C42 U2 + C43 U3)_b / h, as the others' from R_3
+    u4[b] = g * (E._bit_rate(fp, ip, coef, n, y)[0] + ih * (C41 * u1[b] + C42 * u2[b]
+                                                            + C43 * u3[b]))
     _stage_solve(fp, ip, n, g, wk, cor, u4, y, True)
+
+
+@njit(cache=True, inline="always")
+def _end_rates(n, g, u1, u2, u3, u4, fy):
+    """f(y) at the step's end into ``fy`` from the stages, on every row but the bit's speed
+    (left as it was: :func:`engine._chain_ends` gives it): those rows are affine, so
+    f(y) = f(z) + J (2 U_1 + U_3 + U_4) = (FU1 U_1 + FU2 U_2 + FU3 U_3 + U_4) / g (module
+    docstring, "The stages' right-hand sides")."""
+    ig = 1.0 / g
+    for i in range(2 * n - 1):
+        fy[i] = (FU1 * u1[i] + FU2 * u2[i] + FU3 * u3[i] + u4[i]) * ig
 
 
 @njit(cache=True, inline="always")
@@ -454,7 +494,7 @@ def _substeps(fp, ip, coef, n, z, d, h, err, y, a, b, c, ys, ds, te, wk):
     hs = h * max(0.2, min(0.9, 0.9 * err ** (-1.0 / 3.0)))
     while tl < h * (1.0 - 1e-12):
         hh = min(hs, h - tl)
-        _rodas3(fp, ip, coef, n, zz, dd, hh, y, a, b, c, ys, ds, te, wk)
+        _rodas3(fp, ip, coef, n, zz, dd, hh, y, a, b, c, ds, wk)
         e = _error(fp, n, ds)
         if not math.isfinite(e):
             e = 1e10
@@ -472,22 +512,23 @@ def _substeps(fp, ip, coef, n, z, d, h, err, y, a, b, c, ys, ds, te, wk):
 @njit(cache=True)
 def chain_implicit_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, ys, ds, te, wk):
     """:func:`engine._chain_step` with RODAS3: the same contract (d = f(z) on entry, y out,
-    returns the step's ∫ (w_ref − θ0')²; the engine's work arrays a, b, c, ys, ds, te) plus
-    the case's persistent work array ``wk`` (:func:`work_size`, zeroed at the case's start).
+    returns the step's ∫ (w_ref − θ0')²; the engine's work arrays a, b, c, ds, te) plus
+    f(y) into ``ys`` on every row but the bit's speed (engine._step completes it) and the
+    case's persistent work array ``wk`` (:func:`work_size`, zeroed at the case's start).
     A step whose embedded error estimate exceeds LOCAL_TOL is redone in error-controlled
     substeps (:func:`_substeps`); one in which the weight-on-bit saturation switches, in
     N_SUB equal substeps, as the RK4 step."""
     m = 2 * n
-    _rodas3(fp, ip, coef, n, z, d, h, y, a, b, c, ys, ds, te, wk)
+    _rodas3(fp, ip, coef, n, z, d, h, y, a, b, c, ds, wk)
     switches = wsrc != 0 and E._wob_switches(fp, wsrc, wmode, z[n], z[2 * n - 1], y[n],
                                              y[2 * n - 1])
     if not switches:
         err = _error(fp, n, ds)
         if not (err <= 1.0):
             return _substeps(fp, ip, coef, n, z, d, h, err, y, a, b, c, ys, ds, te, wk)
+        _end_rates(n, GAMMA * h, a, b, c, ds, ys)
         if ip[E.I_MODEL] == E.MODEL_IMPOSED:
             return 0.0
-        E._chain_rhs(fp, ip, coef, n, y, ys, te)
         return _cost(fp, ip, n, z, d, y, ys, h)
     zz = span(wk, W0 + 7 * n, m)
     dd = span(wk, W0 + 9 * n, m)
@@ -496,7 +537,7 @@ def chain_implicit_step(fp, ip, coef, n, z, d, h, wsrc, wmode, y, a, b, c, ys, d
     dd[:] = d
     de2 = 0.0
     for _ in range(E.N_SUB):
-        _rodas3(fp, ip, coef, n, zz, dd, hs, y, a, b, c, ys, ds, te, wk)
+        _rodas3(fp, ip, coef, n, zz, dd, hs, y, a, b, c, ds, wk)
         E._chain_rhs(fp, ip, coef, n, y, ys, te)
         de2 += _cost(fp, ip, n, zz, dd, y, ys, hs)
         zz[:] = y
