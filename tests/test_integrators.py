@@ -12,6 +12,7 @@ O(N) tridiagonal solve per stage; docs/model.md §13.7).
 """
 import functools
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,7 @@ from stickslip.models.bitrock import ViscousLaw
 from stickslip.control.controllers import ControlLaw
 from stickslip.models.linear import chain_jacobian
 from stickslip.models.parameters import Parameters
+from stickslip.models.strings import Damping
 from stickslip.core.simulation import SimSettings, simulate
 from stickslip.validation import InputError
 
@@ -173,17 +175,24 @@ def _textbook_rodas3(fp, ip, params, control, z, h):
     return z + 2.0 * U[1] + U[3] + U[4], U[4]
 
 
+@pytest.mark.parametrize("damping", ["modal", "rayleigh"])
 @pytest.mark.parametrize("elements", [1, 2, 8])
 @pytest.mark.parametrize("control", [None, S2, S3, S4_PD], ids=["imposed", "s2", "s3", "s4_pd"])
-def test_step_equals_textbook_rodas3(control, elements):
+def test_step_equals_textbook_rodas3(control, elements, damping):
     """One kernel step (_rodas3: stages 3 and 4's right-hand sides from the affine rows'
     J U_j = (U_j − R_j) / g, only the bit's speed row evaluated) against the textbook step
     with f afresh at every stage point, from a slip state where the bit law bends (bit at
     0.8 rad/s; S3's weight-on-bit command saturated there, S2's not), and f(y) at its end
-    (_end_rates, _chain_ends) against f afresh. Measured: y and U_4 within 5.6e-15 of the
-    step's increment, f(y) within 5.7e-15 of max |f|, (T_top, W, T_bit) equal; asserted
+    (_end_rates, _chain_ends) against f afresh. Modal damping (β K) and Rayleigh's (α M on
+    the absolute speeds too, the bit's included). Measured: y and U_4 within 5.6e-15 of the
+    step's increment, f(y) within 1.2e-14 of max |f| (5.7e-15 with modal damping), (T_top, W,
+    T_bit) equal; asserted
     3e-14 and 1e-15."""
-    params = Parameters(string=rc.short_string(elements))
+    string = rc.short_string(elements)
+    if damping == "rayleigh":
+        string = replace(string, damping=Damping("rayleigh", (0.02, 0.05)))
+    params = Parameters(string=string)
+    assert (params.chain().absolute_damping[-1] > 0) == (damping == "rayleigh")
     fp, ip = rows(params, control)
     n = params.chain().inertia.size
     coef = fp[E.F_COEF:E.F_COEF + 6]
