@@ -38,6 +38,8 @@ import time  # noqa: E402
 from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import numpy as np  # noqa: E402
+
 import bench_chain as BC  # noqa: E402
 
 WORKDIR = Path(tempfile.gettempdir()) / "stickslip_bench_trees"
@@ -51,11 +53,19 @@ def _digest(pkg: Path) -> str:
     return h.hexdigest()
 
 
+def tree_problem(src: Path) -> str | None:
+    """Why ``src`` cannot be timed here (None: it can): it must hold the package in its
+    subpackage layout (``stickslip/core/simulation.py``)."""
+    if not (src / "stickslip" / "__init__.py").is_file():
+        return f"{src} holds no stickslip/ package"
+    if not (src / "stickslip" / "core" / "simulation.py").is_file():
+        return f"{src}: a tree from before the subpackages (no stickslip/core/); use bench_ab.py"
+    return None
+
+
 def copy_tree(src: Path, name: str, workdir: Path) -> str:
     """``src/stickslip`` as the package ``name`` in ``workdir`` (kept while unchanged)."""
     pkg = src / "stickslip"
-    if not (pkg / "__init__.py").is_file():
-        raise SystemExit(f"bench_trees: {src} holds no stickslip/ package")
     dest = workdir / name
     stamp = workdir / f"{name}.sha256"
     digest = _digest(pkg)
@@ -137,12 +147,14 @@ def main():
     a = ap.parse_args()
     if a.pairs < 0 or a.bdf < 0:
         ap.error("--pairs and --bdf: a count >= 0")
+    for src in (a.old, a.new):
+        if (why := tree_problem(src)) is not None:
+            ap.error(why)
     a.workdir.mkdir(parents=True, exist_ok=True)
     names = copy_tree(a.old, "tree_old", a.workdir), copy_tree(a.new, "tree_new", a.workdir)
     sys.path.insert(0, str(a.workdir))
     print(f"compiling both trees (a fresh copy takes minutes) in {a.workdir}", flush=True)
     old, new = Tree(names[0]), Tree(names[1])
-    import numpy as np
     same = np.array_equal(old.out[0], new.out[0], equal_nan=True)
     diff = np.nanmax(np.abs(old.out[0] - new.out[0]) / np.maximum(np.abs(old.out[0]), 1e-300))
     print(f"outputs: identical {same}, largest relative difference {diff:.1e}")

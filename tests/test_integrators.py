@@ -186,8 +186,7 @@ def test_step_equals_textbook_rodas3(control, elements, damping):
     (_end_rates, _chain_ends) against f afresh. Modal damping (β K) and Rayleigh's (α M on
     the absolute speeds too, the bit's included). Measured: y and U_4 within 5.6e-15 of the
     step's increment, f(y) within 1.2e-14 of max |f| (5.7e-15 with modal damping), (T_top, W,
-    T_bit) equal; asserted
-    3e-14 and 1e-15."""
+    T_bit) equal; asserted 3e-14 and 1e-15."""
     string = rc.short_string(elements)
     if damping == "rayleigh":
         string = replace(string, damping=Damping("rayleigh", (0.02, 0.05)))

@@ -485,14 +485,18 @@ def _chain_rhs(fp, ip, coef, n, z, dz, te):
 
 
 @njit(cache=True, inline="always")
+def _element_torque(fp, inv, n, z, e):
+    """Element ``e``'s torque alone, as :func:`_plant`'s first loop computes it."""
+    return fp[inv + n + e] * (z[e] - z[e + 1]) + fp[inv + 2 * n + e] * (z[n + e] - z[n + e + 1])
+
+
+@njit(cache=True, inline="always")
 def _bit_rate(fp, ip, coef, n, z):
     """Row 2n - 1 of :func:`_chain_rhs` alone, O(1): the bit's acceleration at ``z`` (the
     last element's torque, the bit's absolute damping and the bit law, the same operations
     in the same order, so the same number), then (W, T_bit)."""
     inv = NF + 2 * n + ip[I_NCS]
-    e = n - 2
-    # (the element torque of _plant's first loop, for the last element)
-    tel = fp[inv + n + e] * (z[e] - z[e + 1]) + fp[inv + 2 * n + e] * (z[n + e] - z[n + e + 1])
+    tel = _element_torque(fp, inv, n, z, n - 2)
     wob, tb = _bit_load(fp, ip, coef, n, z)
     return (tel - 0.0 - fp[inv + 4 * n - 1] * z[2 * n - 1] + tb) * fp[inv + n - 1], wob, tb
 
@@ -504,7 +508,7 @@ def _chain_ends(fp, ip, coef, n, z, dz):
     method's cases, whose step gives the other rows, :func:`_step`)."""
     dz[2 * n - 1], wob, tb = _bit_rate(fp, ip, coef, n, z)
     inv = NF + 2 * n + ip[I_NCS]
-    te0 = fp[inv + n] * (z[0] - z[1]) + fp[inv + 2 * n] * (z[n] - z[n + 1])
+    te0 = _element_torque(fp, inv, n, z, 0)
     if ip[I_MODEL] == MODEL_IMPOSED:
         return -(0.0 - te0 - fp[inv + 3 * n] * z[n]), wob, tb  # -dz[n] of _chain_rhs
     return _control(fp, ip, fp[F_WREF], z, n, te0, dz), wob, tb
