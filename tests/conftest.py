@@ -1,7 +1,7 @@
 """Fixtures shared by several test files."""
 import pytest
 
-from stickslip.core import engine as E
+from stickslip.engine import run as R
 
 
 @pytest.fixture
@@ -9,11 +9,11 @@ def case_counter(monkeypatch):
     """The sizes of the batches the engine is asked to run (a resumed map that recomputes
     nothing leaves it empty)."""
     counted = []
-    real = E.run_arrays
+    real = R.run
 
-    def spy(fp, *a, **kw):
-        counted.append(fp.shape[0])
-        return real(fp, *a, **kw)
+    def spy(prep, tol, idx=None, **kw):
+        counted.append(prep.cases if idx is None else len(idx))
+        return real(prep, tol, idx, **kw)
 
-    monkeypatch.setattr(E, "run_arrays", spy)
+    monkeypatch.setattr(R, "run", spy)
     return counted

@@ -1,8 +1,10 @@
 """stickslip: torsional stick-slip of drill-strings.
 
-The package's parts (each a subpackage): :mod:`.models` (string, bit law, parameters,
-linearisation), :mod:`.control` (strategies, field controllers, observer), :mod:`.core`
-(the compiled engine and the batch entry point ``simulate_batch``), :mod:`.sweeps` (maps,
+The package's parts (each a subpackage): :mod:`.parts` (the pieces of the closed loop,
+one module each: strings, bit laws, the actuator, controllers, estimators), :mod:`.engine`
+(their composition and the compiled kernel), :mod:`.models` (string, parameters,
+linearisation), :mod:`.control` (strategies, field controllers' rules, observer design),
+:mod:`.core` (the batch entry points ``simulate_batch``, ``run_batch``), :mod:`.sweeps` (maps,
 tuning, ensembles, sensitivity, robust gains, compare), :mod:`.analysis` (measured logs),
 :mod:`.plotting`, :mod:`.study` (the reproduction and its report), :mod:`.app` (the
 explorer); the CLI (:mod:`.cli`) is a thin layer over them.
@@ -22,10 +24,8 @@ MOVED = {
     "bitrock": "models.bitrock", "strings": "models.strings", "modes": "models.modes",
     "parameters": "models.parameters", "linear": "models.linear",
     "uncertainty": "models.uncertainty", "controllers": "control.controllers",
-    "control_parts": "control.parts", "field_control": "control.field",
-    "field_linear": "control.field_linear", "observer": "control.observer",
-    "engine": "core.engine", "integrators": "core.integrators", "imex": "core.imex",
-    "cases": "core.cases", "metrics": "core.metrics", "simulation": "core.simulation",
+    "field_control": "control.field", "observer": "control.observer",
+    "metrics": "core.metrics", "simulation": "core.simulation",
     "results": "core.results", "budget": "core.budget", "cluster": "core.cluster",
     "selfcheck": "core.selfcheck", "maps": "sweeps.maps", "tuning": "sweeps.tuning",
     "robust": "sweeps.robust", "probabilistic": "sweeps.probabilistic",

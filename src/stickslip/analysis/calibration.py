@@ -196,15 +196,10 @@ def _simulate_candidates(cands, law, rpm, wob, inertia_top, settings):
 def _simulate_params(cands, rpm, wob, settings):
     """SSS, period, stick fraction of candidate :class:`Parameters` (strings of one size)
     under imposed speed, in one engine call."""
-    from ..core import engine as E
-    from ..core.metrics import summarize
-    from ..core.simulation import prepare
+    from ..sweeps.ensembles import prepare_samples, run_samples
 
-    rows = [prepare(rpm, wob, params=p, settings=settings) for p in cands]
-    fp, ip, z0 = (np.concatenate(x) for x in zip(*rows))
-    out, status, _ = E.run_arrays(fp, ip, z0, settle_tol=settings.settle_tol,
-                                  settle_hold=settings.settle_hold, cycle_tol=settings.cycle_tol)
-    return summarize(fp, out, status, settings.stable_tol)
+    batch = prepare_samples(rpm, wob, list(cands), settings=settings)
+    return run_samples(batch, settings)[2]
 
 
 def _match_cost(m, target, prior):

@@ -239,6 +239,12 @@ class LawBatch:
     def __len__(self):
         return self.kP1.size
 
+    def subset(self, idx) -> "LawBatch":
+        """The gain sets ``idx`` alone."""
+        return LawBatch(**{g: getattr(self, g)[idx] for g in LAW_GAINS},
+                        wob_source=self.wob_source, wob_limit=self.wob_limit,
+                        wob_limit_mode=self.wob_limit_mode, bit_speed=self.bit_speed)
+
     def __getitem__(self, i) -> ControlLaw:
         return ControlLaw(**{g: float(getattr(self, g)[i]) for g in LAW_GAINS},
                           wob_source=self.wob_source, wob_limit=self.wob_limit,
@@ -522,8 +528,8 @@ class FieldLaw:
 
     @property
     def n_states(self) -> int:
-        from .parts import KINDS, NCS
-        return NCS[KINDS[self.kind]]
+        from ..parts.controllers import controllers
+        return len(controllers()[self.kind].states)
 
     def impedance(self, params):
         """ζ, f_c, I_TD of ``params``' string (field_control.string_impedance, overrides)."""

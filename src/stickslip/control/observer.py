@@ -174,54 +174,6 @@ def design_observer(chain, method="luenberger", **options) -> Observer:
     return design_kalman(model, **options)
 
 
-def observed_pd_jacobian(chain, obs: Observer, *, kP1=0.0, kP2=0.0, kD1=0.0, kD2=0.0,
-                         kW=0.0, wob_source="none", bit_slope=0.0, bit_dwob=0.0) -> np.ndarray:
-    """Jacobian at the steady rotation of the chain under the general PD law (docs/model.md
-    §7) with the bit's angle and speed replaced by the observer's estimates, in
-    (deviation angles (n), speeds (n), observer states (2n)) (docs/model.md §14.6):
-
-        T = −kP1 φ_0 − kP2 (φ_0 − Σ φ̂_e) − kD1 δw_0 − kD2 δŵ_N
-        δT_bit = bit_slope δw_N + bit_dwob kW δw_src,   w_src = w_0 ("top") or ŵ_N ("bit")
-        δx̂' = F δx̂ + B δT + L (δw_0, δT_0)
-
-    (the weight-on-bit unsaturated, as at the equilibrium; ``bit_dwob`` = ∂T_bit/∂W in N·m/kN,
-    kW in kN·s/rad). Its eigenvalues are the closed loop's including the observer's."""
-    v.choice("wob_source", wob_source, ("none", "top", "bit"))
-    n = chain.inertia.size
-    m = obs.F.shape[0]
-    if m != 2 * n:
-        raise ControllerError(f"observer: {m} states, the chain needs {2 * n}")
-    size = 2 * n + m
-    mm, kk, cc = chain.matrices()
-    minv = 1.0 / chain.inertia
-    j = np.zeros((size, size))
-    j[:n, n:2 * n] = np.eye(n)
-    j[n:2 * n, :n] = -(minv[:, None] * kk)
-    j[n:2 * n, n:2 * n] = -(minv[:, None] * cc)
-    xo = 2 * n                  # first observer state
-    bit_hat = xo + 2 * n - 2    # ŵ_N
-    torque = np.zeros(size)
-    torque[0] = -kP1 - kP2
-    torque[xo:xo + n - 1] = kP2
-    torque[n] = -kD1
-    torque[bit_hat] += -kD2
-    j[n] += torque * minv[0]
-    bit = np.zeros(size)
-    bit[2 * n - 1] = bit_slope
-    if wob_source == "top":
-        bit[n] += bit_dwob * kW
-    elif wob_source == "bit":
-        bit[bit_hat] += bit_dwob * kW
-    j[2 * n - 1] += bit * minv[-1]
-    y = np.zeros((2, size))     # (δw_0, δT_0) over the state
-    y[0, n] = 1.0
-    y[1, 0], y[1, 1] = chain.stiffness[0], -chain.stiffness[0]
-    y[1, n], y[1, n + 1] = chain.damping[0], -chain.damping[0]
-    j[xo:] = obs.B[:, None] * torque[None, :] + obs.L @ y
-    j[xo:, xo:] += obs.F
-    return j
-
-
 # --- the observer as the engine runs it (CTRL_OBSERVED, docs/model.md §14.6) ----------------
 #: the engine's observer design: Luenberger at its default poles (the steady-state Kalman
 #: gain of the default noise assumptions puts a pole near −1000 1/s on the study's string,

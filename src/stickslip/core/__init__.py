@@ -1,5 +1,4 @@
-"""The simulation core: the compiled engine (:mod:`.engine`) and its integrators
-(:mod:`.integrators`, :mod:`.imex`), the per-case rows (:mod:`.cases`), the batch entry
-point (:mod:`.simulation`) run in chunks on any executor (:mod:`.cluster`) within a memory
-budget (:mod:`.budget`), the severity metrics (:mod:`.metrics`), results
-(:mod:`.results`) and the numerical self-checks (:mod:`.selfcheck`). docs/model.md §6, §11, §13.7."""
+"""The simulation core: the batch entry points (:mod:`.simulation`: ``run_batch``,
+``simulate_batch``, ``simulate``), the metrics (:mod:`.metrics`), the result objects
+(:mod:`.results`), the memory budget, executors and clusters, and the self-check. The
+compiled engine itself is :mod:`stickslip.engine`."""

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import engine as E
 
 
 def sss(t, w, w_ref, window_start):
@@ -49,34 +48,39 @@ def oscillation_period(t, w, w_ref, window_start):
     return float(np.mean(np.diff(tc))) if tc.size >= 2 else float("nan")
 
 
-def summarize(fp, out, status, stable_tol):
-    """Per-case metrics from the engine's outputs (arrays, SI except where named)."""
-    w_ref = fp[:, E.F_WREF]
-    wmin, wmax = out[:, E.O_WMIN], out[:, E.O_WMAX]
+#: the statuses a run can end in (stickslip.engine.kernel's, as names)
+STATUSES = ("ok", "settled", "periodic", "diverged", "exceeded", "stalled", "infeasible")
+
+
+def summarize(out, status, w_ref, settings):
+    """Per-case metrics from the engine's named outputs ``out`` and status names
+    (arrays, SI except where named)."""
+    status = np.asarray(status).astype(str)
+    wmin, wmax = out["wmin"], out["wmax"]
     # an infeasible run (the weight-on-bit constraint broken) stopped early: no metrics
-    ok = (status != E.ST_DIVERGED) & (status != E.ST_INFEASIBLE)
+    ok = (status != "diverged") & (status != "infeasible")
     s = np.where(ok, (wmax - wmin) / (2.0 * w_ref), np.nan)
-    window = out[:, E.O_WINDOW]
-    stick = np.where(ok & (window > 0), out[:, E.O_STICK] / np.where(window > 0, window, 1), np.nan)
-    period = np.where(ok & (s >= stable_tol), out[:, E.O_PERIOD], np.nan)
-    rms = np.where(ok, np.sqrt(out[:, E.O_E2] / fp[:, E.F_T]), np.nan)
+    window = out["window"]
+    stick = np.where(ok & (window > 0), out["stick"] / np.where(window > 0, window, 1), np.nan)
+    period = np.where(ok & (s >= settings.stable_tol), out["period"], np.nan)
+    rms = np.where(ok, np.sqrt(out["e2"] / settings.duration), np.nan)
     return {
         "sss": s,
         "stick_fraction": stick,
         "period_s": period,
-        "bit_rpm_min": np.where(ok, wmin / E.np.pi * 30.0, np.nan),
-        "bit_rpm_max": np.where(ok, wmax / E.np.pi * 30.0, np.nan),
-        "bit_rpm_mean": np.where(ok, out[:, E.O_WMEAN] / E.np.pi * 30.0, np.nan),
+        "bit_rpm_min": np.where(ok, wmin / np.pi * 30.0, np.nan),
+        "bit_rpm_max": np.where(ok, wmax / np.pi * 30.0, np.nan),
+        "bit_rpm_mean": np.where(ok, out["wmean"] / np.pi * 30.0, np.nan),
         "rms_top_error": rms,            # rad/s, RMS of (w_ref - th0') over the horizon
         "bit_range": np.where(ok, wmax - wmin, np.nan),  # rad/s, over the window
-        "wob_excursion": out[:, E.O_WEXC],  # max |W - W_ref| / W_ref over the run (engine)
+        "wob_excursion": out["wob_excursion"],  # max |W - W_ref| / W_ref over the run
         **window_scores(out, ok),
-        "status": np.array([E.STATUS_NAMES[k] for k in status]),
+        "status": status,
     }
 
 
 #: the scoreboard's per-run numbers over the steady-state window (interface units), from
-#: the engine's window functionals O_TPEAK, O_T2, O_WINT, O_E2W (engine module docstring)
+#: the engine's window functionals (stickslip.engine.kernel)
 WINDOW_SCORES = ("peak_top_torque_knm", "rms_top_torque_knm", "mean_wob_kn",
                  "rms_speed_error_rpm")
 
@@ -87,18 +91,17 @@ def window_scores(out, ok) -> dict:
     run without metrics (``ok`` False) or without a window. The peak of a settled run is an
     upper bound (the settle test's linear bound); the RMS speed error is the window's, not
     the tuning cost's whole-run ``rms_top_error``."""
-    window = out[:, E.O_WINDOW]
+    window = out["window"]
     good = ok & (window > 0)
     span = np.where(good, window, 1.0)
 
     def where(x):
         return np.where(good, x, np.nan)
 
-    return {"peak_top_torque_knm": where(out[:, E.O_TPEAK] / 1e3),
-            "rms_top_torque_knm": where(np.sqrt(out[:, E.O_T2] / span) / 1e3),
-            "mean_wob_kn": where(out[:, E.O_WINT] / span / 1e3),
-            "rms_speed_error_rpm": where(np.sqrt(out[:, E.O_E2W] / span)
-                                         * 30.0 / np.pi)}
+    return {"peak_top_torque_knm": where(out["peak_top_torque"] / 1e3),
+            "rms_top_torque_knm": where(np.sqrt(out["top_torque2"] / span) / 1e3),
+            "mean_wob_kn": where(out["wob_integral"] / span / 1e3),
+            "rms_speed_error_rpm": where(np.sqrt(out["e2_window"] / span) * 30.0 / np.pi)}
 
 
 def is_stable(sss, status, stable_tol):

@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import engine as E
-from .metrics import WINDOW_SCORES, summarize
+from ..engine import kernel as E
+from .metrics import WINDOW_SCORES
 from ..models.systems import RPM
 
 SCALAR_KEYS = ("sss", "status", "stick_fraction", "period_s", "bit_rpm_min", "bit_rpm_max",
@@ -90,20 +90,17 @@ class BatchResult:
     simulated_time: np.ndarray | None = None
 
     @classmethod
-    def from_engine(cls, fp, out, status, rec, t, *, params, settings, init, controls, control,
-                    points=None, metrics=None):
-        """``points``: the (rpm, wob) arrays as the caller gave them; by default they are
-        recovered from the engine rows (which may differ in the last bit). ``metrics``: the
-        batch's :func:`summarize` if already computed."""
-        n = fp.shape[0]
-        if metrics is None:
-            metrics = summarize(fp, out, status, settings.stable_tol)
+    def from_engine(cls, out, metrics, rec, t, *, params, settings, init, controls, control,
+                    points):
+        """From the engine's named outputs ``out`` and the batch's metrics; ``points``:
+        the (rpm, wob) arrays as the caller gave them."""
+        rpm, wob = points
+        n = np.size(rpm)
         ctl = list(controls) if controls is not None else [control] * n
-        rpm, wob = points if points is not None else (fp[:, E.F_WREF] / RPM, fp[:, E.F_WOB] / 1e3)
         return cls(rpm=np.asarray(rpm, float), wob=np.asarray(wob, float), metrics=metrics, t=t,
                    rec=rec if t is not None else None, params=params, settings=settings,
-                   init=init, controls=ctl, steps=out[:, E.O_STEPS].astype(int),
-                   simulated_time=out[:, E.O_TSTOP])
+                   init=init, controls=ctl, steps=out["steps"].astype(int),
+                   simulated_time=out["t_stop"])
 
     def __len__(self):
         return self.rpm.size

@@ -75,7 +75,6 @@ def _upper(name, value, threshold, description):
 def rk4_order(params: Parameters | None = None) -> CheckResult:
     """Run with steps h, h/2, h/4 and compare the recorded series at common times:
     p = log2(|y_h - y_h/2| / |y_h/2 - y_h/4|), which is 4 for RK4 on a smooth solution."""
-    from . import engine as E
     from ..models.linear import is_chain
     from .simulation import prepare
 
@@ -86,9 +85,9 @@ def rk4_order(params: Parameters | None = None) -> CheckResult:
         # at |lambda h| ~ 1.5, outside RK4's asymptotic regime (order 2.6 measured on the
         # 2 km example); from a quarter of it the order is 4.1. The step divides the 0.1 s
         # sample interval, so the three runs' steps halve exactly.
-        fp, _, _ = prepare(120.0, 20.0, params=params, init="steady",
-                           settings=SimSettings(duration=20.0, dt_max=0.1, integrator="rk4"))
-        h0 = 0.1 / math.ceil(0.1 / (fp[0, E.F_DT] / 4) - 1e-9)
+        dt = prepare(120.0, 20.0, params=params, init="steady",
+                     settings=SimSettings(duration=20.0, dt_max=0.1, integrator="rk4")).dt[0]
+        h0 = 0.1 / math.ceil(0.1 / (dt / 4) - 1e-9)
     series, steps = [], []
     for h in (h0, h0 / 2, h0 / 4):
         s = SimSettings(duration=20.0, dt_max=h, integrator="rk4")  # the RK4 step's order
@@ -156,13 +155,12 @@ def reference_method(params: Parameters, rpm, wob, control, duration, seconds_pe
     then ``LSODA`` (switches to BDF where the problem is stiff, e.g. a tiny top-drive
     inertia). The stiffness is the engine's bound of the spectral radius, courant / dt (its
     step is chosen from it before running); the rate of 12 evaluations per step is DOP853's."""
-    from . import engine as E
     from .simulation import prepare
 
     # the RK4 step is courant / (the spectral radius bound); it does not depend on the horizon
     settings = SimSettings(duration=1.0, integrator="rk4")
-    fp, _, _ = prepare(rpm, wob, control=control, params=params, settings=settings)
-    rho = settings.courant / fp[0, E.F_DT]
+    rho = settings.courant / prepare(rpm, wob, control=control, params=params,
+                                     settings=settings).dt[0]
     evaluations = 12.0 * duration * rho / DOP853_STABILITY
     return "LSODA" if evaluations * seconds_per_rhs > max_seconds else "DOP853"
 
@@ -278,51 +276,32 @@ def linear_closed_form(params: Parameters | None = None) -> CheckResult:
 
 
 def _chain_linear(params) -> CheckResult:
-    """For a chain: the largest real part from the chain Jacobian (linear.py, built from
-    M, K, C) against the eigenvalues of central differences of the engine's own right-hand
-    side at the equilibrium, imposed and S2-like, on a 3 x 3 grid."""
+    """For a chain: the largest real part of the linearisation (the tangent loop's
+    Jacobian) against the eigenvalues of central differences of the loop with its own
+    bit law at the equilibrium, imposed and S2-like, on a 3 x 3 grid."""
     from ..models.linear import max_real_eigenvalue
-    from ..models.systems import chain_equilibrium
-    from .simulation import prepare
 
     err = 0.0
     for control in (None, ControlLaw(kP1=1e4, kD1=100.0, kW=10.0, wob_source="top")):
         for rpm in (40.0, 100.0, 160.0):
             for wob in (100.0, 200.0, 300.0):
-                fp, ip, _ = prepare(rpm, wob, control=control, params=params,
-                                    settings=SimSettings(duration=1.0))
-                z = chain_equilibrium(params.chain(), params, control, rpm * RPM, wob)
-                J = _jacobian(fp[0], ip[0], z)
-                if control is None:
-                    n = z.size // 2
-                    keep = [i for i in range(2 * n) if i not in (0, n)]
-                    J = J[np.ix_(keep, keep)]
-                fd = float(np.linalg.eigvals(J).real.max())
+                lin = _loop(params, control, rpm, wob)
+                J = lin.reduced(lin.jacobian(lin.equilibrium(), real=True))
+                fd = float(np.linalg.eigvals(J[0]).real.max())
                 got = float(max_real_eigenvalue(params, control, rpm * RPM, wob))
                 err = max(err, abs(got - fd) / max(1.0, abs(fd)))
-    tol = 1e-5  # central differences of step 1e-6: ~1e-8 relative on these Jacobians
+    tol = 1e-5  # the law's central differences: ~1e-8 relative on these Jacobians
     return _upper("linear_closed_form", err, tol,
                   "chain: max |Re lambda_linear - Re lambda_fd| / max(1, |.|) over a 3 x 3 "
-                  "grid, imposed and S2 (finite differences of the engine's right-hand side)")
+                  "grid, imposed and S2 (finite differences of the loop with its own law)")
 
 
-# --- 5. the step size keeps every mode inside RK4's stability region -------------------------
-def _jacobian(fp, ip, z):
-    """Finite-difference Jacobian of the engine's own right-hand side at deviation state z
-    (the lumped kernel's four states, or a chain's 2 (N + 1))."""
-    from . import engine as E
-
-    chain = fp.size > E.NF
-    rhs = E.chain_rhs_point if chain else E.rhs_point
-    m = z.size
-    J = np.zeros((m, m))
-    for j in range(m):
-        h = 1e-6 * max(1.0, abs(z[j]))
-        zp, zm = z.copy(), z.copy()
-        zp[j] += h
-        zm[j] -= h
-        J[:, j] = (rhs(fp, ip, zp)[:m] - rhs(fp, ip, zm)[:m]) / (2 * h)
-    return J
+def _loop(params, control, rpm, wob):
+    """The loop of one case, linearisable (stickslip.engine.linearize.Linear)."""
+    from ..engine.linearize import Linear
+    from ..engine.steppers.rk4 import RK4
+    from ..engine.system import system_for
+    return Linear(system_for(control, params, RK4()), np.array([rpm * RPM]), np.array([wob]))
 
 
 UPPER_GAINS = {  # S1..S4 with every gain at its upper bound (docs/model.md §7)
@@ -345,11 +324,9 @@ def step_bound(params: Parameters | None = None) -> CheckResult:
     not quite monotonic in between: S1 at its upper gains at 160 RPM / 100 kN exceeds it by
     ~7e-6 relative at bit speed 0.1 w_ref; hence the 1 % allowance, still far from 2.78 / 1.5.
     """
-    from . import engine as E
     from .simulation import prepare
 
     from ..models.linear import is_chain
-    from ..models.systems import chain_equilibrium
 
     params = params or Parameters()
     # the step does not depend on the horizon; a short one keeps the run-time guard
@@ -361,12 +338,11 @@ def step_bound(params: Parameters | None = None) -> CheckResult:
     worst = 0.0
     for control in (None, *UPPER_GAINS.values()):
         for rpm, wob in ((40.0, 300.0), (100.0, 245.0), (160.0, 100.0)):
-            fp, ip, _ = prepare(rpm, wob, control=control, params=params, settings=settings)
-            fp, ip = fp[0].copy(), ip[0].copy()
-            dt = fp[E.F_DT]
+            dt = prepare(rpm, wob, control=control, params=params, settings=settings).dt[0]
             w = rpm * RPM
+            lin = _loop(params, control, rpm, wob)
             if chain:
-                zq = chain_equilibrium(params.chain(), params, None, w, wob)
+                zq = _loop(params, None, rpm, wob).equilibrium()[0]
                 n = zq.size // 2
             else:
                 twist = float(-params.bit_rock.torque(w, wob) / params.string.stiffness)
@@ -378,7 +354,7 @@ def step_bound(params: Parameters | None = None) -> CheckResult:
                         z[n], z[2 * n - 1] = w0, wb
                     else:
                         z = np.array([0.0, -twist, w0, wb])
-                    J = _jacobian(fp, ip, z)
+                    J = lin.jacobian(z[None, :], real=True)[0]
                     if control is None and chain:
                         keep = [i for i in range(2 * n) if i not in (0, n)]
                         J = J[np.ix_(keep, keep)]

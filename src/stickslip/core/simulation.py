@@ -6,21 +6,18 @@ Interface units: top-drive speed in RPM, weight-on-bit in kN, time in s.
 """
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
 import numpy as np
 
-from . import cases
-from . import engine as E
 from .. import validation as v
-from .cases import Cutoff
 from ..control.controllers import FieldLaw, LawBatch
+from ..engine import kernel as K
+from ..engine.steppers import INTEGRATORS
 from ..models.linear import is_chain
-from ..models.systems import RPM, ImposedSpeed, TwoDOF, initial_states
-from .integrators import INTEGRATORS
+from ..models.systems import RPM, ImposedSpeed, TwoDOF
 from ..models.parameters import Parameters
 
 
@@ -36,12 +33,11 @@ class SimSettings:
                     ~0.1-0.25 rad/s while stuck), so "nearly stopped" is relative: 5 %.
     perturbation    bit-speed kick of the ``steady`` initial state, as a fraction of w_ref
     dt_max, courant the RK4 step is min(dt_max, courant / spectral radius) [s]
-    integrator      the chain kernel's integrator: "rk4" (explicit, step from the spectral
-                    radius), "implicit" (RODAS3, step from the highest natural frequency,
+    integrator      the stepper: "rk4" (explicit, step from the spectral radius),
+                    "implicit" (RODAS3, step from the highest natural frequency,
                     docs/model.md §13.7), "imex" (a field controller's stiff loop implicit,
-                    §14.11) or "auto" (default): implicit for a string from geometry of more
-                    than integrators.AUTO_MIN_NODES nodes, imex for a field controller whose
-                    RK4 step is more than imex.STEP_COST times shorter, else rk4
+                    §14.11) or "auto" (default): the one a case runs fastest on
+                    (stickslip.engine.choice)
     early_exit      end cases that have provably settled or become periodic (see engine)
     settle_tol, settle_hold, cycle_tol  the early-exit criteria (relative; s; relative)
 
@@ -129,11 +125,78 @@ def _check_points(rpm, wob):
     return r.ravel().astype(float), w.ravel().astype(float)
 
 
+class Cutoff(NamedTuple):
+    """The tuner's cost cutoff: a case stops (``exceeded``) once ``sqrt(e2 / T) +
+    bit_weight * (bit-speed range so far)`` passes ``cost`` (one per case; inf: no cutoff)."""
+
+    cost: np.ndarray
+    bit_weight: float
+
+
+class Cases:
+    """A prepared batch: its cases in groups of one composition each (the engine's
+    :class:`~stickslip.engine.run.Prepared`, whose layout is the engine's own), and per
+    case its operating point and step."""
+
+    def __init__(self, groups, n):
+        self.groups = list(groups)   # [(case indices, Prepared)]
+        self.n = n
+
+    def __len__(self):
+        return self.n
+
+    def _gather(self, name) -> np.ndarray:
+        out = np.full(self.n, np.nan)
+        for idx, prep in self.groups:
+            out[idx] = getattr(prep, name)
+        return out
+
+    @property
+    def w_ref(self) -> np.ndarray:
+        """Reference speeds [rad/s]."""
+        return self._gather("w_ref")
+
+    @property
+    def wob(self) -> np.ndarray:
+        """Reference weights-on-bit [kN]."""
+        return self._gather("wob")
+
+    @property
+    def dt(self) -> np.ndarray:
+        """Each case's step [s]."""
+        return self._gather("dt")
+
+    def with_cutoff(self, cutoff: Cutoff | None) -> "Cases":
+        if cutoff is None:
+            return self
+        c = np.broadcast_to(np.asarray(cutoff.cost, float), (self.n,))
+        return Cases([(idx, p.with_cutoff(c[idx], cutoff.bit_weight))
+                      for idx, p in self.groups], self.n)
+
+    def recording(self, duration, sample_interval):
+        """``(cases, t)``: copies whose steps divide a common sample grid ``t``."""
+        groups, t = [], None
+        for idx, p in self.groups:
+            rp, t = p.recording(duration, sample_interval)
+            groups.append((idx, rp))
+        return Cases(groups, self.n), t
+
+    @classmethod
+    def concat(cls, parts) -> "Cases":
+        """One batch of several (cases renumbered in order)."""
+        groups, n = [], 0
+        for c in parts:
+            groups += [(idx + n, p) for idx, p in c.groups]
+            n += c.n
+        return cls(groups, n)
+
+
 def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",
-            settings: SimSettings | None = None, controls=None, lazy_settle=False):
-    """Validated engine input for a batch: ``(fpar, ipar, z0)``; see :func:`_prepare`.
-    ``lazy_settle``: a long chain's settle test may be left pending (cases._settle); such
-    rows must run through :func:`run_rows` with ``resolve``.
+            settings: SimSettings | None = None, controls=None, lazy_settle=False) -> Cases:
+    """Validated, prepared cases of a batch (:class:`Cases`). ``controls`` (a sequence of
+    ControlLaw, one per case, or a LawBatch or FieldLaw) overrides ``control`` for
+    batches whose cases differ in gains, as in tuning. ``lazy_settle``: a long chain's
+    settle test may be deferred (run_cases resolves it).
 
     Values so extreme that setting up the case overflows (e.g. a coefficient of 1e300) are
     reported as an InputError instead of being carried into the run as inf or NaN.
@@ -150,20 +213,12 @@ def prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="r
                            f"magnitudes") from None
 
 
-def _prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",
-             settings: SimSettings | None = None, controls=None, lazy=False):
-    """Validated engine input for a batch: ``(fpar, ipar, z0)``, every case a chain (the
-    lumped string's of n = 2 nodes): rows from :func:`stickslip.core.cases.rows`, z0 of 2n
-    columns.
-
-    ``controls`` (a sequence of ControlLaw, one per case, or a LawBatch) overrides ``control``
-    for batches whose cases differ in gains, as in tuning.
-    """
+def _prepare(rpm, wob, *, control, params, init, settings, controls, lazy):
+    from ..engine.choice import prepare_group
     params = _check_type("params", Parameters() if params is None else params, Parameters)
     settings = _check_type("settings", SimSettings() if settings is None else settings, SimSettings)
     v.choice("init", init, ("rest", "steady"))
     r, w = _check_points(rpm, wob)
-    w_ref = r * RPM
     if controls is None:
         groups = [(np.arange(r.size), make_model(control).control)]
     else:
@@ -174,28 +229,23 @@ def _prepare(rpm, wob, *, control=None, params: Parameters | None = None, init="
         if len(controls) != r.size:
             raise v.InputError(f"controls must have one law per case ({r.size}), got {len(controls)}")
         groups = _law_groups(controls)
-    ns = {cases.n_states(laws, params) for _, laws in groups}
-    if len(ns) > 1:
+    observed = {getattr(laws, "bit_speed", "measured") for _, laws in groups}
+    if len(observed) > 1:
         raise v.InputError("a batch runs either every law on the measured bit speed or every "
                            "law on the observed one (bit_speed), not both")
-    ns = ns.pop()
-    nn = 2 * params.chain().inertia.size
-    fp = np.zeros((r.size, cases.width(params, ns)))
-    ip = np.zeros((r.size, E.NI), dtype=np.int64)
-    z0 = np.zeros((r.size, nn + ns))
-    # cases sharing a law family are filled in one vectorised pass (tuning builds hundreds)
+    out = []
     for idx, laws in groups:
-        fp[idx], ip[idx] = cases.rows(laws, params, w_ref[idx], w[idx], settings, lazy)
-        zi = initial_states(laws, params, w_ref[idx], w[idx], init, settings.perturbation)
-        z0[idx, :zi.shape[-1]] = zi  # a field controller's states come with its nodes'
-        if zi.shape[-1] == nn:
-            z0[idx, nn:] = cases.controller_states(laws, params, w_ref[idx], w[idx], init)
-    _check_steps(fp, settings)
-    return fp, ip, z0
+        for sub, prep in prepare_group(laws, params, r[idx] * RPM, w[idx], init, settings,
+                                       lazy):
+            out.append((idx[sub], prep))
+    cases = Cases(out, r.size)
+    _check_steps(cases, settings)
+    return cases
 
 
 def _law_groups(controls):
-    """``[(case indices, LawBatch or None for imposed speed), ...]`` of a controls sequence."""
+    """``[(case indices, LawBatch, FieldLaw or None for imposed speed), ...]`` of a
+    controls sequence."""
     if isinstance(controls, (LawBatch, FieldLaw)):
         return [(np.arange(len(controls)), controls)]
     if any(isinstance(c, FieldLaw) for c in controls):
@@ -215,35 +265,35 @@ def _check_type(name, value, cls):
     return value
 
 
-def _check_steps(fp, settings):
+def _check_steps(cases: Cases, settings):
     """Refuse cases whose stable step is so small that the run would take hours (or never
     end: a step below the clock's round-off does not advance time)."""
-    steps = settings.duration / fp[:, E.F_DT]
+    dt = cases.dt
+    steps = settings.duration / dt
+    rpm, wob = cases.w_ref / RPM, cases.wob
     short = np.nonzero(steps < 1.0)[0]
     if short.size:  # no whole step: the window would hold no sample (SSS undefined)
         i = short[0]
         raise v.InputError(f"duration ({settings.duration:g} s) must be at least one integration "
-                           f"step ({fp[i, E.F_DT]:.3g} s for case rpm={fp[i, E.F_WREF] / RPM:g}, "
-                           f"wob={fp[i, E.F_WOB] / 1e3:g} kN)")
+                           f"step ({dt[i]:.3g} s for case rpm={rpm[i]:g}, wob={wob[i]:g} kN)")
     bad = np.nonzero(~(steps <= MAX_STEPS))[0]
     if bad.size:
         i = bad[0]
         raise v.InputError(
-            f"case rpm={fp[i, E.F_WREF] / RPM:g}, wob={fp[i, E.F_WOB] / 1e3:g} kN: the stable "
-            f"step {fp[i, E.F_DT]:.3g} s needs {steps[i]:.3g} steps over duration "
+            f"case rpm={rpm[i]:g}, wob={wob[i]:g} kN: the stable "
+            f"step {dt[i]:.3g} s needs {steps[i]:.3g} steps over duration "
             f"{settings.duration:g} s (at most {MAX_STEPS:.0e}); shorten duration or check the "
             "weight-on-bit, inertias and gains")
 
 
 class Batch(NamedTuple):
-    """A run batch: its rows, outputs and metrics (:func:`stickslip.core.metrics.summarize`);
-    ``out``/``status``/``metrics`` entries of cases not run are NaN / -1 / NaN, "".
-    ``t``, ``rec``: the recorded run's grid and series, or None."""
+    """A run batch: its prepared cases, named outputs and metrics
+    (:func:`stickslip.core.metrics.summarize`); ``status`` the status names ("" for a case
+    not run), ``out`` the engine's outputs by name (NaN where not run). ``t``, ``rec``: the
+    recorded run's grid and series, or None."""
 
-    fp: np.ndarray
-    ip: np.ndarray
-    z0: np.ndarray
-    out: np.ndarray
+    cases: Cases
+    out: dict
     status: np.ndarray
     metrics: dict
     t: np.ndarray | None = None
@@ -254,121 +304,152 @@ def run_batch(rpm, wob, *, control=None, controls=None, params: Parameters | Non
               init="rest", settings: SimSettings | None = None, cutoff: Cutoff | None = None,
               record=False, sample_interval=0.01, workers=None, executor=None, todo=None,
               chunk_size=None, on_chunk=None) -> Batch:
-    """The one batch entry point: prepare -> run -> summarize (``simulate_batch``, maps and
-    tuning call it).
+    """The one batch entry point: prepare -> run -> summarize (``simulate_batch``, maps,
+    tuning, calibration call it).
 
-    ``cutoff``: the tuner's cost cutoff (:class:`stickslip.core.cases.Cutoff`). ``todo``: the
-    indices of the cases to run (default all; the rows are built for every case, so a case
-    has the same rows whichever subset runs); they run ``chunk_size`` at a time (default all
-    at once), and ``on_chunk(idx, metrics)`` is called after each chunk with that chunk's
-    metrics (a map checkpoints there). ``record``: also a full-length recorded run on the
-    sample grid; the metrics come from the run without recording (its step, its early
-    exits), so keeping a time series never changes them (docs/choices.md, "Recorded runs").
+    ``cutoff``: the tuner's cost cutoff (:class:`Cutoff`). ``todo``: the indices of the
+    cases to run (default all; every case is prepared, so a case is the same whichever
+    subset runs); they run ``chunk_size`` at a time (default all at once), and
+    ``on_chunk(idx, metrics)`` is called after each chunk with its metrics (a map
+    checkpoints there). ``record``: also a full-length recorded run on the sample grid;
+    the metrics come from the run without recording (its step, its early exits), so keeping
+    a time series never changes them (docs/choices.md, "Recorded runs").
     """
     settings = SimSettings() if settings is None else settings
-    kw = dict(control=control, controls=controls, params=params, init=init, settings=settings)
-    fp, ip, z0 = prepare(rpm, wob, lazy_settle=True, **kw)
-    cases.set_cutoff(fp, ip, cutoff)
-
-    @functools.cache  # the deferred settle tests, once: the batch's eigendecompositions
-    def resolve():
-        cases.resolve_pending(fp, ip, lambda: prepare(rpm, wob, **kw)[:2])
-    run = dict(settle_tol=settings.settle_tol, settle_hold=settings.settle_hold,
-               cycle_tol=settings.cycle_tol, workers=workers, executor=executor)
+    cases = prepare(rpm, wob, control=control, controls=controls, params=params, init=init,
+                    settings=settings, lazy_settle=True).with_cutoff(cutoff)
     t, rec = None, None
     if record:
-        fp_rec, ip_rec, t = cases.recording(fp, ip, settings.duration, sample_interval)
-        rec = _recorded(fp_rec, ip_rec, z0, t.size, run)
-        if not is_chain(params) and rec.shape[2] == E.NCH + 4:
-            rec = rec[:, :, :E.NCH]  # the lumped string's record: its NCH channels, as ever
-        # (with controller states, they follow the node channels: results reads them)
-    out, status, metrics = run_rows(fp, ip, z0, settings, todo=todo, chunk_size=chunk_size,
-                                    on_chunk=on_chunk, workers=workers, executor=executor,
-                                    resolve=resolve)
-    return Batch(fp, ip, z0, out, status, metrics, t, rec)
+        rec_cases, t = cases.recording(settings.duration, sample_interval)
+        rec = _recorded(rec_cases, t.size, settings, workers, executor)
+        if not is_chain(params or Parameters()) and rec.shape[2] == K.NCH + 4:
+            rec = rec[:, :, :K.NCH]  # the lumped string's record: its NCH channels, as ever
+    out, status, metrics = run_cases(cases, settings, todo=todo, chunk_size=chunk_size,
+                                     on_chunk=on_chunk, workers=workers, executor=executor)
+    return Batch(cases, out, status, metrics, t, rec)
 
 
-def _recorded(fp, ip, z0, n_record, run):
-    """The recordings of a batch: in this process, or chunk by chunk on ``run``'s executor
-    as :func:`run_rows` sends them (``workers=1`` bound into the task: given to a dask
-    Client's ``submit`` it would name the worker to run on)."""
-    executor = run["executor"]
-    if executor is None or fp.shape[0] == 0:
-        return E.run_arrays(fp, ip, z0, n_record=n_record,
-                            **{k: x for k, x in run.items() if k != "executor"})[2]
-    from .cluster import as_finished, chunk_runs
-    step = chunk_runs(fp.shape[0], executor)
-    starts = range(0, fp.shape[0], step)
-    task = functools.partial(E.run_arrays, settle_tol=run["settle_tol"],
-                             settle_hold=run["settle_hold"], cycle_tol=run["cycle_tol"],
-                             n_record=n_record, workers=1)
-    jobs = ((fp[i:i + step], ip[i:i + step], z0[i:i + step]) for i in starts)
-    parts = dict(as_finished(executor, task, jobs))
-    return np.concatenate([parts[j][2] for j in range(len(starts))])
+def _tol(settings):
+    return (settings.settle_tol, settings.settle_hold, settings.cycle_tol)
 
 
-def run_rows(fp, ip, z0, settings: SimSettings, *, todo=None, chunk_size=None, on_chunk=None,
-             workers=None, executor=None, resolve=None):
-    """Run prepared rows (``todo``, default all, ``chunk_size`` at a time; ``on_chunk(idx,
-    metrics)`` after each chunk): ``(out, status, metrics)``, the metrics None unless every
-    case ran. The run loop of :func:`run_batch`, shared with the sampled studies.
+def threads(workers) -> int:
+    """Threads a batch runs on: ``workers`` (None or -1: every core numba sees)."""
+    import numba
+    return numba.config.NUMBA_NUM_THREADS if workers in (None, -1) else \
+        max(1, min(int(workers), numba.config.NUMBA_NUM_THREADS))
+
+
+def _recorded(cases: Cases, n_record, settings, workers, executor):
+    """The recordings of a batch: in this process, or chunk by chunk on ``executor``."""
+    from ..engine.run import run
+    width = max(p.width() for _, p in cases.groups)
+    rec = np.full((cases.n, n_record, width), np.nan)
+    for idx, prep in cases.groups:
+        if executor is None:
+            r = run(prep, _tol(settings), n_record=n_record, workers=threads(workers))[2]
+        else:
+            r = _on_executor(prep, _tol(settings), executor, n_record)[2]
+        rec[idx, :, :r.shape[2]] = r
+    return rec
+
+
+def run_cases(cases: Cases, settings: SimSettings, *, todo=None, chunk_size=None,
+              on_chunk=None, workers=None, executor=None):
+    """Run prepared cases (``todo``, default all, ``chunk_size`` at a time; ``on_chunk(idx,
+    metrics)`` after each chunk): ``(out, status, metrics)``, ``out`` the engine's outputs
+    by name, ``status`` names ("" where not run), the metrics None unless every case ran.
 
     ``executor`` (a ``concurrent.futures.Executor`` or a dask.distributed ``Client``):
-    every chunk (default :func:`stickslip.core.cluster.chunk_runs` runs) is submitted at once as
-    ``engine.run_arrays(..., workers=1)`` and ``on_chunk`` is called as each one finishes,
-    in any order, exactly once per chunk; the results are those of the local run.
-
-    ``resolve()``: arms the rows' deferred settle tests (``prepare(..., lazy_settle=True)``);
-    a case that stopped pending runs again here with its test armed, before its chunk's
-    ``on_chunk``, so its results are those of rows built with the test armed."""
+    every chunk (default :func:`stickslip.core.cluster.chunk_runs` runs) is submitted at
+    once and ``on_chunk`` is called as each one finishes, in any order, exactly once per
+    chunk; the results are those of the local run."""
     from .metrics import summarize
-
-    run = dict(settle_tol=settings.settle_tol, settle_hold=settings.settle_hold,
-               cycle_tol=settings.cycle_tol, workers=workers)
-    n = fp.shape[0]
+    n = cases.n
     todo = np.arange(n) if todo is None else np.asarray(todo, dtype=np.int64)
-    out = np.full((n, E.NO), np.nan)
-    status = np.full(n, -1, dtype=np.int64)
+    out = {k: np.full(n, np.nan) for k in K.OUT}
+    status = np.full(n, "", dtype=object)
+    w_ref = cases.w_ref
+    for idx, st in _chunks(cases, todo, settings, chunk_size, workers, executor, out, status):
+        if on_chunk is not None:
+            on_chunk(idx, summarize({k: a[idx] for k, a in out.items()}, status[idx],
+                                    w_ref[idx], settings))
+    metrics = summarize(out, status, w_ref, settings) if todo.size == n else None
+    return out, status.astype(str), metrics
+
+
+def _chunks(cases, todo, settings, chunk_size, workers, executor, out, status):
+    """Run ``todo`` chunk by chunk, filling ``out`` and ``status``; yield each finished
+    chunk's case indices."""
+    from ..engine.run import run
+    where = np.full(cases.n, -1)
+    local = np.zeros(cases.n, dtype=np.int64)
+    for g, (idx, _) in enumerate(cases.groups):
+        where[idx] = g
+        local[idx] = np.arange(idx.size)
     if executor is None:
         step = max(1, todo.size if chunk_size is None else int(chunk_size))
         for start in range(0, todo.size, step):
-            idx = todo[start:start + step]
-            out[idx], status[idx], _ = E.run_arrays(fp[idx], ip[idx], z0[idx], **run)
-            _rerun_pending(fp, ip, z0, idx, out, status, resolve, run)
-            if on_chunk is not None:
-                on_chunk(idx, summarize(fp[idx], out[idx], status[idx], settings.stable_tol))
-    else:
-        # every chunk out at once, each taken as it finishes (in any order: the results go
-        # by case index); one thread per task, the executor's slots are the parallelism
-        from .cluster import as_finished, chunk_runs
-        step = (chunk_runs(todo.size, executor) if chunk_size is None
-                else max(1, int(chunk_size)))
-        chunks = [todo[start:start + step] for start in range(0, todo.size, step)]
-        task = functools.partial(E.run_arrays, settle_tol=settings.settle_tol,
-                                 settle_hold=settings.settle_hold,
-                                 cycle_tol=settings.cycle_tol, workers=1)
-        jobs = ((fp[idx], ip[idx], z0[idx]) for idx in chunks)
-        for j, (o, st, _) in as_finished(executor, task, jobs):
-            idx = chunks[j]
-            out[idx], status[idx] = o, st
-            _rerun_pending(fp, ip, z0, idx, out, status, resolve, run)
-            if on_chunk is not None:
-                on_chunk(idx, summarize(fp[idx], out[idx], status[idx], settings.stable_tol))
-    metrics = (summarize(fp, out, status, settings.stable_tol) if todo.size == n
-               else None)
-    return out, status, metrics
-
-
-def _rerun_pending(fp, ip, z0, idx, out, status, resolve, run):
-    """The cases of ``idx`` that stopped pending (engine.ST_PENDING) run again, in this
-    process, once ``resolve()`` has armed their settle tests (run_rows)."""
-    pend = idx[status[idx] == E.ST_PENDING]
-    if pend.size == 0:
+            chunk = todo[start:start + step]
+            for g, (gidx, prep) in enumerate(cases.groups):
+                mine = chunk[where[chunk] == g]
+                if mine.size:
+                    o, st, _ = run(prep, _tol(settings), local[mine], workers=threads(workers))
+                    _put(out, status, mine, o, st)
+            yield chunk, None
         return
-    if resolve is None:
-        raise RuntimeError("rows with a deferred settle test need run_rows(..., resolve=...)")
-    resolve()
-    out[pend], status[pend], _ = E.run_arrays(fp[pend], ip[pend], z0[pend], **run)
+    yield from _executor_chunks(cases, todo, settings, chunk_size, executor, out, status,
+                                where, local)
+
+
+def _put(out, status, idx, o, st):
+    for k, a in o.items():
+        out[k][idx] = a
+    status[idx] = [K.STATUS[s] for s in st]
+
+
+def _executor_chunks(cases, todo, settings, chunk_size, executor, out, status, where, local):
+    """Every chunk (of one group each) out at once, each taken as it finishes."""
+    from .cluster import as_finished, chunk_runs
+    step = chunk_runs(todo.size, executor) if chunk_size is None else max(1, int(chunk_size))
+    chunks = []
+    for g, (gidx, prep) in enumerate(cases.groups):
+        mine = todo[where[todo] == g]
+        chunks += [(prep, mine[s:s + step]) for s in range(0, mine.size, step)]
+    jobs = ((prep.subset(local[idx]), _tol(settings)) for prep, idx in chunks)
+    for j, (o, st) in as_finished(executor, _run_task, jobs):
+        idx = chunks[j][1]
+        _put(out, status, idx, o, st)
+        yield idx, None
+
+
+def _run_task(prep, tol):
+    """One chunk on an executor's worker (one thread: the executor's slots are the
+    parallelism)."""
+    from ..engine.run import run
+    o, st, _ = run(prep, tol, workers=1)
+    return o, st
+
+
+def _on_executor(prep, tol, executor, n_record):
+    from .cluster import as_finished, chunk_runs
+    from ..engine.run import run
+    step = chunk_runs(prep.cases, executor)
+    starts = list(range(0, prep.cases, step))
+    jobs = ((prep.subset(np.arange(s, min(prep.cases, s + step))), tol) for s in starts)
+    parts = dict(as_finished(executor, _record_task(n_record), jobs))
+    return None, None, np.concatenate([parts[j] for j in range(len(starts))])
+
+
+class _record_task:
+    """A picklable task recording one chunk."""
+
+    def __init__(self, n_record):
+        self.n_record = n_record
+
+    def __call__(self, prep, tol):
+        from ..engine.run import run
+        return run(prep, tol, n_record=self.n_record, workers=1)[2]
 
 
 def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters | None = None,
@@ -390,9 +471,9 @@ def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters 
                   workers=workers, executor=executor)
     # report the points exactly as given, not as converted back from rad/s and N
     points = _check_points(rpm, wob)
-    return BatchResult.from_engine(b.fp, b.out, b.status, b.rec, b.t, params=params,
+    return BatchResult.from_engine(b.out, b.metrics, b.rec, b.t, params=params,
                                    settings=settings, init=init, controls=controls,
-                                   control=control, points=points, metrics=b.metrics)
+                                   control=control, points=points)
 
 
 def _check_budget(rpm, wob, settings, record, sample_interval, workers, params):
@@ -407,7 +488,7 @@ def _check_budget(rpm, wob, settings, record, sample_interval, workers, params):
         return
     if not isinstance(settings, SimSettings) or not isinstance(params, Parameters):  # likewise
         return
-    channels = E.NCH + 2 * params.chain().inertia.size
+    channels = K.NCH + 2 * params.chain().inertia.size
     per_point = budget.BYTES_PER_POINT["batch"]
     if record:
         si = v.positive("sample_interval", sample_interval, unit="s")
@@ -418,12 +499,12 @@ def _check_budget(rpm, wob, settings, record, sample_interval, workers, params):
                 f"more than {MAX_RECORD_BYTES / 1e9:g} GB; use a larger sample_interval, a shorter "
                 "duration or fewer runs")
         per_point += samples * channels * 8
-    threads = E._resolve_workers(workers)
+    t = threads(workers)
     steps = settings.duration / settings.dt_max  # the least a case can take
     budget.check_memory(
         "rpm, wob", "a recorded batch" if record else "a batch", n, per_point,
-        work=lambda: (f"at least {budget.fmt_seconds(budget.run_seconds(n, steps, threads))} "
-                      f"of computing on {threads} thread(s)"))
+        work=lambda: (f"at least {budget.fmt_seconds(budget.run_seconds(n, steps, t))} "
+                      f"of computing on {t} thread(s)"))
 
 
 def simulate(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",

@@ -5,9 +5,9 @@
   come from a :class:`~stickslip.control.controllers.ControlLaw`.
 
 Every case runs as a chain of n nodes (:meth:`Parameters.chain`; the study's lumped string is
-the chain of n = 2): its state is sized by the case, ``2n`` entries (node deviation angles,
-then node speeds; no controller states yet). A model knows its equilibrium (steady rotation
-at ``w_ref``) and its initial states; the engine rows are built in :mod:`stickslip.core.cases`.
+the chain of n = 2): its state is the node deviation angles, then the node speeds, then the
+controller's states. A model knows its equilibrium (steady rotation at ``w_ref``) and its
+initial states, both from the loop's linearisation (:mod:`stickslip.engine.linearize`).
 """
 from __future__ import annotations
 
@@ -18,7 +18,6 @@ import numpy as np
 from .. import validation as v
 from ..control.controllers import ControlLaw
 from .parameters import Parameters
-from .linear import as_shape
 
 INITS = ("rest", "steady")
 RPM = np.pi / 30.0  # rad/s per RPM
@@ -33,7 +32,7 @@ class ImposedSpeed:
 
     def equilibrium(self, params: Parameters, w_ref, wob):
         """Deviation state of the steady rotation; the pipe twisted to balance T_bit(w_ref)."""
-        return chain_equilibrium(params.chain(), params, None, w_ref, wob)
+        return equilibrium(None, params, w_ref, wob)
 
 
 @dataclass(frozen=True)
@@ -52,7 +51,7 @@ class TwoDOF:
         """Every node at ``w_ref``; the proportional gains hold the top-drive's lag that
         delivers the torque balancing the bit. Raises if ``kP1 + kP2 == 0`` (none exists)."""
         _need_proportional(self.control)
-        return chain_equilibrium(params.chain(), params, self.control, w_ref, wob)
+        return equilibrium(self.control, params, w_ref, wob)
 
 
 def _need_proportional(control):
@@ -62,81 +61,48 @@ def _need_proportional(control):
             "is no steady rotation at w_ref")
 
 
-def chain_equilibrium(chain, params: Parameters, control, w_ref, wob) -> np.ndarray:
-    """The chain's steady rotation at ``w_ref`` (shape of ``w_ref``, ``wob`` broadcast, then
-    2n): every node at w_ref, each element twisted by the torque it carries (the bit's plus
-    the absolute-damping drag of the nodes below, :meth:`Chain.steady_twist`); node 0's angle
-    0 under imposed speed, or the lag at which the proportional gains deliver the whole
-    resisting torque (NaN where ``kP1 + kP2 == 0``). ``control`` None, a ControlLaw or a
-    LawBatch (one gain set per case)."""
+def equilibrium(control, params: Parameters, w_ref, wob) -> np.ndarray:
+    """The loop's steady rotation at ``w_ref`` [rad/s], ``wob`` [kN] (broadcast; then the
+    loop's m states): every node at w_ref, each element twisted by the torque it carries,
+    node 0's angle 0 under imposed speed or an angle-free controller, else the lag at which
+    the proportional gains deliver the whole resisting torque; the controller's states at
+    their steady values. NaN where there is none (no proportional or integral action, or a
+    motor past its limit). From the loop's linearisation (stickslip.engine.linearize)."""
+    from ..engine.linearize import Linear
+    from ..engine.steppers.rk4 import RK4
+    from ..engine.system import system_for
     w_ref, wob = np.broadcast_arrays(np.asarray(w_ref, float), np.asarray(wob, float))
-    shape = w_ref.shape
-    w_ref, wob = w_ref.ravel(), wob.ravel()
-    n = chain.inertia.size
-    tau = -params.bit_rock.torque(w_ref, wob)
-    ca = chain.absolute_damping
-    below = np.cumsum(ca[::-1])[::-1][1:]          # absolute damping of the nodes below e
-    load = tau[:, None] + w_ref[:, None] * below   # torque each element carries
-    twist = load / chain.stiffness
-    z = np.zeros((w_ref.size, 2 * n))
-    z[:, n:] = w_ref[:, None]
-    if control is not None:
-        kp2 = as_shape(control.kP2, shape).ravel()
-        prop = as_shape(control.proportional, shape).ravel()
-        total = tau + w_ref * ca.sum()  # the top-drive's torque at the steady rotation
-        with np.errstate(divide="ignore", invalid="ignore"):
-            # (kP2 * sum(twist) - total) / prop, written as -total (1 - kP2 sum(load / total
-            # / k)) / prop: for the lumped string (one element, no absolute damping) this is
-            # the study's closed form -tau (1 - kP2 / k) / prop operation for operation
-            frac = (kp2[:, None] * (load / total[:, None]) / chain.stiffness).sum(axis=1)
-            lag = np.where(total != 0, -total * (1.0 - frac) / prop,
-                           (kp2 * twist.sum(axis=1) - total) / prop)
-            z[:, 0] = np.where(prop > 0, lag, np.nan)
-    z[:, 1:n] = z[:, :1] - np.cumsum(twist, axis=1)
-    return z.reshape(shape + (2 * n,))
+    lin = Linear(system_for(control, params, RK4()), w_ref.ravel(), wob.ravel())
+    z = lin.equilibrium()
+    return z.reshape(w_ref.shape + z.shape[-1:])
 
 
 def initial_states(control, params: Parameters, w_ref, wob, init: str = "rest",
                    perturbation: float = 0.05) -> np.ndarray:
-    """Initial states of cases (``control`` None for imposed speed, a ControlLaw or a
-    LawBatch), shape of ``w_ref``, ``wob`` broadcast, then 2n. ``rest``: all angles and
-    speeds zero (the imposed top-drive, node 0, turns at w_ref from t=0). ``steady``: the
-    equilibrium with the bit speed raised by ``perturbation * w_ref``."""
+    """Initial states of cases (``control`` None for imposed speed, a ControlLaw, LawBatch
+    or FieldLaw), shape of ``w_ref``, ``wob`` broadcast, then the loop's states. ``rest``:
+    every state zero (the imposed top-drive, node 0, turns at w_ref from t=0). ``steady``:
+    the equilibrium with the bit speed raised by ``perturbation * w_ref``."""
     v.choice("init", init, INITS)
     w_ref, wob = np.broadcast_arrays(np.asarray(w_ref, float), np.asarray(wob, float))
-    chain = params.chain()
-    n = chain.inertia.size
-    from ..control.controllers import FieldLaw
-    if isinstance(control, FieldLaw):
-        return _field_initial(control, params, w_ref, wob, init, perturbation)
+    n = params.chain().inertia.size
     if init == "rest":
-        z = np.zeros(w_ref.shape + (2 * n,))
+        from ..engine.system import system_for
+        m = system_for(control, params).m
+        z = np.zeros(w_ref.shape + (m,))
         if control is None:
             z[..., n] = w_ref
         return z
-    _need_proportional(control)
-    z = chain_equilibrium(chain, params, control, w_ref, wob)
-    z[..., 2 * n - 1] *= 1.0 + perturbation
-    return z
-
-
-def _field_initial(law, params, w_ref, wob, init, perturbation):
-    """A field controller's initial states (2n + ns): ``rest`` all zero (node 0 at rest,
-    the controller's states 0, as for S1-S4); ``steady`` its equilibrium
-    (field_linear.equilibrium) with the bit kick."""
-    from ..control import field_linear
-    n = params.chain().inertia.size
-    shape = w_ref.shape
-    if init == "rest":
-        return np.zeros(shape + (2 * n + law.n_states,))
-    wr, w = w_ref.ravel(), wob.ravel()
-    z = field_linear.equilibrium(law, params, law.rules(params), wr, w)
+    from ..control.controllers import FieldLaw
+    if not isinstance(control, FieldLaw):
+        _need_proportional(control)
+    z = equilibrium(control, params, w_ref, wob)
     if not np.all(np.isfinite(z)):
         raise v.NoEquilibriumError(
-            f"init=steady: {law.kind} has no steady rotation at some point (it needs "
+            f"init=steady: {control.kind} has no steady rotation at some point (it needs "
             "integral action, Ki > 0, and the steady torque below torque_limit)")
-    z[:, 2 * n - 1] *= 1.0 + perturbation
-    return z.reshape(shape + (z.shape[-1],))
+    z[..., 2 * n - 1] *= 1.0 + perturbation
+    return z
 
 
 def initial_state(model, params: Parameters, w_ref, wob, init: str = "rest",

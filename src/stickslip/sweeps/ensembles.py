@@ -1,6 +1,6 @@
-"""Many models on one grid: every (sample, point) case of a sampled study in one batch
-(issue 13). The probabilistic maps, the sensitivity indices and the robust tuner run their
-cases here, through the same row builder and run loop as every other command.
+"""Many models on one grid: every (sample, point) case of a sampled study in one batch.
+The probabilistic maps, the sensitivity indices and the robust tuner run their cases here,
+through the same preparation and run loop as every other command.
 
 Cases are ordered sample-major: case ``s * n_points + k`` is sample ``s`` at point ``k``, so
 a chunk of consecutive cases is a run of whole or partial samples, and a result never
@@ -12,14 +12,14 @@ import numpy as np
 
 from .. import validation as v
 from ..models.parameters import Parameters
-from ..core.simulation import SimSettings, prepare, run_rows
+from ..core.simulation import Cases, SimSettings, prepare, run_cases
 
 
 class SampledBatch:
-    """The prepared rows of ``len(models)`` models at the same ``n_points`` points."""
+    """The prepared cases of ``len(models)`` models at the same ``n_points`` points."""
 
-    def __init__(self, fp, ip, z0, n_samples: int, n_points: int):
-        self.fp, self.ip, self.z0 = fp, ip, z0
+    def __init__(self, cases: Cases, n_samples: int, n_points: int):
+        self.cases = cases
         self.n_samples, self.n_points = n_samples, n_points
 
     @property
@@ -46,21 +46,20 @@ def prepare_samples(rpm, wob, models, *, control=None, init="rest",
     for m in models:
         if not isinstance(m, Parameters):
             raise v.InputError(f"samples must be Parameters, got {type(m).__name__}")
-    parts = [prepare(rpm, wob, control=control, params=m, init=init, settings=settings,
-                     controls=controls) for m in models]
-    shapes = {(p[0].shape[1], p[2].shape[1]) for p in parts}
-    if len(shapes) > 1:
+    sizes = {m.chain().inertia.size for m in models}
+    if len(sizes) > 1:
         raise v.InputError("the sampled models discretise to different chains (a sampled "
                            "section length changes its element count); give the section an "
                            "explicit element count")
-    fp, ip, z0 = (np.concatenate([p[k] for p in parts]) for k in range(3))
-    return SampledBatch(fp, ip, z0, len(models), parts[0][0].shape[0])
+    parts = [prepare(rpm, wob, control=control, params=m, init=init, settings=settings,
+                     controls=controls) for m in models]
+    return SampledBatch(Cases.concat(parts), len(models), len(parts[0]))
 
 
 def run_samples(batch: SampledBatch, settings: SimSettings | None = None, *, todo=None,
                 chunk_size=None, on_chunk=None, workers=None, executor=None):
     """Run a :class:`SampledBatch`: ``(out, status, metrics)`` as
-    :func:`stickslip.core.simulation.run_rows` (per case, sample-major)."""
+    :func:`stickslip.core.simulation.run_cases` (per case, sample-major)."""
     settings = SimSettings() if settings is None else settings
-    return run_rows(batch.fp, batch.ip, batch.z0, settings, todo=todo, chunk_size=chunk_size,
-                    on_chunk=on_chunk, workers=workers, executor=executor)
+    return run_cases(batch.cases, settings, todo=todo, chunk_size=chunk_size,
+                     on_chunk=on_chunk, workers=workers, executor=executor)

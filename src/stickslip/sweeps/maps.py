@@ -26,19 +26,17 @@ import numpy as np
 import xarray as xr
 
 from .. import __version__
-from ..core import engine as E
 from .. import validation as v
 from .checkpoint import Checkpoint, fingerprint
 from ..control.controllers import (
     STRATEGIES, WOB_LIMIT_MODES, FieldStrategy, bounds_dict, check_bounds, get_strategy)
-from ..core import cases
 from ..models.linear import max_real_eigenvalue
-from ..core.metrics import WINDOW_SCORES, is_stable
+from ..core.metrics import STATUSES, WINDOW_SCORES, is_stable
 from ..models.systems import RPM
 from ..models.parameters import Parameters
 from ..progress import ProgressBar, wants_bar
 from ..signals import deferred_interrupts
-from ..core.simulation import SimSettings, prepare, run_batch
+from ..core.simulation import SimSettings, prepare, run_batch, threads
 
 #: the study's default grid (§9): 10 x 10, both ends included
 DEFAULT_RPM = np.linspace(40.0, 160.0, 10)
@@ -54,7 +52,7 @@ POINT_VARS = {
                    "or infeasible (wob_limit_mode constrain: the weight-on-bit left its band)"),
     "stick_fraction": ("1", "share of the window with the bit nearly stopped"),
     "period_s": ("s", "stick-slip period (limit cycles only)"),
-    "wob_excursion": ("1", "largest |W - W_ref| / W_ref over the run (engine.O_WEXC)"),
+    "wob_excursion": ("1", "largest |W - W_ref| / W_ref over the run"),
     # the compare scoreboard's numbers, over the steady-state window (metrics.window_scores)
     "peak_top_torque_knm": ("kN m", "largest |top-drive torque| over the window (a settled "
                                     "run: an upper bound)"),
@@ -352,12 +350,12 @@ def _check_budget(req: _Request) -> None:
 
     def work():  # rough, from the step of the grid's corners, with no early exit
         r, w = req.rpm[[0, -1, 0, -1]], req.wob[[0, 0, -1, -1]]
-        fp, _, _ = prepare(r, w, control=req.control, params=req.params, init=req.init,
-                           settings=req.settings)
-        steps = float(np.mean(req.settings.duration / fp[:, E.F_DT]))
-        threads = E._resolve_workers(None)
-        return (f"roughly {budget.fmt_seconds(budget.run_seconds(req.n, steps, threads))} "
-                f"of computing on {threads} thread(s)")
+        cases = prepare(r, w, control=req.control, params=req.params, init=req.init,
+                        settings=req.settings)
+        steps = float(np.mean(req.settings.duration / cases.dt))
+        t = threads(None)
+        return (f"roughly {budget.fmt_seconds(budget.run_seconds(req.n, steps, t))} "
+                f"of computing on {t} thread(s)")
 
     kind = "linear" if req.method == "linear" else "map"
     budget.check_memory("rpm x wob", f"a {req.method} map of {req.wob.size} wob x "
@@ -540,8 +538,8 @@ def _record_validator(req: _Request):
             raise ValueError("missing " + ", ".join(missing) if missing
                              else "unexpected " + ", ".join(extra))
         status = rec["status"]
-        if not isinstance(status, str) or status not in E.STATUS_NAMES:
-            raise ValueError(f"status must be one of {', '.join(E.STATUS_NAMES)}, got "
+        if not isinstance(status, str) or status not in STATUSES:
+            raise ValueError(f"status must be one of {', '.join(STATUSES)}, got "
                              f"{v._show(status)}")
         sss = finite_or_nan(rec, "sss")
         if math.isnan(sss) != (status in ("diverged", "infeasible")):
@@ -588,8 +586,7 @@ def _run_batch(req: _Request, records, ck, bar, on_chunk, workers, executor, chu
     if chunk_size is None and executor is None:
         # ~20 checkpoints per map, but chunks big enough to keep every thread busy (an
         # executor's chunks are run_rows's own, checkpointed as each one finishes)
-        threads = E._resolve_workers(workers)
-        chunk_size = max(4 * threads, math.ceil(req.n / 20))
+        chunk_size = max(4 * threads(workers), math.ceil(req.n / 20))
 
     def save(idx, m):
         for pos, k in enumerate(idx):
@@ -655,10 +652,7 @@ def _linear_records(req: _Request) -> dict:
     rpm, wob = req.points()
     # the same set-up checks as a simulation (finite torques at every point), without running
     prepare(rpm, wob, control=req.control, params=req.params, settings=req.settings)
-    if cases.observed(req.control):
-        eig = cases.observed_max_real_eigenvalue(req.params, req.control, rpm * RPM, wob)
-    else:
-        eig = max_real_eigenvalue(req.params, req.control, rpm * RPM, wob)
+    eig = max_real_eigenvalue(req.params, req.control, rpm * RPM, wob)
     return {k: {"max_real_eig": float(eig[k]), "status": "stable" if eig[k] < 0 else "unstable"}
             for k in range(req.n)}
 

@@ -35,11 +35,12 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from ..core import engine as E
 from .. import validation as v
 from .checkpoint import Checkpoint, fingerprint
 from ..control.controllers import get_strategy
 from .maps import GridResult
+from ..core.metrics import STATUSES
+from ..core.simulation import threads as _threads
 from ..progress import ProgressBar, wants_bar
 from ..models.uncertainty import (
     SAMPLERS, Uncertainty, apply, check_samples, parameter_keys, sss_quantiles,
@@ -190,8 +191,8 @@ def _case_validator(req, offset):
         if set(rec) != {"sss", "status"}:
             raise ValueError("a case record has exactly sss and status")
         status, sss = rec["status"], rec["sss"]
-        if not isinstance(status, str) or status not in E.STATUS_NAMES:
-            raise ValueError(f"status must be one of {', '.join(E.STATUS_NAMES)}")
+        if not isinstance(status, str) or status not in STATUSES:
+            raise ValueError(f"status must be one of {', '.join(STATUSES)}")
         if not _is_float(sss) or not (math.isnan(sss) or (math.isfinite(sss) and sss >= 0)):
             raise ValueError("sss must be a float >= 0 or NaN")
         if math.isnan(sss) != (status in ("diverged", "infeasible")):
@@ -271,7 +272,7 @@ def _run_cases(req, smp, models, tuner, ck, sss, status, done, offset, show, wor
                             **_laws(req, tuner))
     if chunk_size is None:
         # ~20 checkpoints per map, but chunks big enough to keep every thread busy
-        threads = E._resolve_workers(workers)
+        threads = _threads(workers)
         chunk_size = max(4 * threads, math.ceil(total / 20))
     count = [int(done.sum())]
     bar = ProgressBar(total, f"map {req.strategy}: {smp.samples} samples", enabled=show,

@@ -36,9 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core import engine as E
 from .. import validation as v
-from ..core.cases import Cutoff, set_cutoff
+from ..core.simulation import Cutoff
 from .ensembles import prepare_samples, run_samples
 from .tuning import _RECORD, PENALTY, CostFunction
 
@@ -116,12 +115,12 @@ class RobustCost(CostFunction):
         n, m = len(self.models), len(points)
         batch = prepare_samples(self.rpm[points], self.wob[points], self.models,
                                 controls=laws, init=self.init, settings=self.settings)
-        per_sample = cutoff * self.objective.cutoff_factor(n)  # inf stays inf
-        set_cutoff(batch.fp, batch.ip, Cutoff(np.tile(per_sample, n), self.bit_weight))
+        per_sample = np.tile(cutoff * self.objective.cutoff_factor(n), n)  # inf stays inf
+        batch.cases = batch.cases.with_cutoff(Cutoff(per_sample, self.bit_weight))
         out, st, s = run_samples(batch, self.settings, workers=self.workers,
                                  executor=self.executor)
-        J = batch.grid(self.case_costs(batch.fp, out, st, s)).T  # (m candidates, n samples)
-        stopped = batch.grid(st == E.ST_EXCEEDED).T
+        J = batch.grid(self.case_costs(per_sample, out, st, s)).T  # (m candidates, n samples)
+        stopped = batch.grid(st == "exceeded").T
         failed = np.any(J >= PENALTY, axis=1)
         bound = stopped.any(axis=1) & ~failed
         j = self.objective.reduce(J, axis=1)

@@ -105,13 +105,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core import budget
-from ..core import engine as E
 from .. import validation as v
 from ..control.controllers import WOB_LIMIT_MODES, Strategy, bounds_dict, get_strategy
 from ..core.metrics import WINDOW_SCORES
 from ..models.parameters import Parameters
-from ..core.cases import Cutoff
-from ..core.simulation import SimSettings, run_batch
+from ..core.simulation import Cutoff, SimSettings, run_batch
 
 #: cost of a diverged run [rad/s]. A run that has not diverged keeps every speed below the
 #: engine's divergence limit (1e9 rad/s), so its RMS and bit range are below 2e9 + w_ref.
@@ -262,24 +260,23 @@ class CostFunction:
     def record(self, point, u) -> dict:
         return self.cache[(int(point), np.clip(np.asarray(u, float), 0.0, 1.0).tobytes())]
 
-    def case_costs(self, fp, out, st, s) -> np.ndarray:
-        """J of each run of a batch (rows ``fp``, outputs ``out``, statuses ``st``, metrics
-        ``s``): PENALTY for a failed run, and for a run stopped by its cutoff (``exceeded``)
-        the lower bound it stopped on."""
+    def case_costs(self, cutoff, out, st, s) -> np.ndarray:
+        """J of each run of a batch (its cutoffs, named outputs ``out``, status names
+        ``st``, metrics ``s``): PENALTY for a failed run, and for a run stopped by its cutoff
+        (``exceeded``) the lower bound it stopped on."""
         j = s["rms_top_error"] + (s["bit_range"] if self.with_bit else 0.0)
         # a stalled bit (it hardly turns) is a failure like a diverged run, though its
         # J can be low (no bit-speed range): it costs the penalty, never an optimum.
         # With a cutoff it may stop 'exceeded' first; both are above any finite cutoff,
         # so the search decides the same either way
-        j = np.where(np.isfinite(j) & (st != E.ST_STALLED), j, PENALTY)
-        stopped = st == E.ST_EXCEEDED
+        j = np.where(np.isfinite(j) & (st != "stalled"), j, PENALTY)
+        stopped = st == "exceeded"
         if stopped.any():
             # the bound the engine stopped on, computed the same way; at least above the
             # cutoff whatever the rounding, and the other metrics are of a partial run
-            rng = np.where(out[:, E.O_WMAX] >= out[:, E.O_WMIN],
-                           out[:, E.O_WMAX] - out[:, E.O_WMIN], 0.0)
+            rng = np.where(out["wmax"] >= out["wmin"], out["wmax"] - out["wmin"], 0.0)
             lb = s["rms_top_error"] + (rng if self.with_bit else 0.0)
-            lb = np.maximum(lb, np.nextafter(fp[:, E.F_JCUT], np.inf))
+            lb = np.maximum(lb, np.nextafter(np.broadcast_to(cutoff, j.shape), np.inf))
             j = np.where(stopped, lb, j)
         return j
 
@@ -296,7 +293,7 @@ class CostFunction:
         idx = np.nonzero(ok)[0]
         extra = {}
         if idx.size:
-            sub = laws if idx.size == m else _subset(laws, idx)
+            sub = laws if idx.size == m else laws.subset(idx)
             j, metrics, more = self._evaluate(points[idx], sub, cutoff[idx])
             for k in _RECORD[1:]:
                 rec[k][idx] = metrics[k]
@@ -321,8 +318,8 @@ class CostFunction:
                       params=self.params, init=self.init, settings=self.settings,
                       cutoff=Cutoff(cutoff, self.bit_weight),
                       workers=self.workers, executor=self.executor)
-        j = self.case_costs(b.fp, b.out, b.status, b.metrics)
-        stopped = b.status == E.ST_EXCEEDED
+        j = self.case_costs(cutoff, b.out, b.status, b.metrics)
+        stopped = b.status == "exceeded"
         metrics = {k: np.where(stopped, np.nan, b.metrics[k]) for k in _RECORD[1:]}
         metrics["status"] = b.metrics["status"]
         return j, metrics, {}
@@ -330,15 +327,6 @@ class CostFunction:
     @property
     def bit_weight(self) -> float:
         return 1.0 if self.with_bit else 0.0
-
-
-def _subset(laws, idx):
-    from ..control.controllers import LAW_GAINS, FieldLaw, LawBatch
-    if isinstance(laws, FieldLaw):
-        return laws.subset(idx)
-    return LawBatch(**{g: getattr(laws, g)[idx] for g in LAW_GAINS},
-                    wob_source=laws.wob_source, wob_limit=laws.wob_limit,
-                    wob_limit_mode=laws.wob_limit_mode)
 
 
 # --- starts --------------------------------------------------------------------------------

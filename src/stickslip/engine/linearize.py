@@ -1,0 +1,258 @@
+"""Equilibrium and Jacobian of any loop, from its compiled right-hand side.
+
+The loop is evaluated with its bit law replaced by the law's **tangent** at the operating
+point (:class:`Tangent`: the torque, its slope ∂T/∂w and ∂T/∂W there). At the steady
+rotation every node turns at ``w_ref`` and the weight-on-bit is ``W_ref``, so the tangent
+gives the law's own torque there: the tangent loop has the loop's equilibrium and, by the
+chain rule, its Jacobian. The tangent loop is affine in the state (but for the actuator's
+and the motor's limits, which the steady rotation does not reach), so its central
+differences are exact up to rounding, and the tangent's numbers can be replaced (the bit's
+slopes a run can meet: the step-size bounds).
+
+* :meth:`Linear.jacobian`: ``∂f/∂z`` at given states, by central differences of the
+  compiled right-hand side (one batched call for every column of every case).
+* :meth:`Linear.equilibrium`: the steady rotation: every speed at ``w_ref``, the angles and
+  the controller's states by Newton's method on the loop's rates (least squares, so a loop
+  without a steady rotation there, e.g. no proportional or integral action, is found out by
+  its residual: NaN). Node 0's angle is 0 under an angle-free controller (a rigid turn is
+  free) and under imposed speed.
+* :meth:`Linear.reduced`: the Jacobian in the coordinates of the loop's true states: node
+  0 dropped when held, the angles relative to node 0's under an angle-free controller.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..parts.base import Shared, batch_record
+from . import kernel
+from .layout import Case, bit_record, part_records, placeholder_case
+from .loop import Loop
+
+#: relative step of the central differences (the tangent loop is affine: only rounding)
+FD_STEP = 1e-5
+#: a steady rotation's rates must vanish to this, relative to the rates at its first guess
+EQ_TOL = 1e-9
+#: cases evaluated in one call: at most this many doubles of states
+MAX_DOUBLES = 1 << 23
+
+
+class Linear:
+    """The tangent loop of a batch: ``system`` (engine.system.System) at ``w_ref`` [rad/s]
+    and ``wob`` [kN] (one per case)."""
+
+    def __init__(self, system, w_ref, wob):
+        self.system = system
+        self.w_ref = np.asarray(w_ref, dtype=float)
+        self.wob = np.asarray(wob, dtype=float)
+        self.cases = c = self.w_ref.size
+        law = system.bit
+        self.t0 = law.torque(self.w_ref, self.wob)
+        self.slope = law.slope(self.w_ref, self.wob)
+        self.dwob = law.dtorque_dwob(self.w_ref, self.wob) / 1e3  # per N
+        self.lay = system.layout()
+        self.records = part_records(system, c, self.w_ref, self.wob)
+        self._stepper = batch_record(system.stepper.Record, c, system.stepper.values(c))
+        self._case = batch_record(Case, c, placeholder_case(self))
+        self._bit = bit_record
+
+    def _batch(self, slope, dwob, real=False):
+        r = self.records
+        bit = self._bit(r["law"], self.cases, 0) if real else self._bit(
+            r["law"], self.cases, 1, self.t0, self.w_ref, self.wob * 1e3,
+            self.slope if slope is None else slope, self.dwob if dwob is None else dwob)
+        return Loop(r["string"], bit, r["wob"], r["top"], r["estimator"], self._stepper,
+                    self._case)
+
+    def rates(self, z, idx, slope=None, dwob=None, real=False):
+        """The tangent loop's rates at states ``z`` (rows) of cases ``idx``: ``(dz, out)``,
+        ``out`` the (T_top, W, T_bit) of each row; ``real``: the loop with its own law."""
+        z = np.ascontiguousarray(z, dtype=float)
+        m = z.shape[1]
+        res = np.empty((z.shape[0], m + 3))
+        if z.shape[0]:
+            kernel.rates(self._batch(slope, dwob, real), z,
+                         np.ascontiguousarray(idx, dtype=np.int64),
+                         res, np.zeros((7, m)), self.system.stepper.workspace(m))
+        return res[:, :m], res[:, m:]
+
+    def subset(self, which):
+        """This tangent loop for the cases ``which`` (a mask or index array)."""
+        idx = np.arange(self.cases)[which]
+        sub = Linear.__new__(Linear)
+        sub.system, sub.lay, sub.cases = self.system, self.lay, idx.size
+        for k in ("w_ref", "wob", "t0", "slope", "dwob"):
+            setattr(sub, k, getattr(self, k)[idx])
+        sub.records = {k: rows(r, idx) for k, r in self.records.items()}
+        sub._stepper, sub._case = rows(self._stepper, idx), rows(self._case, idx)
+        sub._bit = self._bit
+        return sub
+
+    def steps(self, z):
+        """The central differences' step of each coordinate at states ``z`` (cases, m)."""
+        lay = self.lay
+        w = np.abs(self.w_ref)[:, None]
+        scale = np.ones_like(z)
+        scale[:, :lay["speeds"][1]] = w   # angles [rad] and speeds [rad/s] at w_ref's scale
+        return FD_STEP * np.maximum(np.abs(z), scale)
+
+    def jacobian(self, z, slope=None, dwob=None, cols=None, rows=None, real=False):
+        """``∂f/∂z`` (cases, m, m) at states ``z`` (cases, m); ``slope``, ``dwob`` (one per
+        case): the tangent's slope [N·m·s/rad] and ∂T/∂W [N·m/N] instead of the law's at
+        the point. ``cols``/``rows``: only those columns and rows (index arrays). ``real``:
+        of the loop with its own law (its central differences then carry the law's
+        truncation error too)."""
+        z = np.asarray(z, dtype=float)
+        c, m = z.shape
+        cols = np.arange(m) if cols is None else np.asarray(cols)
+        rows = np.arange(m) if rows is None else np.asarray(rows)
+        J = np.empty((c, rows.size, cols.size))
+        per = max(1, MAX_DOUBLES // (2 * max(cols.size, 1) * m))
+        h = self.steps(z)[:, cols]
+        j = np.arange(cols.size)
+        for lo in range(0, c, per):
+            sl = slice(lo, min(c, lo + per))
+            zz = np.repeat(z[sl, None, :], 2 * cols.size, axis=1)
+            zc = z[sl][:, cols]
+            zz[:, 2 * j, cols] = zc + h[sl]
+            zz[:, 2 * j + 1, cols] = zc - h[sl]
+            step = zz[:, 2 * j, cols] - zz[:, 2 * j + 1, cols]  # as represented
+            idx = np.repeat(np.arange(sl.start, sl.stop), 2 * cols.size)
+            dz, _ = self.rates(zz.reshape(-1, m), idx, slope, dwob, real)
+            dz = dz.reshape(-1, cols.size, 2, m)[..., rows]
+            J[sl] = np.swapaxes((dz[:, :, 0] - dz[:, :, 1]) / step[:, :, None], 1, 2)
+        return J
+
+    def unknowns(self):
+        """(columns, rows) of the equilibrium's Newton system: the angles (node 0's pinned
+        when held or angle-free) and the controller's and estimator's states; the speeds'
+        rows (node 0's dropped when held) and the states' rows."""
+        lay, n, m = self.lay, self.system.nodes, self.lay["m"]
+        pin = self.system.held() or self.system.top.angle_free
+        cols = np.r_[np.arange(1 if pin else 0, n), np.arange(2 * n, m)]
+        rows = np.r_[np.arange(n + 1 if self.system.held() else n, 2 * n), np.arange(2 * n, m)]
+        return cols, rows
+
+    def guess(self):
+        """Every node at w_ref, no twist, the states from the parts' own guesses."""
+        z = np.zeros((self.cases, self.lay["m"]))
+        n = self.system.nodes
+        z[:, n:2 * n] = self.w_ref[:, None]
+        a, b = self.lay["top"]
+        if b > a:
+            z[:, a:b] = self.system.top.state_guess(self.w_ref, self.t0)
+        return z
+
+    def equilibrium(self, iterations=2):
+        """The steady rotation of every case (cases, m); NaN rows where there is none."""
+        z = self.guess()
+        cols, rows = self.unknowns()
+        idx = np.arange(self.cases)
+        first = np.abs(self.rates(z, idx)[0][:, rows]).max(axis=1)
+        for _ in range(iterations):
+            r = self.rates(z, idx)[0][:, rows]
+            A = self.jacobian(z, cols=cols, rows=rows)
+            z[:, cols] -= np.einsum("cij,cj->ci", np.linalg.pinv(A), r)
+        res = np.abs(self.rates(z, idx)[0][:, rows]).max(axis=1)
+        ok = np.isfinite(res) & (res <= EQ_TOL * np.maximum(first, 1e-300))
+        z[~ok] = np.nan
+        return z
+
+    def reduction(self):
+        """``(keep, relative)``: the coordinates of the loop's true states (node 0 dropped
+        when held) and whether the angles are taken relative to node 0's (angle-free)."""
+        n, m = self.system.nodes, self.lay["m"]
+        if self.system.held():
+            return np.array([i for i in range(m) if i not in (0, n)]), False
+        if self.system.top.angle_free:
+            return np.arange(1, m), True
+        return np.arange(m), False
+
+    def reduced(self, J):
+        """``J`` (cases, m, m) in the reduced coordinates (:meth:`reduction`)."""
+        keep, rel = self.reduction()
+        Jr = J[:, keep][:, :, keep]
+        if rel:  # rows of the angles' rates relative to node 0's (its column is the pin)
+            n = self.system.nodes
+            Jr[:, :n - 1] -= J[:, 0:1, keep]
+        return Jr
+
+
+def rows(rec, idx):
+    """The batch record ``rec`` (one row per case) at cases ``idx``."""
+    if isinstance(rec, Shared):
+        return rec
+    return type(rec)(*(rows(x, idx) if hasattr(x, "_fields") else np.ascontiguousarray(x[idx])
+                       for x in rec))
+
+
+
+
+def bit_tangents(lin):
+    """The bit law's tangents a run can meet, for the steppers' step bounds: a list of
+    ``(slope, dwob)`` (one per case each; slope [N·m·s/rad], dwob [N·m/N]).
+
+    The steepest slope (the law's, at its steepest speed, with the weight-on-bit at its
+    upper limit) with the weight-on-bit loop off; no slope; the tangent at w_ref with the
+    loop at its linear gain. With the loop closed: feedback from the top-drive speed can be
+    unsaturated whatever the bit does, so the steepest slope also meets the loop's largest
+    gain (kW times the law's largest |T| per unit weight-on-bit); feedback from the bit's
+    own speed is active only in the band ``|w - w_ref| < f W_ref / kW``, where slope and
+    loop act together: the extremes of their sum over that band. When the estimator's
+    estimate closes the loop, it, not the bit, sets whether the loop saturates: every
+    slope meets every loop gain."""
+    system = lin.system
+    law, wob = system.bit, system.wob
+    w_ref, W = lin.w_ref, lin.wob
+    f = wob.limit if not system.held() else 0.0
+    kw = np.asarray(wob.kw, dtype=float) * np.ones(lin.cases)  # kN·s/rad
+    if not (f > 0 or wob.mode == "constrain") or wob.source == "none":
+        kw = np.zeros(lin.cases)
+    kw_n = kw * 1e3
+    steep = -law.max_abs_slope(W * (1.0 + f)) * np.ones(lin.cases)
+    zero = np.zeros(lin.cases)
+
+    def loop(gain):  # a loop gain dT/dw_src [N·m·s/rad] as the tangent's dT/dW
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(kw_n > 0, gain / np.where(kw_n > 0, kw_n, 1.0), 0.0)
+
+    tangent = (lin.slope, lin.dwob)
+    tmax = law.max_abs_torque(1.0)
+    if not np.isfinite(tmax):
+        tmax = np.abs(law.torque(3.0 * w_ref, 1.0))
+    big = loop(-kw * tmax)
+    if system.estimator.feedback_estimated:
+        return [(s, lp) for s in (steep, zero, lin.slope) for lp in (zero, tangent[1], big)]
+    out = [(steep, zero), (zero, zero), tangent]
+    if f > 0 and np.any(kw > 0):
+        if wob.source == "top":
+            out.append((steep, big))
+        else:
+            with np.errstate(divide="ignore"):
+                band = np.where(kw > 0, f * W / np.where(kw > 0, kw, 1.0), 0.0)
+            w = w_ref[:, None] + np.linspace(-1.0, 1.0, 65) * band[:, None]
+            hi = (W * (1.0 + f))[:, None]
+            both = law.slope(w, hi) + kw[:, None] * law.dtorque_dwob(w, hi)
+            out += [(both.min(axis=1), zero), (both.max(axis=1), zero)]
+    return out
+
+
+def radius_bound(lin, block=None):
+    """The largest |eigenvalue| [1/s] of the loop's Jacobian (reduced) over
+    :func:`bit_tangents`; with ``block`` (the IMEX step's implicit block over some
+    coordinates: ``(index array of the reduced coordinates, (cases, p, p))``), also of
+    the Jacobian less that block. Returns ``rho`` or ``(rho, rho_explicit)``."""
+    z = lin.guess()
+    rho = np.zeros(lin.cases)
+    rho_e = np.zeros(lin.cases)
+    for slope, dwob in bit_tangents(lin):
+        J = lin.reduced(lin.jacobian(z, slope, dwob))
+        rho = np.maximum(rho, _radius(J))
+        if block is not None:
+            idx, L = block
+            J[np.ix_(np.arange(J.shape[0]), idx, idx)] -= L
+            rho_e = np.maximum(rho_e, _radius(J))
+    return rho if block is None else (rho, rho_e)
+
+
+def _radius(J):
+    return np.abs(np.linalg.eigvals(J)).max(axis=-1) if J.shape[-1] else np.zeros(J.shape[0])

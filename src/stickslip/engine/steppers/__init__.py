@@ -1,0 +1,43 @@
+"""The steppers: one step of the loop's ODE from ``z`` (with ``d = f(z)``) to ``y`` over
+``h``, giving ``nd = f(y)``, the step's integral of ``(w_ref - th0')^2`` (the tuning
+cost's quadrature) and the loop's outputs (T_top, W, T_bit) at ``y``.
+
+Each stepper is a part (role ``stepper``) whose record's ``step`` is compiled for the loop
+it serves: :mod:`.rk4` (classical RK4), :mod:`.rodas3` (linearly implicit, for long
+chains), :mod:`.ars343` (IMEX, for a stiff speed loop). ``workspace`` allocates the work
+arrays a case needs (allocated in Python, reused case after case).
+"""
+from __future__ import annotations
+
+from typing import ClassVar
+
+from ...parts.base import Part, default, interface
+
+#: SimSettings.integrator / the CLI's --integrator
+INTEGRATORS = ("auto", "rk4", "implicit", "imex")
+#: RK4-type substeps of a step in which the weight-on-bit clip switches (its kink would
+#: drop the step to first order)
+N_SUB = 32
+
+
+@interface
+def step(self, sys, z, d, h, y, nd, work):
+    """One step (module docstring); returns (e2 increment, T_top, W, T_bit)."""
+
+
+@interface
+def begin(self, work):
+    """Reset what a stepper keeps in its work arrays from one case to the next."""
+
+
+@default(begin)
+def _nothing_kept(self, work):
+    pass
+
+
+class StepperPart(Part):
+    """Base of the steppers."""
+
+    role: ClassVar[str] = "stepper"
+    #: its name for ``SimSettings.integrator``
+    method: ClassVar[str] = ""

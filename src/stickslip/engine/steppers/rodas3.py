@@ -1,0 +1,500 @@
+"""A linearly implicit step for the N-node chain (docs/model.md §13.7).
+
+The explicit RK4 step of a long string is bound by its stiffest eigenvalues (the bit law's
+steep slope near w = 0 on the light bottom node, the modal damping's overdamped top modes),
+not by its highest natural frequency. This stepper integrates the same right-hand side with
+**RODAS3**, the stiffly accurate, L-stable Rosenbrock method of order 3 with four stages of
+
+    A. Sandu, J. G. Verwer, J. G. Blom, E. J. Spee, G. R. Carmichael, F. A. Potra,
+    "Benchmarking stiff ODE solvers for atmospheric chemistry problems II: Rosenbrock
+    solvers", Atmospheric Environment 31 (1997) 3459-3472,
+
+in the form of E. Hairer, G. Wanner, *Solving ODEs II* (Springer 1996), §IV.7 (autonomous,
+transformed stages ``U_i``, exact Jacobian ``J`` at the step's start, ``γ = 1/2``):
+
+    (I/(γh) − J) U_i = f(z + Σ_{j<i} a_ij U_j) + Σ_{j<i} (c_ij / h) U_j,   y = z + Σ m_i U_i
+    a21 = 0, a31 = 2, a32 = 0, a41 = 2, a42 = 0, a43 = 1;
+    c21 = 4, c31 = 1, c32 = −1, c41 = 1, c42 = −1, c43 = −8/3;   m = (2, 0, 1, 1).
+
+**The stages' right-hand sides.** Every row of f but the bit's speed is affine in the state
+(the chain's torques, a linear top law on node 0; the bit law and the actuator act on the
+bit's speed row alone). There ``f(z + ΔU) = f(z) + J ΔU`` exactly, and each stage's own
+system gives ``J U_j = (U_j − R_j) / g`` (``R_j = g · (its right-hand side)``, ``g = γh``),
+so ``R_3 = (2 + γ c31) U_1 + γ c32 U_2 − g f(z)`` and ``R_4 = (1 + γ c43) U_3``, and the
+step's end ``f(y) = (FU1 U_1 + FU2 U_2 + FU3 U_3 + U_4) / g`` on those rows; the bit's speed
+row is evaluated at the stage point (O(1)).
+
+**The stage solve, O(N).** With z = (angles φ, speeds w), ``J = [[0, I], [M⁻¹P, M⁻¹Q]]``
+and the angle rows ``U_φ = R_φ + g U_w``, one system in the speeds remains:
+``(M + g (C + C_c − D_b) + g² (K + K_c)) U_w = M R_w + g P R_φ``, i.e. ``A = A0 + E``:
+``A0`` symmetric tridiagonal (the chain and the top law's gains on node 0), factored once
+per step size by a twisted factorisation (Thomas elimination from both ends to the middle
+row: two independent recurrences of N/2 the processor overlaps); ``E`` on rows and columns
+{0, bit} (the bit's tangent, the top law's bit gains, the actuator's feedback from the
+top-drive speed) enters by the Woodbury identity through ``A0^-1 e_0`` and ``A0^-1 e_bit``,
+cached with the factors. Under imposed speed node 0 is held (its row and column dropped).
+
+**The cost quadrature**: ``∫ (w_ref − θ0')² dt`` over a step by the corrected trapezoid
+(fourth order). A step whose embedded error estimate exceeds ``LOCAL_TOL`` is redone in
+error-controlled substeps; one across a switch of the weight-on-bit clip in N_SUB.
+"""
+from __future__ import annotations
+
+import math
+from typing import ClassVar, NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ...parts.base import HOT, interface
+from ...parts.bitlaws import dtorque_dwob, slope, torque
+from ...parts.controllers import close, held
+from ...parts.wob import command, gain
+from ..loop import rhs, signals
+from . import N_SUB, StepperPart
+from .rk4 import copy, crosses_clip
+
+#: RODAS3's coefficients (module docstring); GAMMA its diagonal γ
+GAMMA = 0.5
+C21, C31, C32, C41, C42, C43 = 4.0, 1.0, -1.0, 1.0, -1.0, -8.0 / 3.0
+S3U1, S3U2 = 2.0 + GAMMA * C31, GAMMA * C32
+S4U3 = 1.0 + GAMMA * C43
+FU1, FU2, FU3 = 2.0 - S3U1, -S3U2, 1.0 - S4U3
+assert C41 == C31 and C42 == C32  # what R_4 = S4U3 U_3 takes
+#: local error tolerance of a step, relative to w_ref (see error_estimate)
+LOCAL_TOL = 1e-4
+#: the smallest error-controlled substep, as a fraction of the step (then accepted as is)
+MIN_SUBSTEP = 1e-6
+#: the implicit step is IMPLICIT_COURANT / ω_max (ω_max the undamped chain's highest
+#: natural frequency), capped by SimSettings.dt_max (docs/model.md §13.7)
+IMPLICIT_COURANT = 1.5
+#: the scalars of a case's factorisation (Work.sc): the step it is for, A[0, bit], the
+#: middle row, its 1/pivot, its sub- and super-diagonal
+SC_KEY, SC_CTOP, SC_MID, SC_PMID, SC_OFFL, SC_OFFR = range(6)
+
+
+@interface
+def linear_gains(self):
+    """A stateless linear top law's gains ``(kP1, kP2, kD1, kD2)``: its torque
+    ``-kP1 phi_0 - kP2 phi_fb + kD1 (w_ref - w_0) + kD2 (w_ref - w_fb)`` (the implicit
+    stepper's Jacobian on node 0); zeros for imposed speed."""
+
+
+class Work(NamedTuple):
+    """A case's work arrays: the stages, scratch, the factors (n each), two state copies."""
+
+    u1: np.ndarray
+    u2: np.ndarray
+    u3: np.ndarray
+    u4: np.ndarray
+    ys: np.ndarray
+    te: np.ndarray
+    ipv: np.ndarray   # 1 / pivot (before factoring: A0's diagonal)
+    ml: np.ndarray    # multipliers
+    fe: np.ndarray    # elimination factors
+    ine: np.ndarray   # node inertias
+    gk: np.ndarray    # g k_e
+    q0: np.ndarray    # A0^-1 e_0 (before factoring: A0's off-diagonal)
+    qb: np.ndarray    # A0^-1 e_bit
+    zz: np.ndarray
+    dd: np.ndarray
+    sc: np.ndarray    # SC_* scalars
+
+
+# --- A0: build, factor, solve ---------------------------------------------------------------
+
+@njit(**HOT)
+def first_row(sys):
+    """The speed system's first unknown: node 1 when node 0 is held, else node 0."""
+    return 1 if held(sys.top) else 0
+
+
+@njit(**HOT)
+def assemble(sys, n, g, w):
+    """A0 = M + g C' + g² K' into (diagonal ``ipv``, off-diagonal ``q0``), g k_e into
+    ``gk``; returns A[0, bit] (the top law's bit gains)."""
+    ch = sys.string
+    dg, off = w.ipv, w.q0
+    for i in range(n):
+        w.ine[i] = 1.0 / ch.inv[i]
+        dg[i] = w.ine[i] + g * ch.ca[i]
+        off[i] = 0.0
+        w.gk[i] = 0.0
+        w.ml[i] = 0.0
+        w.fe[i] = 0.0
+    for e in range(n - 1):
+        w.gk[e] = g * ch.k[e]
+        a = g * ch.c[e] + g * w.gk[e]
+        dg[e] += a
+        dg[e + 1] += a
+        off[e] = -a
+    if first_row(sys) == 0:
+        kp1, kp2, kd1, kd2 = linear_gains(sys.top)
+        dg[0] += g * kd1 + g * g * kp1
+        return g * kd2 + g * g * kp2
+    return 0.0
+
+
+@njit(**HOT)
+def eliminate_down(i, i0, dg, off, ipv, fe, ml):
+    """Row i of the top half eliminated downwards: pivot, factor, multiplier."""
+    p = dg[i] - (off[i - 1] * fe[i - 1] if i > i0 else 0.0)
+    ipv[i] = 1.0 / p
+    fe[i] = off[i] * ipv[i]
+    ml[i] = off[i - 1] * ipv[i] if i > i0 else 0.0
+
+
+@njit(**HOT)
+def eliminate_up(i, nb, dg, off, ipv, fe, ml):
+    """Row i of the bottom half eliminated upwards."""
+    p = dg[i] - (off[i] * fe[i + 1] if i < nb else 0.0)
+    ipv[i] = 1.0 / p
+    fe[i] = off[i - 1] * ipv[i]
+    ml[i] = off[i] * ipv[i] if i < nb else 0.0
+
+
+@njit(**HOT)
+def refresh(sys, n, h, w):
+    """A0 for step h and its twisted factorisation about the middle row k (rows i0..k-1
+    eliminated downwards, k+1..bit upwards); then A0^-1 e_0 and A0^-1 e_bit."""
+    g = GAMMA * h
+    nb = n - 1
+    dg, off = w.ipv, w.q0   # overwritten by the factors
+    w.sc[SC_CTOP] = assemble(sys, n, g, w)
+    i0 = first_row(sys)
+    k = i0 + (n - i0) // 2
+    nbot = nb - k
+    for j in range(nbot):   # both halves in one loop: two chains of divisions side by side
+        eliminate_down(i0 + j, i0, dg, off, w.ipv, w.fe, w.ml)
+        eliminate_up(nb - j, nb, dg, off, w.ipv, w.fe, w.ml)
+    if k - i0 > nbot:
+        eliminate_down(k - 1, i0, dg, off, w.ipv, w.fe, w.ml)
+    offl = off[k - 1] if k > i0 else 0.0
+    offr = off[k] if k < nb else 0.0
+    p = dg[k] - (offl * w.fe[k - 1] if k > i0 else 0.0) - (offr * w.fe[k + 1] if k < nb else 0.0)
+    w.ipv[k] = 1.0 / p
+    w.sc[SC_MID], w.sc[SC_PMID], w.sc[SC_OFFL], w.sc[SC_OFFR] = k, 1.0 / p, offl, offr
+    for i in range(n):
+        w.q0[i] = 0.0
+        w.qb[i] = 0.0
+    w.qb[nb] = 1.0
+    a0_solve(n, i0, w, w.qb)
+    if i0 == 0:
+        w.q0[0] = 1.0
+        a0_solve(n, i0, w, w.q0)
+    w.sc[SC_KEY] = h
+
+
+@njit(**HOT)
+def a0_solve(n, i0, w, x):
+    """Solve A0 x = r in place on x[i0:n] with the twisted factors."""
+    for i in range(i0, n):
+        x[i] *= w.ipv[i]
+    a0_sweeps(n, i0, w, x)
+
+
+@njit(fastmath={"contract"}, **HOT)
+def a0_sweeps(n, i0, w, x):
+    """:func:`a0_solve`'s two sweeps on x[i0:n], each row already scaled by its 1/pivot:
+    the two half sweeps to the middle row, then outwards (each loop runs both halves, so
+    the two recurrences of one fused multiply-add a row overlap)."""
+    ml, fe = w.ml, w.fe
+    nb = n - 1
+    k = int(w.sc[SC_MID])
+    nt = k - i0
+    nbot = nb - k
+    yt = 0.0
+    yb = 0.0
+    for j in range(nbot):
+        it = i0 + j
+        ib = nb - j
+        yt = x[it] - ml[it] * yt
+        x[it] = yt
+        yb = x[ib] - ml[ib] * yb
+        x[ib] = yb
+    if nt > nbot:
+        yt = x[k - 1] - ml[k - 1] * yt
+        x[k - 1] = yt
+    xm = x[k] - (w.sc[SC_OFFL] * yt + w.sc[SC_OFFR] * yb) * w.sc[SC_PMID]
+    x[k] = xm
+    vt = xm
+    vb = xm
+    for j in range(nbot):
+        it = k - 1 - j
+        vt = x[it] - fe[it] * vt
+        x[it] = vt
+        ib = k + 1 + j
+        vb = x[ib] - fe[ib] * vb
+        x[ib] = vb
+    if nt > nbot:
+        x[i0] = x[i0] - fe[i0] * vt
+
+
+# --- the step's speed system and its stage solves ---------------------------------------------
+
+@njit(**HOT)
+def woodbury(sys, n, z, h, w):
+    """The step's speed system at state z: A0 (refreshed when h changes) plus E on rows and
+    columns {0, bit}: ``E = [[0, A[0, bit]], [A[bit, 0], δ]]``, δ the bit's tangent
+    (``−g ∂T/∂w``, and ``−g ∂T/∂W kW`` under feedback from the bit speed), A[bit, 0] the
+    feedback from the top-drive speed. Returns Woodbury's 2 x 2 ``(I + E P)^-1 E`` (P the
+    {0, bit} rows of A0^-1 [e_0, e_bit]) as (m00, m01, m10, m11)."""
+    if w.sc[SC_KEY] != h:
+        refresh(sys, n, h, w)
+    g = GAMMA * h
+    nb = n - 1
+    s = signals(sys, z)
+    wob = command(sys.wob, s)
+    sl = slope(sys.bit, s.bit_speed, wob)
+    dtw = dtorque_dwob(sys.bit, s.bit_speed, wob) * gain(sys.wob, s)
+    src = sys.wob.source
+    dl = -g * sl - (g * dtw if src == 2 else 0.0)
+    cb = -g * dtw if (src == 1 and not held(sys.top)) else 0.0  # A[bit, 0]
+    ct = w.sc[SC_CTOP]
+    q0, qb = w.q0, w.qb
+    c00 = 1.0 + ct * q0[nb]
+    c01 = ct * qb[nb]
+    c10 = cb * q0[0] + dl * q0[nb]
+    c11 = 1.0 + cb * qb[0] + dl * qb[nb]
+    det = c00 * c11 - c01 * c10
+    return (-c01 * cb / det, (c11 * ct - c01 * dl) / det,
+            c00 * cb / det, (c00 * dl - c10 * ct) / det)
+
+
+@njit(fastmath={"contract"}, **HOT)
+def stage_solve(sys, n, g, w, cor, u, y, into):
+    """``u`` holds R = g · (the stage's right-hand side); replace it by U solving
+    (I − g J) U = R: the speeds' right-hand side M R_w + g P R_φ row by row, A0's solve,
+    Woodbury's correction, U_φ = R_φ + g U_w, and ``y += U`` if ``into``."""
+    nb = n - 1
+    ph = u[:n]
+    v = u[n:2 * n]
+    if held(sys.top):
+        v[0] = 0.0
+    else:
+        kp1, kp2, _, _ = linear_gains(sys.top)
+        v[0] = (w.ine[0] * v[0] - w.gk[0] * (ph[0] - ph[1])
+                - g * (kp1 * ph[0] + kp2 * ph[nb])) * w.ipv[0]
+    for i in range(1, nb):
+        v[i] = (w.ine[i] * v[i] + w.gk[i - 1] * (ph[i - 1] - ph[i])
+                - w.gk[i] * (ph[i] - ph[i + 1])) * w.ipv[i]
+    v[nb] = (w.ine[nb] * v[nb] + w.gk[nb - 1] * (ph[nb - 1] - ph[nb])) * w.ipv[nb]
+    a0_sweeps(n, first_row(sys), w, v)
+    t0 = v[0] if first_row(sys) == 0 else 0.0
+    c0 = cor[0] * t0 + cor[1] * v[nb]
+    c1 = cor[2] * t0 + cor[3] * v[nb]
+    v[0] -= w.q0[0] * c0 + w.qb[0] * c1
+    ph[0] = 0.0 if held(sys.top) else ph[0] + g * v[0]
+    if into:
+        y[0] += ph[0]
+        y[n] += v[0]
+    correct(ph, v, w.q0, w.qb, n, c0, c1, g, y, into)
+
+
+@njit(fastmath={"contract"}, **HOT)
+def correct(ph, v, q0, qb, n, c0, c1, g, y, into):
+    """:func:`stage_solve`'s last pass, rows 1..n-1: U_w −= c0 A0^-1 e_0 + c1 A0^-1 e_bit,
+    U_φ += g U_w, and y += U if ``into`` (each row's new values held in locals: read back
+    after stores that may alias them, they would wait on those stores)."""
+    yph = y[:n]
+    yw = y[n:2 * n]
+    for i in range(1, n):
+        wi = v[i] - (q0[i] * c0 + qb[i] * c1)
+        v[i] = wi
+        pi = ph[i] + g * wi
+        ph[i] = pi
+        if into:
+            yph[i] += pi
+            yw[i] += wi
+
+
+@njit(**HOT)
+def bit_rate(sys, n, z):
+    """The bit's acceleration at z alone (O(1)), as the right-hand side computes it."""
+    ch = sys.string
+    s = signals(sys, z)
+    wob = command(sys.wob, s)
+    tb = torque(sys.bit, s.bit_speed, wob)
+    e = n - 2
+    te = ch.k[e] * (z[e] - z[e + 1]) + ch.c[e] * (z[n + e] - z[n + e + 1])
+    return (te - 0.0 - ch.ca[n - 1] * z[2 * n - 1] + tb) * ch.inv[n - 1]
+
+
+@njit(**HOT)
+def rodas3(sys, n, z, d, h, y, w):
+    """One RODAS3 step from z (d = f(z)) into y (also the stage points); the stages in
+    w.u1..u4."""
+    m = 2 * n
+    g = GAMMA * h
+    u1, u2, u3, u4 = w.u1, w.u2, w.u3, w.u4
+    cor = woodbury(sys, n, z, h, w)
+    ih = 1.0 / h
+    for i in range(m):
+        u1[i] = g * d[i]
+    stage_solve(sys, n, g, w, cor, u1, y, False)
+    for i in range(m):
+        u2[i] = g * (d[i] + C21 * ih * u1[i])
+        y[i] = z[i] + 2.0 * u1[i]
+    stage_solve(sys, n, g, w, cor, u2, y, False)
+    # stages 3 and 4 by the chain's linearity (module docstring); the bit's row evaluated
+    b = m - 1
+    for i in range(m):
+        u3[i] = S3U1 * u1[i] + S3U2 * u2[i] - g * d[i]
+    u3[b] = g * (bit_rate(sys, n, y) + ih * (C31 * u1[b] + C32 * u2[b]))
+    stage_solve(sys, n, g, w, cor, u3, y, True)
+    for i in range(m):
+        u4[i] = S4U3 * u3[i]
+    u4[b] = g * (bit_rate(sys, n, y) + ih * (C41 * u1[b] + C42 * u2[b] + C43 * u3[b]))
+    stage_solve(sys, n, g, w, cor, u4, y, True)
+
+
+# --- the step's end ----------------------------------------------------------------------------
+
+@njit(**HOT)
+def end_rates(n, g, w, fy):
+    """f(y) into ``fy`` from the stages, on every row but the bit's speed (affine rows:
+    f(y) = (FU1 U_1 + FU2 U_2 + FU3 U_3 + U_4) / g)."""
+    ig = 1.0 / g
+    for i in range(2 * n - 1):
+        fy[i] = (FU1 * w.u1[i] + FU2 * w.u2[i] + FU3 * w.u3[i] + w.u4[i]) * ig
+
+
+@njit(**HOT)
+def ends(sys, n, y, fy, w):
+    """The bit's speed row of f(y) and the loop's outputs (T_top, W, T_bit) at y, in O(1):
+    the top law's torque on node 0's own balance (a scratch row: the others are the
+    stages')."""
+    ch = sys.string
+    s = signals(sys, y)
+    wob = command(sys.wob, s)
+    tb = torque(sys.bit, s.bit_speed, wob)
+    fy[2 * n - 1] = bit_rate(sys, n, y)
+    scratch = w.ys
+    scratch[n] = 0.0 - s.pipe_torque - ch.ca[0] * y[n]
+    tt = close(sys.top, sys.string, y, scratch, s)
+    return tt, wob, tb
+
+
+@njit(**HOT)
+def cost(sys, n, z, d, y, fy, h):
+    """∫ (w_ref − θ0')² over the step, corrected trapezoid (fourth order); 0 when held."""
+    if held(sys.top):
+        return 0.0
+    wr = sys.case.w_ref
+    e0 = wr - z[n]
+    e1 = wr - y[n]
+    return 0.5 * h * (e0 * e0 + e1 * e1) + h * h / 12.0 * (-2.0 * e0 * d[n] + 2.0 * e1 * fy[n])
+
+
+@njit(**HOT)
+def error_estimate(sys, n, u4):
+    """RODAS3's embedded estimate (the stage U_4) in units of LOCAL_TOL: max over the
+    nodes of |U_4,w| / w_ref and |U_4,φ| wn / w_ref (the settle norm's scaling)."""
+    mp = 0.0
+    mw = 0.0
+    for i in range(n):
+        a = abs(u4[i])
+        b = abs(u4[n + i])
+        if a > mp:
+            mp = a
+        if b > mw:
+            mw = b
+    sc = 1.0 / (LOCAL_TOL * sys.case.w_ref)
+    return max(mw * sc, mp * sys.case.wn * sc)
+
+
+@njit(**HOT)
+def substeps(sys, n, z, d, h, err, y, w):
+    """Integrate from z over h in error-controlled substeps (the step's estimate ``err``
+    was above 1: the bit law's bend): h_new = h (0.9 / err)^(1/3), factors in [0.2, 2],
+    ending exactly at h. Returns the cost integral."""
+    copy(z, w.zz)
+    copy(d, w.dd)
+    de2 = 0.0
+    tl = 0.0
+    hs = h * max(0.2, min(0.9, 0.9 * err ** (-1.0 / 3.0)))
+    while tl < h * (1.0 - 1e-12):
+        hh = min(hs, h - tl)
+        rodas3(sys, n, w.zz, w.dd, hh, y, w)
+        e = error_estimate(sys, n, w.u4)
+        if not math.isfinite(e):
+            e = 1e10
+        if e <= 1.0 or hh <= MIN_SUBSTEP * h:
+            rhs(sys, y, w.ys, w.te)
+            de2 += cost(sys, n, w.zz, w.dd, y, w.ys, hh)
+            copy(y, w.zz)
+            copy(w.ys, w.dd)
+            tl += hh
+        hs = hh * max(0.2, min(2.0, 0.9 * max(e, 1e-10) ** (-1.0 / 3.0)))
+    copy(w.zz, y)
+    return de2
+
+
+@njit(**HOT)
+def clip_substeps(sys, n, z, d, h, y, w):
+    """N_SUB equal substeps across a switch of the weight-on-bit clip (as RK4's)."""
+    hs = h / N_SUB
+    copy(z, w.zz)
+    copy(d, w.dd)
+    de2 = 0.0
+    for _ in range(N_SUB):
+        rodas3(sys, n, w.zz, w.dd, hs, y, w)
+        rhs(sys, y, w.ys, w.te)
+        de2 += cost(sys, n, w.zz, w.dd, y, w.ys, hs)
+        copy(y, w.zz)
+        copy(w.ys, w.dd)
+    return de2
+
+
+@njit(**HOT)
+def implicit_step(sys, z, d, h, y, nd, w):
+    """One step (the steppers' contract); refined where the error or the clip asks."""
+    n = z.size // 2
+    rodas3(sys, n, z, d, h, y, w)
+    if crosses_clip(sys, z, y):
+        de2 = clip_substeps(sys, n, z, d, h, y, w)
+        copy(w.dd, nd)   # f at the last substep's end
+    else:
+        err = error_estimate(sys, n, w.u4)
+        if not (err <= 1.0):
+            de2 = substeps(sys, n, z, d, h, err, y, w)
+            copy(w.dd, nd)
+        else:
+            end_rates(n, GAMMA * h, w, nd)
+            de2 = cost(sys, n, z, d, y, nd, h)
+    tt, wob, tb = ends(sys, n, y, nd, w)
+    return de2, tt, wob, tb
+
+
+class Rodas3(StepperPart):
+    """RODAS3 on the chain at the case's fixed step (refined where needed)."""
+
+    name: ClassVar[str] = "rodas3"
+    method: ClassVar[str] = "implicit"
+
+    def values(self, cases, **context):
+        return {"none": 0.0}
+
+    def step_sizes(self, lin, settings):
+        from ...models.modes import frequencies_by_index
+        chain = lin.system.string.chains[0]
+        top = "fixed" if lin.system.held() else "free"
+        size = chain.inertia.size - (1 if top == "fixed" else 0)
+        w_max = float(frequencies_by_index(chain, top, size - 1, size - 1)[0])
+        dt = settings.dt_max if w_max == 0.0 else min(settings.dt_max, IMPLICIT_COURANT / w_max)
+        return np.full(lin.cases, dt)
+
+    def workspace(self, m):
+        """One case's work arrays; the factorisation's key is reset for every case."""
+        n = m // 2
+        return Work(*[np.zeros(m) for _ in range(6)], *[np.zeros(n) for _ in range(7)],
+                    np.zeros(m), np.zeros(m), np.zeros(6))
+
+    class Record(NamedTuple):
+        none: float
+
+        def step(self, sys, z, d, h, y, nd, work):
+            return implicit_step(sys, z, d, h, y, nd, work)
+
+        def begin(self, work):
+            work.sc[SC_KEY] = 0.0  # a new case: its own factors

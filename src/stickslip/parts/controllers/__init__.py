@@ -1,0 +1,116 @@
+"""The top role: what drives the top-drive. Either the speed is imposed (the torque is
+whatever holds it, :mod:`.imposed`) or a controller computes the motor torque from the
+signals it reads (:mod:`.pd`, the study's S1-S4; the field's :mod:`.pi`,
+:mod:`.softtorque`, :mod:`.ztorque`).
+
+Interface (compiled, on a controller's record): :func:`close` computes the torque, closes
+the string's node 0 with it and writes the controller's own states' rates; :func:`held`
+and :func:`angle_free` are constants of the record's type that the kernel reads.
+A controller's states sit at ``z[x0:x0 + n_states]`` (``x0`` a field of its record).
+"""
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from ..base import Part, flag, interface
+
+
+@interface
+def close(self, string, z, dz, s):
+    """The top-drive torque [N·m] at state ``z`` and signals ``s``; node 0's rows of
+    ``dz`` completed (the string's ``drive`` or ``hold``), the controller's own states'
+    rates written."""
+
+
+@interface
+def command(self, z, s):
+    """A controller's torque command before its limit (the IMEX step's implicit part)."""
+
+
+@interface
+def torque_limit(self):
+    """The motor's torque limit [N·m] (inf without one)."""
+
+
+@flag
+def held(self):
+    """True when node 0 is held at the reference (imposed speed): its coordinates are no
+    state of the loop (the part's ``held``)."""
+
+
+@flag
+def angle_free(self):
+    """True when the torque reads no absolute angle (only speeds, twists and its own
+    states): the loop is then invariant under a rigid turn of the string."""
+
+
+class TopPart(Part):
+    """Base of the top role's parts."""
+
+    role: ClassVar[str] = "top"
+    outputs: ClassVar[tuple] = ("top_torque",)
+    #: node 0 held at the reference speed (imposed): its angle and speed are no states
+    held: ClassVar[bool] = False
+    #: the torque reads no absolute angle: the loop is invariant under a rigid turn
+    angle_free: ClassVar[bool] = False
+
+    #: the names of the controller's states (in the loop's state after the string's)
+    states: ClassVar[tuple] = ()
+
+    def n_states(self, string_nodes: int = 0) -> int:
+        return len(self.states)
+
+    def state_guess(self, w_ref, bit_torque):
+        """A first guess of the states at the steady rotation (cases, n_states), for the
+        equilibrium's Newton iteration (its exactness does not matter: the tangent loop is
+        affine)."""
+        return 0.0
+
+    def steady_requirement(self) -> str:
+        """What ``init="steady"`` needs of this part, for the message when a case has no
+        steady rotation."""
+        return (f"init=steady: the {self.name} controller has no steady rotation at some "
+                "point")
+
+    def state_scales(self, wn: float) -> np.ndarray:
+        """Each state's scale in the settle norm, to rad/s like the node speeds (``wn``
+        the settle frequency: an angle's scale)."""
+        return np.ones(self.n_states())
+
+
+class FieldController(TopPart):
+    """Base of the field's controllers with states (a speed loop on the top-drive, set by a
+    tuning rule from the string's impedance; docs/model.md §14). Built from a
+    ``controllers.FieldLaw`` of its kind: one rule, or one per case."""
+
+    angle_free: ClassVar[bool] = True
+
+    def __init__(self, rules, node0_inertia):
+        self.rules = list(rules)
+        self.node0_inertia = float(node0_inertia)
+
+    def steady_requirement(self):
+        return (f"init=steady: {self.name} has no steady rotation at some point (it needs "
+                "integral action, Ki > 0, and the steady torque below torque_limit)")
+
+    @classmethod
+    def for_law(cls, law, params):
+        return cls(law.rules(params), params.chain().inertia[0])
+
+    def column(self, f):
+        """One value per rule (a scalar for a single rule)."""
+        vals = [f(r) for r in self.rules]
+        return vals[0] if len(vals) == 1 else np.array(vals, dtype=float)
+
+
+def field_part(law, params):
+    """The field controller part of a FieldLaw (by its kind)."""
+    return controllers()[law.kind].for_law(law, params)
+
+
+def controllers() -> dict:
+    """The top role's parts by name."""
+    from .. import registry
+    return registry(__name__, TopPart)
