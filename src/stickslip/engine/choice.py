@@ -30,7 +30,7 @@ def prepare_group(control, params, w_ref, wob, init, settings, lazy):
     system = system_for(control, params)
     integrator = settings.integrator
     if getattr(system.top, "angle_free", False) and not system.held():
-        return _field_group(system, w_ref, wob, init, settings, wn, lazy)
+        return _field_group(control, params, system, w_ref, wob, init, settings, wn, lazy)
     system.stepper = _general_stepper(system, integrator)
     return [(np.arange(w_ref.size), prepare(system, w_ref, wob, settings, wn=wn, init=init,
                                             lazy=lazy))]
@@ -55,11 +55,30 @@ def _general_stepper(system, integrator):
     return RK4()
 
 
-def _field_group(system, w_ref, wob, init, settings, wn, lazy):
+def _field_group(control, params, system, w_ref, wob, init, settings, wn, lazy):
+    """A field controller's cases: RK4, IMEX, or ("auto") IMEX where RK4's stable step is
+    more than STEP_COST times shorter than IMEX's (the stiff PI and ZTorque; SoftTorque's
+    loop is not stiff): one group per stepper used."""
+    from .linearize import Linear
+    from .steppers.ars343 import Ars343
+    from .steppers.rk4 import stable_step
     integrator = settings.integrator
     if integrator == "implicit":
         raise v.InputError(f"integrator: 'implicit' does not integrate the {system.top.name} "
                            "controller's states; use 'imex' (or 'auto') or 'rk4'")
-    system.stepper = RK4()
-    return [(np.arange(w_ref.size), prepare(system, w_ref, wob, settings, wn=wn, init=init,
-                                            lazy=lazy))]
+    use = np.full(w_ref.size, integrator == "imex")
+    if integrator == "auto":
+        system.stepper = Ars343()
+        rho, rho_e, _ = system.stepper.radius_bounds(Linear(system, w_ref, wob))
+        step = stable_step(rho, settings.dt_max, settings.courant)
+        wide = stable_step(rho_e, settings.dt_max, settings.courant)
+        use = step * STEP_COST < wide
+    out = []
+    for stepper, which in ((RK4(), ~use), (Ars343(), use)):
+        idx = np.nonzero(which)[0]
+        if idx.size:
+            law = control if idx.size == w_ref.size else control.subset(idx)
+            sub = system_for(law, params, stepper)
+            out.append((idx, prepare(sub, w_ref[idx], wob[idx], settings, wn=wn, init=init,
+                                     lazy=lazy)))
+    return out

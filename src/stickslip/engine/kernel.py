@@ -34,7 +34,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..parts.base import HOT, take
+from ..parts.base import HOT, deref, ref, take
 from ..parts.controllers import angle_free, held
 from ..parts.strings import nodes
 from ..parts.wob import excursion, infeasible_above, settled_excursion
@@ -194,22 +194,28 @@ def exceeds_cutoff(e2, t_end, wmin, wmax, jbit, jcut):
 
 # --- per step ----------------------------------------------------------------------------------
 
-@njit(**HOT)
+@njit(fastmath={"reassoc", "nsz"}, **HOT)
 def finite(y, n):
-    """The state is finite and no node speed absurdly large (|w| <= 1e9 rad/s)."""
+    """The state is finite and no node speed absurdly large (|w| <= 1e9 rad/s). Two
+    passes without an early exit, so that they vectorise: the sum of the state is finite
+    iff every entry is (NaN and inf carry through a sum; a finite state's sum overflows
+    only far beyond the speed bound), then the largest speed."""
+    s = 0.0
     for i in range(y.size):
-        if not math.isfinite(y[i]):
-            return False
+        s += y[i]
+    if not math.isfinite(s):
+        return False
+    top = 0.0
     for i in range(n, 2 * n):
-        if abs(y[i]) > 1e9:
-            return False
-    return True
+        a = abs(y[i])
+        top = a if a > top else top
+    return top <= 1e9
 
 
-@njit(**HOT)
-def window_step(win, c, t_new, h, wb, stuck, ttop, dt2, dw, de2, bit_angle):
+@njit(inline='always', **HOT)
+def window_step(win, t_win, dt, t_new, h, wb, stuck, ttop, dt2, dw, de2, bit_angle):
     """:class:`Window` after the step ending at ``t_new`` (bit speed ``wb``)."""
-    if not in_window(t_new, c.t_win, c.dt):
+    if not in_window(t_new, t_win, dt):
         return win
     started, a1, t1 = win.started, win.angle1, win.t1
     if not started:
@@ -220,7 +226,7 @@ def window_step(win, c, t_new, h, wb, stuck, ttop, dt2, dw, de2, bit_angle):
                   started, a1, t1)
 
 
-@njit(**HOT)
+@njit(inline='always', **HOT)
 def cycle_step(cy, h, wb, stuck, dt2, dw, de2):
     return Cycle(cy.e2 + de2, cy.stick + h if stuck else cy.stick, cy.t + h,
                  min(cy.lo, wb), max(cy.hi, wb), cy.t2 + dt2, cy.w + dw, cy.e2w + de2)
@@ -325,13 +331,14 @@ def settle_dev(z, zq, n, wn, wr, kappa, sc, rel):
 
 
 @njit(**HOT)
-def settled_window(sys, win, wexc, dev, t, n, q, nd, te):
+def settled_window(lp, win, wexc, dev, t, n, q, nd, te):
     """The window and excursion of a run that settled at ``t`` with deviation ``dev``:
     the extremes widened by the linear bound, the rest of the window at the equilibrium's
     torque and weight-on-bit, the peak torque and the excursion raised by their bounds.
     The peak's bound: the Euclidean norm G of T_top's gradient in the settle test's scaled
     coordinates, by central differences at the equilibrium (exact for a linear
     controller); under imposed speed node 0's coordinates are no state and are left out."""
+    sys = deref(lp)
     c = sys.case
     wr = c.w_ref
     imposed = held(sys.top)
@@ -339,7 +346,7 @@ def settled_window(sys, win, wexc, dev, t, n, q, nd, te):
         q[i] = c.zeq[i]
     if imposed:
         q[0], q[n] = 0.0, wr
-    t_eq, w_eq, _ = rhs(sys, q, nd, te)
+    t_eq, w_eq, _ = rhs(lp, q, nd, te)
     g2 = 0.0
     for i in range(q.size):
         if imposed and (i == 0 or i == n):
@@ -348,9 +355,9 @@ def settled_window(sys, win, wexc, dev, t, n, q, nd, te):
         eps = 1e-3 * max(wr, 1e-9) / scale
         x = q[i]
         q[i] = x + eps
-        tp = rhs(sys, q, nd, te)[0]
+        tp = rhs(lp, q, nd, te)[0]
         q[i] = x - eps
-        tm = rhs(sys, q, nd, te)[0]
+        tm = rhs(lp, q, nd, te)[0]
         q[i] = x
         g2 += ((tp - tm) / (2.0 * eps) / scale) ** 2
     wmin, wmax = settled_extremes(t, c.t_win, win.wmin, win.wmax, wr, dev)
@@ -415,17 +422,18 @@ def finish(c, status, z, n, t, steps, e2, win, sec, wexc, out):
 
 
 @njit(**HOT)
-def start(sys, z, z_init, d, pc, te, rec, n):
+def start(lp, z, z_init, d, pc, te, rec, n):
     """The initial state (node 0 at the reference when held), its rates, the first sample
     and the window's start when it opens at t = 0; returns (T_top, W, window, excursion)."""
+    sys = deref(lp)
     c = sys.case
     for i in range(z.size):
         z[i] = z_init[i]
         pc[i] = 0.0
     if held(sys.top):
         z[0], z[n] = 0.0, c.w_ref
-    ttop, wob, tb = rhs(sys, z, d, te)
-    wexc = excursion(sys.wob, signals(sys, z))
+    ttop, wob, tb = rhs(lp, z, d, te)
+    wexc = excursion(sys.wob, signals(lp, z))
     if c.rec_every > 0:
         record(rec, c.rec_every * 0, z, n, ttop, wob, tb)  # (the first sample, as an int64)
     win = Window(np.inf, -np.inf, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0)
@@ -435,10 +443,12 @@ def start(sys, z, z_init, d, pc, te, rec, n):
     return ttop, wob, win, wexc
 
 
-@njit(**HOT)
-def settle_check(c, z, n, t, t_settled, rel, settle_tol, settle_hold):
+@njit(inline='always', **HOT)
+def settle_check(cp, z, n, t, t_settled, rel, settle_tol, settle_hold):
     """The settle test after a step: ``(status, t_settled, dev)``, the status ST_OK (go
-    on), ST_PENDING (a deferred test came due) or ST_SETTLED."""
+    on), ST_PENDING (a deferred test came due) or ST_SETTLED. ``cp``: the case record by
+    reference."""
+    c = deref(cp)
     dev = settle_dev(z, c.zeq, n, c.wn, c.w_ref, c.kappa, c.scale, rel)
     if dev <= settle_tol and c.settle == SETTLE_PENDING:
         return ST_PENDING, t_settled, dev  # kappa >= 1: no earlier step passed the test
@@ -481,18 +491,21 @@ def _entry(batch, job, z0, tol, out, status, rec, idx, lo, hi, buf, work):
     if job == JOB_RATES:
         m = z0.shape[1]
         for r in range(lo, hi):
-            tt, w, tb = rhs(take(batch, idx[r]), z0[r], out[r, :m], buf[0])
+            tt, w, tb = rhs(ref(take(batch, idx[r])), z0[r], out[r, :m], buf[0])
             out[r, m], out[r, m + 1], out[r, m + 2] = tt, w, tb
         return
     settle_tol, settle_hold, cycle_tol = tol
+    wp = ref(work)
     for j in range(lo, hi):
         sys = take(batch, idx[j])
+        lp = ref(sys)
         c = sys.case
+        cp = ref(c)
         n = nodes(sys.string)
         ib = 2 * n - 1
         z, d, y, nd, q, pc, te = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6]
-        begin(sys.stepper, work)
-        ttop, wob, win, wexc = start(sys, z, z0[idx[j]], d, pc, te, rec[j], n)
+        begin(sys.stepper, wp)
+        ttop, wob, win, wexc = start(lp, z, z0[idx[j]], d, pc, te, rec[j], n)
         can_settle = c.settle >= 1 and (c.exits & EXIT_SETTLE) != 0 and c.rec_every == 0
         rel = angle_free(sys.top) and not held(sys.top)
         wstop = infeasible_above(sys.wob) if c.rec_every == 0 else np.inf
@@ -502,7 +515,7 @@ def _entry(batch, job, z0, tol, out, status, rec, idx, lo, hi, buf, work):
         while t < c.t_end - 1e-9 * c.dt:
             h = min(c.dt, c.t_end - t)
             ttop0, wob0 = ttop, wob
-            de2, ttop, wob, tb = step(sys.stepper, sys, z, d, h, y, nd, work)
+            de2, ttop, wob, tb = step(sys.stepper, lp, z, d, h, y, nd, wp)
             if not finite(y, n):
                 st = ST_DIVERGED
                 break
@@ -511,10 +524,11 @@ def _entry(batch, job, z0, tol, out, status, rec, idx, lo, hi, buf, work):
             e2 += de2
             dt2 = 0.5 * h * (ttop0 * ttop0 + ttop * ttop)  # trapezoids of the window integrals
             dw = 0.5 * h * (wob0 + wob)
-            wexc = max(wexc, excursion(sys.wob, signals(sys, y)))
+            wexc = max(wexc, excursion(sys.wob, signals(lp, y)))
             wb = y[ib]
             stuck = abs(wb) < c.stick
-            win = window_step(win, c, t_new, h, wb, stuck, ttop, dt2, dw, de2, y[n - 1])
+            win = window_step(win, c.t_win, c.dt, t_new, h, wb, stuck, ttop, dt2, dw, de2,
+                              y[n - 1])
             cy = cycle_step(cy, h, wb, stuck, dt2, dw, de2)
             if z[ib] < c.w_ref <= wb:
                 sec, cy, win, e2, t_new, skipped = crossing(
@@ -528,10 +542,10 @@ def _entry(batch, job, z0, tol, out, status, rec, idx, lo, hi, buf, work):
             if c.rec_every > 0 and steps % c.rec_every == 0:
                 record(rec[j], steps // c.rec_every, z, n, ttop, wob, tb)
             if can_settle:
-                done, t_settled, dev = settle_check(c, z, n, t, t_settled, rel, settle_tol,
+                done, t_settled, dev = settle_check(cp, z, n, t, t_settled, rel, settle_tol,
                                                     settle_hold)
                 if done == ST_SETTLED:
-                    win, wexc = settled_window(sys, win, wexc, dev, t, n, q, nd, te)
+                    win, wexc = settled_window(lp, win, wexc, dev, t, n, q, nd, te)
                 if done != ST_OK:
                     st = done
                     break

@@ -126,20 +126,23 @@ class Linear:
         """(columns, rows) of the equilibrium's Newton system: the angles (node 0's pinned
         when held or angle-free) and the controller's and estimator's states; the speeds'
         rows (node 0's dropped when held) and the states' rows."""
-        lay, n, m = self.lay, self.system.nodes, self.lay["m"]
+        n, m = self.system.nodes, self.lay["m"]
         pin = self.system.held() or self.system.top.angle_free
         cols = np.r_[np.arange(1 if pin else 0, n), np.arange(2 * n, m)]
         rows = np.r_[np.arange(n + 1 if self.system.held() else n, 2 * n), np.arange(2 * n, m)]
         return cols, rows
 
     def guess(self):
-        """Every node at w_ref, no twist, the states from the parts' own guesses."""
+        """Every node at w_ref, no twist, the states from the parts' own guesses: a state
+        where every signal fed back is at its reference, so no limit is active (the tangent
+        loop's Jacobian there is its Jacobian at the steady rotation)."""
         z = np.zeros((self.cases, self.lay["m"]))
         n = self.system.nodes
         z[:, n:2 * n] = self.w_ref[:, None]
-        a, b = self.lay["top"]
-        if b > a:
-            z[:, a:b] = self.system.top.state_guess(self.w_ref, self.t0)
+        for role in ("top", "estimator"):
+            a, b = self.lay[role]
+            if b > a:
+                z[:, a:b] = getattr(self.system, role).state_guess(self.w_ref, self.t0)
         return z
 
     def equilibrium(self, iterations=2):

@@ -7,7 +7,9 @@ actuator's weight-on-bit, the bit law's torque, the string's rates, the controll
 torque (which closes the string's node 0) and the estimator's states' rates.
 
 The state ``z``: the string's node angles and speeds (2n), the controller's states, the
-estimator's states (:mod:`stickslip.engine.system`).
+estimator's states (:mod:`stickslip.engine.system`). The engine's compiled functions take
+the loop by reference, ``lp`` (:func:`~stickslip.parts.base.ref`), and their work arrays
+likewise (``wp``): a record passed by value is every one of its fields as an argument.
 """
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ from typing import NamedTuple
 
 from numba import njit
 
-from ..parts.base import HOT
+from ..parts.base import HOT, deref
 from ..parts.bitlaws import dtorque_dwob, slope, torque
 from ..parts.controllers import close
 from ..parts.estimators import feedback, observe
@@ -61,18 +63,20 @@ class Loop(NamedTuple):
     case: tuple
 
 
-@njit(**HOT)
-def signals(sys, z):
+@njit(inline='always', **HOT)
+def signals(lp, z):
     """The signals at state ``z`` (measured, with the estimator's feedback)."""
+    sys = deref(lp)
     s = sense(sys.string, z, sys.case.w_ref, sys.case.wob_ref)
     return feedback(sys.estimator, z, s)
 
 
-@njit(**HOT)
-def rhs(sys, z, dz, te):
+@njit(inline='always', **HOT)
+def rhs(lp, z, dz, te):
     """The loop's rates at ``z`` into ``dz``; returns (T_top, W, T_bit) [N·m, N, N·m].
     ``te``: scratch of the state's size."""
-    s = signals(sys, z)
+    sys = deref(lp)
+    s = signals(lp, z)
     w = command(sys.wob, s)
     tb = torque(sys.bit, s.bit_speed, w)
     rates(sys.string, z, dz, s.w_ref, tb, te)

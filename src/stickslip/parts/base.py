@@ -180,6 +180,29 @@ def take(typingctx, batch, i):
     return _row_type(batch)(batch, i), codegen
 
 
+@intrinsic
+def ref(typingctx, value):
+    """A pointer to a copy of ``value`` (a record, a tuple of arrays) in the calling
+    function's frame, valid while it runs. The engine's hot calls pass a loop's records
+    and work arrays this way: numba passes every field of a tuple as its own argument, and
+    a call taking a whole loop passed ~200 of them (measured: the N-node chain's implicit
+    step 2.9 -> 2.3 µs, docs/choices.md)."""
+    def codegen(context, builder, sig, args):
+        return cgutils.alloca_once_value(builder, args[0])
+    return types.CPointer(value)(value), codegen
+
+
+@intrinsic
+def deref(typingctx, ptr):
+    """The value a :func:`ref` pointer points to."""
+    if not isinstance(ptr, types.CPointer):
+        return None
+
+    def codegen(context, builder, sig, args):
+        return builder.load(args[0])
+    return ptr.dtype(ptr), codegen
+
+
 # --- parameters ---------------------------------------------------------------------------------
 
 @dataclass(frozen=True)

@@ -21,17 +21,18 @@ N_SUB = 32
 
 
 @interface
-def step(self, sys, z, d, h, y, nd, work):
-    """One step (module docstring); returns (e2 increment, T_top, W, T_bit)."""
+def step(self, lp, z, d, h, y, nd, wp):
+    """One step (module docstring) of the loop ``lp`` (by reference), its work arrays
+    ``wp`` (by reference); returns (e2 increment, T_top, W, T_bit)."""
 
 
 @interface
-def begin(self, work):
+def begin(self, wp):
     """Reset what a stepper keeps in its work arrays from one case to the next."""
 
 
 @default(begin)
-def _nothing_kept(self, work):
+def _nothing_kept(self, wp):
     pass
 
 

@@ -7,31 +7,32 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 from numba import njit
 
-from ...parts.base import HOT
+from ...parts.base import HOT, deref
 from ...parts.wob import switches, switching
 from ..loop import rhs, signals
 from . import N_SUB, StepperPart
 
 
 @njit(**HOT)
-def rk4(sys, z, d, h, y, a, b, c, tmp, te):
+def rk4(lp, z, d, h, y, W):
     """One RK4 step from ``z`` (first stage ``d``) into ``y``; returns the step's integral
-    of (w_ref - th0')^2 from the same stages."""
-    wr = sys.case.w_ref
+    of (w_ref - th0')^2 from the same stages. ``W``: the work rows (a, b, c, tmp, ., ., te)."""
+    a, b, c, tmp, te = W[0], W[1], W[2], W[3], W[6]
+    wr = deref(lp).case.w_ref
     m = z.size
-    e1 = wr - signals(sys, z).top_speed
+    e1 = wr - signals(lp, z).top_speed
     for i in range(m):
         tmp[i] = z[i] + 0.5 * h * d[i]
-    rhs(sys, tmp, a, te)
-    e2 = wr - signals(sys, tmp).top_speed
+    rhs(lp, tmp, a, te)
+    e2 = wr - signals(lp, tmp).top_speed
     for i in range(m):
         tmp[i] = z[i] + 0.5 * h * a[i]
-    rhs(sys, tmp, b, te)
-    e3 = wr - signals(sys, tmp).top_speed
+    rhs(lp, tmp, b, te)
+    e3 = wr - signals(lp, tmp).top_speed
     for i in range(m):
         tmp[i] = z[i] + h * b[i]
-    rhs(sys, tmp, c, te)
-    e4 = wr - signals(sys, tmp).top_speed
+    rhs(lp, tmp, c, te)
+    e4 = wr - signals(lp, tmp).top_speed
     for i in range(m):
         y[i] = z[i] + h / 6.0 * (d[i] + 2 * a[i] + 2 * b[i] + c[i])
     return h / 6.0 * (e1 * e1 + 2 * e2 * e2 + 2 * e3 * e3 + e4 * e4)
@@ -43,10 +44,11 @@ def copy(src, dst):
         dst[i] = src[i]
 
 
-@njit(**HOT)
-def crosses_clip(sys, z, y):
+@njit(inline='always', **HOT)
+def crosses_clip(lp, z, y):
     """Whether the weight-on-bit clip switches between states ``z`` and ``y``."""
-    return switching(sys.wob) != 0 and switches(sys.wob, signals(sys, z), signals(sys, y))
+    wob = deref(lp).wob
+    return switching(wob) != 0 and switches(wob, signals(lp, z), signals(lp, y))
 
 
 def stable_step(rho, dt_max: float, courant: float):
@@ -75,23 +77,24 @@ class RK4(StepperPart):
         return {"none": 0.0}
 
     def workspace(self, m):
-        """One case's work arrays (reused case after case)."""
-        return tuple(np.zeros(m) for _ in range(7))
+        """One case's work rows (reused case after case)."""
+        return np.zeros((7, m))
 
     class Record(NamedTuple):
         none: float
 
-        def step(self, sys, z, d, h, y, nd, work):
-            a, b, c, tmp, ys, ds, te = work
-            de2 = rk4(sys, z, d, h, y, a, b, c, tmp, te)
-            if crosses_clip(sys, z, y):
+        def step(self, lp, z, d, h, y, nd, wp):
+            W = deref(wp)
+            ys, ds, te = W[4], W[5], W[6]
+            de2 = rk4(lp, z, d, h, y, W)
+            if crosses_clip(lp, z, y):
                 # the clip's kink inside the step would make it first order: N_SUB steps
                 hs = h / N_SUB
                 copy(z, ys)
                 de2 = 0.0
                 for _ in range(N_SUB):
-                    rhs(sys, ys, ds, te)
-                    de2 += rk4(sys, ys, ds, hs, y, a, b, c, tmp, te)
+                    rhs(lp, ys, ds, te)
+                    de2 += rk4(lp, ys, ds, hs, y, W)
                     copy(y, ys)
-            tt, w, tb = rhs(sys, y, nd, te)
+            tt, w, tb = rhs(lp, y, nd, te)
             return de2, tt, w, tb

@@ -46,7 +46,7 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 from numba import njit
 
-from ...parts.base import HOT, interface
+from ...parts.base import HOT, deref, interface
 from ...parts.bitlaws import dtorque_dwob, slope, torque
 from ...parts.controllers import close, held
 from ...parts.wob import command, gain
@@ -80,55 +80,57 @@ def linear_gains(self):
     stepper's Jacobian on node 0); zeros for imposed speed."""
 
 
-class Work(NamedTuple):
-    """A case's work arrays: the stages, scratch, the factors (n each), two state copies."""
+#: the rows of a case's factors (Work.F, n each): 1 / pivot (before factoring: A0's
+#: diagonal), multipliers, elimination factors, node inertias, g k_e, A0^-1 e_0 (before
+#: factoring: A0's off-diagonal), A0^-1 e_bit
+F_IPV, F_ML, F_FE, F_INE, F_GK, F_Q0, F_QB = range(7)
 
-    u1: np.ndarray
-    u2: np.ndarray
-    u3: np.ndarray
-    u4: np.ndarray
+
+class Work(NamedTuple):
+    """A case's work arrays: the factors (F_* rows), the four stages, scratch, two state
+    copies, the factorisation's scalars (SC_*). Few arrays: the hot calls pass them
+    (numba passes every field of a tuple as its own argument)."""
+
+    F: np.ndarray     # (7, n)
+    U: np.ndarray     # (4, m) the stages
     ys: np.ndarray
     te: np.ndarray
-    ipv: np.ndarray   # 1 / pivot (before factoring: A0's diagonal)
-    ml: np.ndarray    # multipliers
-    fe: np.ndarray    # elimination factors
-    ine: np.ndarray   # node inertias
-    gk: np.ndarray    # g k_e
-    q0: np.ndarray    # A0^-1 e_0 (before factoring: A0's off-diagonal)
-    qb: np.ndarray    # A0^-1 e_bit
     zz: np.ndarray
     dd: np.ndarray
-    sc: np.ndarray    # SC_* scalars
+    sc: np.ndarray
 
 
 # --- A0: build, factor, solve ---------------------------------------------------------------
 
 @njit(**HOT)
-def first_row(sys):
+def first_row(lp):
     """The speed system's first unknown: node 1 when node 0 is held, else node 0."""
+    sys = deref(lp)
     return 1 if held(sys.top) else 0
 
 
 @njit(**HOT)
-def assemble(sys, n, g, w):
+def assemble(lp, n, g, wp):
     """A0 = M + g C' + g² K' into (diagonal ``ipv``, off-diagonal ``q0``), g k_e into
     ``gk``; returns A[0, bit] (the top law's bit gains)."""
+    sys = deref(lp)
+    w = deref(wp)
     ch = sys.string
-    dg, off = w.ipv, w.q0
+    dg, off, ine, gk = w.F[F_IPV], w.F[F_Q0], w.F[F_INE], w.F[F_GK]
     for i in range(n):
-        w.ine[i] = 1.0 / ch.inv[i]
-        dg[i] = w.ine[i] + g * ch.ca[i]
+        ine[i] = 1.0 / ch.inv[i]
+        dg[i] = ine[i] + g * ch.ca[i]
         off[i] = 0.0
-        w.gk[i] = 0.0
-        w.ml[i] = 0.0
-        w.fe[i] = 0.0
+        gk[i] = 0.0
+        w.F[F_ML, i] = 0.0
+        w.F[F_FE, i] = 0.0
     for e in range(n - 1):
-        w.gk[e] = g * ch.k[e]
-        a = g * ch.c[e] + g * w.gk[e]
+        gk[e] = g * ch.k[e]
+        a = g * ch.c[e] + g * gk[e]
         dg[e] += a
         dg[e + 1] += a
         off[e] = -a
-    if first_row(sys) == 0:
+    if first_row(lp) == 0:
         kp1, kp2, kd1, kd2 = linear_gains(sys.top)
         dg[0] += g * kd1 + g * g * kp1
         return g * kd2 + g * g * kp2
@@ -154,53 +156,56 @@ def eliminate_up(i, nb, dg, off, ipv, fe, ml):
 
 
 @njit(**HOT)
-def refresh(sys, n, h, w):
+def refresh(lp, n, h, wp):
     """A0 for step h and its twisted factorisation about the middle row k (rows i0..k-1
     eliminated downwards, k+1..bit upwards); then A0^-1 e_0 and A0^-1 e_bit."""
+    w = deref(wp)
     g = GAMMA * h
     nb = n - 1
-    dg, off = w.ipv, w.q0   # overwritten by the factors
-    w.sc[SC_CTOP] = assemble(sys, n, g, w)
-    i0 = first_row(sys)
+    ipv, ml, fe, q0, qb = w.F[F_IPV], w.F[F_ML], w.F[F_FE], w.F[F_Q0], w.F[F_QB]
+    dg, off = ipv, q0   # overwritten by the factors
+    w.sc[SC_CTOP] = assemble(lp, n, g, wp)
+    i0 = first_row(lp)
     k = i0 + (n - i0) // 2
     nbot = nb - k
     for j in range(nbot):   # both halves in one loop: two chains of divisions side by side
-        eliminate_down(i0 + j, i0, dg, off, w.ipv, w.fe, w.ml)
-        eliminate_up(nb - j, nb, dg, off, w.ipv, w.fe, w.ml)
+        eliminate_down(i0 + j, i0, dg, off, ipv, fe, ml)
+        eliminate_up(nb - j, nb, dg, off, ipv, fe, ml)
     if k - i0 > nbot:
-        eliminate_down(k - 1, i0, dg, off, w.ipv, w.fe, w.ml)
+        eliminate_down(k - 1, i0, dg, off, ipv, fe, ml)
     offl = off[k - 1] if k > i0 else 0.0
     offr = off[k] if k < nb else 0.0
-    p = dg[k] - (offl * w.fe[k - 1] if k > i0 else 0.0) - (offr * w.fe[k + 1] if k < nb else 0.0)
-    w.ipv[k] = 1.0 / p
+    p = dg[k] - (offl * fe[k - 1] if k > i0 else 0.0) - (offr * fe[k + 1] if k < nb else 0.0)
+    ipv[k] = 1.0 / p
     w.sc[SC_MID], w.sc[SC_PMID], w.sc[SC_OFFL], w.sc[SC_OFFR] = k, 1.0 / p, offl, offr
     for i in range(n):
-        w.q0[i] = 0.0
-        w.qb[i] = 0.0
-    w.qb[nb] = 1.0
-    a0_solve(n, i0, w, w.qb)
+        q0[i] = 0.0
+        qb[i] = 0.0
+    qb[nb] = 1.0
+    a0_solve(n, i0, w.F, w.sc, qb)
     if i0 == 0:
-        w.q0[0] = 1.0
-        a0_solve(n, i0, w, w.q0)
+        q0[0] = 1.0
+        a0_solve(n, i0, w.F, w.sc, q0)
     w.sc[SC_KEY] = h
 
 
 @njit(**HOT)
-def a0_solve(n, i0, w, x):
+def a0_solve(n, i0, F, sc, x):
     """Solve A0 x = r in place on x[i0:n] with the twisted factors."""
+    ipv = F[F_IPV]
     for i in range(i0, n):
-        x[i] *= w.ipv[i]
-    a0_sweeps(n, i0, w, x)
+        x[i] *= ipv[i]
+    a0_sweeps(n, i0, F, sc, x)
 
 
 @njit(fastmath={"contract"}, **HOT)
-def a0_sweeps(n, i0, w, x):
+def a0_sweeps(n, i0, F, sc, x):
     """:func:`a0_solve`'s two sweeps on x[i0:n], each row already scaled by its 1/pivot:
     the two half sweeps to the middle row, then outwards (each loop runs both halves, so
     the two recurrences of one fused multiply-add a row overlap)."""
-    ml, fe = w.ml, w.fe
+    ml, fe = F[F_ML], F[F_FE]
     nb = n - 1
-    k = int(w.sc[SC_MID])
+    k = int(sc[SC_MID])
     nt = k - i0
     nbot = nb - k
     yt = 0.0
@@ -215,7 +220,7 @@ def a0_sweeps(n, i0, w, x):
     if nt > nbot:
         yt = x[k - 1] - ml[k - 1] * yt
         x[k - 1] = yt
-    xm = x[k] - (w.sc[SC_OFFL] * yt + w.sc[SC_OFFR] * yb) * w.sc[SC_PMID]
+    xm = x[k] - (sc[SC_OFFL] * yt + sc[SC_OFFR] * yb) * sc[SC_PMID]
     x[k] = xm
     vt = xm
     vb = xm
@@ -233,17 +238,19 @@ def a0_sweeps(n, i0, w, x):
 # --- the step's speed system and its stage solves ---------------------------------------------
 
 @njit(**HOT)
-def woodbury(sys, n, z, h, w):
+def woodbury(lp, n, z, h, wp):
     """The step's speed system at state z: A0 (refreshed when h changes) plus E on rows and
     columns {0, bit}: ``E = [[0, A[0, bit]], [A[bit, 0], δ]]``, δ the bit's tangent
     (``−g ∂T/∂w``, and ``−g ∂T/∂W kW`` under feedback from the bit speed), A[bit, 0] the
     feedback from the top-drive speed. Returns Woodbury's 2 x 2 ``(I + E P)^-1 E`` (P the
     {0, bit} rows of A0^-1 [e_0, e_bit]) as (m00, m01, m10, m11)."""
+    sys = deref(lp)
+    w = deref(wp)
     if w.sc[SC_KEY] != h:
-        refresh(sys, n, h, w)
+        refresh(lp, n, h, wp)
     g = GAMMA * h
     nb = n - 1
-    s = signals(sys, z)
+    s = signals(lp, z)
     wob = command(sys.wob, s)
     sl = slope(sys.bit, s.bit_speed, wob)
     dtw = dtorque_dwob(sys.bit, s.bit_speed, wob) * gain(sys.wob, s)
@@ -251,7 +258,7 @@ def woodbury(sys, n, z, h, w):
     dl = -g * sl - (g * dtw if src == 2 else 0.0)
     cb = -g * dtw if (src == 1 and not held(sys.top)) else 0.0  # A[bit, 0]
     ct = w.sc[SC_CTOP]
-    q0, qb = w.q0, w.qb
+    q0, qb = w.F[F_Q0], w.F[F_QB]
     c00 = 1.0 + ct * q0[nb]
     c01 = ct * qb[nb]
     c10 = cb * q0[0] + dl * q0[nb]
@@ -262,42 +269,39 @@ def woodbury(sys, n, z, h, w):
 
 
 @njit(fastmath={"contract"}, **HOT)
-def stage_solve(sys, n, g, w, cor, u, y, into):
+def stage_solve(u, y, F, sc, cor, g, n, i0, kp1, kp2, into):
     """``u`` holds R = g · (the stage's right-hand side); replace it by U solving
     (I − g J) U = R: the speeds' right-hand side M R_w + g P R_φ row by row, A0's solve,
-    Woodbury's correction, U_φ = R_φ + g U_w, and ``y += U`` if ``into``."""
+    Woodbury's correction ``U_w −= A0^-1 [e_0, e_bit] cor [x_0, x_bit]``, U_φ = R_φ + g U_w,
+    and ``y += U`` if ``into``. ``i0`` 1 when node 0 is held (its rows dropped), ``kp1``,
+    ``kp2`` the top law's proportional gains. (Few arrays as arguments: called four times
+    a step and not inlined, it would pass every field of a tuple on its own.)"""
+    ipv, ine, gk, q0, qb = F[F_IPV], F[F_INE], F[F_GK], F[F_Q0], F[F_QB]
     nb = n - 1
     ph = u[:n]
     v = u[n:2 * n]
-    if held(sys.top):
+    if i0 == 1:
         v[0] = 0.0
     else:
-        kp1, kp2, _, _ = linear_gains(sys.top)
-        v[0] = (w.ine[0] * v[0] - w.gk[0] * (ph[0] - ph[1])
-                - g * (kp1 * ph[0] + kp2 * ph[nb])) * w.ipv[0]
+        v[0] = (ine[0] * v[0] - gk[0] * (ph[0] - ph[1])
+                - g * (kp1 * ph[0] + kp2 * ph[nb])) * ipv[0]
     for i in range(1, nb):
-        v[i] = (w.ine[i] * v[i] + w.gk[i - 1] * (ph[i - 1] - ph[i])
-                - w.gk[i] * (ph[i] - ph[i + 1])) * w.ipv[i]
-    v[nb] = (w.ine[nb] * v[nb] + w.gk[nb - 1] * (ph[nb - 1] - ph[nb])) * w.ipv[nb]
-    a0_sweeps(n, first_row(sys), w, v)
-    t0 = v[0] if first_row(sys) == 0 else 0.0
+        v[i] = (ine[i] * v[i] + gk[i - 1] * (ph[i - 1] - ph[i])
+                - gk[i] * (ph[i] - ph[i + 1])) * ipv[i]
+    v[nb] = (ine[nb] * v[nb] + gk[nb - 1] * (ph[nb - 1] - ph[nb])) * ipv[nb]
+    a0_sweeps(n, i0, F, sc, v)
+    t0 = v[0] if i0 == 0 else 0.0
     c0 = cor[0] * t0 + cor[1] * v[nb]
     c1 = cor[2] * t0 + cor[3] * v[nb]
-    v[0] -= w.q0[0] * c0 + w.qb[0] * c1
-    ph[0] = 0.0 if held(sys.top) else ph[0] + g * v[0]
-    if into:
-        y[0] += ph[0]
-        y[n] += v[0]
-    correct(ph, v, w.q0, w.qb, n, c0, c1, g, y, into)
-
-
-@njit(fastmath={"contract"}, **HOT)
-def correct(ph, v, q0, qb, n, c0, c1, g, y, into):
-    """:func:`stage_solve`'s last pass, rows 1..n-1: U_w −= c0 A0^-1 e_0 + c1 A0^-1 e_bit,
-    U_φ += g U_w, and y += U if ``into`` (each row's new values held in locals: read back
-    after stores that may alias them, they would wait on those stores)."""
+    v[0] -= q0[0] * c0 + qb[0] * c1
+    ph[0] = 0.0 if i0 == 1 else ph[0] + g * v[0]
     yph = y[:n]
     yw = y[n:2 * n]
+    if into:
+        yph[0] += ph[0]
+        yw[0] += v[0]
+    # each row's new values held in locals: read back after stores that may alias them,
+    # they would wait on those stores
     for i in range(1, n):
         wi = v[i] - (q0[i] * c0 + qb[i] * c1)
         v[i] = wi
@@ -309,10 +313,11 @@ def correct(ph, v, q0, qb, n, c0, c1, g, y, into):
 
 
 @njit(**HOT)
-def bit_rate(sys, n, z):
+def bit_rate(lp, n, z):
     """The bit's acceleration at z alone (O(1)), as the right-hand side computes it."""
+    sys = deref(lp)
     ch = sys.string
-    s = signals(sys, z)
+    s = signals(lp, z)
     wob = command(sys.wob, s)
     tb = torque(sys.bit, s.bit_speed, wob)
     e = n - 2
@@ -321,54 +326,62 @@ def bit_rate(sys, n, z):
 
 
 @njit(**HOT)
-def rodas3(sys, n, z, d, h, y, w):
+def rodas3(lp, n, z, d, h, y, wp):
     """One RODAS3 step from z (d = f(z)) into y (also the stage points); the stages in
-    w.u1..u4."""
+    w.U."""
+    sys = deref(lp)
+    w = deref(wp)
     m = 2 * n
     g = GAMMA * h
-    u1, u2, u3, u4 = w.u1, w.u2, w.u3, w.u4
-    cor = woodbury(sys, n, z, h, w)
+    u1, u2, u3, u4 = w.U[0], w.U[1], w.U[2], w.U[3]
+    cor = woodbury(lp, n, z, h, wp)
+    i0 = first_row(lp)
+    kp1, kp2, _, _ = linear_gains(sys.top)
     ih = 1.0 / h
     for i in range(m):
         u1[i] = g * d[i]
-    stage_solve(sys, n, g, w, cor, u1, y, False)
+    stage_solve(u1, y, w.F, w.sc, cor, g, n, i0, kp1, kp2, False)
     for i in range(m):
         u2[i] = g * (d[i] + C21 * ih * u1[i])
         y[i] = z[i] + 2.0 * u1[i]
-    stage_solve(sys, n, g, w, cor, u2, y, False)
+    stage_solve(u2, y, w.F, w.sc, cor, g, n, i0, kp1, kp2, False)
     # stages 3 and 4 by the chain's linearity (module docstring); the bit's row evaluated
     b = m - 1
     for i in range(m):
         u3[i] = S3U1 * u1[i] + S3U2 * u2[i] - g * d[i]
-    u3[b] = g * (bit_rate(sys, n, y) + ih * (C31 * u1[b] + C32 * u2[b]))
-    stage_solve(sys, n, g, w, cor, u3, y, True)
+    u3[b] = g * (bit_rate(lp, n, y) + ih * (C31 * u1[b] + C32 * u2[b]))
+    stage_solve(u3, y, w.F, w.sc, cor, g, n, i0, kp1, kp2, True)
     for i in range(m):
         u4[i] = S4U3 * u3[i]
-    u4[b] = g * (bit_rate(sys, n, y) + ih * (C41 * u1[b] + C42 * u2[b] + C43 * u3[b]))
-    stage_solve(sys, n, g, w, cor, u4, y, True)
+    u4[b] = g * (bit_rate(lp, n, y) + ih * (C41 * u1[b] + C42 * u2[b] + C43 * u3[b]))
+    stage_solve(u4, y, w.F, w.sc, cor, g, n, i0, kp1, kp2, True)
 
 
 # --- the step's end ----------------------------------------------------------------------------
 
 @njit(**HOT)
-def end_rates(n, g, w, fy):
+def end_rates(n, g, wp, fy):
     """f(y) into ``fy`` from the stages, on every row but the bit's speed (affine rows:
     f(y) = (FU1 U_1 + FU2 U_2 + FU3 U_3 + U_4) / g)."""
+    w = deref(wp)
     ig = 1.0 / g
+    u1, u2, u3, u4 = w.U[0], w.U[1], w.U[2], w.U[3]
     for i in range(2 * n - 1):
-        fy[i] = (FU1 * w.u1[i] + FU2 * w.u2[i] + FU3 * w.u3[i] + w.u4[i]) * ig
+        fy[i] = (FU1 * u1[i] + FU2 * u2[i] + FU3 * u3[i] + u4[i]) * ig
 
 
 @njit(**HOT)
-def ends(sys, n, y, fy, w):
+def ends(lp, n, y, fy, wp):
     """The bit's speed row of f(y) and the loop's outputs (T_top, W, T_bit) at y, in O(1):
     the top law's torque on node 0's own balance (a scratch row: the others are the
     stages')."""
+    sys = deref(lp)
+    w = deref(wp)
     ch = sys.string
-    s = signals(sys, y)
+    s = signals(lp, y)
     wob = command(sys.wob, s)
     tb = torque(sys.bit, s.bit_speed, wob)
-    fy[2 * n - 1] = bit_rate(sys, n, y)
+    fy[2 * n - 1] = bit_rate(lp, n, y)
     scratch = w.ys
     scratch[n] = 0.0 - s.pipe_torque - ch.ca[0] * y[n]
     tt = close(sys.top, sys.string, y, scratch, s)
@@ -376,8 +389,9 @@ def ends(sys, n, y, fy, w):
 
 
 @njit(**HOT)
-def cost(sys, n, z, d, y, fy, h):
+def cost(lp, n, z, d, y, fy, h):
     """∫ (w_ref − θ0')² over the step, corrected trapezoid (fourth order); 0 when held."""
+    sys = deref(lp)
     if held(sys.top):
         return 0.0
     wr = sys.case.w_ref
@@ -387,9 +401,10 @@ def cost(sys, n, z, d, y, fy, h):
 
 
 @njit(**HOT)
-def error_estimate(sys, n, u4):
+def error_estimate(lp, n, u4):
     """RODAS3's embedded estimate (the stage U_4) in units of LOCAL_TOL: max over the
     nodes of |U_4,w| / w_ref and |U_4,φ| wn / w_ref (the settle norm's scaling)."""
+    sys = deref(lp)
     mp = 0.0
     mw = 0.0
     for i in range(n):
@@ -404,10 +419,11 @@ def error_estimate(sys, n, u4):
 
 
 @njit(**HOT)
-def substeps(sys, n, z, d, h, err, y, w):
+def substeps(lp, n, z, d, h, err, y, wp):
     """Integrate from z over h in error-controlled substeps (the step's estimate ``err``
     was above 1: the bit law's bend): h_new = h (0.9 / err)^(1/3), factors in [0.2, 2],
     ending exactly at h. Returns the cost integral."""
+    w = deref(wp)
     copy(z, w.zz)
     copy(d, w.dd)
     de2 = 0.0
@@ -415,13 +431,13 @@ def substeps(sys, n, z, d, h, err, y, w):
     hs = h * max(0.2, min(0.9, 0.9 * err ** (-1.0 / 3.0)))
     while tl < h * (1.0 - 1e-12):
         hh = min(hs, h - tl)
-        rodas3(sys, n, w.zz, w.dd, hh, y, w)
-        e = error_estimate(sys, n, w.u4)
+        rodas3(lp, n, w.zz, w.dd, hh, y, wp)
+        e = error_estimate(lp, n, w.U[3])
         if not math.isfinite(e):
             e = 1e10
         if e <= 1.0 or hh <= MIN_SUBSTEP * h:
-            rhs(sys, y, w.ys, w.te)
-            de2 += cost(sys, n, w.zz, w.dd, y, w.ys, hh)
+            rhs(lp, y, w.ys, w.te)
+            de2 += cost(lp, n, w.zz, w.dd, y, w.ys, hh)
             copy(y, w.zz)
             copy(w.ys, w.dd)
             tl += hh
@@ -431,38 +447,40 @@ def substeps(sys, n, z, d, h, err, y, w):
 
 
 @njit(**HOT)
-def clip_substeps(sys, n, z, d, h, y, w):
+def clip_substeps(lp, n, z, d, h, y, wp):
     """N_SUB equal substeps across a switch of the weight-on-bit clip (as RK4's)."""
+    w = deref(wp)
     hs = h / N_SUB
     copy(z, w.zz)
     copy(d, w.dd)
     de2 = 0.0
     for _ in range(N_SUB):
-        rodas3(sys, n, w.zz, w.dd, hs, y, w)
-        rhs(sys, y, w.ys, w.te)
-        de2 += cost(sys, n, w.zz, w.dd, y, w.ys, hs)
+        rodas3(lp, n, w.zz, w.dd, hs, y, wp)
+        rhs(lp, y, w.ys, w.te)
+        de2 += cost(lp, n, w.zz, w.dd, y, w.ys, hs)
         copy(y, w.zz)
         copy(w.ys, w.dd)
     return de2
 
 
 @njit(**HOT)
-def implicit_step(sys, z, d, h, y, nd, w):
+def implicit_step(lp, z, d, h, y, nd, wp):
     """One step (the steppers' contract); refined where the error or the clip asks."""
+    w = deref(wp)
     n = z.size // 2
-    rodas3(sys, n, z, d, h, y, w)
-    if crosses_clip(sys, z, y):
-        de2 = clip_substeps(sys, n, z, d, h, y, w)
+    rodas3(lp, n, z, d, h, y, wp)
+    if crosses_clip(lp, z, y):
+        de2 = clip_substeps(lp, n, z, d, h, y, wp)
         copy(w.dd, nd)   # f at the last substep's end
     else:
-        err = error_estimate(sys, n, w.u4)
+        err = error_estimate(lp, n, w.U[3])
         if not (err <= 1.0):
-            de2 = substeps(sys, n, z, d, h, err, y, w)
+            de2 = substeps(lp, n, z, d, h, err, y, wp)
             copy(w.dd, nd)
         else:
-            end_rates(n, GAMMA * h, w, nd)
-            de2 = cost(sys, n, z, d, y, nd, h)
-    tt, wob, tb = ends(sys, n, y, nd, w)
+            end_rates(n, GAMMA * h, wp, nd)
+            de2 = cost(lp, n, z, d, y, nd, h)
+    tt, wob, tb = ends(lp, n, y, nd, wp)
     return de2, tt, wob, tb
 
 
@@ -485,16 +503,16 @@ class Rodas3(StepperPart):
         return np.full(lin.cases, dt)
 
     def workspace(self, m):
-        """One case's work arrays; the factorisation's key is reset for every case."""
+        """One case's work arrays (the factorisation's key is reset for every case)."""
         n = m // 2
-        return Work(*[np.zeros(m) for _ in range(6)], *[np.zeros(n) for _ in range(7)],
+        return Work(np.zeros((7, n)), np.zeros((4, m)), np.zeros(m), np.zeros(m),
                     np.zeros(m), np.zeros(m), np.zeros(6))
 
     class Record(NamedTuple):
         none: float
 
-        def step(self, sys, z, d, h, y, nd, work):
-            return implicit_step(sys, z, d, h, y, nd, work)
+        def step(self, lp, z, d, h, y, nd, wp):
+            return implicit_step(lp, z, d, h, y, nd, wp)
 
-        def begin(self, work):
-            work.sc[SC_KEY] = 0.0  # a new case: its own factors
+        def begin(self, wp):
+            deref(wp).sc[SC_KEY] = 0.0  # a new case: its own factors

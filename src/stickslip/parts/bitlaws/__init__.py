@@ -71,25 +71,24 @@ class BitLaw(Part):
     def values(self, cases, **context):
         raise NotImplementedError
 
-    def _eval(self, fn, w, wob):
-        """``fn`` (an interface function) of the law's record at every (w, wob [kN]): the
-        record's code run by Python, the same code the engine compiles."""
-        rec = self.record()
+    def _eval(self, what, w, wob):
+        """The law's compiled code (``what``: 0 torque, 1 slope, 2 ∂T/∂W) at every
+        (w [rad/s], wob [kN])."""
+        from .evaluate import evaluate
         w, W = np.broadcast_arrays(np.asarray(w, dtype=float), np.asarray(wob, dtype=float))
-        out = np.array([fn(rec, float(a), float(b) * 1e3) for a, b in zip(w.ravel(), W.ravel())])
-        return out.reshape(w.shape)
+        return evaluate(self.record(), what, w.ravel(), W.ravel() * 1e3).reshape(w.shape)
 
     def torque(self, w, wob):
         """Torque [N·m] at bit speed ``w`` [rad/s] and weight-on-bit ``wob`` [kN]."""
-        return self._eval(torque, w, wob)
+        return self._eval(0, w, wob)
 
     def slope(self, w, wob):
         """∂T/∂w [N·m·s/rad]."""
-        return self._eval(slope, w, wob)
+        return self._eval(1, w, wob)
 
     def dtorque_dwob(self, w, wob):
         """∂T/∂W [N·m/kN]."""
-        return self._eval(dtorque_dwob, w, wob) * 1e3
+        return self._eval(2, w, wob) * 1e3
 
     def max_abs_slope(self, wob) -> float:
         """|slope| at :attr:`steepest_speed` (its largest: the step-size bound)."""

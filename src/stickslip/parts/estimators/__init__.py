@@ -34,6 +34,10 @@ class EstimatorPart(Part):
     def n_states(self, string_nodes: int = 0) -> int:
         return 0
 
+    def state_guess(self, w_ref, bit_torque):
+        """The states' guess at the steady rotation (see the controllers' own)."""
+        return 0.0
+
 
 def estimators() -> dict:
     from .. import registry

@@ -38,6 +38,16 @@ class Observer(EstimatorPart):
     def n_states(self, string_nodes: int = 0) -> int:
         return 2 * self.n
 
+    def state_guess(self, w_ref, bit_torque):
+        """Estimate = truth at an untwisted steady rotation: no twists, every speed w_ref,
+        the bit torque (in the engine's scaling)."""
+        from ...control.observer import torque_scale
+        n = self.n
+        g = np.zeros((np.size(w_ref), 2 * n))
+        g[:, n - 1:2 * n - 1] = np.reshape(w_ref, (-1, 1))
+        g[:, 2 * n - 1] = np.asarray(bit_torque) / torque_scale(self.obs.model)
+        return g
+
     def values(self, cases, layout=None, **context):
         o = self.obs
         return {"F": Shared(np.ascontiguousarray(o.F, dtype=float).ravel()),

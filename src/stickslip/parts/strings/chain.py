@@ -44,6 +44,11 @@ class Chain(StringPart):
     def n_nodes(self) -> int:
         return self._n
 
+    def top_damping_rate(self):
+        """``(1 / I_0, -(c_0 + d_0) / I_0)`` (see the lumped string's)."""
+        c = self.chains[0]
+        return 1.0 / c.inertia[0], -(c.damping[0] + c.absolute_damping[0]) / c.inertia[0]
+
     def values(self, cases, **context):
         n = self._n
 

@@ -39,6 +39,12 @@ class Lumped(StringPart):
     def n_nodes(self) -> int:
         return 2
 
+    def top_damping_rate(self):
+        """``(1 / I_0, -(c_0 + d_0) / I_0)``: node 0's inverse inertia and its own damping
+        rate (the IMEX step's block with the motor saturated)."""
+        c = self.chains[0]
+        return 1.0 / c.inertia[0], -(c.damping[0] + c.absolute_damping[0]) / c.inertia[0]
+
     def values(self, cases, **context):
         c = self.chains
         pick = (lambda f: f(c[0])) if len(c) == 1 else (lambda f: np.array([f(x) for x in c]))
