@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from stickslip.core import engine as E
+from stickslip.core.metrics import STATUSES
 from stickslip.control.controllers import check_bounds, get_strategy
 from stickslip.sweeps.maps import run_map
 from stickslip.models.parameters import ConfigError, tuning_from_dict
@@ -131,4 +131,4 @@ def test_constraint_reading_never_accepts_a_run_leaving_the_band(strategy):
 def test_infeasible_is_never_stable():
     from stickslip.core.metrics import is_stable
     assert not is_stable([0.0], ["infeasible"], 0.1)[0]
-    assert E.STATUS_NAMES[E.ST_INFEASIBLE] == "infeasible"
+    assert "infeasible" in STATUSES

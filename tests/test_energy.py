@@ -16,12 +16,10 @@ recording interval).
 """
 import pytest
 
-from stickslip.core import engine as E
 from stickslip.control.controllers import ControlLaw
 from stickslip.core.metrics import energy_residual
 from stickslip.core.metrics import energy_terms as metrics_energy_terms
 from stickslip.models.parameters import Parameters
-from stickslip.core.cases import recording
 from stickslip.core.simulation import SimSettings, prepare, simulate
 
 PARAMS = Parameters()
@@ -52,8 +50,8 @@ def test_energy_balance_of_a_stick_slip_run(control, rpm, wob, bound):
         terms = energy_terms(run)
         res[si] = residual(terms)
         # the RK4 step of the recorded run (run.steps counts the unrecorded metrics run)
-        fp, ip, _ = prepare(rpm, wob, control=control, settings=SETTINGS)
-        step[si] = recording(fp, ip, SETTINGS.duration, si)[0][0, E.F_DT]
+        cases = prepare(rpm, wob, control=control, settings=SETTINGS)
+        step[si] = cases.recording(SETTINGS.duration, si)[0].dt[0]
         if si == 0.01:
             assert run.sss > 1.0                     # a stick-slip run
             coarse_terms = terms

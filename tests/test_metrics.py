@@ -6,14 +6,13 @@ import numpy as np
 import pytest
 from scipy.integrate import simpson
 
-from stickslip.core import engine as E
+from stickslip.engine.kernel import NCH
 from stickslip.core import metrics as M
 from stickslip.control.controllers import ControlLaw
 from stickslip.models.systems import RPM
 from stickslip.models.parameters import Parameters
 from stickslip.core.results import BatchResult
-from stickslip.core.cases import recording
-from stickslip.core.simulation import SimSettings, prepare
+from stickslip.core.simulation import SimSettings, prepare, record_cases
 
 
 # --- synthetic signals ---------------------------------------------------------------------
@@ -71,12 +70,14 @@ def recorded(rpm, wob, control=None, settings=None):
     case's step), with that run's own series. (``simulate`` reports the metrics of the
     unrecorded run instead, which recording must not change; see test_early_exit.)"""
     settings = settings or SimSettings()
-    fp, ip, z0 = prepare(rpm, wob, control=control, settings=settings)
-    fp, ip, t = recording(fp, ip, settings.duration, fp[0, E.F_DT])
-    out, status, rec = E.run_arrays(fp, ip, z0, n_record=t.size)
-    r = BatchResult.from_engine(fp, out, status, rec, t, params=Parameters(), settings=settings,
-                                init="rest", controls=None, control=control)[0]
-    assert r.t[1] - r.t[0] <= fp[0, E.F_DT] * (1 + 1e-12)
+    cases = prepare(rpm, wob, control=control, settings=settings)
+    dt = cases.dt[0]
+    cases, t = cases.recording(settings.duration, dt)
+    out, status, metrics, rec = record_cases(cases, settings, t.size)
+    r = BatchResult.from_engine(out, metrics, rec[:, :, :NCH], t, params=Parameters(),
+                                settings=settings, init="rest", controls=None,
+                                control=control, points=([rpm], [wob]))[0]
+    assert r.t[1] - r.t[0] <= dt * (1 + 1e-12)
     return r, settings
 
 

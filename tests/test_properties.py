@@ -19,7 +19,7 @@ from stickslip import cli
 from stickslip import validation as v
 from stickslip.control.controllers import (
     STRATEGIES, ControlLaw, FieldStrategy, get_strategy, parameter)
-from stickslip.core.engine import STATUS_NAMES
+from stickslip.core.metrics import STATUSES as STATUS_NAMES
 from stickslip.models.parameters import DrillString, Parameters
 from stickslip.core.simulation import SimSettings, simulate, simulate_batch
 from stickslip.validation import ConfigError, InputError

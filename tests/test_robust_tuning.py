@@ -10,7 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stickslip.core import engine as E
+from stickslip.core import simulation as S
+from stickslip.core.metrics import summarize
+from stickslip.sweeps import ensembles
 from stickslip.sweeps import robust as R
 from stickslip.sweeps import tuning as T
 from stickslip.models import uncertainty as U
@@ -60,16 +62,17 @@ def test_a_failed_sample_costs_the_candidate_the_penalty():
 
 
 def test_a_diverged_sample_run_makes_the_robust_cost_the_penalty(monkeypatch):
-    real = E.run_arrays
     models = R.draw_models(NOMINAL, UNC, 3, seed=2)
+    real = S.run_cases
 
-    def diverging(fp, ip, z0, **kw):  # sample 1 of candidate 0 (case 1 * 2 + 0) diverges
-        out, st, rec = real(fp, ip, z0, **kw)
-        out[2, :] = np.nan
-        st[2] = E.ST_DIVERGED
-        return out, st, rec
+    def diverging(cases, settings, **kw):  # sample 1 of candidate 0 (case 1 * 2 + 0) diverges
+        out, st, metrics = real(cases, settings, **kw)
+        for k in out:
+            out[k][2] = np.nan
+        st[2] = "diverged"
+        return out, st, summarize(out, st, cases.w_ref, settings)
 
-    monkeypatch.setattr(T.E, "run_arrays", diverging)
+    monkeypatch.setattr(ensembles, "run_cases", diverging)
     c = R.RobustCost(get_strategy("s3"), [100.0], [245.0], models=models, objective="mean",
                      params=NOMINAL, settings=SHORT, init="rest")
     U2 = [[0.1, 0.1, 0.0], [0.5, 0.5, 0.1]]

@@ -10,7 +10,7 @@ import pytest
 matplotlib.use("Agg")
 
 from stickslip import cli  # noqa: E402
-from stickslip.core import engine as E  # noqa: E402
+from stickslip.core.metrics import STATUSES  # noqa: E402
 from stickslip.control.controllers import get_strategy  # noqa: E402
 from stickslip.sweeps.maps import run_map  # noqa: E402
 from stickslip.core.metrics import is_stable  # noqa: E402
@@ -50,7 +50,7 @@ def test_mean_bit_speed_equals_the_recorded_series_mean(rpm, early_exit):
     s = SimSettings(early_exit=early_exit)
     r = simulate(rpm, 245.0, settings=s, sample_interval=0.002)
     # the engine's window starts at its first step point at or after window_start
-    dt = prepare(rpm, 245.0, settings=s)[0][0, E.F_DT]
+    dt = prepare(rpm, 245.0, settings=s).dt[0]
     tw = np.ceil(s.window / dt - 1e-9) * dt
     t, wb = r.t, r.series["bit_speed"]
     m = t > tw
@@ -123,4 +123,4 @@ def test_plot_never_draws_a_stalled_cell_in_the_stable_colour():
 
 
 def test_engine_status_names_cover_stalled():
-    assert E.STATUS_NAMES[E.ST_STALLED] == "stalled"
+    assert "stalled" in STATUSES

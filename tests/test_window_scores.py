@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.integrate import trapezoid
 
-from stickslip.core import engine as E
+from stickslip.engine.linearize import loop_rates
+from stickslip.models.parameters import Parameters
 from stickslip.control.controllers import get_strategy
 from stickslip.core.metrics import WINDOW_SCORES
 from stickslip.models.systems import RPM
@@ -82,18 +83,14 @@ def test_settled_exit_adds_the_rest_of_the_window_at_the_equilibrium(rpm, wob, w
     assert b.metrics["rms_speed_error_rpm"] == pytest.approx(ref["rms_speed_error_rpm"], abs=3e-8)
 
 
-def test_settled_torque_gradient_is_the_pd_laws_in_scaled_coordinates():
-    # T_top = -kP1 z0 - kP2 z1 + kD1 (w_ref - w0) + kD2 (w_ref - wb): in the settle test's
-    # coordinates (angles times wn) the gradient's norm is sqrt((kP1/wn)^2 + kD1^2) for S1
+def test_the_settled_rest_of_the_window_is_at_the_equilibrium_torque():
+    # the torque and weight-on-bit the settled exit adds for the rest of the window are the
+    # loop's at its equilibrium: there its rates vanish, T_top is the torque the PD law's
+    # lag delivers (kP1 times the lag), W is W_ref
     kp, kd = 2e4, 300.0
-    fp, ip, _ = prepare(100.0, 200.0, control=get_strategy("s1").law({"kP": kp, "kD": kd}))
-    fp, ip = fp[0], ip[0]
-    n, wn, wr = 2, fp[E.F_WN], fp[E.F_WREF]
-    zq = fp[E.NF:E.NF + 2 * n].copy()
-    buf = [np.empty(2 * n) for _ in range(3)]
-    t_eq, w_eq, g = E._settled_torque(fp, ip, fp[E.F_COEF:E.F_COEF + E.N_COEF], n, zq,
-                                      buf[0], buf[1], buf[2], wn, wr)
-    assert g == pytest.approx(np.hypot(kp / wn, kd), rel=1e-9)
-    point = E.rhs_point(fp, ip, zq)
-    assert t_eq == point[2 * n] and w_eq == point[2 * n + 1] == 200e3
-    assert np.max(np.abs(point[:2 * n])) < 1e-6 * abs(t_eq)  # zq is the equilibrium
+    law = get_strategy("s1").law({"kP": kp, "kD": kd})
+    cases = prepare(100.0, 200.0, control=law)
+    zq = cases.groups[0][1].zeq[0]
+    dz, out = loop_rates(law, Parameters(), 100.0 * RPM, 200.0, zq)
+    assert np.max(np.abs(dz)) < 1e-9 * abs(out[0, 0])
+    assert out[0, 0] == pytest.approx(-kp * zq[0], rel=1e-12) and out[0, 1] == 200e3

@@ -342,16 +342,32 @@ def threads(workers) -> int:
 
 def _recorded(cases: Cases, n_record, settings, workers, executor):
     """The recordings of a batch: in this process, or chunk by chunk on ``executor``."""
-    from ..engine.run import run
+    if executor is None:
+        return record_cases(cases, settings, n_record, workers=workers)[3]
     width = max(p.width() for _, p in cases.groups)
     rec = np.full((cases.n, n_record, width), np.nan)
     for idx, prep in cases.groups:
-        if executor is None:
-            r = run(prep, _tol(settings), n_record=n_record, workers=threads(workers))[2]
-        else:
-            r = _on_executor(prep, _tol(settings), executor, n_record)[2]
+        r = _on_executor(prep, _tol(settings), executor, n_record)[2]
         rec[idx, :, :r.shape[2]] = r
     return rec
+
+
+def record_cases(cases: Cases, settings: SimSettings, n_record, *, workers=None):
+    """Run recording cases (:meth:`Cases.recording`): ``(out, status, metrics, rec)``, rec
+    (cases, n_record, channels) the engine's recorded channels (stickslip.engine.kernel
+    CHANNELS, then every node's speed and angle, then the controller's states)."""
+    from ..engine.run import run
+    from .metrics import summarize
+    width = max(p.width() for _, p in cases.groups)
+    rec = np.full((cases.n, n_record, width), np.nan)
+    out = {k: np.full(cases.n, np.nan) for k in K.OUT}
+    status = np.full(cases.n, "", dtype=object)
+    for idx, prep in cases.groups:
+        o, st, r = run(prep, _tol(settings), n_record=n_record, workers=threads(workers))
+        _put(out, status, idx, o, st)
+        rec[idx, :, :r.shape[2]] = r
+    status = status.astype(str)
+    return out, status, summarize(out, status, cases.w_ref, settings), rec
 
 
 def run_cases(cases: Cases, settings: SimSettings, *, todo=None, chunk_size=None,

@@ -259,3 +259,21 @@ def radius_bound(lin, block=None):
 
 def _radius(J):
     return np.abs(np.linalg.eigvals(J)).max(axis=-1) if J.shape[-1] else np.zeros(J.shape[0])
+
+
+def loop_rates(control, params, w_ref, wob, z, real=True):
+    """The loop's right-hand side at states ``z`` (cases, m) of cases at ``w_ref`` [rad/s]
+    and ``wob`` [kN] (one per row), with its own bit law (``real``) or its tangent:
+    ``(dz, out)``, ``out`` the (T_top, W, T_bit) of each row. Under imposed speed node 0
+    is held at (0, w_ref) as in a run. (For analysis and tests: the engine's own rates.)"""
+    from .steppers.rk4 import RK4
+    from .system import system_for
+    z = np.array(z, dtype=float, ndmin=2)
+    w_ref = np.broadcast_to(np.asarray(w_ref, dtype=float), (z.shape[0],))
+    wob = np.broadcast_to(np.asarray(wob, dtype=float), (z.shape[0],))
+    system = system_for(control, params, RK4())
+    if system.held():
+        n = system.nodes
+        z[:, 0], z[:, n] = 0.0, w_ref
+    lin = Linear(system, w_ref, wob)
+    return lin.rates(z, np.arange(z.shape[0]), real=real)

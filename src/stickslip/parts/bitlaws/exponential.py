@@ -13,6 +13,8 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
+import numpy as np
+
 from ..base import positive
 from . import BitLaw
 from .tanh_rational import tanh
@@ -47,6 +49,23 @@ class ExponentialLaw(BitLaw):
         """|tanh| <= 1 and the friction coefficient lies between mu_c and mu_s."""
         return wob * 1e3 * self.radius * max(self.mu_s, self.mu_c)
 
+    def max_abs_slope(self, wob):
+        """The largest |slope|: at w = 0 when the friction weakens with speed (mu_s >=
+        mu_c); where a strengthening friction's rise and the smoothed sign meet it is just
+        past 0, found by a bounded search of |slope| (linear in W: searched once at 1 kN)."""
+        from scipy.optimize import minimize_scalar
+        at0 = np.abs(self.slope(0.0, 1.0))
+        span = 10.0 * max(self.smoothing_speed, self.stribeck_speed)
+        w = np.linspace(0.0, span, 2001)
+        k = int(np.argmax(np.abs(self.slope(w, 1.0))))
+        best = at0
+        if k > 0:
+            r = minimize_scalar(lambda x: -abs(float(self.slope(x, 1.0))),
+                                bounds=(w[k - 1], w[min(k + 1, w.size - 1)]), method="bounded",
+                                options={"xatol": 1e-12 * span})
+            best = max(at0, -r.fun)
+        return best * np.asarray(wob, dtype=float)
+
     class Record(NamedTuple):
         radius: float
         mu_s: float
@@ -57,3 +76,10 @@ class ExponentialLaw(BitLaw):
         def torque(self, w, wob):
             mu = self.mu_c + (self.mu_s - self.mu_c) * math.exp(-abs(w) * self.inv_ws)
             return -wob * self.radius * mu * tanh(w * self.inv_we)
+
+        def slope(self, w, wob):
+            e = math.exp(-abs(w) * self.inv_ws)
+            mu = self.mu_c + (self.mu_s - self.mu_c) * e
+            dmu = -(self.mu_s - self.mu_c) * self.inv_ws * math.copysign(e, w)
+            t = tanh(w * self.inv_we)
+            return -wob * self.radius * (dmu * t + mu * (1.0 - t * t) * self.inv_we)
