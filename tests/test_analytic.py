@@ -205,14 +205,13 @@ def test_no_proportional_gain_has_no_steady_state(law):
 def test_untwisted_start_stalls_like_rest():
     """The trap docs/model.md §6 names: the bit at w_ref with an untwisted pipe stalls within a second
     (which is why `steady` pre-twists the pipe)."""
-    from stickslip.core import engine as E
-    from stickslip.core.simulation import prepare
+    from stickslip.core.simulation import prepare, run_cases
     settings = SimSettings(duration=1.0, window_start=0.0)
-    fp, ip, z0 = prepare(100.0, 245.0, settings=settings)
+    cases = prepare(100.0, 245.0, settings=settings)
     w = 100 * RPM
-    z0[:] = [0.0, 0.0, w, w]                      # bit at w_ref, no twist
-    out, status, _ = E.run_arrays(fp, ip, z0)
-    assert out[0, E.O_WMIN] < 0.05 * w            # stuck: below the stick threshold
-    fp2, ip2, z2 = prepare(100.0, 245.0, settings=settings, init="steady")
-    out2, _, _ = E.run_arrays(fp2, ip2, z2)
-    assert out2[0, E.O_WMIN] > 0.9 * w            # the pre-twisted start keeps turning
+    (_, prep), = cases.groups
+    prep.z0[:] = [0.0, 0.0, w, w]                 # bit at w_ref, no twist
+    out, _, _ = run_cases(cases, settings)
+    assert out["wmin"][0] < 0.05 * w              # stuck: below the stick threshold
+    out2, _, _ = run_cases(prepare(100.0, 245.0, settings=settings, init="steady"), settings)
+    assert out2["wmin"][0] > 0.9 * w              # the pre-twisted start keeps turning            # the pre-twisted start keeps turning

@@ -7,7 +7,7 @@ import pytest
 
 from stickslip import cli
 from stickslip.control.controllers import (
-    KD, KP, STRATEGIES, Param, Strategy, check_bounds, get_strategy, parameters)
+    KD, KP, STRATEGIES, Gain, Strategy, check_bounds, get_strategy, parameters)
 from stickslip.models.parameters import ConfigError, tuning_from_dict
 from stickslip.core.simulation import SimSettings
 from stickslip.sweeps.tuning import tune
@@ -16,8 +16,8 @@ from stickslip.validation import InputError
 SHORT = SimSettings(duration=60.0)
 
 # S1's declaration under other names: nothing in the tuner may depend on the names
-TOP = Param("kTop", KP.unit, KP.bounds, KP.ceiling, "S1's kP renamed", initial=KP.initial)
-DAMP = Param("cTop", KD.unit, KD.bounds, KD.ceiling, "S1's kD renamed", initial=KD.initial)
+TOP = Gain("kTop", KP.unit, KP.bounds, KP.ceiling, "S1's kP renamed", initial=KP.initial)
+DAMP = Gain("cTop", KD.unit, KD.bounds, KD.ceiling, "S1's kD renamed", initial=KD.initial)
 RENAMED = Strategy("sx", (TOP, DAMP), (("kP1", "kTop"), ("kD1", "cTop")), "none", "top_rms")
 
 
@@ -53,7 +53,7 @@ def test_bounds_come_from_the_declaration(registered):
 
 def test_a_parameter_with_a_positive_minimum_and_its_own_unit():
     """What issue 12's filters need: a time constant [s] that must stay above zero."""
-    tau = Param("tau", "s", (0.05, 2.0), 100.0, "filter time constant", minimum=0.01,
+    tau = Gain("tau", "s", (0.05, 2.0), 100.0, "filter time constant", minimum=0.01,
                 initial=0.5)
     assert tau.check_pair((0.01, 100.0)) == (0.01, 100.0)
     with pytest.raises(InputError, match=r"^bounds: tau low must be in \[0.01, 100\] s"):
@@ -61,11 +61,11 @@ def test_a_parameter_with_a_positive_minimum_and_its_own_unit():
     with pytest.raises(InputError, match=r"^bounds: tau low \(2\) must be <= high \(1\) s"):
         tau.check_pair((2.0, 1.0))
     with pytest.raises(ValueError, match="initial guess outside its bounds"):
-        Param("tau", "s", (0.05, 2.0), 100.0, minimum=0.01, initial=5.0)
+        Gain("tau", "s", (0.05, 2.0), 100.0, minimum=0.01, initial=5.0)
 
 
 def test_one_meaning_per_name(registered, monkeypatch):
-    other = Param("kTop", "N·m", (0.0, 10.0), 100.0)
+    other = Gain("kTop", "N·m", (0.0, 10.0), 100.0)
     monkeypatch.setitem(STRATEGIES, "sy", Strategy("sy", (other,), (("kP1", "kTop"),),
                                                    "none", "top_rms"))
     with pytest.raises(ValueError, match="kTop is declared differently"):

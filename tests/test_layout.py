@@ -12,7 +12,7 @@ import pytest
 
 import stickslip
 
-COMPUTATION = ("models", "control", "core", "sweeps", "analysis", "study")
+COMPUTATION = ("parts", "engine", "models", "control", "core", "sweeps", "analysis", "study")
 
 
 def _modules(sub):
@@ -42,10 +42,11 @@ def test_a_flat_name_is_the_moved_module_itself(old):
 
 
 def test_flat_names_in_from_imports_and_monkeypatching(monkeypatch):
-    from stickslip.engine import F_DT
-    from stickslip.core import engine
+    from stickslip.metrics import summarize
+    from stickslip.core import metrics
     from stickslip.simulation import simulate
-    assert F_DT == engine.F_DT and simulate is importlib.import_module("stickslip.core.simulation").simulate
+    assert summarize is metrics.summarize
+    assert simulate is importlib.import_module("stickslip.core.simulation").simulate
     monkeypatch.setattr("stickslip.maps.METHODS", ("linear",))
     assert importlib.import_module("stickslip.sweeps.maps").METHODS == ("linear",)
 

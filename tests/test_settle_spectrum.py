@@ -39,7 +39,7 @@ def test_settle_spectrum_equals_the_definitions(case):
         control = LawBatch(kP1=np.array([0.0, 1e3, 2e3]), kP2=np.zeros(3),
                            kD1=np.full(3, 300.0), kD2=np.zeros(3), kW=np.array([0.0, 1.0, 1.0]),
                            wob_source="bit")
-        lam_tol = 2e-15  # measured 5.6e-16
+        lam_tol = 3e-14  # measured 8.9e-15 (kP1 = 0: angles relative to node 0's)
     lam0, kappa0 = definitions(params, control, w, wob)
     lam, kappa = L.settle_spectrum(params, control, w, wob)
     np.testing.assert_allclose(lam, lam0, rtol=0, atol=lam_tol)

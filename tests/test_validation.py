@@ -226,7 +226,7 @@ def test_laws_reject(law, field, bad):
     ({"bit_rock": {"b0": "5671"}}, "bit_rock.b0 must be a finite number"),
     ({"bit_rock": {"b0": [1.0]}}, "bit_rock.b0 must be a finite number"),
     ({"bit_rock": {"b1": 0.0}}, "bit_rock.b1 must be > 0"),
-    ({"bit_rock": {"law": "coulomb"}}, "bit_rock.law must be one of tanh_rational, none, viscous"),
+    ({"bit_rock": {"law": "coulomb"}}, "bit_rock.law must be one of exponential, none, tanh_rational, viscous"),
     ({"bit_rock": {"law": ["none"]}}, "bit_rock.law must be one of"),
     ({"bit_rock": {"law": "none", "b0": 1.0}}, r"unknown key 'b0' in \[bit_rock\]"),
     ({"bit_rock": {"law_id": 2}}, r"unknown key 'law_id' in \[bit_rock\]"),

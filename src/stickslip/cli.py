@@ -749,8 +749,9 @@ def cmd_modes(a) -> int:
 
 
 def cmd_reflection(a) -> int:
-    from .control.field import RULES, reflection_table
+    from .control.field import reflection_table, rules
 
+    RULES = rules()
     names = [x.strip() for x in a.strategies.split(",") if x.strip()]
     if not names:
         raise v.InputError(f"--strategies must name one or more of {', '.join(RULES)}")

@@ -6,7 +6,7 @@ One general law covers every strategy:
     W     = sat( W_ref + kW (w_src - w_ref) ),   sat to [(1-f) W_ref, (1+f) W_ref]
 
 with ``w_src`` the top-drive or the bit speed. A :class:`Strategy` declares its free
-parameters (:class:`Param`: name, unit, tuning bounds, physical ceiling), how they feed the
+parameters (:class:`Gain`: name, unit, tuning bounds, physical ceiling), how they feed the
 general law, its weight-on-bit source and its tuning cost (docs/model.md §8). The tuner,
 the bounds checks, the CLI's help and the config's ``[tuning.bounds]`` read these
 declarations; nothing recognises a strategy by its name.
@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import validation as v
+from ..parts.base import Gain
 
 WOB_SOURCES = ("none", "top", "bit")
 #: how the study's "weight-on-bit variations smaller than 20 %" is read (docs/model.md §7):
@@ -32,71 +33,19 @@ TUNING_COSTS = ("top_rms", "top_rms_bit_range")
 BIT_SPEEDS = ("measured", "observed")
 
 
-@dataclass(frozen=True)
-class Param:
-    """A free parameter of a controller, as the tuner and the checks see it.
-
-    ``bounds`` (lo, hi): the range the tuner searches unless given others; ``ceiling``: the
-    physical limit, the most a user may raise a bound to (and what a law accepts);
-    ``minimum``: the least value allowed (0 for a gain; a time constant may need > 0);
-    ``initial``: the tuner's initial guess (docs/model.md §8)."""
-
-    name: str
-    unit: str
-    bounds: tuple[float, float]
-    ceiling: float
-    description: str = ""
-    minimum: float = 0.0
-    initial: float = 0.0
-
-    def __post_init__(self):
-        lo, hi = (float(x) for x in self.bounds)
-        if not self.minimum <= lo <= hi <= self.ceiling:
-            raise ValueError(f"parameter {self.name}: needs minimum <= lo <= hi <= ceiling")
-        if not lo <= self.initial <= hi:
-            raise ValueError(f"parameter {self.name}: initial guess outside its bounds")
-        object.__setattr__(self, "bounds", (lo, hi))
-
-    def check(self, label: str, value, lo: float | None = None, hi: float | None = None) -> float:
-        """``value`` as a float in [lo, hi] (default: [minimum, ceiling]); else InputError
-        naming ``label`` and the unit."""
-        lo = self.minimum if lo is None else lo
-        hi = self.ceiling if hi is None else hi
-        return v.in_range(label, value, lo, hi, unit=self.unit)
-
-    def check_pair(self, pair) -> tuple[float, float]:
-        """User tuning bounds (lo, hi) of this parameter, validated:
-        ``minimum <= lo <= hi <= ceiling``."""
-        try:
-            lo, hi = pair
-        except (TypeError, ValueError):
-            raise v.InputError(f"bounds: {self.name} must be a pair (lo, hi) "
-                               f"[{self.unit}]") from None
-        lo = self.check(f"bounds: {self.name} low", lo)
-        hi = self.check(f"bounds: {self.name} high", hi)
-        if lo > hi:
-            raise v.InputError(f"bounds: {self.name} low ({lo:g}) must be <= high ({hi:g}) "
-                               f"{self.unit}")
-        return lo, hi
-
-    def help(self) -> str:
-        """``kP [N·m/rad]`` for help texts."""
-        return f"{self.name} [{self.unit}]"
-
-
 # The gains of the general law. Tuning bounds: the study's for kP and kD (docs/model.md §7),
 # kW's upper bound this project's reading. Ceilings: 100x the study's bound: beyond them the
 # stable step of the stiffest case needs more steps than a run is allowed
 # (simulation.MAX_STEPS) long before.
 _KP, _KD, _KW = ("N·m/rad", (0.0, 1e5), 1e7), ("N·m·s/rad", (0.0, 1e3), 1e5), \
     ("kN·s/rad", (0.0, 1e3), 1e5)
-KP = Param("kP", *_KP, "proportional gain on the top-drive angle error", initial=1e4)
-KD = Param("kD", *_KD, "derivative gain on the top-drive speed error", initial=100.0)
-KW = Param("kW", *_KW, "weight-on-bit gain on the speed error of its source")
-KP1 = Param("kP1", *_KP, "proportional gain on the top-drive angle error", initial=1e4)
-KP2 = Param("kP2", *_KP, "proportional gain on the bit angle error")
-KD1 = Param("kD1", *_KD, "derivative gain on the top-drive speed error", initial=100.0)
-KD2 = Param("kD2", *_KD, "derivative gain on the bit speed error")
+KP = Gain("kP", *_KP, "proportional gain on the top-drive angle error", initial=1e4)
+KD = Gain("kD", *_KD, "derivative gain on the top-drive speed error", initial=100.0)
+KW = Gain("kW", *_KW, "weight-on-bit gain on the speed error of its source")
+KP1 = Gain("kP1", *_KP, "proportional gain on the top-drive angle error", initial=1e4)
+KP2 = Gain("kP2", *_KP, "proportional gain on the bit angle error")
+KD1 = Gain("kD1", *_KD, "derivative gain on the top-drive speed error", initial=100.0)
+KD2 = Gain("kD2", *_KD, "derivative gain on the bit speed error")
 #: the general law's own gains, in its order
 LAW_PARAMS = (KP1, KP2, KD1, KD2, KW)
 LAW_GAINS = tuple(p.name for p in LAW_PARAMS)
@@ -104,7 +53,7 @@ LAW_GAINS = tuple(p.name for p in LAW_PARAMS)
 
 def check_bounds(strategy: "Strategy", bounds) -> dict[str, tuple[float, float]]:
     """User tuning bounds ``{name: (lo, hi)}`` for ``strategy``, validated: names that are
-    parameters of the strategy, each pair as :meth:`Param.check_pair` (within the
+    parameters of the strategy, each pair as :meth:`Gain.check_pair` (within the
     parameter's physical limits). Returns every parameter's bounds, the declared default
     where not given."""
     out = {p.name: p.bounds for p in strategy.params}
@@ -257,12 +206,12 @@ class LawBatch:
 @dataclass(frozen=True)
 class Strategy:
     """A special case of :class:`ControlLaw`, declared as data: its free parameters
-    (:class:`Param`, in order), which general-law gain each feeds (``feeds``: pairs
+    (:class:`Gain`, in order), which general-law gain each feeds (``feeds``: pairs
     (law gain, free parameter); the law's other gains are zero), its weight-on-bit source
     and its tuning cost (:data:`TUNING_COSTS`)."""
 
     name: str
-    params: tuple[Param, ...]
+    params: tuple[Gain, ...]
     feeds: tuple[tuple[str, str], ...]
     wob_source: str
     cost: str
@@ -298,7 +247,7 @@ class Strategy:
         """Whether the tuning cost adds the bit speed range (docs/model.md §8)."""
         return self.cost == "top_rms_bit_range"
 
-    def param(self, name: str) -> Param:
+    def param(self, name: str) -> Gain:
         for p in self.params:
             if p.name == name:
                 return p
@@ -408,11 +357,11 @@ def bit_speed_name(name: str, bit_speed: str) -> str:
     return name if bit_speed == "measured" else observed_name(name)
 
 
-def parameters(strategies=None) -> dict[str, Param]:
+def parameters(strategies=None) -> dict[str, Gain]:
     """Every free parameter of ``strategies`` (default: all registered) by name. A name
     shared by several strategies must be declared the same in each (one meaning per name:
     the config's ``[tuning.bounds]`` applies a name's bounds to every strategy having it)."""
-    out: dict[str, Param] = {}
+    out: dict[str, Gain] = {}
     for s in (STRATEGIES.values() if strategies is None else strategies):
         for p in s.params:
             if out.setdefault(p.name, p) != p:
@@ -421,7 +370,7 @@ def parameters(strategies=None) -> dict[str, Param]:
     return out
 
 
-def parameter(name: str) -> Param:
+def parameter(name: str) -> Gain:
     """The declared parameter ``name`` (of any registered strategy, or of the general law)."""
     p = {**{q.name: q for q in LAW_PARAMS}, **parameters()}.get(name)
     if p is None:
@@ -442,57 +391,28 @@ def bounds_help() -> str:
                      for p in parameters().values())
 
 
-# --- the field's controllers with states (docs/model.md §14, issue 12) ----------------------
-# Their laws are not special cases of the general law above: each is a compiled part of the
-# engine's controller (control_parts, kinds CTRL_PI, CTRL_SOFTTORQUE, CTRL_ZTORQUE) with its
-# own states. ``pi`` has free gains (tunable); softtorque and ztorque are set by their tuning
-# rules (field_control) from the string's zeta and f_c, every number of the rule overridable.
+# --- the field's controllers with states (docs/model.md §14) -----------------------------------
+# Their laws are not special cases of the general law above: each is a part
+# (stickslip.parts.controllers) with its own states and tuning rule, every number of the
+# rule overridable; some have free gains a tuner may search instead (pi's Kp, Ki).
 
-_INF = float("inf")
-#: pi's free gains. Bounds: up to ~3x the stiff-PI rule's Kp = 100 zeta on the study's string
-#: (32 555 N·m·s/rad; its pole -Kp/I_TD already needs RK4 steps of 0.44 ms) and Ki to 1e4;
-#: initial guess: that rule's gains on the study's string (Kp = 100 sqrt(k I), Ki = 5 I_TD).
-PI_KP = Param("Kp", "N·m·s/rad", (0.0, 1e5), 1e7, "PI proportional gain on the top-drive "
-              "speed error", initial=32555.0)
-PI_KI = Param("Ki", "N·m/rad", (0.0, 1e4), 1e8, "PI integral gain on the top-drive speed "
-              "error", initial=47.9)
-#: the rules' numbers (field_control, docs/model.md §14.2-14.4), each overridable (--gains
-#: NAME=VALUE); ``bounds`` are nominal (they are not tuned), ``ceiling`` the largest accepted
-_OPTION_LIST = (
-    Param("kp_factor", "", (0.0, 1e3), _INF, "Kp = kp_factor zeta"),
-    Param("ki_per_inertia", "1/s²", (0.0, 1e3), _INF, "stiff inner loop: Ki = this I_TD"),
-    Param("compensation", "", (0.0, 0.99), 0.999999, "SoftTorque: I_comp = this I_TD"),
-    Param("torque_limit", "N·m", (0.0, 1e6), _INF, "motor torque limit (> 0)"),
-    Param("high_pass", "s", (0.0, 1e3), _INF, "ZTorque high-pass time constant (> 0)"),
-    Param("low_pass", "s", (0.0, 1.0), _INF, "ZTorque low-pass time constant (> 0)"),
-    Param("speed_filter", "s", (0.0, 1.0), _INF, "ZTorque speed filter time constant (> 0)"),
-    Param("impedance_factor", "", (0.0, 10.0), _INF, "ZTorque: g of the correction g T/zeta"),
-    Param("zeta", "N·m·s/rad", (0.0, 1e6), _INF, "the string's impedance (default: of the "
-          "string, field_control.string_impedance)"),
-    Param("f_c", "Hz", (0.0, 1e3), _INF, "SoftTorque's tuning frequency (default: the first "
-          "fixed-top mode); in (0, Nyquist of the step)"),
-)
-OPTIONS = {p.name: p for p in _OPTION_LIST}
-_RULE_OPTIONS = {
-    "pi": ("kp_factor", "ki_per_inertia", "torque_limit", "zeta"),
-    "softtorque": ("kp_factor", "compensation", "torque_limit", "zeta", "f_c"),
-    "ztorque": ("kp_factor", "ki_per_inertia", "torque_limit", "high_pass", "low_pass",
-                "speed_filter", "impedance_factor", "zeta"),
-}
+def _field_part(kind: str):
+    from ..parts.controllers import field_controllers
+    parts = field_controllers()
+    return parts[v.choice("controller", kind, parts)]
 
 
 @dataclass(frozen=True, eq=False)
 class FieldLaw:
     """A field controller for one case or a batch (the engine builds it per string, so it
-    holds the rule's numbers, not the rule): ``kind`` pi, softtorque or ztorque, ``options``
-    the rule's overrides ({name: value}, :data:`OPTIONS`), and for ``pi`` with free gains
-    ``kp``, ``ki`` (1-D arrays, one per case; None: the stiff-PI rule). It has no
-    weight-on-bit feedback (``wob_source`` "none", the general law's gains 0)."""
+    holds the rule's numbers, not the rule): ``kind`` its part's name, ``options`` the
+    rule's overrides ({name: value}, the part's ``options``), and ``gains`` (cases, k) its
+    free gains in the part's order (None: the rule's). It has no weight-on-bit feedback
+    (``wob_source`` "none", the general law's gains 0)."""
 
     kind: str
     options: dict
-    kp: np.ndarray | None = None
-    ki: np.ndarray | None = None
+    gains: np.ndarray | None = None
     wob_limit: float = 0.2
     wob_limit_mode: str = "saturate"
     wob_source = "none"
@@ -500,36 +420,44 @@ class FieldLaw:
     kP1 = kP2 = kD1 = kD2 = 0.0
 
     def __post_init__(self):
-        v.choice("controller", self.kind, _RULE_OPTIONS)
+        part = _field_part(self.kind)
+        allowed = [o.name for o in part.options]
         for name in self.options:
-            if name not in _RULE_OPTIONS[self.kind]:
+            if name not in allowed:
                 raise v.InputError(f"{self.kind}: unknown parameter {name!r}; allowed: "
-                                   f"{', '.join(_RULE_OPTIONS[self.kind])}")
-        if (self.kp is None) != (self.ki is None) or (self.kp is not None and self.kind != "pi"):
-            raise v.InputError("kp and ki go together, for pi only")
-        if self.kp is not None:
-            kp, ki = np.broadcast_arrays(np.atleast_1d(np.asarray(self.kp, float)),
-                                         np.atleast_1d(np.asarray(self.ki, float)))
-            for p, a in ((PI_KP, kp), (PI_KI, ki)):
-                if a.ndim != 1 or not np.all((a >= p.minimum) & (a <= p.ceiling)):
-                    raise v.InputError(f"{p.name} must be in [{p.minimum:g}, {p.ceiling:g}] "
-                                       f"{p.unit}")
-            object.__setattr__(self, "kp", kp.copy())
-            object.__setattr__(self, "ki", ki.copy())
+                                   f"{', '.join(allowed)}")
+        if self.gains is not None:
+            self._set_gains(part)
+
+    def _set_gains(self, part):
+        names = ", ".join(p.name for p in part.gains)
+        if not part.gains:
+            raise v.InputError(f"{self.kind} has no free gains (its rule sets them)")
+        try:
+            g = np.array(self.gains, dtype=float, ndmin=2)
+        except (TypeError, ValueError):
+            raise v.InputError(f"gains of {self.kind} must be numbers ({names})") from None
+        if g.ndim != 2 or g.shape[1] != len(part.gains):
+            raise v.InputError(f"gains of {self.kind} must be a (cases, {len(part.gains)}) "
+                               f"array of {names}")
+        for p, a in zip(part.gains, g.T):
+            if not np.all((a >= p.minimum) & (a <= p.ceiling)):
+                raise v.InputError(f"{p.name} must be in [{p.minimum:g}, {p.ceiling:g}] "
+                                   f"{p.unit}")
+        object.__setattr__(self, "gains", g)
 
     def __len__(self):
-        return 1 if self.kp is None else self.kp.size
+        return 1 if self.gains is None else self.gains.shape[0]
 
     def subset(self, idx) -> "FieldLaw":
-        if self.kp is None:
+        if self.gains is None:
             return self
-        return FieldLaw(self.kind, self.options, self.kp[idx], self.ki[idx],
-                        self.wob_limit, self.wob_limit_mode)
+        return FieldLaw(self.kind, self.options, self.gains[idx], self.wob_limit,
+                        self.wob_limit_mode)
 
     @property
     def n_states(self) -> int:
-        from ..parts.controllers import controllers
-        return len(controllers()[self.kind].states)
+        return len(_field_part(self.kind).states)
 
     def impedance(self, params):
         """ζ, f_c, I_TD of ``params``' string (field_control.string_impedance, overrides)."""
@@ -538,66 +466,62 @@ class FieldLaw:
                                 self.options.get("f_c"))
 
     def rules(self, params) -> list:
-        """The field_control rule of every case (one, or one per case of ``kp``)."""
-        from .field import TORQUE_LIMIT, StiffPI, make_rule
+        """The tuning rule of every case (one, or one per row of ``gains``)."""
+        from .field import make_rule
         imp = self.impedance(params)
         opts = {k: x for k, x in self.options.items() if k not in ("zeta", "f_c")}
-        if self.kp is None:
+        if self.gains is None:
             return [make_rule(self.kind, imp, **opts)]
-        lim = opts.get("torque_limit", TORQUE_LIMIT)
-        return [StiffPI(float(a), float(b), imp.inertia_top, lim)
-                for a, b in zip(self.kp, self.ki)]
+        rule = _field_part(self.kind).Rule
+        return [rule.free(imp, *map(float, row), **opts) for row in self.gains]
 
     def __iter__(self):
         return (self.subset([i]) for i in range(len(self)))
 
     @classmethod
     def join(cls, laws) -> "FieldLaw":
-        """One FieldLaw of a sequence (one case each) of one kind and options: pi's free
+        """One FieldLaw of a sequence (one case each) of one kind and options: the free
         gains side by side, or the rule's (the same for every case)."""
         laws = list(laws)
         if not laws or not all(isinstance(c, FieldLaw) for c in laws):
             raise v.InputError("controls: a batch of field controllers takes FieldLaws only")
         a = laws[0]
-        if any(c.kind != a.kind or c.options != a.options or (c.kp is None) != (a.kp is None)
+        if any(c.kind != a.kind or c.options != a.options
+               or (c.gains is None) != (a.gains is None)
                or (c.wob_limit, c.wob_limit_mode) != (a.wob_limit, a.wob_limit_mode)
                for c in laws):
             raise v.InputError("controls: one batch takes one field controller kind and "
                                "options (its gains may differ)")
-        if a.kp is None:
+        if a.gains is None:
             return a
-        return cls(a.kind, a.options, np.concatenate([c.kp for c in laws]),
-                   np.concatenate([c.ki for c in laws]), a.wob_limit, a.wob_limit_mode)
+        return cls(a.kind, a.options, np.concatenate([c.gains for c in laws]), a.wob_limit,
+                   a.wob_limit_mode)
 
     def to_dict(self) -> dict:
-        """The controller as recorded with a result: its kind, the rule's overrides and,
-        for pi with free gains, Kp and Ki (of a single case)."""
+        """The controller as recorded with a result: its kind, the rule's overrides and
+        its free gains (of a single case)."""
         d = {"controller": self.kind, **{k: float(x) for k, x in self.options.items()}}
-        if self.kp is not None and self.kp.size == 1:
-            d.update(Kp=float(self.kp[0]), Ki=float(self.ki[0]))
+        if self.gains is not None and self.gains.shape[0] == 1:
+            names = [p.name for p in _field_part(self.kind).gains]
+            d.update(zip(names, map(float, self.gains[0])))
         return d
-
-    @property
-    def proportional(self):
-        """Whether a steady rotation can exist, as the general law's kP1 + kP2 > 0 says:
-        here the integral gain (> 0; the rule's gains are; NaN-free)."""
-        return np.ones(1) if self.ki is None else self.ki
 
 
 @dataclass(frozen=True)
 class FieldStrategy(Strategy):
-    """A field controller as a strategy: ``kind`` (control_parts), its free parameters
-    (``params``: pi's Kp, Ki; none for the rule-set controllers) and its rule's options."""
+    """A field controller as a strategy: ``kind`` (its part's name), its free gains
+    (``params``, the part's ``gains``; none for a controller its rule sets) and its rule's
+    options."""
 
     kind: str = "pi"
 
     def __post_init__(self):
         super().__post_init__()
-        v.choice("kind", self.kind, _RULE_OPTIONS)
+        _field_part(self.kind)
 
     @property
-    def options(self) -> tuple[Param, ...]:
-        return tuple(OPTIONS[k] for k in _RULE_OPTIONS[self.kind])
+    def options(self) -> tuple[Gain, ...]:
+        return _field_part(self.kind).options
 
     @property
     def set_by_rule(self) -> bool:
@@ -616,7 +540,7 @@ class FieldStrategy(Strategy):
                 raise v.InputError(f"unknown parameter {name!r} for {self.name}; allowed: "
                                    f"{', '.join(allowed)}")
             # the rules check their own numbers (e.g. a time constant > 0, f_c in (0,
-            # Nyquist)) when the rows are built, with their own messages
+            # Nyquist)) when the case is built, with their own messages
             out[name] = allowed[name].check(name, x) if name in self.gains else x
         free = [p.name for p in self.params if p.name in out]
         if free and len(free) != len(self.params):
@@ -632,11 +556,11 @@ class FieldStrategy(Strategy):
     def law(self, gains: dict | None = None, wob_limit: float = 0.2,
             wob_limit_mode: str = "saturate", bounds: dict | None = None) -> FieldLaw:
         g = self.check_gains({} if gains is None else gains, bounds)
-        opts = {k: x for k, x in g.items() if k in OPTIONS}
+        opts = {k: x for k, x in g.items() if k not in self.gains}
+        free = None
         if self.params and self.gains[0] in g:
-            return FieldLaw(self.kind, opts, np.array([g["Kp"]]), np.array([g["Ki"]]),
-                            wob_limit, wob_limit_mode)
-        return FieldLaw(self.kind, opts, wob_limit=wob_limit, wob_limit_mode=wob_limit_mode)
+            free = np.array([[g[name] for name in self.gains]])
+        return FieldLaw(self.kind, opts, free, wob_limit, wob_limit_mode)
 
     def law_batch(self, gains: np.ndarray, wob_limit: float = 0.2,
                   wob_limit_mode: str = "saturate") -> FieldLaw:
@@ -644,20 +568,17 @@ class FieldStrategy(Strategy):
         if g.ndim != 2 or g.shape[1] != len(self.gains) or not self.params:
             raise v.InputError(f"gains for {self.name} must be an (m, {len(self.gains)}) array "
                                f"of {', '.join(self.gains)}")
-        return FieldLaw(self.kind, {}, g[:, 0], g[:, 1], wob_limit, wob_limit_mode)
+        return FieldLaw(self.kind, {}, g, wob_limit, wob_limit_mode)
 
     def law_columns(self):
         return (None,) * len(LAW_GAINS)
 
 
-for _s in (
-    FieldStrategy("pi", (PI_KP, PI_KI), (), "none", "top_rms",
-                  "stiff PI speed loop of the top-drive (motor torque limit)", kind="pi"),
-    FieldStrategy("softtorque", (), (), "none", "top_rms",
-                  "SoftTorque: PI set from zeta and f_c (Kyllingstad & Nessjøen 2009)",
-                  kind="softtorque"),
-    FieldStrategy("ztorque", (), (), "none", "top_rms",
-                  "ZTorque: stiff PI corrected by the band-passed pipe torque / zeta "
-                  "(Dwars 2015)", kind="ztorque"),
-):
-    STRATEGIES[_s.name] = _s
+def _field_strategies():
+    from ..parts.controllers import field_controllers
+    for name, part in field_controllers().items():
+        STRATEGIES[name] = FieldStrategy(name, part.gains, (), "none", "top_rms",
+                                         part.description, kind=name)
+
+
+_field_strategies()

@@ -15,12 +15,12 @@ write an index.
 """
 from __future__ import annotations
 
-import contextlib
 import functools
 import hashlib
 import os
 from pathlib import Path
 
+from filelock import FileLock
 from numba import njit
 from numba.core.caching import CompileResultCacheImpl, FunctionCache, _CacheLocator
 
@@ -90,25 +90,8 @@ class _Cache(FunctionCache):
     _impl_class = _Impl
 
     def save_overload(self, sig, data):
-        with _locked(Path(self._cache_path) / ".lock"):
+        with FileLock(Path(self._cache_path) / ".lock"):  # processes share the index
             super().save_overload(sig, data)
-
-
-@contextlib.contextmanager
-def _locked(path: Path):
-    """An exclusive lock on ``path`` (POSIX flock; elsewhere none: numba's index writes
-    are atomic renames, so the worst case is a kernel compiled twice)."""
-    try:
-        import fcntl
-    except ImportError:
-        yield
-        return
-    with open(path, "a") as f:
-        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
 
 
 def entry(**options):

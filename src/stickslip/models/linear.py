@@ -72,6 +72,30 @@ def max_real_eigenvalue(params: Parameters, control, w_ref, wob) -> np.ndarray:
                        w_ref, wob)
 
 
+def settle_spectrum(params: Parameters, control, w_ref, wob, wn=None, stable_only=False):
+    """``(max_real, kappa)``: the settle test's numbers (stickslip.engine.layout.spectrum)
+    from ONE eigendecomposition per distinct Jacobian: the largest real part of the
+    eigenvalues of ``D J D^-1`` (D the settle norm's scales: angles times ``wn``, default
+    :func:`settle_frequency`, speeds, the controller's states by theirs), and ``kappa`` the
+    condition number of its eigenvector matrix (:func:`transient_bound`). ``stable_only``:
+    kappa only where the largest real part is negative (elsewhere inf). A loop above
+    MAX_SETTLE_STATES states gets the eigenvalues only, ``kappa = inf``."""
+    from ..engine.layout import tangent_spectrum
+    w_ref, wob = np.broadcast_arrays(np.asarray(w_ref, float), np.asarray(wob, float))
+    lin = _linear(params, control, w_ref.ravel(), wob.ravel())
+    wn = settle_frequency(params) if wn is None else wn
+    lam, kappa = tangent_spectrum(lin, np.ones(w_ref.size, dtype=bool), wn, stable_only)
+    return lam.reshape(w_ref.shape), kappa.reshape(w_ref.shape)
+
+
+def transient_bound(params: Parameters, control, w_ref, wob) -> np.ndarray:
+    """Condition number of the eigenvector matrix of the Jacobian in the settle norm's
+    coordinates: for the linearization, ``|d(t)| <= kappa |d(0)|`` for all t >= 0 when it
+    is stable (the engine's settle criterion); inf where it is defective and for a loop
+    above MAX_SETTLE_STATES states (:func:`settle_spectrum`)."""
+    return settle_spectrum(params, control, w_ref, wob)[1]
+
+
 def settle_frequency(params: Parameters) -> float:
     """The frequency [rad/s] that scales angles against speeds in the settle norm: the
     lumped string's ``natural_frequency``; for a chain its first fixed-top mode (the same

@@ -55,7 +55,10 @@ class TwoDOF:
 
 
 def _need_proportional(control):
-    if control is not None and np.any(np.asarray(control.proportional) <= 0):
+    """The general law's check; a field controller's equilibrium says itself (NaN) when
+    there is none."""
+    if getattr(control, "proportional", None) is not None and \
+            np.any(np.asarray(control.proportional) <= 0):
         raise v.NoEquilibriumError(
             "init=steady needs a proportional gain (kP, or kP1 + kP2 > 0): without one there "
             "is no steady rotation at w_ref")
@@ -93,9 +96,7 @@ def initial_states(control, params: Parameters, w_ref, wob, init: str = "rest",
         if control is None:
             z[..., n] = w_ref
         return z
-    from ..control.controllers import FieldLaw
-    if not isinstance(control, FieldLaw):
-        _need_proportional(control)
+    _need_proportional(control)
     z = equilibrium(control, params, w_ref, wob)
     if not np.all(np.isfinite(z)):
         raise v.NoEquilibriumError(

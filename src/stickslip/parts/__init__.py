@@ -7,6 +7,7 @@ controller is one new module in its package, and nothing else changes.
 """
 from __future__ import annotations
 
+import functools
 import importlib
 import pkgutil
 
@@ -14,6 +15,11 @@ import pkgutil
 def registry(package: str, base) -> dict:
     """``{name: class}`` of the parts in ``package`` (a role's subpackage): every module
     of it is imported, and each subclass of ``base`` with a ``name`` defined in it counts."""
+    return dict(_found(package, base))
+
+
+@functools.cache  # the modules are imported once; a part is found by its module
+def _found(package, base):
     pkg = importlib.import_module(package)
     found = {}
     for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):

@@ -241,6 +241,59 @@ def nonnegative(name, unit, default, description=""):
     return Param(name, unit, default, description, low=0.0)
 
 
+@dataclass(frozen=True)
+class Gain:
+    """A controller's number as the tuner and the checks see it: a free gain, or an
+    option of a tuning rule.
+
+    ``bounds`` (lo, hi): the range the tuner searches unless given others; ``ceiling``: the
+    physical limit, the most a user may raise a bound to (and what a law accepts);
+    ``minimum``: the least value allowed (0 for a gain; a time constant may need > 0);
+    ``initial``: the tuner's initial guess (docs/model.md §8)."""
+
+    name: str
+    unit: str
+    bounds: tuple[float, float]
+    ceiling: float
+    description: str = ""
+    minimum: float = 0.0
+    initial: float = 0.0
+
+    def __post_init__(self):
+        lo, hi = (float(x) for x in self.bounds)
+        if not self.minimum <= lo <= hi <= self.ceiling:
+            raise ValueError(f"parameter {self.name}: needs minimum <= lo <= hi <= ceiling")
+        if not lo <= self.initial <= hi:
+            raise ValueError(f"parameter {self.name}: initial guess outside its bounds")
+        object.__setattr__(self, "bounds", (lo, hi))
+
+    def check(self, label: str, value, lo: float | None = None, hi: float | None = None) -> float:
+        """``value`` as a float in [lo, hi] (default: [minimum, ceiling]); else InputError
+        naming ``label`` and the unit."""
+        lo = self.minimum if lo is None else lo
+        hi = self.ceiling if hi is None else hi
+        return v.in_range(label, value, lo, hi, unit=self.unit)
+
+    def check_pair(self, pair) -> tuple[float, float]:
+        """User tuning bounds (lo, hi) of this parameter, validated:
+        ``minimum <= lo <= hi <= ceiling``."""
+        try:
+            lo, hi = pair
+        except (TypeError, ValueError):
+            raise v.InputError(f"bounds: {self.name} must be a pair (lo, hi) "
+                               f"[{self.unit}]") from None
+        lo = self.check(f"bounds: {self.name} low", lo)
+        hi = self.check(f"bounds: {self.name} high", hi)
+        if lo > hi:
+            raise v.InputError(f"bounds: {self.name} low ({lo:g}) must be <= high ({hi:g}) "
+                               f"{self.unit}")
+        return lo, hi
+
+    def help(self) -> str:
+        """``kP [N·m/rad]`` for help texts."""
+        return f"{self.name} [{self.unit}]"
+
+
 class Part:
     """Base of the parts: the declarations the engine and the front ends read.
 

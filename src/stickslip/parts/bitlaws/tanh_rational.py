@@ -70,5 +70,6 @@ class TanhRationalLaw(BitLaw):
             e = math.exp(-2.0 * x)
             u = self.b3 * w * w
             sech2 = 4.0 * e / ((1.0 + e) * (1.0 + e))
-            return -self.b0 * (wob * self.inv_wcal) * (
-                self.b1 * sech2 + self.b2 * (1.0 - u) / ((1.0 + u) * (1.0 + u)))
+            # (1 - u) / (1 + u)² in two divisions: (1 + u)² overflows from |w| ~ 1e154
+            r = (1.0 - u) / (1.0 + u) if u < math.inf else -1.0
+            return -self.b0 * (wob * self.inv_wcal) * (self.b1 * sech2 + self.b2 * r / (1.0 + u))

@@ -14,7 +14,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..base import Part, flag, interface
+from ..base import Gain, Part, flag, interface
 
 
 @interface
@@ -80,12 +80,35 @@ class TopPart(Part):
         return np.ones(self.n_states())
 
 
+_INF = float("inf")
+#: the options every field controller's rule takes (``--gains NAME=VALUE``): ``bounds``
+#: are nominal (they are not tuned), ``ceiling`` the largest accepted
+KP_FACTOR = Gain("kp_factor", "", (0.0, 1e3), _INF, "Kp = kp_factor zeta")
+TORQUE_LIMIT = Gain("torque_limit", "N·m", (0.0, 1e6), _INF, "motor torque limit (> 0)")
+ZETA = Gain("zeta", "N·m·s/rad", (0.0, 1e6), _INF, "the string's impedance (default: of the "
+            "string, control.field.string_impedance)")
+KI_PER_INERTIA = Gain("ki_per_inertia", "1/s²", (0.0, 1e3), _INF,
+                      "stiff inner loop: Ki = this I_TD")
+
+
 class FieldController(TopPart):
     """Base of the field's controllers with states (a speed loop on the top-drive, set by a
     tuning rule from the string's impedance; docs/model.md §14). Built from a
-    ``controllers.FieldLaw`` of its kind: one rule, or one per case."""
+    ``controllers.FieldLaw`` of its kind: one rule, or one per case.
+
+    A field controller declares, beside its record: ``Rule``, its tuning rule (a frozen
+    dataclass with a classmethod ``rule(imp, **options)`` setting it from a
+    ``control.field.StringImpedance``, and ``impedance(f)``, the top-drive's impedance);
+    ``options``, the rule's overridable numbers (:class:`~stickslip.parts.base.Gain`, by
+    the rule's keyword names; ``zeta`` and ``f_c`` set the impedance it reads); ``gains``,
+    free gains a tuner may search instead of the rule's (``Rule.free(imp, *gains,
+    **options)`` builds a rule of them); ``description``, for help texts."""
 
     angle_free: ClassVar[bool] = True
+    Rule: ClassVar[type]
+    options: ClassVar[tuple] = ()
+    gains: ClassVar[tuple] = ()
+    description: ClassVar[str] = ""
 
     def __init__(self, rules, node0_inertia):
         self.rules = list(rules)
@@ -114,3 +137,8 @@ def controllers() -> dict:
     """The top role's parts by name."""
     from .. import registry
     return registry(__name__, TopPart)
+
+
+def field_controllers() -> dict:
+    """The field controllers (with a tuning rule) by name."""
+    return {k: c for k, c in controllers().items() if issubclass(c, FieldController)}
