@@ -1,17 +1,18 @@
-"""The one builder of a case's record (stickslip.core.cases) and the one batch entry point
-(simulation.run_batch): every path builds its rows there and runs through it; the lumped
-string's rows are the n = 2 chain's; the cutoff and the chunked runs of a map change
-nothing but what they are for."""
+"""The one builder of a batch's cases (core.simulation.prepare, over the engine's
+stickslip.engine.run.prepare) and the one batch entry point (simulation.run_batch): every
+path builds its cases there and runs through it; the lumped string's records are the n = 2
+chain's; the cutoff and the chunked runs of a map change nothing but what they are for."""
 import numpy as np
 import pytest
 
-from stickslip.core import cases
-from stickslip.core import engine as E
+from closed_forms import lumped_jacobian, two_dof_equilibrium
 from stickslip.core import simulation
-from stickslip.core.cases import Cutoff
+from stickslip.core.simulation import Cutoff
 from stickslip.control.controllers import get_strategy
+from stickslip.engine import choice
+from stickslip.engine import run as R
 from stickslip.sweeps.maps import run_map
-from stickslip.models.systems import RPM, chain_equilibrium
+from stickslip.models.systems import RPM
 from stickslip.models.parameters import Parameters
 from stickslip.core.simulation import SimSettings, prepare, run_batch, simulate_batch
 from stickslip.models.strings import Chain
@@ -24,35 +25,50 @@ LAW = S3.law({"kP": 100.0, "kD": 500.0, "kW": 2.0})  # stick-slip at 60 RPM / 20
 
 @pytest.fixture
 def calls(monkeypatch):
-    """How often the builder and the entry point are called (and the engine outside it)."""
-    n = {"rows": 0, "run_batch": 0, "engine": 0, "engine_outside": 0}
-    rows, batch, engine = cases.rows, simulation.run_batch, E.run_arrays
-    inside = [False]
+    """How often the builder (simulation.prepare) and the entry point (run_batch) are
+    called, and the engine's builder (engine.run.prepare) outside the one builder and the
+    engine's run (engine.run.run) outside the entry point."""
+    n = {"prepare": 0, "run_batch": 0, "engine_prepare": 0, "engine_prepare_outside": 0,
+         "engine": 0, "engine_outside": 0}
+    build, batch, engine_prepare, engine = (simulation.prepare, simulation.run_batch,
+                                            choice.prepare, R.run)
+    inside = {"prepare": False, "batch": False}
 
-    def rows_spy(*a, **kw):
-        n["rows"] += 1
-        return rows(*a, **kw)
+    def prepare_spy(*a, **kw):
+        n["prepare"] += 1
+        outer, inside["prepare"] = inside["prepare"], True
+        try:
+            return build(*a, **kw)
+        finally:
+            inside["prepare"] = outer
 
     def batch_spy(*a, **kw):
         n["run_batch"] += 1
-        inside[0] = True
+        inside["batch"] = True
         try:
             return batch(*a, **kw)
         finally:
-            inside[0] = False
+            inside["batch"] = False
+
+    def engine_prepare_spy(*a, **kw):
+        n["engine_prepare"] += 1
+        n["engine_prepare_outside"] += not inside["prepare"]
+        return engine_prepare(*a, **kw)
 
     def engine_spy(*a, **kw):
         n["engine"] += 1
-        n["engine_outside"] += not inside[0]
+        n["engine_outside"] += not inside["batch"]
         return engine(*a, **kw)
 
-    monkeypatch.setattr(cases, "rows", rows_spy)
-    monkeypatch.setattr(simulation, "run_batch", batch_spy)
-    monkeypatch.setattr(E, "run_arrays", engine_spy)
     import stickslip.sweeps.maps as maps
     import stickslip.sweeps.tuning as tuning
+    monkeypatch.setattr(simulation, "prepare", prepare_spy)
+    monkeypatch.setattr(maps, "prepare", prepare_spy)
+    monkeypatch.setattr(simulation, "run_batch", batch_spy)
     monkeypatch.setattr(maps, "run_batch", batch_spy)
     monkeypatch.setattr(tuning, "run_batch", batch_spy)
+    monkeypatch.setattr(choice, "prepare", engine_prepare_spy)  # prepare_group's builder
+    monkeypatch.setattr(R, "run", engine_spy)
     return n
 
 
@@ -67,37 +83,61 @@ def test_every_path_builds_its_rows_in_cases_and_runs_through_run_batch(path, ca
         cost = CostFunction(S3, [60.0], [200.0], params=Parameters(), settings=SHORT, init="rest")
         cost(np.array([0, 0]), np.array([[0.1, 0.2, 0.3], [0.5, 0.5, 0.5]]),
              cutoff=np.array([0.5, np.inf]))
-    assert calls["rows"] >= 1 and calls["run_batch"] >= 1 and calls["engine"] >= 1
+    assert calls["prepare"] >= 1 and calls["run_batch"] >= 1 and calls["engine"] >= 1
+    assert calls["engine_prepare"] >= 1 and calls["engine_prepare_outside"] == 0
     assert calls["engine_outside"] == 0
 
 
 def test_the_lumped_string_rows_are_the_n2_chain():
+    """The lumped string's record holds the n = 2 chain's numbers (Chain.from_lumped: node
+    0 the top drive, node 1 the bit, one element, no absolute damping), its state is the
+    chain's (th0, thb, w0, wb), and its equilibrium and Jacobian are the two-inertia
+    model's closed forms (tests/closed_forms.py)."""
     p = Parameters()
-    fp, ip, z0 = prepare([60.0, 120.0], [200.0, 100.0], control=LAW, init="steady",
-                         settings=SHORT)
+    w, W = np.array([60.0, 120.0]) * RPM, np.array([200.0, 100.0])
+    cases = prepare([60.0, 120.0], [200.0, 100.0], control=LAW, init="steady", settings=SHORT)
+    assert len(cases.groups) == 1
+    idx, prep = cases.groups[0]
+    np.testing.assert_array_equal(idx, [0, 1])
+    assert prep.system.string.name == "lumped" and prep.system.nodes == 2
+    assert prep.system.layout() == {"angles": (0, 2), "speeds": (2, 4), "top": (4, 4),
+                                    "estimator": (4, 4), "m": 4}
     chain = Chain.from_lumped(p.string)
-    cols = E.chain_columns(2)
-    assert fp.shape == (2, E.NF + E.chain_width(2)) and z0.shape == (2, 4)
-    np.testing.assert_array_equal(fp[:, cols["inv_inertia"]], np.tile(1.0 / chain.inertia, (2, 1)))
-    np.testing.assert_array_equal(fp[:, cols["k"]], np.tile(chain.stiffness, (2, 1)))
-    np.testing.assert_array_equal(fp[:, cols["c"]], np.tile(chain.damping, (2, 1)))
-    np.testing.assert_array_equal(fp[:, cols["ca"]], np.zeros((2, 2)))
-    zeq = chain_equilibrium(chain, p, LAW, np.array([60.0, 120.0]) * RPM, np.array([200.0, 100.0]))
-    np.testing.assert_array_equal(fp[:, cols["zeq"]], zeq)
-    np.testing.assert_array_equal(z0[:, :3], zeq[:, :3])
-    np.testing.assert_array_equal(z0[:, 3], zeq[:, 3] * 1.05)
-    assert (ip[:, E.I_CUT] == 0).all() and (ip[:, E.I_REC] == 0).all()
+    np.testing.assert_array_equal(chain.absolute_damping, [0.0, 0.0])
+    s = prep.lin.records["string"]
+    np.testing.assert_array_equal(s.inv_top, np.full(2, 1.0 / chain.inertia[0]))
+    np.testing.assert_array_equal(s.inv_bit, np.full(2, 1.0 / chain.inertia[1]))
+    np.testing.assert_array_equal(s.k, np.full(2, chain.stiffness[0]))
+    np.testing.assert_array_equal(s.c, np.full(2, chain.damping[0]))
+    assert prep.z0.shape == (2, 4)
+    zeq = two_dof_equilibrium(p, LAW, w, W)
+    # Newton's method on the compiled rates: measured max relative error 2.0e-16
+    np.testing.assert_allclose(prep.zeq, zeq, rtol=1e-14, atol=0)
+    np.testing.assert_array_equal(prep.z0[:, :3], prep.zeq[:, :3])
+    np.testing.assert_array_equal(prep.z0[:, 3], prep.zeq[:, 3] * 1.05)
+    J = prep.lin.reduced(prep.lin.jacobian(prep.lin.guess()))
+    Jc = lumped_jacobian(p, LAW, w, W)
+    # central differences of the tangent loop (affine, FD_STEP 1e-5): measured max relative
+    # error per entry 5.9e-11, the zero entries exact
+    np.testing.assert_allclose(J, Jc, rtol=2e-10, atol=0)
+    for k in ("cut", "rec_every"):
+        np.testing.assert_array_equal(prep.case[k], [0, 0])
 
 
 def test_set_cutoff_writes_the_cutoff_fields_only_where_finite():
-    fp, ip, _ = prepare([60.0] * 3, [200.0] * 3, control=LAW, settings=SHORT)
-    before = fp.copy()
-    cases.set_cutoff(fp, ip, Cutoff(np.array([0.3, np.inf, 2.0]), 1.0))
-    np.testing.assert_array_equal(ip[:, E.I_CUT], [1, 0, 1])
-    np.testing.assert_array_equal(fp[:, E.F_JCUT], [0.3, 0.0, 2.0])
-    np.testing.assert_array_equal(fp[:, E.F_JBIT], [1.0, 1.0, 1.0])
-    others = np.setdiff1d(np.arange(fp.shape[1]), [E.F_JCUT, E.F_JBIT])
-    np.testing.assert_array_equal(fp[:, others], before[:, others])
+    cases = prepare([60.0] * 3, [200.0] * 3, control=LAW, settings=SHORT)
+    before = {k: a.copy() for k, a in cases.groups[0][1].case.items()}
+    cut = cases.with_cutoff(Cutoff(np.array([0.3, np.inf, 2.0]), 1.0))
+    case = cut.groups[0][1].case
+    np.testing.assert_array_equal(case["cut"], [1, 0, 1])
+    np.testing.assert_array_equal(case["jcut"], [0.3, 0.0, 2.0])
+    np.testing.assert_array_equal(case["jbit"], [1.0, 1.0, 1.0])
+    assert case.keys() == before.keys()
+    for k in set(before) - {"cut", "jcut", "jbit"}:
+        np.testing.assert_array_equal(case[k], before[k])
+    for k, a in cases.groups[0][1].case.items():  # the original cases are left as they were
+        np.testing.assert_array_equal(a, before[k])
+    assert cases.with_cutoff(None) is cases
 
 
 def test_run_batch_cutoff_stops_a_case_above_it_and_leaves_one_without_it_unchanged():
@@ -109,8 +149,10 @@ def test_run_batch_cutoff_stops_a_case_above_it_and_leaves_one_without_it_unchan
     cut = run_batch([60.0, 60.0], [200.0, 200.0], controls=[LAW, LAW], settings=SHORT,
                     cutoff=Cutoff(np.array([0.5 * j, np.inf]), 1.0))
     assert list(cut.metrics["status"]) == ["exceeded", free.metrics["status"][0]]
-    assert cut.out[0, E.O_TSTOP] < SHORT.duration
-    np.testing.assert_array_equal(cut.out[1], free.out[0])
+    assert cut.out["t_stop"][0] < SHORT.duration
+    assert cut.out.keys() == free.out.keys()
+    for k in free.out:
+        np.testing.assert_array_equal(cut.out[k][1], free.out[k][0])
 
 
 def test_run_batch_in_chunks_of_a_subset_equals_the_whole_batch():
@@ -125,5 +167,8 @@ def test_run_batch_in_chunks_of_a_subset_equals_the_whole_batch():
     for idx, sss in seen:
         np.testing.assert_array_equal(sss, whole.metrics["sss"][idx])
     done = [8, 1, 4, 5, 0]
-    np.testing.assert_array_equal(part.out[done], whole.out[done])
-    assert np.isnan(part.out[[2, 3, 6, 7]]).all() and part.metrics is None
+    for k in whole.out:
+        np.testing.assert_array_equal(part.out[k][done], whole.out[k][done])
+        assert np.isnan(part.out[k][[2, 3, 6, 7]]).all()
+    np.testing.assert_array_equal(part.status[done], whole.status[done])
+    assert list(part.status[[2, 3, 6, 7]]) == [""] * 4 and part.metrics is None

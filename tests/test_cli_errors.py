@@ -238,6 +238,10 @@ CASES = [
      "would have 1000000 elements"),
     ("modes-config", "modes", ["modes", "--config", "{bad_key}"], "unknown key 'inertia'"),
     ("modes-plot-dir", "modes", ["modes", "--plot", "{dir}"], "--plot"),
+    ("warmup-workers", "warmup", ["warmup", "--workers", "0"], "--workers must be an integer in [1,"),
+    ("warmup-status-workers", "warmup", ["warmup", "--status", "--workers", "1"],
+     "--status compiles nothing"),
+    ("warmup-config", "warmup", ["warmup", "--config", "{bad_law}"], "bit_rock.law must be one of"),
     # compare (issue 12): names from the registry, checked before anything runs
     ("compare-unknown", "compare", ["compare", "--strategies", "s1,s9"],
      "strategies must be one of"),

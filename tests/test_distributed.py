@@ -16,7 +16,7 @@ distributed = pytest.importorskip("distributed")
 from stickslip import cli  # noqa: E402
 from stickslip.core import cluster  # noqa: E402
 from stickslip.sweeps.maps import MapInterrupted, run_map  # noqa: E402
-from stickslip.core.simulation import SimSettings, prepare, run_rows  # noqa: E402
+from stickslip.core.simulation import SimSettings, prepare, run_cases  # noqa: E402
 
 # a 10 x 10 grid of the study's 2-DOF at imposed speed, most of it in stick-slip
 RPM = np.linspace(40.0, 160.0, 10)
@@ -40,24 +40,31 @@ def cluster_default(client):
         yield c
 
 
-def _rows(settings=SHORT):
+def _cases(settings=SHORT):
     r, w = np.meshgrid(RPM, WOB)
     return prepare(r.ravel(), w.ravel(), settings=settings)
 
 
+def _same_out(a, b):
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])  # bit for bit (NaN where both are NaN)
+
+
 def _same(a, b):
-    for x, y in zip(a[:2], b[:2]):
-        np.testing.assert_array_equal(x, y)  # bit for bit (NaN where both are NaN)
+    """Two run_cases results ``(out, status, metrics)`` are the same, bit for bit."""
+    _same_out(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
     assert a[2].keys() == b[2].keys()
     for k in a[2]:
         np.testing.assert_array_equal(a[2][k], b[2][k])
 
 
 def _run(executor, todo=None, chunk_size=None, settings=SHORT):
-    fp, ip, z0 = _rows(settings)
+    cases = _cases(settings)
     seen = []
-    res = run_rows(fp, ip, z0, settings, todo=todo, chunk_size=chunk_size,
-                   on_chunk=lambda idx, m: seen.append((idx.copy(), m)), executor=executor)
+    res = run_cases(cases, settings, todo=todo, chunk_size=chunk_size,
+                    on_chunk=lambda idx, m: seen.append((idx.copy(), m)), executor=executor)
     return res, seen
 
 
@@ -68,8 +75,7 @@ def _once_each(seen, todo):
 
 @pytest.mark.parametrize("kind", ["threads", "cluster"])
 def test_executor_results_bit_identical_and_chunks_reported_once(kind, client):
-    fp, ip, z0 = _rows()
-    local = run_rows(fp, ip, z0, SHORT, workers=2)
+    local = run_cases(_cases(), SHORT, workers=2)
     assert np.any(local[2]["sss"] > SHORT.stable_tol)  # stick-slip cases among them
     if kind == "threads":
         with ThreadPoolExecutor(2) as ex:
@@ -85,12 +91,12 @@ def test_executor_results_bit_identical_and_chunks_reported_once(kind, client):
 
 
 def test_cluster_runs_a_subset_in_small_chunks(client):
-    fp, ip, z0 = _rows()
     todo = np.arange(3, 100, 2)
-    local = run_rows(fp, ip, z0, SHORT, todo=todo, workers=2)
+    local = run_cases(_cases(), SHORT, todo=todo, workers=2)
     res, seen = _run(client, todo=todo, chunk_size=7)
-    for x, y in zip(res[:2], local[:2]):
-        np.testing.assert_array_equal(x, y)
+    _same_out(res[0], local[0])
+    np.testing.assert_array_equal(res[1], local[1])
+    assert local[2] is None
     assert res[2] is None and len(seen) == 7  # 49 cases in chunks of 7
     _once_each(seen, todo)
 
@@ -100,8 +106,8 @@ def test_worker_killed_mid_run_loses_nothing_and_counts_nothing_twice(client):
     # still running when the first one reports (with the early exits a chunk of the study's
     # cases takes ~2 ms, about the scheduler's own latency)
     long = SimSettings(duration=2000.0, window_start=1000.0, early_exit=False)
-    fp, ip, z0 = _rows(long)
-    local = run_rows(fp, ip, z0, long, workers=2)
+    cases = _cases(long)
+    local = run_cases(cases, long, workers=2)
     killed = []
 
     def on_chunk(idx, m):
@@ -116,7 +122,7 @@ def test_worker_killed_mid_run_loses_nothing_and_counts_nothing_twice(client):
         os.kill(pid, signal.SIGKILL)  # the worker process dies at once, its chunk unfinished
 
     seen = []
-    res = run_rows(fp, ip, z0, long, chunk_size=4, on_chunk=on_chunk, executor=client)
+    res = run_cases(cases, long, chunk_size=4, on_chunk=on_chunk, executor=client)
     _same(res, local)
     _once_each([(i, None) for i in seen], np.arange(100))
     assert len(seen) == 25
@@ -153,7 +159,7 @@ def test_map_interrupted_and_resumed_on_the_cluster_writes_the_same_file(cluster
 
 
 def test_tuned_map_on_the_cluster_equals_local(client):
-    # tune_grid's cost function runs every poll's batch through run_rows's executor path
+    # tune_grid's cost function runs every poll's batch through run_cases's executor path
     kw = dict(rpm=[60.0, 120.0], wob=[200.0], settings=SHORT, progress=False,
               tune_options={"starts": 2, "max_evals": 40})
     local = run_map("s2", workers=2, **kw)
@@ -263,7 +269,8 @@ def test_recorded_batch_on_the_cluster_equals_local(client):
     dist = run_batch(executor=client, **kw)
     assert local.rec.shape == dist.rec.shape and local.rec.shape[:2] == (3, local.t.size)
     np.testing.assert_array_equal(dist.rec, local.rec)
-    np.testing.assert_array_equal(dist.out, local.out)
+    _same_out(dist.out, local.out)
+    np.testing.assert_array_equal(dist.status, local.status)
 
 
 def test_a_thread_pool_never_imports_distributed():

@@ -1,16 +1,24 @@
-"""The field controllers (issue 12) before they are wired into the engine: their tuning rules
-against the formulas of docs/model.md §14, the top-drive impedance and reflection
-coefficient against closed forms and against the controllers' own time-domain laws, the
-bit-speed observer's convergence on a linear plant, the compiled parts against numpy
-versions of the same formulas, and the closed-loop reference (tests/reference_field.py)
-against tests/reference.py where both apply.
+"""The field controllers (issue 12) and their parts: their tuning rules against the formulas
+of docs/model.md §14, the top-drive impedance and reflection coefficient against closed
+forms and against the controllers' own time-domain laws, the bit-speed observer's
+convergence on a linear plant, the compiled parts (evaluated through the engine's own
+right-hand side, engine.linearize.loop_rates) against numpy versions of the same formulas,
+the closed-loop reference (tests/reference_field.py) against tests/reference.py where both
+apply, and the steady states and Jacobians: the closed forms (tests/closed_forms.py,
+formerly control.field.steady_states / loop_jacobian and observer.observed_pd_jacobian)
+against the reference, the package's generic ones (models.systems.equilibrium,
+models.linear.jacobian_rows) against the closed forms.
 
 Measured (development machine): PI (no limit) vs the study's S1 with kP = Ki, kD = Kp,
 bit speed within 2.5e-8 rad/s of a 23 rad/s range; stiff PI SSS − imposed SSS −0.0251
 (Kp = 100 ζ) and −0.00277 (Kp = 1000 ζ) at 60 RPM, 245 kN; observer error against
 expm((A − LC) t) e(0) 3e-11 (Luenberger), 3e-9 (Kalman) of its initial size; S3 with the
-observed bit speed 1.9129 SSS against 1.9138 measured, RMS estimation error 0.29 rad/s.
+observed bit speed 1.9129 SSS against 1.9138 measured, RMS estimation error 0.29 rad/s;
+the engine's RK4 at a fixed step from a wound-up pipe against Radau: the errors of the former
+hand-coded RK4 loop over the compiled parts (softtorque 2.06e-8/8.42e-6, ztorque
+1.19e-10/8.39e-7, pi 4.01e-8/2.43e-5, bit/top, relative to the range).
 """
+import dataclasses
 import functools
 import math
 
@@ -18,15 +26,26 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+import closed_forms as cf
 import reference as ref
 import reference_field as rf
-from stickslip.control import parts as cp
 from stickslip.control import field as fc
 from stickslip.control import observer as ob
+from stickslip.control.controllers import FieldLaw, get_strategy
+from stickslip.core.simulation import Cases, SimSettings, prepare, record_cases
+from stickslip.engine.kernel import CHANNELS
+from stickslip.engine.linearize import loop_rates
+from stickslip.engine.system import system_for
+from stickslip.models.linear import jacobian_rows
 from stickslip.models.modes import continuum_frequencies, natural_frequencies
 from stickslip.models.parameters import DrillString, Parameters
 from stickslip.models.strings import Chain
-from stickslip.validation import ControllerError, InputError
+from stickslip.models.systems import equilibrium
+from stickslip.parts.controllers import field_part
+from stickslip.parts.controllers.pi import DEFAULT_TORQUE_LIMIT, NORCE_STIFF_KP_FACTOR, StiffPI
+from stickslip.parts.controllers.softtorque import SoftTorque, SoftTorqueController
+from stickslip.parts.controllers.ztorque import NORCE_ZTORQUE, ZTorque
+from stickslip.validation import ControllerError, InputError, NoEquilibriumError
 
 PARAMS = Parameters()
 S = PARAMS.string
@@ -64,29 +83,29 @@ def test_overrides_win():
 
 
 def test_stiff_pi_rule():
-    r = fc.StiffPI.rule(IMP)
+    r = StiffPI.rule(IMP)
     assert (r.kp, r.ki) == (pytest.approx(100 * IMP.zeta), pytest.approx(5 * 9.58))
-    assert r.torque_limit == 50e3
-    n = fc.StiffPI.rule(IMP, kp_factor=fc.NORCE_STIFF_KP_FACTOR)
+    assert r.torque_limit == DEFAULT_TORQUE_LIMIT == 50e3
+    n = StiffPI.rule(IMP, kp_factor=NORCE_STIFF_KP_FACTOR)
     assert n.kp == pytest.approx(50 * IMP.zeta)
 
 
 def test_softtorque_rule_cancels_the_reactance_at_fc():
-    r = fc.SoftTorque.rule(IMP)
+    r = SoftTorque.rule(IMP)
     wc = 2 * math.pi * IMP.f_c
     assert r.kp == pytest.approx(4 * IMP.zeta, rel=1e-15)
     assert r.ki == pytest.approx(wc ** 2 * 9.58, rel=1e-15)
-    c = fc.SoftTorque.rule(IMP, compensation=0.3)
+    c = SoftTorque.rule(IMP, compensation=0.3)
     assert c.inertia_comp == pytest.approx(0.3 * 9.58, rel=1e-15)
     assert c.ki == pytest.approx(wc ** 2 * (9.58 - 0.3 * 9.58), rel=1e-14)
 
 
 def test_ztorque_rule_is_the_stiff_inner_loop_and_drillpyze_filters():
-    z = fc.ZTorque.rule(IMP)
-    s = fc.StiffPI.rule(IMP)
+    z = ZTorque.rule(IMP)
+    s = StiffPI.rule(IMP)
     assert (z.kp, z.ki, z.zeta) == (s.kp, s.ki, IMP.zeta)
     assert (z.high_pass, z.low_pass, z.speed_filter, z.impedance_factor) == (10.0, 1e-3, 1e-3, 1.0)
-    n = fc.ZTorque.rule(IMP, **fc.NORCE_ZTORQUE)
+    n = ZTorque.rule(IMP, **NORCE_ZTORQUE)
     assert (n.high_pass, n.low_pass, n.impedance_factor) == (20.0, 5e-3, 0.25)
 
 
@@ -96,7 +115,7 @@ def test_softtorque_reflects_exactly_0_6_at_fc():
     |R| = (4ζ − ζ)/(4ζ + ζ) = 3/5; with the compensation the inertia left is I − I_comp and
     Ki = ω_c² (I − I_comp): the same 3/5."""
     for k in (0.0, 0.4):
-        r = fc.SoftTorque.rule(IMP, compensation=k)
+        r = SoftTorque.rule(IMP, compensation=k)
         assert fc.reflection(r, IMP.zeta, IMP.f_c) == pytest.approx(0.6, abs=1e-12)
 
 
@@ -105,7 +124,7 @@ def test_softtorque_reflection_closed_form_away_from_fc(ratio):
     """R² = ((Kp − ζ)² + X²)/((Kp + ζ)² + X²), X = I ω − Ki/ω = I ω_c (r − 1/r), r = f/f_c."""
     big = fc.string_impedance(S)  # a heavier top-drive makes the reactance matter
     big = fc.StringImpedance(big.zeta, big.f_c, 2900.0)
-    r = fc.SoftTorque.rule(big)
+    r = SoftTorque.rule(big)
     x = 2900.0 * 2 * math.pi * big.f_c * (ratio - 1 / ratio)
     kp, z = 4 * big.zeta, big.zeta
     want = math.sqrt(((kp - z) ** 2 + x ** 2) / ((kp + z) ** 2 + x ** 2))
@@ -113,7 +132,7 @@ def test_softtorque_reflection_closed_form_away_from_fc(ratio):
 
 
 def test_stiff_pi_reflects_99_over_101_where_its_reactance_cancels():
-    r = fc.StiffPI.rule(IMP)
+    r = StiffPI.rule(IMP)
     f0 = math.sqrt(r.ki / r.inertia_top) / (2 * math.pi)
     assert fc.reflection(r, IMP.zeta, f0) == pytest.approx(99 / 101, abs=1e-12)
 
@@ -146,7 +165,7 @@ def _top_drive_response(rule, f):
 
 @pytest.mark.parametrize("name,options", [("pi", {}), ("softtorque", {}),
                                           ("softtorque", {"compensation": 0.5}),
-                                          ("ztorque", {}), ("ztorque", fc.NORCE_ZTORQUE)])
+                                          ("ztorque", {}), ("ztorque", NORCE_ZTORQUE)])
 def test_impedance_is_that_of_the_time_domain_law(name, options):
     rule = fc.make_rule(name, IMP, **options)
     f = np.array([1e-3, 0.03, IMP.f_c, 1.0, 50.0])
@@ -158,8 +177,8 @@ def test_ztorque_matches_the_pipe_in_its_band():
     """With a stiff inner loop (C ≫ ζ), unit filters and factor 1, Z → C/(1 + C/ζ) ≈ ζ in the
     pass band: |R| ≈ ζ/(Kp) there, (1 − 1/101)/… small; at f ≪ 1/(2π T_hp) the torque
     feedback is filtered out and the top-drive reflects like the stiff PI."""
-    z = fc.ZTorque.rule(IMP)
-    s = fc.StiffPI.rule(IMP)
+    z = ZTorque.rule(IMP)
+    s = StiffPI.rule(IMP)
     mid = fc.reflection(z, IMP.zeta, 1.0)
     assert mid < 0.02
     assert fc.reflection(z, IMP.zeta, 1e-5) == pytest.approx(fc.reflection(s, IMP.zeta, 1e-5),
@@ -171,13 +190,13 @@ def test_ztorque_matches_the_pipe_in_its_band():
 @pytest.mark.parametrize("value", [0.0, -1.0])
 def test_filter_time_constants_must_be_positive(field, value):
     with pytest.raises(ControllerError, match=field) as e:
-        fc.ZTorque.rule(IMP, **{field: value})
+        ZTorque.rule(IMP, **{field: value})
     assert "\n" not in str(e.value)
 
 
 @pytest.mark.parametrize("value", [0.0, -5.0])
 def test_torque_limit_must_be_positive(value):
-    for name in fc.RULES:
+    for name in fc.rules():
         with pytest.raises(ControllerError, match="torque_limit must be > 0"):
             fc.make_rule(name, IMP, torque_limit=value)
 
@@ -187,20 +206,20 @@ def test_tuning_frequency_inside_zero_nyquist(f_c):
     with pytest.raises(ControllerError, match=r"tuning_frequency must be in \(0, 25\) Hz"):
         fc.check_tuning_frequency(f_c, dt=0.02)
     with pytest.raises(ControllerError, match="tuning_frequency"):
-        fc.SoftTorque.rule(fc.StringImpedance(IMP.zeta, f_c, 9.58), dt=0.02)
+        SoftTorque.rule(fc.StringImpedance(IMP.zeta, f_c, 9.58), dt=0.02)
     assert fc.check_tuning_frequency(24.9, dt=0.02) == 24.9
 
 
 def test_other_refusals_are_input_errors():
     with pytest.raises(ControllerError, match="compensation"):
-        fc.SoftTorque.rule(IMP, compensation=1.0)
+        SoftTorque.rule(IMP, compensation=1.0)
     with pytest.raises(InputError, match="controller must be one of"):
         fc.make_rule("zorque", IMP)
     with pytest.raises(ControllerError, match="pi: unknown option 'high_pass'; allowed: "
                                               "kp_factor, ki_per_inertia, torque_limit"):
         fc.make_rule("pi", IMP, high_pass=5.0)
     with pytest.raises(ControllerError, match="f must be"):
-        fc.reflection(fc.StiffPI.rule(IMP), IMP.zeta, [0.0, 1.0])
+        fc.reflection(StiffPI.rule(IMP), IMP.zeta, [0.0, 1.0])
     with pytest.raises(ControllerError, match="observer_poles"):
         ob.design_luenberger(ob.string_model(Chain.from_lumped(S)), poles=[-1, -2, -3, 0.5])
     assert issubclass(ControllerError, ValueError)
@@ -336,6 +355,11 @@ def test_s3_with_the_observed_bit_speed_at_stick_slip():
 
 
 # --- compiled parts -------------------------------------------------------------------------
+# The controllers' and the observer's compiled records are evaluated through the engine's own
+# right-hand side (stickslip.engine.linearize.loop_rates: the loop's rates at given states,
+# with the motor torque, weight-on-bit and bit torque of each row) and checked against numpy
+# versions of the same formulas. State of the lumped loop: (th0, thb, w0, wb, controller
+# states, estimator states), angles as deviations from w_ref t.
 RNG = np.random.default_rng(12)
 
 
@@ -343,114 +367,170 @@ def _sat(t, tmax):
     return np.clip(t, -tmax, tmax)
 
 
+def _lumped(i0):
+    """The study's string with top-drive inertia ``i0``."""
+    return Parameters(string=DrillString(inertia_top=float(i0)))
+
+
+def _pipe(z):
+    return S.stiffness * (z[:, 0] - z[:, 1]) + S.damping * (z[:, 2] - z[:, 3])
+
+
 @pytest.mark.parametrize("tmax", [math.inf, 2000.0])
 def test_compiled_pi_and_softtorque(tmax):
-    for _ in range(20):
-        kp, ki, i0 = RNG.uniform(1, 1e4), RNG.uniform(0, 1e3), RNG.uniform(1, 100)
-        ic = RNG.uniform(0, 0.9) * i0
-        wr, wt, tp, q = RNG.normal(size=4) * [10, 10, 5e3, 1]
-        x, dx = np.array([q]), np.zeros(1)
-        t = cp.field_torque(cp.CTRL_PI, np.array([kp, ki, tmax]), wr, wt, tp, x, dx)
-        assert t == pytest.approx(_sat(kp * (wr - wt) + ki * q, tmax), rel=1e-14)
-        assert dx[0] == wr - wt
-        t = cp.field_torque(cp.CTRL_SOFTTORQUE, np.array([kp, ki, tmax, i0, ic]), wr, wt,
-                            tp, x, dx)
-        # the motor gives P + I_comp w0' with I0 w0' = T − tpipe: solve that pair (numpy)
-        p = kp * (wr - wt) + ki * q
-        sol = np.linalg.solve([[1.0, -ic], [-1.0, i0]], [p, -tp])   # (T, w0')
-        assert t == pytest.approx(_sat(sol[0], tmax), rel=1e-12, abs=1e-9)
+    """PI: T = sat(Kp e + Ki q), q' = e, node 0 driven by T (20 random gains, one batch);
+    SoftTorque: the motor gives P + I_comp w0' with I0 w0' = T − T_pipe, solved (numpy) for
+    20 random rules (gains, compensation, top-drive inertia)."""
+    k = 20
+    kp, ki = RNG.uniform(1, 1e4, k), RNG.uniform(0, 1e3, k)
+    wr = RNG.uniform(1, 20, k)
+    z = RNG.normal(size=(k, 5)) * [1, 1, 10, 10, 1]
+    law = FieldLaw("pi", {"torque_limit": tmax}, np.c_[kp, ki])
+    dz, out = loop_rates(law, PARAMS, wr, 245.0, z)
+    e = wr - z[:, 2]
+    np.testing.assert_allclose(out[:, 0], _sat(kp * e + ki * z[:, 4], tmax), rtol=1e-14)
+    np.testing.assert_array_equal(dz[:, 4], e)
+    np.testing.assert_allclose(dz[:, 2], (out[:, 0] - _pipe(z)) / S.inertia_top, rtol=1e-12,
+                               atol=1e-12 * np.abs(_pipe(z)).max() / S.inertia_top)
+    if tmax < math.inf:
+        assert np.any(np.abs(out[:, 0]) == tmax)            # the limit is exercised
+        assert np.any(np.abs(out[:, 0]) < tmax)
+    for _ in range(k):
+        i0 = RNG.uniform(1, 100)
+        opts = {"kp_factor": RNG.uniform(0.1, 30), "compensation": RNG.uniform(0, 0.9),
+                "f_c": RNG.uniform(0.01, 1.0), "torque_limit": tmax}
+        params = _lumped(i0)
+        law = FieldLaw("softtorque", opts)
+        r = law.rules(params)[0]
+        assert r.inertia_top == i0 and r.inertia_comp == pytest.approx(opts["compensation"] * i0)
+        z = RNG.normal(size=(1, 5)) * [1, 1, 10, 10, 1]
+        wr = RNG.uniform(1, 20)
+        dz, out = loop_rates(law, params, wr, 245.0, z)
+        tp = _pipe(z)[0]
+        p = r.kp * (wr - z[0, 2]) + r.ki * z[0, 4]
+        sol = np.linalg.solve([[1.0, -r.inertia_comp], [-1.0, i0]], [p, -tp])   # (T, w0')
+        assert out[0, 0] == pytest.approx(_sat(sol[0], tmax), rel=1e-12, abs=1e-9)
+        assert dz[0, 4] == wr - z[0, 2]
+        if abs(sol[0]) < tmax:   # unsaturated: the top-drive accelerates as solved
+            assert dz[0, 2] == pytest.approx(sol[1], rel=1e-9, abs=1e-9 * abs(tp) / i0)
 
 
 def test_compiled_ztorque():
+    """e = w_ref − w_f − (g/ζ)(y_lp − y_hp), q' = e, w_f' = (w0 − w_f)/T_w,
+    y_lp' = (T_pipe − y_lp)/T_lp, y_hp' = (y_lp − y_hp)/T_hp, T = sat(Kp e + Ki q), for 20
+    random rules (gains, ζ, filters, factor, with and without a limit) and states."""
     for _ in range(20):
-        c = np.array([RNG.uniform(1, 1e4), RNG.uniform(0, 1e3), RNG.choice([np.inf, 3e3]),
-                      1 / RNG.uniform(10, 1e3), 1 / RNG.uniform(1, 20), 1 / RNG.uniform(1e-3, 1e-2),
-                      1 / RNG.uniform(1e-3, 1e-2)])
-        x = RNG.normal(size=4) * [1, 10, 5e3, 5e3]
-        wr, wt, tp = RNG.normal(size=3) * [10, 10, 5e3]
-        dx = np.zeros(4)
-        t = cp.field_torque(cp.CTRL_ZTORQUE, c, wr, wt, tp, x, dx)
-        e = wr - x[1] - c[3] * (x[2] - x[3])
-        np.testing.assert_allclose(dx, [e, (wt - x[1]) * c[6], (tp - x[2]) * c[5],
-                                        (x[2] - x[3]) * c[4]], rtol=1e-13)
-        assert t == pytest.approx(_sat(c[0] * e + c[1] * x[0], c[2]), rel=1e-13)
-    assert math.isnan(cp.field_torque(9, c, 0.0, 0.0, 0.0, x, dx))
+        opts = {"kp_factor": RNG.uniform(0.01, 30), "ki_per_inertia": RNG.uniform(0, 100),
+                "torque_limit": RNG.choice([math.inf, 3e3]), "zeta": RNG.uniform(10, 1e3),
+                "impedance_factor": RNG.uniform(0.1, 3), "high_pass": RNG.uniform(1, 20),
+                "low_pass": RNG.uniform(1e-3, 1e-2), "speed_filter": RNG.uniform(1e-3, 1e-2)}
+        law = FieldLaw("ztorque", opts)
+        r = law.rules(PARAMS)[0]
+        assert (r.zeta, r.high_pass, r.impedance_factor) == (opts["zeta"], opts["high_pass"],
+                                                             opts["impedance_factor"])
+        z = np.zeros((1, 8))
+        z[0, :4] = RNG.normal(size=4) * [1, 1, 10, 10]
+        z[0, 4:] = RNG.normal(size=4) * [1, 10, 5e3, 5e3]
+        wr = RNG.normal() * 10
+        dz, out = loop_rates(law, PARAMS, wr, 245.0, z)
+        x, tp = z[0, 4:], _pipe(z)[0]
+        e = wr - x[1] - r.impedance_factor / r.zeta * (x[2] - x[3])
+        np.testing.assert_allclose(dz[0, 4:], [e, (z[0, 2] - x[1]) / r.speed_filter,
+                                               (tp - x[2]) / r.low_pass,
+                                               (x[2] - x[3]) / r.high_pass], rtol=1e-12)
+        assert out[0, 0] == pytest.approx(_sat(r.kp * e + r.ki * x[0], r.torque_limit),
+                                          rel=1e-12)
+    with pytest.raises(InputError, match="controller must be one of pi, softtorque, ztorque"):
+        FieldLaw("zorque", {})
 
 
 def test_pack_layouts():
-    z = fc.ZTorque.rule(IMP, torque_limit=4e4)
-    np.testing.assert_array_equal(cp.pack(z), [z.kp, z.ki, 4e4, 1 / IMP.zeta, 0.1, 1e3, 1e3])
-    s = fc.SoftTorque.rule(IMP, compensation=0.25)
-    np.testing.assert_array_equal(cp.pack(s), [s.kp, s.ki, 50e3, 9.58, 0.25 * 9.58])
-    p = fc.StiffPI.rule(IMP, torque_limit=None)
-    np.testing.assert_array_equal(cp.pack(p), [p.kp, p.ki, np.inf])
-    assert [cp.n_states(r) for r in (p, s, z)] == [1, 1, 4]
-    assert [cp.pack(r).size for r in (p, s, z)] == [cp.NCP[cp.kind_of(r)] for r in (p, s, z)]
+    """The compiled records' numbers, by name, and the controllers' states in the loop's
+    state (after the 2n node coordinates)."""
+    z = ZTorque.rule(IMP, torque_limit=4e4)
+    s = SoftTorque.rule(IMP, compensation=0.25)
+    p = StiffPI.rule(IMP, torque_limit=None)
+    laws = {"ztorque": FieldLaw("ztorque", {"torque_limit": 4e4}),
+            "softtorque": FieldLaw("softtorque", {"compensation": 0.25}),
+            "pi": FieldLaw("pi", {"torque_limit": None})}
+    vals, states = {}, {}
+    for name, law in laws.items():
+        system = system_for(law, PARAMS)
+        vals[name] = system.top.values(1, layout=system.layout())
+        states[name] = system.layout()["top"]
+    assert vals["ztorque"] == {"kp": z.kp, "ki": z.ki, "tmax": 4e4, "g_zeta": 1 / IMP.zeta,
+                               "inv_hp": 0.1, "inv_lp": 1e3, "inv_w": 1e3, "x0": 4}
+    assert vals["softtorque"] == {"kp": s.kp, "ki": s.ki, "tmax": 50e3, "i0": 9.58,
+                                  "ic": 0.25 * 9.58, "x0": 4}
+    assert vals["pi"] == {"kp": p.kp, "ki": p.ki, "tmax": np.inf, "x0": 4}
+    assert [states[k] for k in ("pi", "softtorque", "ztorque")] == [(4, 5), (4, 5), (4, 8)]
+    assert [len(field_part(laws[k], PARAMS).states) for k in ("pi", "softtorque", "ztorque")] \
+        == [1, 1, 4]
 
 
 def test_engine_views_slice_the_case_state():
-    """field_control / observer_part read z[n] and z[2n:], write dz[2n:], touch nothing else."""
-    n = 3
-    rule = fc.ZTorque.rule(IMP)
-    c = cp.pack(rule)
-    z = RNG.normal(size=2 * n + 4)
-    dz = np.full(2 * n + 4, 7.0)
-    t = cp.field_control(cp.CTRL_ZTORQUE, c, 6.0, z, n, 123.0, dz)
-    dx = np.zeros(4)
-    assert t == cp.field_torque(cp.CTRL_ZTORQUE, c, 6.0, z[n], 123.0, z[2 * n:], dx)
-    np.testing.assert_array_equal(dz[2 * n:], dx)
-    np.testing.assert_array_equal(dz[:2 * n], 7.0)
-    o = ob.design_observer(Chain.from_lumped(S))
-    z = RNG.normal(size=8)
-    dz = np.full(8, 7.0)
-    cp.observer_part(cp.pack_observer(o), z, 2, dz, 55.0, 66.0)
-    np.testing.assert_allclose(dz[4:], o.rhs(z[4:], 55.0, [z[2], 66.0]), rtol=1e-12)
-    np.testing.assert_array_equal(dz[:4], 7.0)
-    s = fc.SoftTorque.rule(IMP, compensation=0.5)
-    assert cp.pack(s, node0_inertia=12.0)[3] == 12.0
+    """On the 5 km chain (n nodes) the controller reads the top-drive speed z[n] and the
+    surface pipe torque, and writes its rates to z[2n:]; the observer's rates (lumped
+    string, engine scaling) are F x̂ + B T + L (w0, T_pipe) over z[4:]; SoftTorque solves
+    node 0's balance with the node-0 inertia the engine integrates (refused below I_comp)."""
+    chain = LAND.chain()
+    n = chain.inertia.size
+    law = FieldLaw("ztorque", {"torque_limit": None})
+    r = law.rules(LAND)[0]
+    z = RNG.normal(size=(1, 2 * n + 4))
+    z[0, 2 * n:] *= [1, 1, 1e4, 1e4]
+    dz, out = loop_rates(law, LAND, 6.0, 123.0, z)
+    x = z[0, 2 * n:]
+    tp = chain.stiffness[0] * (z[0, 0] - z[0, 1]) + chain.damping[0] * (z[0, n] - z[0, n + 1])
+    e = 6.0 - x[1] - r.impedance_factor / r.zeta * (x[2] - x[3])
+    np.testing.assert_allclose(dz[0, 2 * n:], [e, (z[0, n] - x[1]) / r.speed_filter,
+                                               (tp - x[2]) / r.low_pass,
+                                               (x[2] - x[3]) / r.high_pass], rtol=1e-12)
+    assert out[0, 0] == pytest.approx(r.kp * e + r.ki * x[0], rel=1e-12)
+    np.testing.assert_allclose(dz[0, :n], z[0, n:2 * n] - 6.0, rtol=1e-15)
+    o = ob.engine_observer(Chain.from_lumped(S))
+    law = get_strategy("s3-observed").law({"kP": 100.0, "kD": 10.0, "kW": 10.0})
+    z = RNG.normal(size=(1, 8))
+    dz, out = loop_rates(law, PARAMS, 6.0, 245.0, z)
+    np.testing.assert_allclose(dz[0, 4:], o.rhs(z[0, 4:], out[0, 0], [z[0, 2], _pipe(z)[0]]),
+                               rtol=1e-12)
+    s = SoftTorque.rule(IMP, compensation=0.5)
+    lay = {"top": (4, 5)}
+    assert SoftTorqueController([s], node0_inertia=12.0).values(1, layout=lay)["i0"] == 12.0
     with pytest.raises(ValueError, match="node0_inertia"):
-        cp.pack(s, node0_inertia=4.0)
+        SoftTorqueController([s], node0_inertia=4.0).values(1, layout=lay)
 
 
 def test_compiled_observer_update_and_estimates():
-    o = ob.design_observer(LAND.string.chain(), "kalman")
+    """The observer on the 5 km chain (the engine's Kalman design, its scaling) under S4:
+    its rates F x̂ + B T + L (w0, T_pipe), and the estimates the law and the actuator read:
+    the bit speed x̂[2n − 2] and the bit angle th0 − Σ of the estimated twists."""
+    chain = LAND.chain()
+    n = chain.inertia.size
+    o = ob.engine_observer(chain)
+    assert o.method == "kalman"
     m = o.F.shape[0]
-    co = cp.pack_observer(o)
-    xh = RNG.normal(size=m)
-    dx = np.zeros(m)
-    cp.observer_update(co, m, xh, dx, 1234.0, 5.0, 6789.0)
-    want = o.rhs(xh, 1234.0, [5.0, 6789.0])
-    np.testing.assert_allclose(dx, want, rtol=1e-10, atol=1e-10 * np.max(np.abs(want)))
-    n = m // 2
-    assert cp.observed_bit_speed(xh, n) == xh[o.model.bit_speed_index]
-    assert cp.observed_bit_angle(0.3, xh, n) == pytest.approx(0.3 - xh[:n - 1].sum(), rel=1e-12)
-
-
-def _parts_rk4(rule, rpm, wob, duration, dt, y0):
-    """The lumped loop with the compiled controller part, classical RK4 at step dt, bit law
-    from tests/reference.py; returns (t, bit speed, top speed)."""
-    m = ref.model_from(PARAMS)
-    kind, c, ns = cp.kind_of(rule), cp.pack(rule), cp.n_states(rule)
-    wr = rpm * ref.RPM
-
-    def f(y):
-        tp = m.k * (y[0] - y[1]) + m.c * (y[2] - y[3])
-        dx = np.zeros(ns)
-        t = cp.field_torque(kind, c, wr, y[2], tp, y[4:], dx)
-        return np.concatenate([[y[2], y[3], (t - tp) / m.I0, (m.torque(y[3], wob) + tp) / m.I],
-                               dx])
-    y = np.array(y0, dtype=float)
-    n = int(round(duration / dt))
-    out = np.empty((n + 1, 2))
-    out[0] = y[3], y[2]
-    for i in range(n):
-        k1 = f(y)
-        k2 = f(y + 0.5 * dt * k1)
-        k3 = f(y + 0.5 * dt * k2)
-        k4 = f(y + dt * k3)
-        y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        out[i + 1] = y[3], y[2]
-    return np.linspace(0, n * dt, n + 1), out[:, 0], out[:, 1]
+    g = {"kP1": 300.0, "kP2": 40.0, "kD1": 20.0, "kD2": 7.0, "kW": 0.05}
+    law = get_strategy("s4-observed").law(g)
+    wr, wob = 6.0, 123.0
+    z = RNG.normal(size=(1, 2 * n + m))
+    z[0, n:2 * n] += wr
+    z[0, 2 * n:] = RNG.normal(size=m)
+    z[0, 2 * n + n - 1:2 * n + 2 * n - 1] += wr    # estimated speeds near w_ref
+    dz, out = loop_rates(law, LAND, wr, wob, z)
+    xh = z[0, 2 * n:]
+    tp = chain.stiffness[0] * (z[0, 0] - z[0, 1]) + chain.damping[0] * (z[0, n] - z[0, n + 1])
+    want = o.rhs(xh, out[0, 0], [z[0, n], tp])
+    np.testing.assert_allclose(dz[0, 2 * n:], want, rtol=1e-10,
+                               atol=1e-10 * np.max(np.abs(want)))
+    wb_hat = xh[o.model.bit_speed_index]
+    thb_hat = z[0, 0] - xh[:n - 1].sum()
+    t = (-g["kP1"] * z[0, 0] - g["kP2"] * thb_hat + g["kD1"] * (wr - z[0, n])
+         + g["kD2"] * (wr - wb_hat))
+    assert out[0, 0] == pytest.approx(t, rel=1e-12)
+    w = wob + g["kW"] * (wb_hat - wr)
+    assert abs(w / wob - 1) < 0.2                  # inside the actuator's limit
+    assert out[0, 1] == pytest.approx(w * 1e3, rel=1e-12)
 
 
 WOUND = 70.0  # rad of twist: 19 kN·m, past the law's 17.3 kN·m peak, so the bit slips at once
@@ -465,18 +545,30 @@ WOUND = 70.0  # rad of twist: 19 kN·m, past the law's 17.3 kN·m peak, so the b
     ("pi", {"torque_limit": 20e3}, 4.0, 1e-4, 2e-7, 1e-4)])
 def test_compiled_parts_in_a_loop_follow_the_reference(name, options, duration, dt, tol_bit,
                                                        tol_top):
-    """The parts in a plain RK4 loop against the Radau reference of the same closed loop
-    (60 RPM, 245 kN) from a wound-up pipe (the top-drive at w_ref, the bit at rest, the
-    filters at the pipe's torque): the bit's slip and the controller's answer to it. From rest
-    the soft loops take tens of seconds to break the bit free on the study's string."""
+    """The engine's RK4 at the fixed step dt (dt_max; recorded every step) against the Radau
+    reference of the same closed loop (60 RPM, 245 kN) from a wound-up pipe (the top-drive
+    at w_ref, the bit at rest, the filters at the pipe's torque): the bit's slip and the
+    controller's answer to it. From rest the soft loops take tens of seconds to break the
+    bit free on the study's string."""
     rule = fc.make_rule(name, IMP, **options)
+    law = FieldLaw(name, options)
+    assert law.rules(PARAMS) == [rule]
     wr = 60.0 * ref.RPM
-    y0 = np.zeros(4 + cp.n_states(rule))
+    y0 = np.zeros(4 + len(field_part(law, PARAMS).states))
     y0[[0, 2]] = WOUND, wr
     if name == "ztorque":
         tpipe = S.stiffness * WOUND + S.damping * wr
         y0[5:8] = wr, tpipe, tpipe
-    t, wb, wt = _parts_rk4(rule, 60.0, 245.0, duration, dt, y0)
+    st = SimSettings(duration=duration, integrator="rk4", dt_max=dt, early_exit=False)
+    cases = prepare(60.0, 245.0, control=law, settings=st)
+    (idx, prep), = cases.groups
+    assert prep.dt[0] == dt            # the step is dt_max, below the stable step's bound
+    cases = Cases([(idx, dataclasses.replace(prep, z0=y0[None, :]))], 1)
+    rc, t = cases.recording(duration, dt)
+    assert rc.dt[0] == pytest.approx(dt, rel=1e-12)
+    *_, rec = record_cases(rc, st, t.size, workers=1)
+    wb = rec[0, :, CHANNELS.index("bit_speed")]
+    wt = rec[0, :, CHANNELS.index("top_speed")]
     sol = rf.solve(rf.loop_from_rule(ref.model_from(PARAMS), rule), 60.0, 245.0,
                    duration=duration, y0=y0)
     s = sol.series(t)
@@ -495,7 +587,7 @@ def test_reference_pi_is_the_study_pd_law():
     kP1 = Ki, kD1 = Kp. Two independent implementations (integrator state, Radau; angle,
     DOP853) at a stick-slip point."""
     m = ref.model_from(PARAMS)
-    pi = fc.StiffPI(kp=500.0, ki=2e3, inertia_top=m.I0, torque_limit=None)
+    pi = StiffPI(kp=500.0, ki=2e3, inertia_top=m.I0, torque_limit=None)
     a = rf.solve(rf.loop_from_rule(m, pi), 60.0, 245.0, duration=DURATION)
     b = ref.solve(ref.Model(m.I, m.I0, m.k, m.c, m.torque, ref.Control(kP1=2e3, kD1=500.0)),
                   60.0, 245.0, duration=DURATION)
@@ -509,7 +601,7 @@ def test_reference_pi_is_the_study_pd_law():
 def test_reference_inertia_compensation_is_a_lighter_top_drive():
     """Unsaturated, SoftTorque with I_comp is the PI on a top-drive of inertia I0 − I_comp."""
     m = ref.model_from(PARAMS)
-    st = fc.SoftTorque.rule(IMP, compensation=0.3, torque_limit=None)
+    st = SoftTorque.rule(IMP, compensation=0.3, torque_limit=None)
     a = rf.solve(rf.loop_from_rule(m, st), 60.0, 245.0, duration=DURATION)
     light = ref.Model(m.I, m.I0 - st.inertia_comp, m.k, m.c, m.torque)
     b = rf.solve(rf.FieldLoop(light, "pi", st.kp, st.ki), 60.0, 245.0, duration=DURATION)
@@ -530,7 +622,7 @@ def test_reference_stiff_pi_approaches_imposed_speed():
     m = ref.model_from(PARAMS)
     d = []
     for f in (100.0, 1000.0):
-        r = fc.StiffPI.rule(IMP, kp_factor=f, torque_limit=None)
+        r = StiffPI.rule(IMP, kp_factor=f, torque_limit=None)
         d.append(rf.solve(rf.loop_from_rule(m, r), 60.0, 245.0, duration=DURATION).sss()
                  - _imposed_sss())
     assert _imposed_sss() > 1.5
@@ -542,7 +634,7 @@ def test_reference_stiff_pi_approaches_imposed_speed():
 def test_reflection_figure(tmp_path):
     from stickslip.plotting.field import plot_reflection
     path = tmp_path / "r.png"
-    rules = {n: fc.make_rule(n, IMP) for n in fc.RULES}
+    rules = {n: fc.make_rule(n, IMP) for n in fc.rules()}
     plot_reflection(rules, IMP.zeta, IMP.f_c, path=path)
     assert path.stat().st_size > 10_000
     assert [p.name for p in tmp_path.iterdir()] == ["r.png"]
@@ -551,7 +643,8 @@ def test_reflection_figure(tmp_path):
 def test_computation_does_not_import_plotting():
     import subprocess
     import sys
-    code = ("import sys, stickslip.control.field, stickslip.control.observer, stickslip.control.parts;"
+    code = ("import sys, stickslip.control.field, stickslip.control.observer, stickslip.parts, "
+            "stickslip.engine.linearize, stickslip.models.linear;"
             "sys.exit('matplotlib' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
@@ -561,7 +654,7 @@ def _steady(rule, rpm, wob):
     m = ref.model_from(PARAMS)
     wr = rpm * ref.RPM
     tau = -PARAMS.bit_rock.torque(wr, wob)
-    y = np.concatenate([[tau / m.k, 0.0, wr, wr], fc.steady_states(rule, tau)])
+    y = np.concatenate([[tau / m.k, 0.0, wr, wr], cf.field_steady_states(rule, tau)])
     if rule.kind == "ztorque":
         y[5] = wr          # w_f is returned as its deviation from w_ref
     return m, wr, y
@@ -572,18 +665,36 @@ RULE_CASES = [("pi", {}), ("softtorque", {"compensation": 0.4}), ("ztorque", {})
 
 @pytest.mark.parametrize("name,options", RULE_CASES)
 def test_steady_states_balance_the_reference(name, options):
+    """The closed form's steady states (tests/closed_forms.field_steady_states) balance the
+    reference's right-hand side at 100 RPM; the package's generic equilibrium
+    (models.systems.equilibrium, Newton on the engine's rates) is the closed form's and
+    balances the reference too (at t = 0 deviation and absolute angles agree)."""
     rule = fc.make_rule(name, IMP, **options)
     m, wr, y = _steady(rule, 100.0, 245.0)
-    f = rf._Rhs(rf.loop_from_rule(m, rule), wr, 245.0)(0.0, y)
+    ref_rhs = rf._Rhs(rf.loop_from_rule(m, rule), wr, 245.0)
+    f = ref_rhs(0.0, y)
     np.testing.assert_allclose(f[:2], [wr, wr], rtol=1e-15)
     scale = np.abs(y[4:]).max()
+    assert np.max(np.abs(f[2:])) < 1e-12 * scale
+    law = FieldLaw(name, options)
+    assert law.rules(PARAMS) == [rule]
+    got = equilibrium(law, PARAMS, wr, 245.0)
+    want = cf.field_equilibrium(Chain.from_lumped(S), rule, PARAMS.bit_rock.torque(wr, 245.0),
+                                wr)
+    # measured 0 for all three (bit for bit: Newton on the affine tangent loop)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=0)
+    f = ref_rhs(0.0, got)
+    np.testing.assert_allclose(f[:2], [wr, wr], rtol=1e-15)
     assert np.max(np.abs(f[2:])) < 1e-12 * scale
 
 
 @pytest.mark.parametrize("name,options", RULE_CASES)
 def test_loop_jacobian_eigenvalues_are_the_reference_rhs(name, options):
     """Central differences of the reference's right-hand side (absolute angles: one extra
-    eigenvalue 0, the rigid turn) against the Jacobian in twist coordinates, at 60 RPM."""
+    eigenvalue 0, the rigid turn) against the closed-form Jacobian in twist coordinates
+    (tests/closed_forms.field_loop_jacobian), at 60 RPM; the package's generic Jacobian
+    (models.linear.jacobian_rows: the bit angle relative to the top-drive's, speeds,
+    states) is the closed form's in those coordinates."""
     rule = fc.make_rule(name, IMP, **options)
     m, wr, y = _steady(rule, 60.0, 245.0)
     f = rf._Rhs(rf.loop_from_rule(m, rule), wr, 245.0)
@@ -593,11 +704,19 @@ def test_loop_jacobian_eigenvalues_are_the_reference_rhs(name, options):
         dy = np.zeros(y.size)
         dy[i] = h
         jac[:, i] = (f(0.0, y + dy) - f(0.0, y - dy)) / (2 * h)
-    lam = fc.loop_jacobian(Chain.from_lumped(S), rule, PARAMS.bit_rock.slope(wr, 245.0))
+    lam = cf.field_loop_jacobian(Chain.from_lumped(S), rule, PARAMS.bit_rock.slope(wr, 245.0))
     want = np.sort_complex(np.linalg.eigvals(jac))
     got = np.sort_complex(np.concatenate([np.linalg.eigvals(lam), [0.0]]))
     # measured 2.0e-10 (relative, absolute below 1): the central differences' error
     assert np.max(np.abs(got - want) / np.maximum(np.abs(want), 1.0)) < 1e-9
+    gen = jacobian_rows(PARAMS, FieldLaw(name, options), wr, 245.0)
+    t = cf.twist_coordinates(2, lam.shape[0] - 3)
+    closed = np.linalg.solve(t, lam @ t)
+    # measured 9.4e-12 for all three (entry by entry, relative to the largest entry of its
+    # row; 3.1e-11 relative to the entry itself): the central differences' rounding
+    err = np.abs(gen - closed) / np.abs(closed).max(axis=1, keepdims=True)
+    assert err.max() < 1e-9
+    np.testing.assert_array_equal(gen == 0, closed == 0)   # the same structure
 
 
 # measured max |δ − expm(J t) δ0| / max |δ| over 30 s at ε = 1e-4: pi 2.8e-3, softtorque
@@ -611,7 +730,7 @@ def test_small_perturbations_follow_the_linearisation(name, options, tol):
     first order in ε."""
     rule = fc.make_rule(name, IMP, **options)
     m, wr, y = _steady(rule, 60.0, 245.0)
-    jac = fc.loop_jacobian(Chain.from_lumped(S), rule, PARAMS.bit_rock.slope(wr, 245.0))
+    jac = cf.field_loop_jacobian(Chain.from_lumped(S), rule, PARAMS.bit_rock.slope(wr, 245.0))
     assert np.max(np.linalg.eigvals(jac).real) > 0.03
     t = np.linspace(0, 30, 61)
     errs = []
@@ -629,11 +748,24 @@ def test_small_perturbations_follow_the_linearisation(name, options, tol):
 
 
 def test_no_steady_rotation_without_integral_action_or_past_the_limit():
-    from stickslip.validation import NoEquilibriumError
+    """The closed form refuses by name; the generic equilibrium has NaN rows there (and a
+    finite one just inside the limit), and init=steady is refused."""
     with pytest.raises(NoEquilibriumError, match="ki"):
-        fc.steady_states(fc.StiffPI(kp=1e3, ki=0.0, inertia_top=9.58), 5e3)
+        cf.field_steady_states(StiffPI(kp=1e3, ki=0.0, inertia_top=9.58), 5e3)
     with pytest.raises(NoEquilibriumError, match="torque_limit"):
-        fc.steady_states(fc.StiffPI.rule(IMP, torque_limit=4e3), 5e3)
+        cf.field_steady_states(StiffPI.rule(IMP, torque_limit=4e3), 5e3)
+    wr = 60.0 * ref.RPM
+    tau = -PARAMS.bit_rock.torque(wr, 245.0)            # 6.9 kN·m
+    for limit, finite in ((0.99 * tau, False), (1.01 * tau, True)):
+        z = equilibrium(FieldLaw("pi", {"torque_limit": limit}), PARAMS, wr, 245.0)
+        assert np.all(np.isfinite(z)) == finite and np.all(np.isnan(z)) != finite
+    z = equilibrium(FieldLaw("pi", {}, [[1e3, 0.0], [1e3, 10.0]]), PARAMS, [wr, wr],
+                    [245.0, 245.0])
+    assert np.all(np.isnan(z[0])) and np.all(np.isfinite(z[1]))
+    assert z[1, 4] == pytest.approx(tau / 10.0, rel=1e-9)
+    with pytest.raises(NoEquilibriumError, match="integral action"):
+        prepare(60.0, 245.0, control=FieldLaw("pi", {}, [[1e3, 0.0]]), init="steady",
+                settings=SimSettings(duration=1.0))
 
 
 @pytest.mark.parametrize("method", ["luenberger", "kalman"])
@@ -659,7 +791,7 @@ def test_observed_pd_jacobian_is_the_reference_rhs(method, law):
         dy = np.zeros(8)
         dy[i] = h
         jac[:, i] = (f(0.0, y + dy) - f(0.0, y - dy)) / (2 * h)
-    got = ob.observed_pd_jacobian(Chain.from_lumped(S), o, bit_slope=PARAMS.bit_rock.slope(wr, wob),
+    got = cf.observed_pd_jacobian(Chain.from_lumped(S), o, bit_slope=PARAMS.bit_rock.slope(wr, wob),
                                   bit_dwob=PARAMS.bit_rock.dtorque_dwob(wr, wob), **law)
     # measured 1.5e-10 of the largest entry (the central differences' error)
     assert np.max(np.abs(got - jac)) < 1e-9 * np.max(np.abs(jac))

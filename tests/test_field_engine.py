@@ -1,8 +1,12 @@
 """The field controllers (pi, softtorque, ztorque; issue 12) on the one engine: their time
 series and SSS against the independent scipy closed loops of tests/reference_field.py at
 stick-slip points, the engine's Jacobian (finite differences of its own right-hand side)
-against field_control's loop Jacobian, the early exits with controller states against full
-runs, a map, a linear map and a tune of pi with real numbers, and the CLI's bad input.
+and equilibrium against the closed forms on the lumped string and the 5 km chain, the early
+exits with controller states against full runs, a map, a linear map and a tune of pi with
+real numbers, and the CLI's bad input. The Jacobian's and the equilibrium's references are
+the closed forms of tests/closed_forms.py (formerly control.field.loop_jacobian and
+steady_states): the package builds both from the loop's compiled right-hand side
+(stickslip.engine.linearize), so these check that generic path.
 
 Measured errors (max over the recorded 0.01 s grid, relative to the channel's range; SSS
 absolute) at 60 RPM, 245 kN: pi from steady 5.5e-10 (bit), 3.9e-9 (top), SSS 2.7e-8; pi from
@@ -16,25 +20,20 @@ in the same way: pi 1.9e-4, 1.9e-2, 1.1e-5; limited 2.0e-3, 6.6e-2, 7.8e-6; soft
 NORCE's 4.5e-5, 9.1e-4, 7.6e-6 (the top-drive speed's range is small under a stiff loop,
 and its fast transients are what an L-stable step damps); tolerances ~3x those.
 """
-import math
-import sys
-
 import numpy as np
 import pytest
 
+import closed_forms as cf
 import reference as ref
 import reference_field as rf
 from stickslip import cli
-from stickslip.core import engine as E
-from stickslip.control import field as fc
-from stickslip.control import field_linear as FL
 from stickslip.control.controllers import get_strategy
-from stickslip.models.linear import max_real_eigenvalue
+from stickslip.models.linear import jacobian_rows
+from stickslip.models.systems import equilibrium
 from stickslip.sweeps.maps import run_map
 from stickslip.models.parameters import Parameters
 from stickslip.core.simulation import SimSettings, prepare, simulate, simulate_batch
 from stickslip.sweeps.tuning import tune
-from stickslip.validation import InputError
 
 P = Parameters()
 RPM, WOB = 60.0, 245.0
@@ -66,8 +65,9 @@ def test_engine_against_the_scipy_closed_loop(name, opts, init, duration, tol, i
     law = get_strategy(name).law(opts)
     st = SimSettings(duration=duration, integrator=integrator)
     r = simulate(RPM, WOB, control=law, init=init, settings=st)
-    _, ip, z0 = prepare(RPM, WOB, control=law, init=init, settings=st)
-    assert ip[0, E.I_METHOD] == {"rk4": E.METHOD_RK4, "imex": E.METHOD_IMEX}[integrator]
+    (_, prep), = prepare(RPM, WOB, control=law, init=init, settings=st).groups
+    assert prep.stepper.name == {"rk4": "rk4", "imex": "ars343"}[integrator]
+    z0 = prep.z0
     if init == "rest":
         assert not z0.any()
     sol = rf.solve(rf.loop_from_rule(ref.model_from(P), law.rules(P)[0]), RPM, WOB,
@@ -82,41 +82,50 @@ def test_engine_against_the_scipy_closed_loop(name, opts, init, duration, tol, i
         assert np.max(np.abs(r.series["top_torque"])) == pytest.approx(opts["torque_limit"])
 
 
-def _fd_jacobian(fp, ip, z, h=1e-6):
-    m = z.size
-    f0 = E.rhs_point(fp, ip, z)[:m]
-    J = np.zeros((m, m))
-    for j in range(m):
-        dz = h * max(1.0, abs(z[j]))
-        zp, zm = z.copy(), z.copy()
-        zp[j] += dz
-        zm[j] -= dz
-        J[:, j] = (E.rhs_point(fp, ip, zp)[:m] - E.rhs_point(fp, ip, zm)[:m]) / (2 * dz)
-    return f0, J
+LAND = Parameters.from_toml("examples/land_well_5km.toml")
 
 
 @pytest.mark.parametrize("name, opts", [("pi", {}), ("softtorque", {"compensation": 0.3}),
                                          ("ztorque", {})])
-@pytest.mark.parametrize("params", [P, Parameters.from_toml("examples/land_well_5km.toml")],
-                         ids=["lumped", "geometry"])
+@pytest.mark.parametrize("params", [P, LAND], ids=["lumped", "geometry"])
 def test_engine_jacobian_is_the_loop_jacobian(name, opts, params):
-    """At the rows' equilibrium the engine's right-hand side vanishes, and the eigenvalues
-    of its finite-difference Jacobian (2n + ns states) are field_control's loop Jacobian's
-    (twists, speeds, states) plus the rigid turn's 0."""
+    """At the prepared equilibrium (the closed form's, tests/closed_forms.field_equilibrium)
+    the engine's right-hand side with its own bit law vanishes; the eigenvalues of its
+    finite-difference Jacobian (2n + ns states) are the closed-form loop Jacobian's (twists,
+    speeds, states; tests/closed_forms.field_loop_jacobian at the node-0 inertia the engine
+    integrates) plus the rigid turn's 0; and the generic reduced Jacobian
+    (models.linear.jacobian_rows) is the closed form's in its coordinates."""
     law = get_strategy(name).law(opts)
-    w = np.array([RPM * ref.RPM])
-    fp, ip, _ = prepare(RPM, WOB, control=law, settings=SimSettings(duration=10.0))
-    n = params.chain().inertia.size
-    fp, ip, _ = prepare(RPM, WOB, control=law, params=params,
-                        settings=SimSettings(duration=10.0))
-    zeq = fp[0, E.chain_columns(n, law.n_states)["zeq"]]
-    f0, J = _fd_jacobian(fp[0], ip[0], zeq)
-    assert np.max(np.abs(f0)) < 1e-8 * max(1.0, np.max(np.abs(zeq)))
-    lj = FL.jacobians(law, params, law.rules(params), w, np.array([WOB]))[0]
+    w = RPM * ref.RPM
+    (_, prep), = prepare(RPM, WOB, control=law, params=params,
+                         settings=SimSettings(duration=10.0)).groups
+    chain = params.chain()
+    n = chain.inertia.size
+    rule = law.rules(params)[0]
+    zeq = prep.zeq
+    want = cf.field_equilibrium(chain, rule, params.bit_rock.torque(w, WOB), w)
+    # measured (entry by entry, relative) at most 1.3e-16 (lumped), 1.5e-15 (geometry)
+    np.testing.assert_allclose(zeq[0], want, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(equilibrium(law, params, w, WOB), zeq[0], rtol=1e-12, atol=0)
+    f0 = prep.lin.rates(zeq, [0], real=True)[0]
+    # measured at most 6.2e-16 (lumped), 1.4e-12 (geometry) of max(1, |zeq|)
+    assert np.max(np.abs(f0)) < 1e-10 * max(1.0, np.max(np.abs(zeq)))
+    J = prep.lin.jacobian(zeq)[0]
+    lj = cf.field_loop_jacobian(chain, rule, params.bit_rock.slope(w, WOB),
+                                node0_inertia=chain.inertia[0])
     ev = np.sort_complex(np.linalg.eigvals(J))
     want = np.sort_complex(np.concatenate([np.linalg.eigvals(lj), [0.0]]))
     scale = np.max(np.abs(want))
-    assert np.max(np.abs(ev - want)) < 1e-6 * scale
+    # measured at most 7.0e-12 (lumped softtorque), 2.1e-12 (geometry) of the largest |eig|
+    assert np.max(np.abs(ev - want)) < 1e-10 * scale
+    gen = jacobian_rows(params, law, w, WOB)
+    t = cf.twist_coordinates(n, law.n_states)
+    closed = np.linalg.solve(t, lj @ t)
+    # measured 9.4e-12 (lumped), 7.4e-14 (geometry), entry by entry relative to the largest
+    # entry of its row (with SoftTorque solving node 0 at the rule's I_TD instead of the
+    # chain's node-0 inertia, 2902.3 kg·m² against 2900, the geometry's would be 3.4e-4)
+    err = np.abs(gen - closed) / np.abs(closed).max(axis=1, keepdims=True)
+    assert err.max() < 1e-9
 
 
 @pytest.mark.parametrize("integrator", ["rk4", "imex"])
@@ -155,14 +164,15 @@ def test_map_of_softtorque_is_its_runs_and_the_linear_map_its_eigenvalues():
     assert np.nanmax(b.metrics["sss"]) > 0.2  # 0.237 at 60 RPM, 245 kN: growing stick-slip
     lin = run_map("ztorque", rpm, wob, method="linear", progress=False)
     law = get_strategy("ztorque").law({})
-    for i, w in enumerate(wob):
-        for j, r in enumerate(rpm):
-            fp, ip, _ = prepare(r, w, control=law, settings=st)
-            zeq = fp[0, E.chain_columns(2, 4)["zeq"]]
-            ev = np.linalg.eigvals(_fd_jacobian(fp[0], ip[0], zeq)[1])
-            ev = np.delete(ev, np.argmin(np.abs(ev)))
-            got = float(lin.max_real_eig[i, j])
-            assert got == pytest.approx(ev.real.max(), abs=1e-6 * np.abs(ev).max())
+    (idx, prep), = prepare(R.ravel(), W.ravel(), control=law, settings=st).groups
+    np.testing.assert_array_equal(idx, np.arange(4))
+    jac = prep.lin.jacobian(prep.zeq)        # the engine's, at each prepared equilibrium
+    for k, (i, j) in enumerate(np.ndindex(R.shape)):
+        ev = np.linalg.eigvals(jac[k])
+        ev = np.delete(ev, np.argmin(np.abs(ev)))
+        got = float(lin.max_real_eig[i, j])
+        # measured at most 5.4e-16 of the largest |eigenvalue|
+        assert got == pytest.approx(ev.real.max(), abs=1e-12 * np.abs(ev).max())
 
 
 def test_tune_pi_beats_the_stiff_pi_rule():

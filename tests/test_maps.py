@@ -1,8 +1,9 @@
 """Stability maps (issue 3): the nonlinear map against point-by-point simulations, the early
 exit against full-length runs, the linear map against the closed-form eigenvalues of the
-1-DOF model, the Jacobian against finite differences of the engine's right-hand side,
-independence of workers and chunking, the NetCDF round trip, plots, tuned-map integration and
-the CLI through a subprocess."""
+1-DOF model, the Jacobian against the closed forms (tests/closed_forms.py) and finite
+differences of the engine's right-hand side with the real bit law, independence of workers
+and chunking, the NetCDF round trip, plots, tuned-map integration and the CLI through a
+subprocess."""
 import json
 import subprocess
 import sys
@@ -12,12 +13,12 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from stickslip.core import engine as E
+from closed_forms import imposed_equilibrium, lumped_jacobian, two_dof_equilibrium
+from stickslip.engine.linearize import loop_rates
 from stickslip.sweeps import maps
 from stickslip.control.controllers import ControlLaw, get_strategy
 from stickslip.models.linear import jacobian_rows, max_real_eigenvalue
 from stickslip.sweeps.maps import DEFAULT_RPM, DEFAULT_WOB, MapResult, run_map
-from stickslip.core.cases import rows
 from stickslip.models.systems import RPM, ImposedSpeed, TwoDOF
 from stickslip.models.parameters import Parameters
 from stickslip.core.simulation import SimSettings, simulate
@@ -92,15 +93,8 @@ def test_result_independent_of_workers_and_chunking():
         assert run_map(rpm=RPM3, wob=WOB4, settings=SHORT, executor=ex).identical(ref)
 
 
-def test_whole_unfinished_grid_goes_through_the_engine_in_chunks(monkeypatch):
-    sizes = []
-    real = E.run_arrays
-
-    def spy(fp, *a, **kw):
-        sizes.append(fp.shape[0])
-        return real(fp, *a, **kw)
-
-    monkeypatch.setattr(E, "run_arrays", spy)
+def test_whole_unfinished_grid_goes_through_the_engine_in_chunks(case_counter):
+    sizes = case_counter  # the engine's run (stickslip.engine.run.run): cases per call
     run_map(rpm=RPM3, wob=WOB4, settings=SHORT, chunk_size=5)
     assert sizes == [5, 5, 2]
     sizes.clear()
@@ -134,8 +128,10 @@ def test_linear_map_matches_closed_form_eigenvalues():
     m = run_map(method="linear")
     R, W = np.meshgrid(m.rpm, m.wob)
     expect = _closed_form_max_real(params, R * RPM, W)
-    # round-off only: measured <= 1.7e-16 1/s (|max Re| <= 0.44 1/s)
-    np.testing.assert_allclose(m.max_real_eig, expect, rtol=0, atol=1e-15)
+    # the Jacobian is the central differences (FD_STEP 1e-5) of the compiled right-hand side
+    # (the old hand-written one matched to 1.7e-16 1/s): measured <= 2.9e-11 1/s
+    # (|max Re| <= 0.44 1/s)
+    np.testing.assert_allclose(m.max_real_eig, expect, rtol=0, atol=1e-10)
     # both signs occur on the study's grid, so the sign map is not trivially one colour
     assert (m.max_real_eig > 0).any() and (m.max_real_eig < 0).any()
     np.testing.assert_array_equal(m.status == "stable", expect < 0)
@@ -163,26 +159,31 @@ def test_linear_map_of_a_controlled_strategy_uses_its_law():
     assert not np.allclose(m.max_real_eig, imp.max_real_eig)
 
 
-def _fd_jacobian(fp, ip, z, idx, eps=1e-6):
+def _fd_jacobian(control, params, w, wob, z, idx, eps=1e-6):
+    """Central differences of the engine's right-hand side with the real bit law (not the
+    tangent the linearisation uses) in the coordinates ``idx``, all in one call."""
     n = len(idx)
-    J = np.zeros((n, n))
-    for c, col in enumerate(idx):
-        h = eps * max(1.0, abs(z[col]))
-        zp, zm = z.copy(), z.copy()
-        zp[col] += h
-        zm[col] -= h
-        J[:, c] = (E.chain_rhs_point(fp, ip, zp)[idx] - E.chain_rhs_point(fp, ip, zm)[idx]) / (2 * h)
-    return J
+    h = eps * np.maximum(1.0, np.abs(z[idx]))
+    zz = np.repeat(z[None, :], 2 * n, axis=0)
+    zz[2 * np.arange(n), idx] += h
+    zz[2 * np.arange(n) + 1, idx] -= h
+    dz, _ = loop_rates(control, params, w, wob, zz, real=True)
+    return ((dz[0::2] - dz[1::2])[:, idx] / (2 * h[:, None])).T
 
 
 @pytest.mark.parametrize("rpm,wob", [(60.0, 250.0), (120.0, 150.0)])
 def test_jacobian_imposed_against_finite_differences(rpm, wob):
     params, model, w = Parameters(), ImposedSpeed(), rpm * RPM
-    fp, ip = rows(model.control, params, w, wob, SimSettings())
     z = model.equilibrium(params, w, wob)
-    assert np.max(np.abs(E.chain_rhs_point(fp[0], ip[0], z)[:4])) < 1e-9  # it is an equilibrium
-    J_fd = _fd_jacobian(fp[0], ip[0], z, [1, 3])   # (thb - w_ref t, thb')
-    J = jacobian_rows(params, None, w, wob)
+    # the closed form's twist (measured: equal to the last bit)
+    np.testing.assert_allclose(z, imposed_equilibrium(params, w, wob), rtol=1e-15, atol=0)
+    dz, _ = loop_rates(None, params, w, wob, z[None, :])
+    assert np.max(np.abs(dz)) < 1e-9  # it is an equilibrium
+    J = jacobian_rows(params, None, w, wob)  # (thb - w_ref t, thb')
+    # against the closed form (central differences of the tangent loop, FD_STEP 1e-5):
+    # measured max relative error per entry 1.6e-11, the zero entries exact
+    np.testing.assert_allclose(J, lumped_jacobian(params, None, w, wob), rtol=1e-10, atol=0)
+    J_fd = _fd_jacobian(None, params, w, wob, z, [1, 3])
     np.testing.assert_allclose(J, J_fd, rtol=1e-6, atol=1e-7)
 
 
@@ -192,11 +193,15 @@ def test_jacobian_two_dof_with_wob_feedback_against_finite_differences(source):
     law = ControlLaw(kP1=4e3, kP2=1.5e3, kD1=300.0, kD2=80.0,
                      kW=0.0 if source == "none" else 40.0, wob_source=source)
     model, w, wob = TwoDOF(law), 90.0 * RPM, 200.0
-    fp, ip = rows(model.control, params, w, wob, SimSettings())
     z = model.equilibrium(params, w, wob)
-    assert np.max(np.abs(E.chain_rhs_point(fp[0], ip[0], z)[:4])) < 1e-9
-    J_fd = _fd_jacobian(fp[0], ip[0], z, [0, 1, 2, 3])
+    # the closed form's lag and twist: measured max relative error 1.1e-16
+    np.testing.assert_allclose(z, two_dof_equilibrium(params, law, w, wob), rtol=1e-14, atol=0)
+    dz, _ = loop_rates(law, params, w, wob, z[None, :])
+    assert np.max(np.abs(dz)) < 1e-9
     J = jacobian_rows(params, law, w, wob)
+    # against the closed form: measured max relative error per entry 6.8e-11, zeros exact
+    np.testing.assert_allclose(J, lumped_jacobian(params, law, w, wob), rtol=3e-10, atol=0)
+    J_fd = _fd_jacobian(law, params, w, wob, z, [0, 1, 2, 3])
     np.testing.assert_allclose(J, J_fd, rtol=1e-6, atol=1e-6)
     if source != "none":  # the feedback really enters the Jacobian
         J0 = jacobian_rows(params, ControlLaw(kP1=4e3, kP2=1.5e3, kD1=300.0, kD2=80.0), w, wob)

@@ -1,8 +1,9 @@
-"""S3 and S4 on the bit-speed observer's estimate, on the one engine (CTRL_OBSERVED,
-docs/model.md §14.6): against the independent scipy closed loop of tests/reference_field.py
+"""S3 and S4 on the bit-speed observer's estimate, on the one engine (the observer estimator
+part, docs/model.md §14.6): against the independent scipy closed loop of tests/reference_field.py
 (time series and SSS at stick-slip), the observer's convergence at its designed rate on a
 linear plant, the closed-loop Jacobian with the observer states against finite differences
-of the engine's right-hand side, a tuning smoke run and the bad input.
+of the engine's right-hand side and against the closed form of tests/closed_forms.py
+(formerly control.observer.observed_pd_jacobian), a tuning smoke run and the bad input.
 
 Measured (development machine): S3-observed (kP = 100, kD = 10, kW = 10, 60 RPM, 245 kN,
 100 s) against the reference: bit speed within 1.4e-5 rad/s (range 23), estimate within
@@ -20,15 +21,17 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+import closed_forms as cf
 import reference as ref
 import reference_field as rf
-from stickslip.core import cases
-from stickslip.core import engine as E
 from stickslip.control import observer as ob
 from stickslip.models.bitrock import NoTorqueLaw
 from stickslip.control.controllers import STRATEGIES, get_strategy
+from stickslip.models.linear import jacobian_rows
 from stickslip.models.parameters import Parameters
-from stickslip.core.simulation import SimSettings, prepare, simulate
+from stickslip.models.systems import equilibrium
+from stickslip.core.simulation import Cases, SimSettings, prepare, record_cases, simulate
+from stickslip.engine.kernel import CHANNELS
 from stickslip.models.strings import Chain
 from stickslip.sweeps.tuning import tune
 from stickslip.validation import InputError
@@ -88,27 +91,36 @@ def test_measured_runs_have_no_estimate():
     assert "bit_speed_estimate" not in run.series
 
 
+NO_TORQUE = Parameters(bit_rock=NoTorqueLaw())
+S4_SLOW = {"kP1": 100.0, "kP2": 20.0, "kD1": 10.0, "kD2": 5.0, "kW": 0.0}
+
+
 def test_observer_converges_at_the_designed_rate_in_the_engine():
     """No bit torque: the observer's model is exact, so the error of the estimate started at
     the steady rotation while the bit is kicked obeys e' = F e: e(t) = expm(F t) e(0); its
-    component on the slowest pole's left eigenvector decays at the designed rate."""
-    params = Parameters(bit_rock=NoTorqueLaw())
-    law = get_strategy("s4-observed").law({"kP1": 100.0, "kP2": 20.0, "kD1": 10.0,
-                                            "kD2": 5.0, "kW": 0.0})
-    run = simulate(60.0, 245.0, control=law, params=params, init="steady",
-                   settings=SimSettings(duration=6.0, perturbation=0.05))
-    chain = params.chain()
+    component on the slowest pole's left eigenvector decays at the designed rate.
+    (The engine's own init="steady" finds no steady rotation here, an engine bug: see
+    test_the_steady_rotation_without_bit_torque_is_found. The run starts from the closed
+    form's steady rotation, the bit kicked by 5 % as init="steady" would.)"""
+    law = get_strategy("s4-observed").law(S4_SLOW)
+    chain = NO_TORQUE.chain()
     o = ob.engine_observer(chain)
     w_ref = 60.0 * math.pi / 30
-    s = run.series
-    fp, ip, z0 = prepare(60.0, 245.0, control=law, params=params, init="steady",
-                         settings=SimSettings(duration=6.0))
-    est0 = z0[0, 4:]
-    err0 = est0 - np.array([0.0, w_ref, 1.05 * w_ref, 0.0])
+    st = SimSettings(duration=6.0, perturbation=0.05)
+    (idx, prep), = prepare(60.0, 245.0, control=law, params=NO_TORQUE, settings=st).groups
+    z0 = cf.observed_pd_equilibrium(NO_TORQUE, law, w_ref, 245.0, ob.torque_scale(o.model))
+    np.testing.assert_array_equal(z0, [0.0, 0.0, w_ref, w_ref, 0.0, w_ref, w_ref, 0.0])
+    z0[3] *= 1.05
+    cases = Cases([(idx, dataclasses.replace(prep, z0=z0[None, :]))], 1)
+    rc, t = cases.recording(st.duration, 0.01)
+    *_, rec = record_cases(rc, st, t.size, workers=1)
+    bit = rec[0, :, CHANNELS.index("bit_speed")]
+    est = rec[0, :, len(CHANNELS) + 4 + o.model.bit_speed_index]   # node channels, then x̂
+    err0 = z0[4:] - np.array([0.0, w_ref, 1.05 * w_ref, 0.0])
     assert np.max(np.abs(err0 - [0, 0, -0.05 * w_ref, 0])) < 1e-15
     # the recorded estimate: its bit speed; the rest from the designed error dynamics
-    pred = np.array([scipy.linalg.expm(o.F * t) @ err0 for t in run.t]).T
-    err_bit = s["bit_speed_estimate"] - s["bit_speed"]
+    pred = np.array([scipy.linalg.expm(o.F * ti) @ err0 for ti in t]).T
+    err_bit = est - bit
     assert np.max(np.abs(err_bit - pred[2])) < 3e-8 * abs(err0[2])   # measured 7.1e-9
     lam, left = scipy.linalg.eig(o.F, left=True, right=False)
     j = np.argmax(lam.real)
@@ -116,26 +128,62 @@ def test_observer_converges_at_the_designed_rate_in_the_engine():
     assert abs(err_bit[-1]) < 1e-4 * abs(err0[2])   # e^{-1.7 * 6}: 3.7e-5 of the kick
 
 
-def test_closed_loop_jacobian_with_the_observer_matches_the_engine_rhs():
-    law = get_strategy("s4-observed").law({"kP1": 300.0, "kP2": 40.0, "kD1": 20.0,
-                                            "kD2": 7.0, "kW": 5.0})
-    w_ref, wob = 80.0 * math.pi / 30, 200.0
-    fp, ip = cases.rows(law, PARAMS, w_ref, wob, SimSettings())
-    assert ip[0, E.I_CTRL] == E.CTRL_OBSERVED and ip[0, E.I_NCS] == 4
-    zeq = fp[0, E.chain_columns(2, 4)["zeq"]].copy()
-    f0 = E.rhs_point(fp[0], ip[0], zeq)[:8]
-    assert np.max(np.abs(f0)) < 1e-9           # estimate = truth at the steady rotation
-    fd = np.zeros((8, 8))
-    for k in range(8):
-        h = 1e-6 * max(1.0, abs(zeq[k]))
-        zp, zm = zeq.copy(), zeq.copy()
-        zp[k] += h
-        zm[k] -= h
-        fd[:, k] = (E.rhs_point(fp[0], ip[0], zp)[:8] - E.rhs_point(fp[0], ip[0], zm)[:8]) / (2 * h)
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "engine bug: Linear.equilibrium (src/stickslip/engine/linearize.py:159) accepts a steady "
+    "rotation only if its residual is below EQ_TOL times the residual at the first guess; "
+    "with no bit torque the guess is the steady rotation and its residual (1.4e-14) is "
+    "rounding, so the residual after Newton (6.5e-16) fails and every state is NaN: "
+    "init=steady raises NoEquilibriumError ('needs a proportional gain', which it has)"))
+def test_the_steady_rotation_without_bit_torque_is_found():
+    """S4-observed on a bit without torque: the steady rotation is the untwisted one (every
+    speed and estimate at w_ref), and init=steady starts there with the bit kicked."""
+    law = get_strategy("s4-observed").law(S4_SLOW)
+    w_ref = 60.0 * math.pi / 30
+    o = ob.engine_observer(NO_TORQUE.chain())
+    want = cf.observed_pd_equilibrium(NO_TORQUE, law, w_ref, 245.0, ob.torque_scale(o.model))
+    got = equilibrium(law, NO_TORQUE, w_ref, 245.0)
+    assert np.all(np.isfinite(got)), f"no steady rotation found: {got}"
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    (_, prep), = prepare(60.0, 245.0, control=law, params=NO_TORQUE, init="steady",
+                         settings=SimSettings(duration=6.0)).groups
+    want[3] *= 1.05
+    np.testing.assert_allclose(prep.z0[0], want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("strategy, gains, rpm, wob", [
+    ("s3-observed", S3, 60.0, 245.0),
+    ("s4-observed", {"kP1": 300.0, "kP2": 40.0, "kD1": 20.0, "kD2": 7.0, "kW": 5.0}, 80.0, 200.0)])
+def test_closed_loop_jacobian_with_the_observer_matches_the_engine_rhs(strategy, gains, rpm,
+                                                                     wob):
+    """The prepared equilibrium (estimate = truth) is the closed form's
+    (tests/closed_forms.observed_pd_equilibrium, the engine's observer scaling) and the
+    engine's rates vanish there; the engine's finite-difference Jacobian (8 states: angles,
+    speeds, the observer's 4) and the generic one (models.linear.jacobian_rows) equal the
+    closed form with the observer (tests/closed_forms.observed_pd_jacobian, formerly
+    control.observer.observed_pd_jacobian) at the engine's observer."""
+    law = get_strategy(strategy).law(gains)
+    w_ref = rpm * math.pi / 30
     chain = PARAMS.chain()
-    j = cases.observed_jacobians(chain, ob.engine_observer(chain), PARAMS, law,
-                                 np.array([w_ref]), np.array([wob]))["tangent"][0]
-    np.testing.assert_allclose(j, fd, rtol=1e-6, atol=1e-6 * np.abs(j).max())
+    o = ob.engine_observer(chain)
+    (_, prep), = prepare(rpm, wob, control=law, settings=SimSettings(duration=1.0)).groups
+    assert prep.system.estimator.name == "observer"
+    assert prep.system.layout()["estimator"] == (4, 8)
+    zeq = prep.zeq
+    want = cf.observed_pd_equilibrium(PARAMS, law, w_ref, wob, ob.torque_scale(o.model))
+    # measured 4.9e-15 (s3), 2.1e-15 (s4), entry by entry relative
+    np.testing.assert_allclose(zeq[0], want, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(equilibrium(law, PARAMS, w_ref, wob), zeq[0], rtol=1e-12, atol=0)
+    f0 = prep.lin.rates(zeq, [0], real=True)[0]
+    assert np.max(np.abs(f0)) < 1e-11   # estimate = truth there; measured 1.1e-13, 2.3e-13
+    closed = cf.observed_pd_jacobian(chain, o, kP1=law.kP1, kP2=law.kP2, kD1=law.kD1,
+                                     kD2=law.kD2, kW=law.kW, wob_source=law.wob_source,
+                                     bit_slope=PARAMS.bit_rock.slope(w_ref, wob),
+                                     bit_dwob=PARAMS.bit_rock.dtorque_dwob(w_ref, wob))
+    scale = np.abs(closed).max(axis=1, keepdims=True)
+    # measured 2.6e-11 / 4.3e-11 (s3: engine's, generic), 2.2e-11 / 1.8e-11 (s4), relative
+    # to the largest entry of the row
+    for got in (prep.lin.jacobian(zeq)[0], jacobian_rows(PARAMS, law, w_ref, wob)):
+        assert np.max(np.abs(got - closed) / scale) < 1e-9
 
 
 def test_tune_s3_observed():

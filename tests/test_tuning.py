@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stickslip.core import engine as E
+from stickslip.engine import kernel as K
+from stickslip.engine import run as R
 from stickslip.sweeps import tuning as T
 from stickslip import validation as v
 from stickslip.control.controllers import STRATEGIES, get_strategy
@@ -58,15 +59,16 @@ def test_unit_cube_maps_exactly_onto_the_bounds():
 
 
 def test_diverged_run_costs_a_finite_penalty(monkeypatch):
-    real = E.run_arrays
+    real = R.run
 
-    def diverging(fp, ip, z0, **kw):
-        out, st, rec = real(fp, ip, z0, **kw)
-        out[0, :] = np.nan
-        st[0] = E.ST_DIVERGED
+    def diverging(prep, tol, idx=None, **kw):  # the engine's run, its first case diverged
+        out, st, rec = real(prep, tol, idx, **kw)
+        for a in out.values():
+            a[0] = np.nan
+        st[0] = K.ST_DIVERGED
         return out, st, rec
 
-    monkeypatch.setattr(T.E, "run_arrays", diverging)
+    monkeypatch.setattr(R, "run", diverging)
     c = cost_function("s3", 100, 245)
     j = c([0, 0], [[0.1, 0.1, 0.0], [0.5, 0.5, 0.1]])
     assert j[0] == T.PENALTY and np.isfinite(j[1]) and j[1] < 100
@@ -111,27 +113,29 @@ def test_cost_cutoff_stops_a_run_only_once_its_cost_provably_exceeds_it(strategy
 
 def test_engine_cutoff_stops_later_for_a_higher_cutoff_and_bounds_the_cost():
     """Run the engine directly: the stop time grows with the cutoff, the bound at the stop is
-    above the cutoff and below the full run's cost; without I_CUT the row is ignored."""
+    above the cutoff and below the full run's cost; without the case's ``cut`` flag its
+    cutoff is ignored."""
     from stickslip.core.metrics import summarize
     from stickslip.core.simulation import prepare
     law = get_strategy("s3").law({"kP": 3e4, "kD": 300.0, "kW": 300.0})
-    fp, ip, z0 = prepare(np.full(4, 100.0), np.full(4, 245.0), controls=[law] * 4,
-                         params=Parameters(), settings=SHORT)
-    out, st, _ = E.run_arrays(fp[:1], ip[:1], z0[:1])
-    s = summarize(fp[:1], out, st, 0.1)
+    cases = prepare(np.full(4, 100.0), np.full(4, 245.0), controls=[law] * 4,
+                    params=Parameters(), settings=SHORT)
+    (idx, prep), = cases.groups
+    tol = (SHORT.settle_tol, SHORT.settle_hold, SHORT.cycle_tol)
+    out, st, _ = R.run(prep, tol, [0])
+    s = summarize(out, [K.STATUS[x] for x in st], prep.w_ref[:1], SHORT)
     j = s["rms_top_error"][0] + s["bit_range"][0]
     fracs = np.array([0.9, 0.95, 0.99, 2.0])  # the RMS term is mostly the start-up
-    ip[:3, E.I_CUT] = 1
-    fp[:, E.F_JCUT] = fracs * j
-    fp[:, E.F_JBIT] = 1.0
-    out2, st2, _ = E.run_arrays(fp, ip, z0)
-    assert list(st2) == [E.ST_EXCEEDED] * 3 + [st[0]]  # the 4th has no I_CUT
-    np.testing.assert_array_equal(out2[3], out[0])
-    t_stop = out2[:3, E.O_TSTOP]
+    cut = prep.with_case(cut=np.array([1, 1, 1, 0]), jcut=fracs * j, jbit=np.ones(4))
+    out2, st2, _ = R.run(cut, tol)
+    assert list(st2) == [K.ST_EXCEEDED] * 3 + [st[0]]  # the 4th has no cut flag
+    for k in K.OUT:
+        np.testing.assert_array_equal(out2[k][3], out[k][0])
+    t_stop = out2["t_stop"][:3]
     assert np.all(np.diff(t_stop) > 0) and t_stop[-1] < SHORT.duration
-    rng = np.where(out2[:3, E.O_WMAX] >= out2[:3, E.O_WMIN],
-                   out2[:3, E.O_WMAX] - out2[:3, E.O_WMIN], 0.0)
-    lb = np.sqrt(out2[:3, E.O_E2] / SHORT.duration) + rng
+    wmin, wmax = out2["wmin"][:3], out2["wmax"][:3]
+    rng = np.where(wmax >= wmin, wmax - wmin, 0.0)
+    lb = np.sqrt(out2["e2"][:3] / SHORT.duration) + rng
     assert np.all(lb > fracs[:3] * j) and np.all(lb <= j)
 
 
@@ -343,7 +347,8 @@ def test_starts_is_bounded():
         tune("s1", 60.0, 245.0, starts=MAX_STARTS + 1)
 
 
-def test_cold_grid_reports_points_as_they_finish_with_unchanged_results(monkeypatch):
+def test_cold_grid_reports_points_as_they_finish_with_unchanged_results(monkeypatch,
+                                                                        case_counter):
     """A cold grid searches POINTS_AT_ONCE points at a time, the next joining as one
     finishes: points are reported (and a map checkpoints them) while most of the work is
     still to do. Each point's search is its own, so every result (gains, cost, evaluations)
@@ -351,14 +356,7 @@ def test_cold_grid_reports_points_as_they_finish_with_unchanged_results(monkeypa
     rpm = np.tile([50.0, 90.0, 130.0, 170.0], 3)
     wob = np.repeat([120.0, 210.0, 300.0], 4)
     kw = dict(settings=SHORT, starts=3, seed=1, options={"xtol": 1 / 64})
-    sims = []
-    real = E.run_arrays
-
-    def counted(fp, *a, **k):
-        sims.append(len(fp))
-        return real(fp, *a, **k)
-
-    monkeypatch.setattr(E, "run_arrays", counted)
+    sims = case_counter  # the cases of each call of the engine's run
     monkeypatch.setattr(T, "POINTS_AT_ONCE", 3)
     marks = []
     g = T.tune_grid("s2", rpm, wob, on_point=lambda i, rec: marks.append(sum(sims)), **kw)

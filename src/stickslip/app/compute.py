@@ -11,7 +11,6 @@ from __future__ import annotations
 import base64
 import binascii
 import json
-import math
 import shlex
 import tomllib
 from dataclasses import dataclass, field
@@ -21,8 +20,9 @@ import numpy as np
 
 from .. import validation as v
 from ..control.controllers import STRATEGIES, gain_bounds, get_strategy
-from ..models.parameters import DrillString, Parameters
+from ..core.metrics import verdict  # noqa: F401 (the page's verdict: C.verdict)
 from ..core.simulation import SimSettings
+from ..models.parameters import DrillString, Parameters
 
 #: the page's horizon limit [s]: a longer run is `stickslip simulate`'s job
 MAX_DURATION = 2000.0
@@ -216,15 +216,6 @@ def numbers(run) -> dict:
     d = run.to_dict()
     return {k: d[k] for k in ("sss", "stick_fraction", "period_s", "status", "bit_rpm_min",
                               "bit_rpm_max")}
-
-
-def verdict(sss, status, stable_tol: float) -> str:
-    """stable / stick-slip / stalled (a stalled bit is never called stable) / undefined."""
-    if status == "stalled":
-        return "stalled"
-    if status == "diverged" or sss is None or not math.isfinite(sss):
-        return "undefined"
-    return "stable" if sss < stable_tol else "stick-slip"
 
 
 def modes_lines(params: Parameters, count: int = 5) -> list[str]:

@@ -12,8 +12,9 @@ series, for users' own data and as an independent check of the engine.
 """
 from __future__ import annotations
 
-import numpy as np
+import math
 
+import numpy as np
 
 
 def sss(t, w, w_ref, window_start):
@@ -111,6 +112,17 @@ def is_stable(sss, status, stable_tol):
     s = np.asarray(sss, dtype=float)
     st = np.asarray(status)
     return np.isfinite(s) & (s < stable_tol) & (st != "stalled") & (st != "infeasible")
+
+
+def verdict(sss, status, stable_tol: float) -> str:
+    """One run's verdict, a word: ``infeasible`` (the weight-on-bit constraint broken),
+    ``stalled`` (a stalled bit is never called stable), ``undefined`` (diverged, or no SSS),
+    else ``stable`` (SSS below ``stable_tol``) or ``stick-slip``."""
+    if status in ("infeasible", "stalled"):
+        return status
+    if status == "diverged" or sss is None or not math.isfinite(sss):
+        return "undefined"
+    return "stable" if sss < stable_tol else "stick-slip"
 
 
 def energy_terms(run, params) -> dict:

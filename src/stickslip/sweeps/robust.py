@@ -146,8 +146,8 @@ def robust_cost(strategy, rpm, wob, gains: dict, *, models, objective="mean", pa
                 workers=None, executor=None):
     """The robust cost of fixed ``gains`` at one point: ``(J_robust, per-sample J (N,))``."""
     from ..control.controllers import Strategy, get_strategy
-    from ..models.parameters import Parameters
     from ..core.simulation import SimSettings
+    from ..models.parameters import Parameters
     s = strategy if isinstance(strategy, Strategy) else get_strategy(strategy)
     g = s.check_gains(gains, bounds)
     c = RobustCost(s, [rpm], [wob], models=models, objective=objective,
@@ -167,9 +167,9 @@ def stick_slip_maps(strategy, gain_sets: dict, rpm, wob, *, models, settings=Non
     named gain set ``{name: {gain: value}}``: ``{name: (p (n_wob, n_rpm), low, high)}``
     (:func:`stickslip.models.uncertainty.stick_slip_probability`, SSS >= settings.stable_tol)."""
     from ..control.controllers import Strategy, get_strategy
+    from ..core import budget
     from ..core.simulation import SimSettings
     from ..models.uncertainty import stick_slip_probability
-    from ..core import budget
     s = strategy if isinstance(strategy, Strategy) else get_strategy(strategy)
     settings = SimSettings() if settings is None else settings
     R, W = np.meshgrid(np.asarray(rpm, float), np.asarray(wob, float))
@@ -186,6 +186,40 @@ def stick_slip_maps(strategy, gain_sets: dict, rpm, wob, *, models, settings=Non
         p, lo, hi = stick_slip_probability(batch.grid(metrics["sss"]), settings.stable_tol)
         out[name] = tuple(x.reshape(R.shape) for x in (p, lo, hi))
     return out
+
+
+def compare_nominal(result, uncertainty, rpm, wob, *, params=None, settings=None,
+                    init="rest", starts=8, bounds=None, wob_limit_mode="saturate",
+                    workers=None, executor=None) -> dict:
+    """The robust gains of ``result`` (a robust :func:`~stickslip.sweeps.tuning.tune`)
+    against nominal ones: the nominal gains tuned at the same point with the same options
+    (``starts``, ``bounds``, ...; the result's seed), their robust cost over the same models
+    (drawn again from ``uncertainty`` by the result's seed and sampling), and P(stick-slip)
+    over those models for both gain sets on the grid ``wob`` x ``rpm`` (kN, RPM).
+
+    Returns ``{"rpm", "wob", "nominal_gains": {"gains", "cost" (nominal J), "robust_cost"},
+    "probability_nominal", "probability_robust"}`` (P arrays (n_wob, n_rpm))."""
+    from ..core.simulation import SimSettings
+    from ..models.parameters import Parameters
+    from .tuning import tune
+    if not result.samples:
+        raise v.InputError("compare_nominal needs the result of a robust tuning (tune with "
+                           "samples and an uncertainty)")
+    params = Parameters() if params is None else params
+    run = {"settings": SimSettings() if settings is None else settings, "init": init,
+           "wob_limit_mode": wob_limit_mode, "workers": workers, "executor": executor}
+    nominal = tune(result.strategy, result.rpm, result.wob, params=params, starts=starts,
+                   seed=result.seed, bounds=bounds, **run)
+    models = draw_models(params, uncertainty, result.samples, result.seed, result.sampling)
+    j_nom, _ = robust_cost(result.strategy, result.rpm, result.wob, nominal.gains,
+                           models=models, objective=result.objective, params=params,
+                           bounds=bounds, **run)
+    maps = stick_slip_maps(result.strategy, {"nominal": nominal.gains, "robust": result.gains},
+                           rpm, wob, models=models, **run)
+    return {"rpm": rpm, "wob": wob,
+            "nominal_gains": {"gains": nominal.gains, "cost": nominal.cost,
+                              "robust_cost": j_nom},
+            "probability_nominal": maps["nominal"][0], "probability_robust": maps["robust"][0]}
 
 
 def check_request(samples, uncertainty, objective, sampling) -> tuple:
