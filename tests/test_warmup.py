@@ -23,7 +23,7 @@ def test_the_default_set_is_both_strings_under_every_controller_and_all_adds_eve
     assert {c.law for c in default} == {"tanh_rational"}
     assert "chain/tanh_rational/imposed/implicit" in names  # the chain's auto choice
     assert "lumped/tanh_rational/ztorque/imex" in names
-    every = W.compositions(all=True)
+    every = W.compositions(every=True)
     assert {c.law for c in every} == set(LAWS)
     assert set(names) < {c.name for c in every}
     assert "chain/exponential/pd/rk4" in {c.name for c in every}  # --integrator rk4
@@ -36,7 +36,7 @@ def test_a_run_compiles_in_workers_and_the_status_reads_it_back(tmp_path, monkey
     monkeypatch.setenv("STICKSLIP_CACHE_DIR", str(tmp_path))
     two = [W.Composition("lumped", "viscous", "imposed", "rk4"),
            W.Composition("lumped", "viscous", "pd", "rk4")]
-    monkeypatch.setattr(W, "compositions", lambda all=False, law=None: two)
+    monkeypatch.setattr(W, "compositions", lambda every=False, law=None: two)
     before = W.status()
     assert before["missing"] == [c.name for c in two] and before["compiled"] == []
     seen = []

@@ -6,7 +6,7 @@ its estimator, a stepper) when a run first needs it, and cached on disk
 processes on all cores, each by a short run of a case that uses it (so what is compiled is
 exactly what a real run loads); :func:`status` reads the cache's index and says which are
 there. The compositions (:func:`compositions`): by default those of the study, the README
-and the explorer (both strings, the config's bit law); ``all``: every controller,
+and the explorer (both strings, the config's bit law); ``every`` (``--all``): every controller,
 estimator and stepper on both strings, for every bit law.
 """
 from __future__ import annotations
@@ -61,13 +61,13 @@ def _tops_and_steppers(string: str, every: bool):
     return pairs
 
 
-def compositions(all: bool = False, law: str | None = None) -> list[Composition]:  # noqa: A002
+def compositions(every: bool = False, law: str | None = None) -> list[Composition]:
     """The compositions :func:`run` compiles: ``law`` (default the study's) on both strings,
-    its common tops and steppers; ``all``: every top and stepper for every bit law."""
+    its common tops and steppers; ``every``: every top and stepper for every bit law."""
     from ..models.bitrock import LAWS
-    laws = list(LAWS) if all else [law or "tanh_rational"]
+    laws = list(LAWS) if every else [law or "tanh_rational"]
     return [Composition(s, lw, top, st) for lw in laws for s in ("lumped", "chain")
-            for top, st in _tops_and_steppers(s, all)]
+            for top, st in _tops_and_steppers(s, every)]
 
 
 # --- compiling one composition -------------------------------------------------------------
@@ -106,12 +106,12 @@ def compile_one(comp: Composition) -> dict:
     return {"name": comp.name, "seconds": time.perf_counter() - t0, "cached": was}
 
 
-def run(all: bool = False, workers: int | None = None, on_done=None,  # noqa: A002
+def run(every: bool = False, workers: int | None = None, on_done=None,
         law: str | None = None) -> list[dict]:
     """Compile :func:`compositions` in ``workers`` processes (default: every core); each
     result ``{name, seconds, cached}`` in the order they finish, passed to
     ``on_done(result, done, total)`` as it comes."""
-    todo = compositions(all, law)
+    todo = compositions(every, law)
     workers = max(1, min(len(todo), workers or os.cpu_count() or 1))
     done = []
     ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no forked threads
@@ -180,11 +180,11 @@ def _compiled_names() -> set:
     return names
 
 
-def status(all: bool = False, law: str | None = None) -> dict:  # noqa: A002
+def status(every: bool = False, law: str | None = None) -> dict:
     """``{"cache_dir", "compiled", "missing"}``: the cache folder of this installation, the
     compositions of :func:`compositions` found compiled there and those that are not."""
     from ..engine.cache import cache_dir
     have = _compiled_names()
-    names = [c.name for c in compositions(all, law)]
+    names = [c.name for c in compositions(every, law)]
     return {"cache_dir": str(cache_dir()), "compiled": [n for n in names if n in have],
             "missing": [n for n in names if n not in have]}
