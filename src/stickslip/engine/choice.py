@@ -19,6 +19,8 @@ from .system import system_for
 AUTO_MIN_NODES = 3
 #: an IMEX step's cost in RK4 steps of the same case (benchmarks/bench_field.py)
 STEP_COST = 2.4
+#: a RODAS3 step's cost in RK4 steps of a field controller on a chain (bench_field.py)
+IMPLICIT_COST = 3.0
 
 
 def prepare_group(control, params, w_ref, wob, init, settings, lazy):
@@ -56,29 +58,44 @@ def _general_stepper(system, integrator):
 
 
 def _field_group(control, params, system, w_ref, wob, init, settings, wn, lazy):
-    """A field controller's cases: RK4, IMEX, or ("auto") IMEX where RK4's stable step is
-    more than STEP_COST times shorter than IMEX's (the stiff PI and ZTorque; SoftTorque's
-    loop is not stiff): one group per stepper used."""
-    from .linearize import Linear
+    """A field controller's cases on the stepper asked for, or ("auto") per case the one
+    whose run costs least: RK4 at its stable step, IMEX (STEP_COST RK4 steps a step) at
+    the stable step of its explicit part, on a chain of more than AUTO_MIN_NODES nodes
+    also RODAS3 (IMPLICIT_COST a step) at its step: one group per stepper used."""
     from .steppers.ars343 import Ars343
-    from .steppers.rk4 import stable_step
     integrator = settings.integrator
-    if integrator == "implicit":
-        raise v.InputError(f"integrator: 'implicit' does not integrate the {system.top.name} "
-                           "controller's states; use 'imex' (or 'auto') or 'rk4'")
-    use = np.full(w_ref.size, integrator == "imex")
+    chain = system.string.name == "chain"
+    if integrator == "implicit" and not chain:
+        raise v.InputError("integrator: 'implicit' integrates a string from geometry (the "
+                           "N-node chain); the lumped [string] runs on 'rk4', 'imex' (or "
+                           "'auto')")
+    steppers = [RK4(), Ars343()] + ([Rodas3()] if chain else [])
     if integrator == "auto":
-        system.stepper = Ars343()
-        rho, rho_e, _ = system.stepper.radius_bounds(Linear(system, w_ref, wob))
-        step = stable_step(rho, settings.dt_max, settings.courant)
-        wide = stable_step(rho_e, settings.dt_max, settings.courant)
-        use = step * STEP_COST < wide
+        pick = _cheapest(system, steppers, w_ref, wob, settings,
+                         chain and system.nodes > AUTO_MIN_NODES)
+    else:
+        pick = np.full(w_ref.size, [s.method for s in steppers].index(integrator))
     out = []
-    for stepper, which in ((RK4(), ~use), (Ars343(), use)):
-        idx = np.nonzero(which)[0]
+    for k, stepper in enumerate(steppers):
+        idx = np.nonzero(pick == k)[0]
         if idx.size:
             law = control if idx.size == w_ref.size else control.subset(idx)
             sub = system_for(law, params, stepper)
             out.append((idx, prepare(sub, w_ref[idx], wob[idx], settings, wn=wn, init=init,
                                      lazy=lazy)))
     return out
+
+
+def _cheapest(system, steppers, w_ref, wob, settings, implicit):
+    """Per case the index in ``steppers`` (RK4, IMEX, RODAS3) of the cheapest run: steps
+    over the horizon times a step's cost in RK4 steps (RODAS3 only if ``implicit``)."""
+    from .linearize import Linear
+    from .steppers.rk4 import stable_step
+    system.stepper = steppers[1]
+    lin = Linear(system, w_ref, wob)
+    rho, rho_e, _ = steppers[1].radius_bounds(lin)
+    cost = [1.0 / stable_step(rho, settings.dt_max, settings.courant),
+            STEP_COST / stable_step(rho_e, settings.dt_max, settings.courant)]
+    if implicit:
+        cost.append(IMPLICIT_COST / steppers[2].step_sizes(lin, settings))
+    return np.argmin(np.vstack(cost), axis=0)

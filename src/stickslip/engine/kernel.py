@@ -212,7 +212,7 @@ def finite(y, n):
     return top <= 1e9
 
 
-@njit(inline='always', **HOT)
+@njit(**HOT)
 def window_step(win, t_win, dt, t_new, h, wb, stuck, ttop, dt2, dw, de2, bit_angle):
     """:class:`Window` after the step ending at ``t_new`` (bit speed ``wb``)."""
     if not in_window(t_new, t_win, dt):
@@ -226,7 +226,7 @@ def window_step(win, t_win, dt, t_new, h, wb, stuck, ttop, dt2, dw, de2, bit_ang
                   started, a1, t1)
 
 
-@njit(inline='always', **HOT)
+@njit(**HOT)
 def cycle_step(cy, h, wb, stuck, dt2, dw, de2):
     return Cycle(cy.e2 + de2, cy.stick + h if stuck else cy.stick, cy.t + h,
                  min(cy.lo, wb), max(cy.hi, wb), cy.t2 + dt2, cy.w + dw, cy.e2w + de2)
@@ -443,7 +443,7 @@ def start(lp, z, z_init, d, pc, te, rec, n):
     return ttop, wob, win, wexc
 
 
-@njit(inline='always', **HOT)
+@njit(**HOT)
 def settle_check(cp, z, n, t, t_settled, rel, settle_tol, settle_hold):
     """The settle test after a step: ``(status, t_settled, dev)``, the status ST_OK (go
     on), ST_PENDING (a deferred test came due) or ST_SETTLED. ``cp``: the case record by

@@ -32,6 +32,8 @@ from .loop import Loop
 FD_STEP = 1e-5
 #: a steady rotation's rates must vanish to this, relative to the rates at its first guess
 EQ_TOL = 1e-9
+#: the rates' rounding, in units of eps times the size of their terms
+ROUNDING = 100.0
 #: cases evaluated in one call: at most this many doubles of states
 MAX_DOUBLES = 1 << 23
 
@@ -72,7 +74,8 @@ class Linear:
         if z.shape[0]:
             kernel.rates(self._batch(slope, dwob, real), z,
                          np.ascontiguousarray(idx, dtype=np.int64),
-                         res, np.zeros((7, m)), self.system.stepper.workspace(m))
+                         res, np.zeros((7, m)),
+                         self.system.stepper.workspace(m, self.system.nodes))
         return res[:, :m], res[:, m:]
 
     def subset(self, which):
@@ -154,9 +157,14 @@ class Linear:
         for _ in range(iterations):
             r = self.rates(z, idx)[0][:, rows]
             A = self.jacobian(z, cols=cols, rows=rows)
-            z[:, cols] -= np.einsum("cij,cj->ci", np.linalg.pinv(A), r)
+            # a matrix product per case (einsum's summation order would depend on the batch)
+            z[:, cols] -= np.matmul(np.linalg.pinv(A), np.ascontiguousarray(r)[..., None])[..., 0]
         res = np.abs(self.rates(z, idx)[0][:, rows]).max(axis=1)
-        ok = np.isfinite(res) & (res <= EQ_TOL * np.maximum(first, 1e-300))
+        # a residual at rounding level passes too: the size of the terms that cancel in
+        # the rates (a first guess that is the equilibrium already has no "first" to beat)
+        terms = np.einsum("cij,cj->ci", np.abs(A), np.abs(z[:, cols])).max(axis=1)
+        floor = ROUNDING * np.finfo(float).eps * terms
+        ok = np.isfinite(res) & (res <= np.maximum(EQ_TOL * np.maximum(first, 1e-300), floor))
         z[~ok] = np.nan
         return z
 

@@ -171,7 +171,7 @@ def _run(prep, tol, idx, n_record, workers):
     def chunk(lo, hi):
         buf = np.zeros((7, m))
         K.run_cases(loop, prep.z0, tol, out, status, rec, idx, lo, hi, buf,
-                    prep.stepper.workspace(m))
+                    prep.stepper.workspace(m, prep.system.nodes))
 
     if threads == 1:
         chunk(0, k)

@@ -287,7 +287,7 @@ class Ars343(StepperPart):
         inv0, damp = lin.system.string.top_damping_rate()
         return {"L": block.reshape(cases, p * p), "lsat": damp, "inv_top": inv0, "ns": p - 1}
 
-    def workspace(self, m):
+    def workspace(self, m, nodes):
         return Work(*[np.zeros(m) for _ in range(11)], *[np.zeros(m * m) for _ in range(3)],
                     np.zeros(m), np.zeros(m), np.zeros(1))
 

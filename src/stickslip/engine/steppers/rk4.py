@@ -44,7 +44,7 @@ def copy(src, dst):
         dst[i] = src[i]
 
 
-@njit(inline='always', **HOT)
+@njit(**HOT)
 def crosses_clip(lp, z, y):
     """Whether the weight-on-bit clip switches between states ``z`` and ``y``."""
     wob = deref(lp).wob
@@ -76,7 +76,7 @@ class RK4(StepperPart):
     def values(self, cases, **context):
         return {"none": 0.0}
 
-    def workspace(self, m):
+    def workspace(self, m, nodes):
         """One case's work rows (reused case after case)."""
         return np.zeros((7, m))
 

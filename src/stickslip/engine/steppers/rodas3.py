@@ -46,9 +46,11 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 from numba import njit
 
-from ...parts.base import HOT, deref, interface
+from ...parts.base import HOT, default, deref, interface
 from ...parts.bitlaws import dtorque_dwob, slope, torque
-from ...parts.controllers import close, held
+from ...parts.controllers import close, held, stateful, torque_limit
+from ...parts.strings import nodes
+from ...parts.controllers import command as top_command
 from ...parts.wob import command, gain
 from ..loop import rhs, signals
 from . import N_SUB, StepperPart
@@ -69,8 +71,12 @@ MIN_SUBSTEP = 1e-6
 #: natural frequency), capped by SimSettings.dt_max (docs/model.md §13.7)
 IMPLICIT_COURANT = 1.5
 #: the scalars of a case's factorisation (Work.sc): the step it is for, A[0, bit], the
-#: middle row, its 1/pivot, its sub- and super-diagonal
-SC_KEY, SC_CTOP, SC_MID, SC_PMID, SC_OFFL, SC_OFFR = range(6)
+#: middle row, its 1/pivot, its sub- and super-diagonal; 1 while a controller with states
+#: drives the motor below its limit at the step's start (0: saturated)
+SC_KEY, SC_CTOP, SC_MID, SC_PMID, SC_OFFL, SC_OFFR, SC_ON = range(7)
+#: a controller with states (its tangent Record.G): its columns of the loop's state are
+#: node 0's and node 1's angles and speeds, then its own states
+TOP_COLS = 4
 
 
 @interface
@@ -78,6 +84,11 @@ def linear_gains(self):
     """A stateless linear top law's gains ``(kP1, kP2, kD1, kD2)``: its torque
     ``-kP1 phi_0 - kP2 phi_fb + kD1 (w_ref - w_0) + kD2 (w_ref - w_fb)`` (the implicit
     stepper's Jacobian on node 0); zeros for imposed speed."""
+
+
+@default(linear_gains)
+def _no_linear_gains(self):
+    return 0.0, 0.0, 0.0, 0.0  # a controller with states: its block is the stepper's own
 
 
 #: the rows of a case's factors (Work.F, n each): 1 / pivot (before factoring: A0's
@@ -98,6 +109,7 @@ class Work(NamedTuple):
     zz: np.ndarray
     dd: np.ndarray
     sc: np.ndarray
+    X: np.ndarray     # a controller's states' block for the step size (top_refresh)
 
 
 # --- A0: build, factor, solve ---------------------------------------------------------------
@@ -186,6 +198,8 @@ def refresh(lp, n, h, wp):
     if i0 == 0:
         q0[0] = 1.0
         a0_solve(n, i0, w.F, w.sc, q0)
+    if stateful(deref(lp).top):
+        top_refresh(lp, g, wp)
     w.sc[SC_KEY] = h
 
 
@@ -235,6 +249,178 @@ def a0_sweeps(n, i0, F, sc, x):
         x[i0] = x[i0] - fe[i0] * vt
 
 
+# --- a controller with states: its block eliminated from the stage systems ------------------
+#
+# The controller's states x and its torque T are affine in (phi_0, phi_1, w_0, w_1, x) while
+# the motor is below its limit (Record.G: their tangent, the torque's row first). A stage's
+# rows of x, ``(I - g A) U_x = R_x + g B U_cols``, give U_x from node 0's and 1's unknowns;
+# put into node 0's speed row, the torque adds ``-g (alpha_0 U_w0 + alpha_1 U_w1)`` to its
+# matrix row (Woodbury's rank-2 correction, with the bit's) and ``g r_T`` to its right-hand
+# side. Work.X: S = (I - g A)^-1 (p·p), a_x S (p), g S b for the columns phi_0, phi_1 and
+# g S b~ for w_0, w_1 (4p), alpha_0, alpha_1, rho_0, rho_1, the stage's known part of U_x
+# (p), scratch (2 p·p).
+
+@njit(**HOT)
+def gauss_jordan(M, p):
+    """``[A | I]`` (p x 2p, row-major, in place) to ``[I | A^-1]``, partial pivoting."""
+    w = 2 * p
+    for c in range(p):
+        r = c
+        for i in range(c + 1, p):
+            if abs(M[i * w + c]) > abs(M[r * w + c]):
+                r = i
+        for j in range(w):
+            M[c * w + j], M[r * w + j] = M[r * w + j], M[c * w + j]
+        piv = 1.0 / M[c * w + c]
+        for j in range(w):
+            M[c * w + j] *= piv
+        for i in range(p):
+            if i != c:
+                f = M[i * w + c]
+                for j in range(w):
+                    M[i * w + j] -= f * M[c * w + j]
+
+
+@njit(**HOT)
+def tilde(G, row, c, g):
+    """Row ``row`` of the tangent at column c, a speed column (w_0, w_1) with g times its
+    angle's added (the angles' unknowns are R_phi + g U_w)."""
+    return G[row + c] + (g * G[row + c - 2] if c >= 2 else 0.0)
+
+
+@njit(**HOT)
+def top_refresh(lp, g, wp):
+    """Work.X for the stage factor g (module section above)."""
+    st = deref(lp).stepper
+    X = deref(wp).X
+    G, p = st.G, st.p
+    k = TOP_COLS + p
+    pp = p * p
+    M = X[pp + 6 * p + 4:]
+    for i in range(p):
+        for j in range(p):
+            M[i * 2 * p + j] = (1.0 if i == j else 0.0) - g * G[k + i * k + TOP_COLS + j]
+            M[i * 2 * p + p + j] = 1.0 if i == j else 0.0
+    gauss_jordan(M, p)
+    for i in range(p):
+        for j in range(p):
+            X[i * p + j] = M[i * 2 * p + p + j]
+    for j in range(p):   # a_x S
+        X[pp + j] = 0.0
+        for i in range(p):
+            X[pp + j] += G[TOP_COLS + i] * X[i * p + j]
+    base = pp + 5 * p
+    for c in range(TOP_COLS):   # g S b_c; a speed column's b~ adds g b of its angle's
+        for i in range(p):
+            acc = 0.0
+            for j in range(p):
+                acc += X[i * p + j] * tilde(G, k + j * k, c, g)
+            X[pp + p + c * p + i] = g * acc
+        dot = 0.0
+        for j in range(p):
+            dot += X[pp + j] * tilde(G, k + j * k, c, g)
+        # alpha_0, alpha_1 (the speeds' columns), rho_0, rho_1 (the angles')
+        X[base + (c + 2) % 4] = tilde(G, 0, c, g) + g * dot
+
+
+@njit(**HOT)
+def top_pre(lp, n, g, u, wp):
+    """Before a stage's solve: the known part of U_x (from R_x, R_phi0, R_phi1) into
+    Work.X, and the torque's ``g r_T`` into node 0's speed row of ``u``."""
+    sys = deref(lp)
+    w = deref(wp)
+    X = w.X
+    p, x0 = sys.stepper.p, sys.stepper.x0
+    pp = p * p
+    base = pp + 5 * p
+    r0, r1 = u[0], u[1]
+    rt = X[base + 2] * r0 + X[base + 3] * r1
+    for i in range(p):
+        acc = X[pp + p + i] * r0 + X[pp + 2 * p + i] * r1
+        for j in range(p):
+            acc += X[i * p + j] * u[x0 + j]
+        X[base + 4 + i] = acc
+        rt += X[pp + i] * u[x0 + i]
+    u[n] += g * rt * w.sc[SC_ON] * sys.string.inv[0]
+
+
+@njit(**HOT)
+def top_post(lp, n, u, y, into, wp):
+    """After a stage's solve: U_x from node 0's and 1's speeds (into ``u``; ``y += U_x``
+    if ``into``)."""
+    sys = deref(lp)
+    X = deref(wp).X
+    p, x0 = sys.stepper.p, sys.stepper.x0
+    pp = p * p
+    uw0, uw1 = u[n], u[n + 1]
+    for i in range(p):
+        ux = X[pp + 5 * p + 4 + i] + X[pp + 3 * p + i] * uw0 + X[pp + 4 * p + i] * uw1
+        u[x0 + i] = ux
+        if into:
+            y[x0 + i] += ux
+
+
+@njit(**HOT)
+def top_rates(lp, n, y, wp):
+    """Node 0's speed rate and the controller's states' rates at ``y`` into Work.ys (their
+    rows), O(p): the rows a stage evaluates at its point (the motor's limit is not
+    affine)."""
+    sys = deref(lp)
+    r = deref(wp).ys
+    s = signals(lp, y)
+    r[n] = 0.0 - s.pipe_torque - sys.string.ca[0] * y[n]
+    return close(sys.top, sys.string, y, r, s)
+
+
+@njit(**HOT)
+def top_stage_rows(lp, n, y, u, ih, g, c1, c2, c3, u1, u2, u3, wp):
+    """A stage's right-hand side on node 0's speed row and the states' rows, evaluated at
+    its point ``y``: ``g (f(y) + (c1 U_1 + c2 U_2 + c3 U_3) / h)``."""
+    st = deref(lp).stepper
+    top_rates(lp, n, y, wp)
+    r = deref(wp).ys
+    for k in range(st.p + 1):
+        i = n if k == 0 else st.x0 + k - 1
+        u[i] = g * (r[i] + ih * (c1 * u1[i] + c2 * u2[i] + c3 * u3[i]))
+
+
+@njit(**HOT)
+def top_end(lp, n, y, fy, wp):
+    """f(y) on node 0's speed row and the states' rows (evaluated: the stages' affine sum
+    does not hold across the motor's limit)."""
+    st = deref(lp).stepper
+    top_rates(lp, n, y, wp)
+    r = deref(wp).ys
+    fy[n] = r[n]
+    for k in range(st.p):
+        fy[st.x0 + k] = r[st.x0 + k]
+
+
+@njit(**HOT)
+def top_woodbury(lp, n, z, g, ct, cb, dl, wp):
+    """:func:`woodbury`'s correction with the controller's states' rank-2 part on node 0's
+    row (columns 0 and 1): ``(I + V^T Q)^-1 V^T`` on (y_0, y_bit, y_1)."""
+    sys = deref(lp)
+    w = deref(wp)
+    s = signals(lp, z)
+    on = 1.0 if abs(top_command(sys.top, z, s)) < torque_limit(sys.top) else 0.0
+    w.sc[SC_ON] = on
+    p = sys.stepper.p
+    base = p * p + 5 * p
+    e00 = -g * w.X[base] * on
+    e01 = -g * w.X[base + 1] * on
+    nb = n - 1
+    q0, qb = w.F[F_Q0], w.F[F_QB]
+    k00 = 1.0 + e00 * q0[0] + e01 * q0[1] + ct * q0[nb]
+    k01 = e00 * qb[0] + e01 * qb[1] + ct * qb[nb]
+    k10 = cb * q0[0] + dl * q0[nb]
+    k11 = 1.0 + cb * qb[0] + dl * qb[nb]
+    det = k00 * k11 - k01 * k10
+    i00, i01, i10, i11 = k11 / det, -k01 / det, -k10 / det, k00 / det
+    return (i00 * e00 + i01 * cb, i00 * ct + i01 * dl, i10 * e00 + i11 * cb,
+            i10 * ct + i11 * dl, i00 * e01, i10 * e01)
+
+
 # --- the step's speed system and its stage solves ---------------------------------------------
 
 @njit(**HOT)
@@ -243,7 +429,8 @@ def woodbury(lp, n, z, h, wp):
     columns {0, bit}: ``E = [[0, A[0, bit]], [A[bit, 0], δ]]``, δ the bit's tangent
     (``−g ∂T/∂w``, and ``−g ∂T/∂W kW`` under feedback from the bit speed), A[bit, 0] the
     feedback from the top-drive speed. Returns Woodbury's 2 x 2 ``(I + E P)^-1 E`` (P the
-    {0, bit} rows of A0^-1 [e_0, e_bit]) as (m00, m01, m10, m11)."""
+    {0, bit} rows of A0^-1 [e_0, e_bit]) as (m00, m01, m10, m11), then its column of
+    node 1 (zero but for a controller with states, :func:`top_woodbury`)."""
     sys = deref(lp)
     w = deref(wp)
     if w.sc[SC_KEY] != h:
@@ -258,6 +445,8 @@ def woodbury(lp, n, z, h, wp):
     dl = -g * sl - (g * dtw if src == 2 else 0.0)
     cb = -g * dtw if (src == 1 and not held(sys.top)) else 0.0  # A[bit, 0]
     ct = w.sc[SC_CTOP]
+    if stateful(sys.top):
+        return top_woodbury(lp, n, z, g, ct, cb, dl, wp)
     q0, qb = w.F[F_Q0], w.F[F_QB]
     c00 = 1.0 + ct * q0[nb]
     c01 = ct * qb[nb]
@@ -265,7 +454,7 @@ def woodbury(lp, n, z, h, wp):
     c11 = 1.0 + cb * qb[0] + dl * qb[nb]
     det = c00 * c11 - c01 * c10
     return (-c01 * cb / det, (c11 * ct - c01 * dl) / det,
-            c00 * cb / det, (c00 * dl - c10 * ct) / det)
+            c00 * cb / det, (c00 * dl - c10 * ct) / det, 0.0, 0.0)
 
 
 @njit(fastmath={"contract"}, **HOT)
@@ -291,8 +480,8 @@ def stage_solve(u, y, F, sc, cor, g, n, i0, kp1, kp2, into):
     v[nb] = (ine[nb] * v[nb] + gk[nb - 1] * (ph[nb - 1] - ph[nb])) * ipv[nb]
     a0_sweeps(n, i0, F, sc, v)
     t0 = v[0] if i0 == 0 else 0.0
-    c0 = cor[0] * t0 + cor[1] * v[nb]
-    c1 = cor[2] * t0 + cor[3] * v[nb]
+    c0 = cor[0] * t0 + cor[1] * v[nb] + cor[4] * v[1]
+    c1 = cor[2] * t0 + cor[3] * v[nb] + cor[5] * v[1]
     v[0] -= q0[0] * c0 + qb[0] * c1
     ph[0] = 0.0 if i0 == 1 else ph[0] + g * v[0]
     yph = y[:n]
@@ -326,12 +515,24 @@ def bit_rate(lp, n, z):
 
 
 @njit(**HOT)
+def solve(lp, n, u, y, cor, g, i0, kp1, kp2, into, wp):
+    """:func:`stage_solve`, with a controller's states eliminated around it."""
+    w = deref(wp)
+    top = stateful(deref(lp).top)
+    if top:
+        top_pre(lp, n, g, u, wp)
+    stage_solve(u, y, w.F, w.sc, cor, g, n, i0, kp1, kp2, into)
+    if top:
+        top_post(lp, n, u, y, into, wp)
+
+
+@njit(**HOT)
 def rodas3(lp, n, z, d, h, y, wp):
     """One RODAS3 step from z (d = f(z)) into y (also the stage points); the stages in
     w.U."""
     sys = deref(lp)
     w = deref(wp)
-    m = 2 * n
+    m = z.size
     g = GAMMA * h
     u1, u2, u3, u4 = w.U[0], w.U[1], w.U[2], w.U[3]
     cor = woodbury(lp, n, z, h, wp)
@@ -340,21 +541,26 @@ def rodas3(lp, n, z, d, h, y, wp):
     ih = 1.0 / h
     for i in range(m):
         u1[i] = g * d[i]
-    stage_solve(u1, y, w.F, w.sc, cor, g, n, i0, kp1, kp2, False)
+    solve(lp, n, u1, y, cor, g, i0, kp1, kp2, False, wp)
     for i in range(m):
         u2[i] = g * (d[i] + C21 * ih * u1[i])
         y[i] = z[i] + 2.0 * u1[i]
-    stage_solve(u2, y, w.F, w.sc, cor, g, n, i0, kp1, kp2, False)
-    # stages 3 and 4 by the chain's linearity (module docstring); the bit's row evaluated
-    b = m - 1
+    solve(lp, n, u2, y, cor, g, i0, kp1, kp2, False, wp)
+    # stages 3 and 4 by the chain's linearity (module docstring); the bit's row evaluated,
+    # and a controller's (its motor limit is not affine)
+    b = 2 * n - 1
     for i in range(m):
         u3[i] = S3U1 * u1[i] + S3U2 * u2[i] - g * d[i]
     u3[b] = g * (bit_rate(lp, n, y) + ih * (C31 * u1[b] + C32 * u2[b]))
-    stage_solve(u3, y, w.F, w.sc, cor, g, n, i0, kp1, kp2, True)
+    if stateful(sys.top):
+        top_stage_rows(lp, n, y, u3, ih, g, C31, C32, 0.0, u1, u2, u3, wp)
+    solve(lp, n, u3, y, cor, g, i0, kp1, kp2, True, wp)
     for i in range(m):
         u4[i] = S4U3 * u3[i]
     u4[b] = g * (bit_rate(lp, n, y) + ih * (C41 * u1[b] + C42 * u2[b] + C43 * u3[b]))
-    stage_solve(u4, y, w.F, w.sc, cor, g, n, i0, kp1, kp2, True)
+    if stateful(sys.top):
+        top_stage_rows(lp, n, y, u4, ih, g, C41, C42, C43, u1, u2, u3, wp)
+    solve(lp, n, u4, y, cor, g, i0, kp1, kp2, True, wp)
 
 
 # --- the step's end ----------------------------------------------------------------------------
@@ -467,7 +673,7 @@ def clip_substeps(lp, n, z, d, h, y, wp):
 def implicit_step(lp, z, d, h, y, nd, wp):
     """One step (the steppers' contract); refined where the error or the clip asks."""
     w = deref(wp)
-    n = z.size // 2
+    n = nodes(deref(lp).string)
     rodas3(lp, n, z, d, h, y, wp)
     if crosses_clip(lp, z, y):
         de2 = clip_substeps(lp, n, z, d, h, y, wp)
@@ -479,9 +685,35 @@ def implicit_step(lp, z, d, h, y, nd, wp):
             copy(w.dd, nd)
         else:
             end_rates(n, GAMMA * h, wp, nd)
+            if stateful(deref(lp).top):
+                top_end(lp, n, y, nd, wp)
             de2 = cost(lp, n, z, d, y, nd, h)
     tt, wob, tb = ends(lp, n, y, nd, wp)
     return de2, tt, wob, tb
+
+
+def top_tangent(lin) -> np.ndarray:
+    """(cases, (1 + p)(4 + p)): a controller's tangent at the steady rotation with the
+    motor below its limit (it is affine there): the torque's derivatives by node 0's and
+    1's angles and speeds and by its states, then each state's rate's (central
+    differences of the loop's outputs and rates; exact but for rounding)."""
+    system = lin.system
+    n = system.nodes
+    a, b = system.layout()["top"]
+    cols = np.r_[0, 1, n, n + 1, np.arange(a, b)]
+    z = lin.guess()
+    rates = lin.jacobian(z, slope=np.zeros(lin.cases), cols=cols, rows=np.arange(a, b))
+    h = lin.steps(z)[:, cols]
+    torque = np.empty((lin.cases, cols.size))
+    idx = np.arange(lin.cases)
+    for j, col in enumerate(cols):
+        zp, zm = z.copy(), z.copy()
+        zp[:, col] += h[:, j]
+        zm[:, col] -= h[:, j]
+        tp = lin.rates(zp, idx, slope=np.zeros(lin.cases))[1][:, 0]
+        tm = lin.rates(zm, idx, slope=np.zeros(lin.cases))[1][:, 0]
+        torque[:, j] = (tp - tm) / (zp[:, col] - zm[:, col])
+    return np.concatenate([torque, rates.reshape(lin.cases, -1)], axis=1)
 
 
 class Rodas3(StepperPart):
@@ -490,8 +722,11 @@ class Rodas3(StepperPart):
     name: ClassVar[str] = "rodas3"
     method: ClassVar[str] = "implicit"
 
-    def values(self, cases, **context):
-        return {"none": 0.0}
+    def values(self, cases, lin=None, **context):
+        if lin is None or not lin.system.top.stateful:  # (the linearisation's own loop)
+            return {"G": np.zeros((cases, 1)), "x0": 0, "p": 0}
+        a, b = lin.system.layout()["top"]
+        return {"G": top_tangent(lin), "x0": a, "p": b - a}
 
     def step_sizes(self, lin, settings):
         from ...models.modes import frequencies_by_index
@@ -502,14 +737,17 @@ class Rodas3(StepperPart):
         dt = settings.dt_max if w_max == 0.0 else min(settings.dt_max, IMPLICIT_COURANT / w_max)
         return np.full(lin.cases, dt)
 
-    def workspace(self, m):
+    def workspace(self, m, nodes):
         """One case's work arrays (the factorisation's key is reset for every case)."""
-        n = m // 2
+        n = nodes
+        p = m - 2 * n
         return Work(np.zeros((7, n)), np.zeros((4, m)), np.zeros(m), np.zeros(m),
-                    np.zeros(m), np.zeros(m), np.zeros(6))
+                    np.zeros(m), np.zeros(m), np.zeros(7), np.zeros(3 * p * p + 6 * p + 8))
 
     class Record(NamedTuple):
-        none: float
+        G: np.ndarray   # a controller's tangent ((1 + p)(4 + p)), TOP_COLS; else unused
+        x0: int         # its first state's row
+        p: int          # its states
 
         def step(self, lp, z, d, h, y, nd, wp):
             return implicit_step(lp, z, d, h, y, nd, wp)

@@ -4,17 +4,19 @@ signals it reads (:mod:`.pd`, the study's S1-S4; the field's :mod:`.pi`,
 :mod:`.softtorque`, :mod:`.ztorque`).
 
 Interface (compiled, on a controller's record): :func:`close` computes the torque, closes
-the string's node 0 with it and writes the controller's own states' rates; :func:`held`
-and :func:`angle_free` are constants of the record's type that the kernel reads.
+the string's node 0 with it and writes the controller's own states' rates; :func:`held`,
+:func:`angle_free` and :func:`stateful` are constants of the record's type that the kernel
+reads.
 A controller's states sit at ``z[x0:x0 + n_states]`` (``x0`` a field of its record).
 """
 from __future__ import annotations
 
+import math
 from typing import ClassVar
 
 import numpy as np
 
-from ..base import Gain, Part, flag, interface
+from ..base import Gain, Part, default, flag, interface
 
 
 @interface
@@ -34,10 +36,26 @@ def torque_limit(self):
     """The motor's torque limit [N·m] (inf without one)."""
 
 
+@default(command)
+def _no_command(self, z, s):
+    return 0.0  # a controller without states: the steppers never ask (dead branches)
+
+
+@default(torque_limit)
+def _no_limit(self):
+    return math.inf
+
+
 @flag
 def held(self):
     """True when node 0 is held at the reference (imposed speed): its coordinates are no
     state of the loop (the part's ``held``)."""
+
+
+@flag
+def stateful(self):
+    """True when the controller has states of its own (the implicit step eliminates them
+    from its stage systems)."""
 
 
 @flag
@@ -55,6 +73,8 @@ class TopPart(Part):
     held: ClassVar[bool] = False
     #: the torque reads no absolute angle: the loop is invariant under a rigid turn
     angle_free: ClassVar[bool] = False
+    #: it has states of its own
+    stateful: ClassVar[bool] = False
 
     #: the names of the controller's states (in the loop's state after the string's)
     states: ClassVar[tuple] = ()
@@ -105,6 +125,7 @@ class FieldController(TopPart):
     **options)`` builds a rule of them); ``description``, for help texts."""
 
     angle_free: ClassVar[bool] = True
+    stateful: ClassVar[bool] = True
     Rule: ClassVar[type]
     options: ClassVar[tuple] = ()
     gains: ClassVar[tuple] = ()
