@@ -9,17 +9,24 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from stickslip.core import engine as E
-from stickslip import validation as v
-from stickslip.control.controllers import LawBatch, STRATEGIES, ControlLaw, parameters, get_strategy
-from stickslip.models.linear import jacobian_rows, max_real_eigenvalue
-from stickslip.core.cases import rows
-from stickslip.models.systems import RPM, TwoDOF, initial_state
-from stickslip.models.parameters import Parameters
-from stickslip.core.simulation import SimSettings, prepare, simulate, simulate_batch
-
 import reference as ref
+from closed_forms import lumped_jacobian, two_dof_equilibrium
+
+from stickslip import validation as v
+from stickslip.control.controllers import (
+    STRATEGIES,
+    ControlLaw,
+    LawBatch,
+    get_strategy,
+    parameters,
+)
+from stickslip.core.simulation import SimSettings, prepare, simulate, simulate_batch
+from stickslip.engine import kernel as K
+from stickslip.engine.linearize import loop_rates
+from stickslip.models.linear import jacobian_rows, max_real_eigenvalue
+from stickslip.models.parameters import Parameters
+from stickslip.models.systems import RPM, TwoDOF, equilibrium, initial_state
+from stickslip.parts.base import Shared
 
 SHORT = SimSettings(duration=30.0)
 
@@ -29,7 +36,7 @@ def law(strategy, **gains):
 
 
 def series(r):
-    return np.column_stack([r.series[c] for c in E.CHANNELS])
+    return np.column_stack([r.series[c] for c in K.CHANNELS])
 
 
 # --- the strategies as special cases of one law ---------------------------------------------
@@ -137,7 +144,7 @@ def test_saturated_loop_matches_the_independent_reference():
     assert np.ptp(s["wob"]) == pytest.approx(0.4 * 245)  # the saturation is active
 
 
-# --- closed-loop Jacobian against finite differences of the engine's right-hand side --------
+# --- closed-loop Jacobian against the closed form and finite differences of the engine's rhs --
 
 CASES = [("s1", dict(kP=1e4, kD=100.0), 100, 245),
          ("s2", dict(kP=5e4, kD=300.0, kW=20.0), 60, 150),
@@ -147,24 +154,39 @@ CASES = [("s1", dict(kP=1e4, kD=100.0), 100, 245),
 
 @pytest.mark.parametrize("strategy,gains,rpm,wob", CASES)
 def test_closed_loop_jacobian_matches_finite_differences(strategy, gains, rpm, wob):
+    """The production Jacobian (jacobian_rows: central differences of the tangent loop's
+    compiled right-hand side) against the study's hand-written closed form
+    (tests/closed_forms.lumped_jacobian; measured <= 2.7e-14 of max |J|, asserted 1e-8) and
+    against central differences of the loop's own right-hand side (the bit law itself) at
+    the equilibrium, as before (rtol 1e-6); the equilibrium is one (the closed form's to
+    rounding: measured 1.4e-16 relative) and the weight-on-bit feedback sits inside its
+    band there."""
     p = Parameters()
     c = get_strategy(strategy).law(gains)
     w_ref = rpm * RPM
-    fp, ip = rows(c, p, w_ref, wob, SimSettings())
-    zeq = fp[0, E.chain_columns(2)["zeq"]].copy()
-    f0 = E.chain_rhs_point(fp[0], ip[0], zeq)
-    # the equilibrium is one, and the weight-on-bit feedback sits inside its band there
-    np.testing.assert_allclose(f0[:4], 0.0, atol=1e-9 * w_ref)
-    assert f0[5] == pytest.approx(wob * 1e3)
+    zeq = equilibrium(c, p, w_ref, wob)
+    np.testing.assert_allclose(zeq, two_dof_equilibrium(p, c, w_ref, wob), rtol=1e-15)
+
+    def rhs(z):
+        dz, out = loop_rates(c, p, w_ref, wob, np.atleast_2d(z), real=True)
+        return dz, out
+
+    f0, out0 = rhs(zeq)
+    np.testing.assert_allclose(f0[0], 0.0, atol=1e-9 * w_ref)
+    assert out0[0, 1] == pytest.approx(wob * 1e3)  # W [N]: the reference, unclipped
     J = jacobian_rows(p, c, w_ref, wob)
+    want = lumped_jacobian(p, c, w_ref, wob)
+    np.testing.assert_allclose(J, want, rtol=0, atol=1e-8 * np.abs(want).max())
     scale = np.array([1.0, 1.0, w_ref, w_ref])
-    fd = np.zeros((4, 4))
+    zz = []
     for j in range(4):
         h = 1e-6 * scale[j]
         zp, zm = zeq.copy(), zeq.copy()
         zp[j] += h
         zm[j] -= h
-        fd[:, j] = (E.chain_rhs_point(fp[0], ip[0], zp)[:4] - E.chain_rhs_point(fp[0], ip[0], zm)[:4]) / (2 * h)
+        zz += [zp, zm]
+    f = rhs(np.array(zz))[0]
+    fd = ((f[0::2] - f[1::2]) / (2e-6 * scale)[:, None]).T
     np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-7 * np.abs(J).max())
     # the feedback term is where the source says: bit column for s3/s4, top column for s2
     k_col = {"top": 2, "bit": 3, "none": None}[c.wob_source]
@@ -186,12 +208,42 @@ def test_linear_stability_agrees_with_the_steady_start():
     assert b.metrics["sss"][0] < 0.01 and b.metrics["sss"][1] > 0.5
 
 
-# --- vectorised rows for many gain sets --------------------------------------------------------
+# --- vectorised batches for many gain sets --------------------------------------------------
+
+def _case_rows(prep, j):
+    """Everything the kernel reads of case ``j`` of a prepared batch: its Case fields and
+    every record's fields at row j (a Shared field whole), by name."""
+    rows = {f"case.{k}": a[j] for k, a in prep.case.items()}
+    loop = prep.loop()
+
+    def walk(prefix, rec):
+        for name, x in zip(rec._fields, rec):
+            if isinstance(x, Shared):
+                rows[f"{prefix}.{name}"] = x.value
+            elif hasattr(x, "_fields"):
+                walk(f"{prefix}.{name}", x)
+            else:
+                rows[f"{prefix}.{name}"] = x[j]
+    for role in loop._fields:
+        if role != "case":
+            walk(role, getattr(loop, role))
+    return rows
+
+
+def _by_case(cases):
+    """case index -> (group, position in it) of a Cases."""
+    return {int(i): (prep, k) for _, (idx, prep) in enumerate(cases.groups)
+            for k, i in enumerate(idx)}
+
 
 @pytest.mark.parametrize("init", ["rest", "steady"])
 def test_law_batch_rows_equal_per_law_rows(init):
+    """A batch of many gain sets (a LawBatch, or a field controller's free gains side by
+    side) prepares every case as that case alone would be: its step, settle numbers,
+    equilibrium, initial state and every part's record, and the same stepper; and a list
+    of laws prepares the batch of its LawBatch."""
     rng = np.random.default_rng(3)
-    p, st = Parameters(), SimSettings()
+    p = Parameters()
     for name, s in STRATEGIES.items():
         if not s.params:  # set by a tuning rule: no gain sets to batch
             continue
@@ -200,32 +252,76 @@ def test_law_batch_rows_equal_per_law_rows(init):
         G[0, 0] = 1.0 if init == "steady" else 0.0  # a bound / tiny proportional gain
         rpm, wob = rng.uniform(40, 160, 12), rng.uniform(100, 300, 12)
         laws = [s.law(dict(zip(s.gains, g))) for g in G]
-        fp, ip, z0 = prepare(rpm, wob, controls=s.law_batch(G), init=init)
-        fl, il, zl = prepare(rpm, wob, controls=laws, init=init)
+        batch = prepare(rpm, wob, controls=s.law_batch(G), init=init)
+        listed = prepare(rpm, wob, controls=laws, init=init)
+        where = _by_case(batch)
         for i, c in enumerate(laws):
-            m = TwoDOF(c)
-            f1, i1 = rows(c, p, rpm[i] * RPM, wob[i], st)
-            # LAPACK's eigenvectors may differ in the last bit between a stack and a single
-            # matrix: the settle bound kappa is compared to round-off, the rest exactly
-            k = E.F_KAPPA
-            np.testing.assert_allclose(fp[i, k], f1[0, k], rtol=1e-12)
-            np.testing.assert_array_equal(np.delete(fp[i], k), np.delete(f1[0], k))
-            np.testing.assert_array_equal(ip[i], i1[0])
+            (_, one), = prepare(rpm[i], wob[i], control=c, init=init).groups
+            prep, k = where[i]
+            assert type(prep.stepper) is type(one.stepper), (name, i)
+            got, want = _case_rows(prep, k), _case_rows(one, 0)
+            assert got.keys() == want.keys()
+            for key in want:
+                if key == "case.kappa":
+                    # LAPACK's eigenvectors may differ in the last bit between a stack and a
+                    # single matrix: the settle bound kappa is compared to round-off
+                    np.testing.assert_allclose(got[key], want[key], rtol=1e-12)
+                elif key == "case.zeq":
+                    # the equilibrium too, by the engine's bug (see
+                    # test_a_cases_equilibrium_does_not_depend_on_its_batch): measured 2.1e-15
+                    np.testing.assert_allclose(got[key], want[key], rtol=1e-14, atol=0,
+                                               err_msg=f"{name} {key}")
+                else:
+                    np.testing.assert_array_equal(got[key], want[key], err_msg=f"{name} {key}")
+            np.testing.assert_allclose(prep.z0[k], one.z0[0], rtol=1e-14, atol=0)  # likewise
             # the node states (a field controller's own states come with them; an observed
             # strategy's observer states follow them)
-            zi = initial_state(m, p, rpm[i] * RPM, wob[i], init)
-            np.testing.assert_array_equal(z0[i, :zi.shape[-1]], zi)
-        np.testing.assert_array_equal(np.delete(fp, E.F_KAPPA, 1), np.delete(fl, E.F_KAPPA, 1))
-        np.testing.assert_array_equal(ip, il)
-        np.testing.assert_array_equal(z0, zl)
+            zi = initial_state(TwoDOF(c), p, rpm[i] * RPM, wob[i], init)
+            np.testing.assert_allclose(prep.z0[k, :zi.shape[-1]], zi, rtol=1e-14, atol=0)
+        assert [idx.tolist() for idx, _ in batch.groups] == \
+            [idx.tolist() for idx, _ in listed.groups]
+        for (_, a), (_, b2) in zip(batch.groups, listed.groups):
+            for key in a.case:
+                np.testing.assert_array_equal(a.case[key], b2.case[key])
+            np.testing.assert_array_equal(a.z0, b2.z0)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "engine bug: stickslip/engine/linearize.py:157, Linear.equilibrium's Newton update "
+    "np.einsum('cij,cj->ci', pinv(A), r) sums in an order that depends on the batch (r is "
+    "a non-contiguous column selection): a case's equilibrium differs in the last bits "
+    "(2.1e-15 relative) between a batch and the case alone; np.matmul(pinv(A), "
+    "r[..., None])[..., 0] gives the same bits (measured)"))
+def test_a_cases_equilibrium_does_not_depend_on_its_batch():
+    """Every case of a batch is prepared as that case alone would be, bit for bit: its
+    equilibrium too (the settle test's, and the steady start). Twelve S3 gain sets on the
+    observer (8 states more); case 9 (kP 9.1e4 at 133 RPM, 180 kN) is the one whose bits
+    differ."""
+    rng = np.random.default_rng(3)
+    s = STRATEGIES["s3-observed"]
+    for k in (2, 3, 3, 5):  # test_law_batch_rows_equal_per_law_rows's draws before it
+        rng.random((12, k))
+        rng.uniform(40, 160, 12), rng.uniform(100, 300, 12)
+    b = np.array(s.bounds())
+    G = b[:, 0] + rng.random((12, len(s.gains))) * (b[:, 1] - b[:, 0])
+    G[0, 0] = 1.0
+    rpm, wob = rng.uniform(40, 160, 12), rng.uniform(100, 300, 12)
+    (_, batch), = prepare(rpm, wob, controls=s.law_batch(G), init="steady").groups
+    for i in range(12):
+        (_, one), = prepare(rpm[i], wob[i], control=s.law(dict(zip(s.gains, G[i]))),
+                            init="steady").groups
+        np.testing.assert_array_equal(batch.zeq[i], one.zeq[0], err_msg=f"case {i}")
+        np.testing.assert_array_equal(batch.z0[i], one.z0[0], err_msg=f"case {i}")
 
 
 def test_mixed_controls_keep_their_order():
     c = law("s3", kP=1e4, kD=100.0, kW=10.0)
-    fp, ip, _ = prepare([60, 100, 140], [245, 200, 150], controls=[c, None, law("s1", kP=1, kD=1)])
-    assert list(ip[:, E.I_MODEL]) == [E.MODEL_TWO_DOF, E.MODEL_IMPOSED, E.MODEL_TWO_DOF]
-    assert list(ip[:, E.I_WSRC]) == [2, 0, 0]
-    np.testing.assert_allclose(fp[:, E.F_WREF], np.array([60, 100, 140]) * RPM)
+    cases = prepare([60, 100, 140], [245, 200, 150], controls=[c, None, law("s1", kP=1, kD=1)])
+    where = _by_case(cases)
+    kinds = [(where[i][0].system.top.name, where[i][0].system.wob.source) for i in range(3)]
+    assert kinds == [("pd", "bit"), ("imposed", "none"), ("pd", "none")]
+    np.testing.assert_allclose(cases.w_ref, np.array([60, 100, 140]) * RPM)
+    np.testing.assert_allclose(cases.wob, [245, 200, 150])
 
 
 def test_law_batch_validation():

@@ -1,15 +1,16 @@
-"""The IMEX step of the field controllers (stickslip/core/imex.py, docs/model.md §14.11): its
-tableau's order conditions, its observed order, the implicit block against finite
-differences of the engine's right-hand side, "auto"'s choice, and bad input."""
+"""The IMEX step of the field controllers (stickslip/engine/steppers/ars343.py, docs/model.md
+§14.11): its tableau's order conditions, its observed order, the implicit block against the
+hand-written loop Jacobian (tests/closed_forms.field_loop_jacobian) and finite differences
+of the engine's right-hand side, "auto"'s choice, and bad input."""
+import closed_forms as cf
 import numpy as np
 import pytest
 
-from stickslip.core import engine as E
-from stickslip.control import field_linear as FL
-from stickslip.core import imex as X
 from stickslip.control.controllers import get_strategy
-from stickslip.models.parameters import Parameters
 from stickslip.core.simulation import SimSettings, prepare, simulate
+from stickslip.engine.steppers import ars343 as X
+from stickslip.engine.steppers.ars343 import Ars343
+from stickslip.models.parameters import Parameters
 from stickslip.validation import InputError
 
 P = Parameters()
@@ -58,36 +59,63 @@ def test_observed_order_three_on_a_mild_loop():
 
 @pytest.mark.parametrize("name", ["pi", "softtorque", "ztorque"])
 def test_block_is_the_engine_jacobian(name):
-    """field_linear.stiff_block against central differences of the engine's right-hand side
-    over the top-drive speed and the controller's states, at an unsaturated state."""
+    """The IMEX step's implicit block (the stepper record's L: the loop Jacobian over the
+    top-drive speed and the controller's states, motor unsaturated, from the linearisation)
+    against the hand-written loop Jacobian's block (measured 2.7e-16 of max |L|, asserted
+    1e-8: the central differences' bound) and against central differences of the
+    engine's right-hand side (the bit law itself) over those coordinates at an unsaturated
+    state (as before: rtol 1e-6); and its saturated L_00 = -(c_0 + d_0) / I_0."""
     law = get_strategy(name).law({"torque_limit": 1e12})
-    fp, ip, z0 = prepare(60.0, 245.0, control=law, init="steady")
+    cases = prepare(60.0, 245.0, control=law, init="steady",
+                    settings=SimSettings(integrator="imex"))
+    (_, prep), = cases.groups
+    assert isinstance(prep.stepper, Ars343)
     n = 2
-    s = [n] + list(range(2 * n, z0.shape[1]))
-    z = z0[0].copy()
+    s = Ars343.block_indices(prep.system)
+    np.testing.assert_array_equal(s, [n] + list(range(2 * n, prep.z0.shape[1])))
+    rec = prep.loop().stepper
+    p = s.size
+    assert rec.ns[0] == p - 1
+    block = rec.L[0].reshape(p, p)
+    chain = P.chain()
+    rule = law.rules(P)[0]
+    ne = n - 1
+    loop = [ne] + list(range(ne + n, ne + n + p - 1))  # the same variables, loop coordinates
+    want = cf.field_loop_jacobian(chain, rule, 0.0)[np.ix_(loop, loop)]
+    np.testing.assert_allclose(block, want, rtol=0, atol=1e-8 * np.abs(want).max())
+    assert rec.lsat[0] == pytest.approx(-(chain.damping[0] + chain.absolute_damping[0])
+                                        / chain.inertia[0], rel=1e-15)
+    z = prep.z0[0].copy()
     m = z.size
-    J = np.zeros((len(s), len(s)))
-    for jj, j in enumerate(s):
-        dz = 1e-6 * max(1.0, abs(z[j]))
+    zz = []
+    dz = []
+    for j in s:
+        h = 1e-6 * max(1.0, abs(z[j]))
         zp, zm = z.copy(), z.copy()
-        zp[j] += dz
-        zm[j] -= dz
-        J[:, jj] = (E.rhs_point(fp[0], ip[0], zp)[:m][s]
-                    - E.rhs_point(fp[0], ip[0], zm)[:m][s]) / (2 * dz)
-    block = FL.stiff_block(law, P, law.rules(P), np.array([60.0 * np.pi / 30]),
-                           np.array([245.0]))[0]
+        zp[j] += h
+        zm[j] -= h
+        zz += [zp, zm]
+        dz.append(2 * h)
+    f, _ = prep.lin.rates(np.array(zz), np.zeros(len(zz), dtype=np.int64), real=True)
+    assert f.shape == (2 * p, m)
+    J = ((f[0::2][:, s] - f[1::2][:, s]) / np.array(dz)[:, None]).T
     np.testing.assert_allclose(block, J, rtol=1e-6, atol=1e-6 * np.abs(J).max())
 
 
 def test_auto_takes_imex_where_rk4_steps_short():
     """"auto": IMEX for the stiff PI and ZTorque (RK4's step 0.44 / 0.66 ms), RK4 for
     SoftTorque (9.8 ms, not STEP_COST times shorter than IMEX's)."""
-    methods = {}
+    methods, rk4 = {}, {}
     for name in ("pi", "softtorque", "ztorque"):
-        fp, ip, _ = prepare(60.0, 100.0, control=get_strategy(name).law({}))
-        methods[name] = int(ip[0, E.I_METHOD])
-    assert methods == {"pi": E.METHOD_IMEX, "softtorque": E.METHOD_RK4,
-                       "ztorque": E.METHOD_IMEX}
+        law = get_strategy(name).law({})
+        (_, prep), = prepare(60.0, 100.0, control=law).groups
+        methods[name] = prep.stepper.method
+        (_, prep), = prepare(60.0, 100.0, control=law,
+                             settings=SimSettings(integrator="rk4")).groups
+        rk4[name] = prep.dt[0]
+    assert methods == {"pi": "imex", "softtorque": "rk4", "ztorque": "imex"}
+    assert rk4 == pytest.approx({"pi": 0.439e-3, "softtorque": 9.82e-3, "ztorque": 0.663e-3},
+                                rel=1e-3)
 
 
 def test_imex_refused_without_a_field_controller():
@@ -98,12 +126,12 @@ def test_imex_refused_without_a_field_controller():
                 settings=SimSettings(integrator="implicit"))
 
 
-@pytest.mark.parametrize("rpm, wob, tol", [(120.0, 245.0, 1e-5), (160.0, 100.0, 5e-4)])
+@pytest.mark.parametrize("rpm, wob, tol", [(120.0, 245.0, 1e-5), (160.0, 100.0, 5e-5)])
 def test_torque_limit_in_the_implicit_stages(rpm, wob, tol):
     """A stiff PI from rest against a 14 kN·m limit, where the stages' unsaturated solution
     passes the limit and the saturated solve takes over: SSS on the IMEX step against RK4 at
-    its own 0.44 ms step (measured 2.4e-6 and 1.6e-4; without the saturated solve's torque
-    term 0.30 and 0.013)."""
+    its own 0.44 ms step (measured 2.4e-6 and 1.57e-5, both as the former engine's to
+    1e-15; without the saturated solve's torque term 0.30 and 0.013)."""
     law = get_strategy("pi").law({"torque_limit": 14e3})
     sss = {}
     for integrator in ("rk4", "imex"):
@@ -114,10 +142,11 @@ def test_torque_limit_in_the_implicit_stages(rpm, wob, tol):
 
 
 def test_torque_limit_in_the_inlined_stages():
-    """ZTorque, whose step is inlined into the 8-state sized kernel (imex.INLINED_SIZE),
-    against a 12 kN·m limit at 120 RPM, 245 kN from rest: the limit turns the unlimited
-    loop's stick-slip (SSS 1.157) into a slow settle (0.0038), so the stages' saturated
-    solve carries the run. SSS on the IMEX step against RK4 at its own 0.66 ms step:
+    """ZTorque (four controller states: the largest implicit block; the former kernel
+    inlined its step into an 8-state sized kernel, the parts' kernel has one path for every
+    block size) against a 12 kN·m limit at 120 RPM, 245 kN from rest: the limit turns the
+    unlimited loop's stick-slip (SSS 1.157) into a slow settle (0.0038), so the stages'
+    saturated solve carries the run. SSS on the IMEX step against RK4 at its own 0.66 ms step:
     measured 2.4e-7."""
     st = {i: SimSettings(duration=40.0, integrator=i) for i in ("rk4", "imex")}
     law = get_strategy("ztorque").law({"torque_limit": 12e3})

@@ -1,14 +1,19 @@
-"""The chain kernel's linearly implicit integrator (stickslip.core.integrators: RODAS3 with one
+"""The chain's linearly implicit stepper (stickslip.engine.steppers.rodas3: RODAS3 with one
 O(N) tridiagonal solve per stage; docs/model.md §13.7).
 
-- the stage solve equals a dense solve of (I − γhJ) U = R with J from linear.chain_jacobian
-  (imposed; S2's corner A[bit, 0]; S4's corner A[0, bit]), and its speed system equals
-  scipy.linalg.solve_banded;
+- the stage solve equals a dense solve of (I − γhJ) U = R with J the hand-written chain
+  Jacobian (tests/closed_forms.chain_jacobian; imposed; S2's corner A[bit, 0]; S4's corner
+  A[0, bit]), and its speed system equals scipy.linalg.solve_banded;
+- one step equals the textbook RODAS3 step, and f at its end equals f afresh;
 - order 3 on a linear chain against the matrix exponential;
 - stick-slip runs (SSS, period, time series) against the independent scipy reference
   (tests/reference_chain.py), imposed on the 5 km land well and controlled (S2, S3 gains)
   on the short string. Tolerances are 3-4x the errors measured at the method's step
   (LOCAL_TOL 1e-4, step min(dt_max, 1.5 / ω_max)), given with each test.
+
+The stepper's compiled functions have no Python wrapper (stickslip.parts.base.HOT): the
+tests call them through the compiled wrappers below, on one case of a prepared batch
+(its loop record by reference, as the kernel passes it).
 """
 import functools
 import math
@@ -17,19 +22,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import scipy.linalg
-
 import reference_chain as rc
-from stickslip.core import engine as E
-from stickslip.core import cases
-from stickslip.core import integrators as I
-from stickslip.models import systems as models
-from stickslip.models.bitrock import ViscousLaw
+import scipy.linalg
+from closed_forms import chain_jacobian
+from numba import njit
+
 from stickslip.control.controllers import ControlLaw
-from stickslip.models.linear import chain_jacobian
+from stickslip.core.simulation import SimSettings, prepare, simulate
+from stickslip.engine.layout import bit_record
+from stickslip.engine.loop import rhs as loop_rhs
+from stickslip.engine.steppers import rodas3 as R3
+from stickslip.engine.steppers.rodas3 import Rodas3
+from stickslip.models.bitrock import ViscousLaw
+from stickslip.models.modes import frequencies_by_index
 from stickslip.models.parameters import Parameters
 from stickslip.models.strings import Damping
-from stickslip.core.simulation import SimSettings, simulate
+from stickslip.parts.base import ref, take
 from stickslip.validation import InputError
 
 W_REF = 60.0 * math.pi / 30.0
@@ -40,17 +48,86 @@ S4_PD = ControlLaw(kP1=1e4, kP2=1e3, kD1=100.0, kD2=50.0)  # S4's PD law on both
 FULL = dict(early_exit=False)
 
 
-def rows(params, control, method="implicit"):
-    fp, ip = cases.rows(control, params, [W_REF], [245.0], SimSettings(integrator=method))
-    return fp[0], ip[0]
+# --- compiled wrappers of the stepper's functions (case 0 of a batch) --------------------------
+# Compiled as the kernel is, without reference counting (_nrt=False): the loop's functions
+# read the records through a pointer (parts.base.ref/deref) and inline ones (loop.rhs) would
+# otherwise release what they never held. So the wrappers allocate nothing: the caller
+# passes every array.
+
+@njit(_nrt=False)
+def _stage(batch, z, h, u, y, into, work):
+    """One stage solve at state z: the step's speed system (woodbury: A0 factored for h,
+    Woodbury's 2 x 2 for the corners and the bit's tangent), then stage_solve of u (R on
+    entry, U on exit; ``y += U`` if ``into``). Returns Woodbury's (m00, m01, m10, m11)."""
+    sys = take(batch, 0)
+    lp = ref(sys)
+    wp = ref(work)
+    n = z.size // 2
+    cor = R3.woodbury(lp, n, z, h, wp)
+    kp1, kp2, _, _ = R3.linear_gains(sys.top)
+    R3.stage_solve(u, y, work.F, work.sc, cor, R3.GAMMA * h, n, R3.first_row(lp), kp1, kp2,
+                   into)
+    return cor
 
 
-def slip_state(params, control, n):
+@njit(_nrt=False)
+def _rates(batch, z, dz, te):
+    """The loop's rates at z into dz (the kernel's right-hand side; ``te`` scratch of z's
+    size); returns (T_top, W, T_bit)."""
+    sys = take(batch, 0)
+    return loop_rhs(ref(sys), z, dz, te)
+
+
+@njit(_nrt=False)
+def _step(batch, z, h, y, fy, d, te, work):
+    """One plain RODAS3 step from z into y (its stages in work.U), then f(y) into fy from
+    the stages (end_rates) and the bit's row (ends); returns ends' (T_top, W, T_bit).
+    ``d``, ``te``: scratch of z's size."""
+    sys = take(batch, 0)
+    lp = ref(sys)
+    wp = ref(work)
+    n = z.size // 2
+    loop_rhs(lp, z, d, te)
+    R3.rodas3(lp, n, z, d, h, y, wp)
+    R3.end_rates(n, R3.GAMMA * h, wp, fy)
+    return R3.ends(lp, n, y, fy, wp)
+
+
+@njit(_nrt=False)
+def _linear_run(batch, z, h, steps, d, y, te, work):
+    """``steps`` plain RODAS3 steps from z (in place; the error-controlled substeps of
+    implicit_step would blur the order). ``d``, ``y``, ``te``: scratch of z's size."""
+    sys = take(batch, 0)
+    lp = ref(sys)
+    wp = ref(work)
+    n = z.size // 2
+    for _ in range(steps):
+        loop_rhs(lp, z, d, te)
+        R3.rodas3(lp, n, z, d, h, y, wp)  # no substeps
+        for i in range(z.size):
+            z[i] = y[i]
+
+
+def rates(batch, z):
+    """(f(z), (T_top, W, T_bit)) of case 0 of ``batch``."""
+    dz = np.empty(z.size)
+    out = _rates(batch, np.ascontiguousarray(z, dtype=float), dz, np.empty(z.size))
+    return dz, out
+
+
+def prepared(params, control, method="implicit"):
+    """The prepared batch of one case at 60 RPM, 245 kN."""
+    cases = prepare(60.0, 245.0, control=control, params=params,
+                    settings=SimSettings(integrator=method))
+    assert len(cases.groups) == 1
+    return cases.groups[0][1]
+
+
+def slip_state(prep, control, n):
     """A state in the slip phase, off the equilibrium (bit at 0.8 rad/s: near the law's
     velocity-weakening peak; top-drive 10 % fast)."""
-    z = models.chain_equilibrium(params.chain(), params, control, [W_REF], [245.0])[0]
-    if control is None:
-        z[0] = 0.0
+    z = prep.zeq[0].copy()
+    assert z[0] == 0.0 or control is not None  # node 0 at the reference when held
     rng = np.random.default_rng(3)
     z[1:n] += 0.05 * rng.standard_normal(n - 1)
     z[n:] = W_REF * (1.0 + 0.1 * rng.standard_normal(n))
@@ -65,24 +142,21 @@ def slip_state(params, control, n):
 @pytest.mark.parametrize("elements", [1, 2, 3, 4, 5, 6, 7, 8, 13])
 @pytest.mark.parametrize("control", [None, S2, S4_PD], ids=["imposed", "s2", "s4_pd"])
 def test_stage_solve_equals_dense_solve(control, elements):
-    """One stage: (I − γhJ) U = R solved by _prepare/_stage_solve (the twisted factorisation
+    """One stage: (I − γhJ) U = R solved by woodbury/stage_solve (the twisted factorisation
     of A0 + Woodbury for the bit's tangent and the corners) against numpy's dense solve with
-    J = linear.chain_jacobian at the same state (bit tangent and the weight-on-bit loop at the
-    state's own command, unsaturated here). 1, 2, 3 and 8 elements: both parities of the
-    twisted halves, imposed (node 0 dropped) and controlled (node 0 in)."""
+    J = the hand-written chain Jacobian at the same state (bit tangent and the weight-on-bit
+    loop at the state's own command, unsaturated here). 1, 2, 3 and 8 elements: both
+    parities of the twisted halves, imposed (node 0 dropped) and controlled (node 0 in).
+    Measured: 2.1e-15 of max |U|."""
     params = Parameters(string=rc.short_string(elements))
-    fp, ip = rows(params, control)
+    prep = prepared(params, control)
+    assert isinstance(prep.stepper, Rodas3)
     chain = params.chain()
     n = chain.inertia.size
-    coef = fp[E.F_COEF:E.F_COEF + 6]
-    z = slip_state(params, control, n)
+    z = slip_state(prep, control, n)
     h = 0.0117
-    g = I.GAMMA * h
-    wk = np.zeros(I.work_size(n))
-    cor = I._prepare(fp, ip, coef, n, z, h, wk)
-    # the corners are in use: A[bit, 0] under S2 (weight-on-bit from the top-drive speed),
-    # A[0, bit] under S4's PD law (kD2, kP2)
-    assert (cor[2] != 0.0) == (control is S2) and (cor[1] != 0.0) == (control is S4_PD)
+    g = R3.GAMMA * h
+    work = prep.stepper.workspace(2 * n)
     rng = np.random.default_rng(7)
     r = rng.standard_normal(2 * n)
     if control is None:
@@ -90,10 +164,14 @@ def test_stage_solve_equals_dense_solve(control, elements):
     u = r.copy()
     y0 = rng.standard_normal(2 * n)
     y = y0.copy()
-    I._stage_solve(fp, ip, n, g, wk, cor, u, y, False)
+    cor = _stage(prep.loop(), z, h, u, y, False, work)
+    # the corners are in use: A[bit, 0] under S2 (weight-on-bit from the top-drive speed:
+    # Woodbury's m10), A[0, bit] under S4's PD law (kD2, kP2: kept with the factors)
+    assert (cor[2] != 0.0) == (control is S2)
+    assert (work.sc[R3.SC_CTOP] != 0.0) == (control is S4_PD)
     assert np.array_equal(y, y0)  # into=False: y untouched
     u2 = r.copy()
-    I._stage_solve(fp, ip, n, g, wk, cor, u2, y, True)
+    _stage(prep.loop(), z, h, u2, y, True, work)
     assert np.array_equal(u2, u) and np.array_equal(y, y0 + u)  # into=True: y += U, fused
 
     law = params.bit_rock
@@ -118,15 +196,13 @@ def test_speed_system_equals_solve_banded():
     scipy.linalg.solve_banded: a stage with R_φ = 0 and R_w = M^-1 b, whose speed system's
     right-hand side is then b (and U_φ = g U_w)."""
     params = SHORT
-    fp, ip = rows(params, None)
+    prep = prepared(params, None)
     chain = params.chain()
     n = chain.inertia.size
-    coef = fp[E.F_COEF:E.F_COEF + 6]
-    z = slip_state(params, None, n)
+    z = slip_state(prep, None, n)
     h = 0.0117
-    g = I.GAMMA * h
-    wk = np.zeros(I.work_size(n))
-    cor = I._prepare(fp, ip, coef, n, z, h, wk)
+    g = R3.GAMMA * h
+    work = prep.stepper.workspace(2 * n)
     M, K, C = chain.matrices()
     A = M + g * C + g * g * K
     A[-1, -1] -= g * params.bit_rock.slope(z[2 * n - 1], 245.0)
@@ -141,35 +217,37 @@ def test_speed_system_equals_solve_banded():
     want = scipy.linalg.solve_banded((1, 1), ab, b)
     u = np.zeros(2 * n)
     u[n:] = b / np.diag(M)
-    I._stage_solve(fp, ip, n, g, wk, cor, u, u, False)
+    _stage(prep.loop(), z, h, u, u, False, work)
     np.testing.assert_allclose(u[n:], want, rtol=1e-12, atol=1e-14 * np.abs(want).max())
     np.testing.assert_allclose(u[:n], g * want, rtol=1e-12, atol=1e-14 * g * np.abs(want).max())
 
 
-def _textbook_rodas3(fp, ip, params, control, z, h):
+def _textbook_rodas3(prep, params, control, z, h):
     """One RODAS3 step as the module docstring writes it, dense: ``(I/(γh) − J) U_i =
     f(z + Σ a_ij U_j) + Σ (c_ij / h) U_j`` with f evaluated afresh at every stage point
-    (E.rhs_point) and J = linear.chain_jacobian at z; returns (y, U_4)."""
+    (the loop's right-hand side) and J = the hand-written chain Jacobian at z; returns
+    (y, U_4)."""
     chain = params.chain()
     n = chain.inertia.size
     law = params.bit_rock
-    wb, wt = z[2 * n - 1], z[n]
-    coef = fp[E.F_COEF:E.F_COEF + 6]
-    wob = E._chain_wob(fp, ip, wt, wb) / 1e3
+    wb = z[2 * n - 1]
+    batch = prep.loop()
+    wob = rates(batch, z)[1][1] / 1e3
     saturated = control is None or control.wob_source == "none" or not (
         abs(wob - 245.0) < control.wob_limit * 245.0)
     dtw = 0.0 if saturated else law.dtorque_dwob(wb, wob) * control.kW
     J = chain_jacobian(chain, control, np.array(law.slope(wb, wob)), np.array(dtw))
     keep = [i for i in range(2 * n) if control is not None or i not in (0, n)]
-    lhs = np.eye(len(keep)) / (I.GAMMA * h) - J
+    lhs = np.eye(len(keep)) / (R3.GAMMA * h) - J
     a = {1: {}, 2: {}, 3: {1: 2.0, 2: 0.0}, 4: {1: 2.0, 2: 0.0, 3: 1.0}}
-    c = {1: {}, 2: {1: I.C21}, 3: {1: I.C31, 2: I.C32}, 4: {1: I.C41, 2: I.C42, 3: I.C43}}
+    c = {1: {}, 2: {1: R3.C21}, 3: {1: R3.C31, 2: R3.C32},
+         4: {1: R3.C41, 2: R3.C42, 3: R3.C43}}
     U = {}
     for i in (1, 2, 3, 4):
         point = z.copy()
         for j, aij in a[i].items():
             point += aij * U[j]
-        r = E.rhs_point(fp, ip, point)[:2 * n] + sum(cij / h * U[j] for j, cij in c[i].items())
+        r = rates(batch, point)[0] + sum(cij / h * U[j] for j, cij in c[i].items())
         U[i] = np.zeros(2 * n)
         U[i][keep] = np.linalg.solve(lhs, r[keep])
     return z + 2.0 * U[1] + U[3] + U[4], U[4]
@@ -179,12 +257,12 @@ def _textbook_rodas3(fp, ip, params, control, z, h):
 @pytest.mark.parametrize("elements", [1, 2, 8])
 @pytest.mark.parametrize("control", [None, S2, S3, S4_PD], ids=["imposed", "s2", "s3", "s4_pd"])
 def test_step_equals_textbook_rodas3(control, elements, damping):
-    """One kernel step (_rodas3: stages 3 and 4's right-hand sides from the affine rows'
+    """One step (rodas3: stages 3 and 4's right-hand sides from the affine rows'
     J U_j = (U_j − R_j) / g, only the bit's speed row evaluated) against the textbook step
     with f afresh at every stage point, from a slip state where the bit law bends (bit at
     0.8 rad/s; S3's weight-on-bit command saturated there, S2's not), and f(y) at its end
-    (_end_rates, _chain_ends) against f afresh. Modal damping (β K) and Rayleigh's (α M on
-    the absolute speeds too, the bit's included). Measured: y and U_4 within 5.6e-15 of the
+    (end_rates, ends) against f afresh. Modal damping (β K) and Rayleigh's (α M on the
+    absolute speeds too, the bit's included). Measured: y and U_4 within 5.6e-15 of the
     step's increment, f(y) within 1.2e-14 of max |f| (5.7e-15 with modal damping), (T_top, W,
     T_bit) equal; asserted 3e-14 and 1e-15."""
     string = rc.short_string(elements)
@@ -192,68 +270,62 @@ def test_step_equals_textbook_rodas3(control, elements, damping):
         string = replace(string, damping=Damping("rayleigh", (0.02, 0.05)))
     params = Parameters(string=string)
     assert (params.chain().absolute_damping[-1] > 0) == (damping == "rayleigh")
-    fp, ip = rows(params, control)
+    prep = prepared(params, control)
     n = params.chain().inertia.size
-    coef = fp[E.F_COEF:E.F_COEF + 6]
-    z = slip_state(params, control, n)
+    z = slip_state(prep, control, n)
     h = 0.0117
-    want_y, want_u4 = _textbook_rodas3(fp, ip, params, control, z, h)
-    d, y = np.empty(2 * n), np.empty(2 * n)
-    a, b, c, ys, ds = (np.empty(2 * n) for _ in range(5))
-    te, wk = np.empty(n), np.zeros(I.work_size(n))
-    E._chain_rhs(fp, ip, coef, n, z, d, te)
-    I._rodas3(fp, ip, coef, n, z, d, h, y, a, b, c, ds, wk)
+    want_y, want_u4 = _textbook_rodas3(prep, params, control, z, h)
+    work = prep.stepper.workspace(2 * n)
+    y = np.empty(2 * n)
+    fy = np.full(2 * n, np.nan)
+    ends = _step(prep.loop(), z, h, y, fy, np.empty(2 * n), np.empty(2 * n), work)
     step = np.abs(want_y - z).max()
     assert step > 1e-3  # a real step, not a settled point
     np.testing.assert_allclose(y - z, want_y - z, rtol=0, atol=3e-14 * step)
-    np.testing.assert_allclose(ds, want_u4, rtol=0, atol=3e-14 * step)
+    np.testing.assert_allclose(work.U[3], want_u4, rtol=0, atol=3e-14 * step)
     assert np.abs(want_u4).max() > 1e-3 * step  # the bend: the error estimate is not ~0
-    # f(y), the next step's f(z), from the stages (_end_rates) and the bit's row and the
-    # returned (T_top, W, T_bit) from _chain_ends, against f evaluated afresh at y
-    fy = np.full(2 * n, np.nan)
-    I._end_rates(n, I.GAMMA * h, a, b, c, ds, fy)
-    ends = E._chain_ends(fp, ip, coef, n, y, fy)
-    want = E.rhs_point(fp, ip, y)
-    scale = np.abs(want[:2 * n]).max()
-    np.testing.assert_allclose(fy, want[:2 * n], rtol=0, atol=3e-14 * scale)
-    np.testing.assert_allclose(ends, want[2 * n:], rtol=1e-15)
-
-
-def _linear_run(fp, ip, n, z0, h, steps):
-    """``steps`` plain RODAS3 steps (the error-controlled substeps of chain_implicit_step
-    would blur the order)."""
-    coef = fp[E.F_COEF:E.F_COEF + 6]
-    z, d, y = z0.copy(), np.empty(2 * n), np.empty(2 * n)
-    a, b, c, ys, ds = (np.empty(2 * n) for _ in range(5))
-    te, wk = np.empty(n), np.zeros(I.work_size(n))
-    for _ in range(steps):
-        E._chain_rhs(fp, ip, coef, n, z, d, te)
-        I._rodas3(fp, ip, coef, n, z, d, h, y, a, b, c, ds, wk)  # no substeps
-        z[:] = y
-    return z
+    # f(y), the next step's f(z), from the stages (end_rates) and the bit's row and the
+    # returned (T_top, W, T_bit) from ends, against f evaluated afresh at y
+    want, want_ends = rates(prep.loop(), y)
+    scale = np.abs(want).max()
+    np.testing.assert_allclose(fy, want, rtol=0, atol=3e-14 * scale)
+    np.testing.assert_allclose(ends, want_ends, rtol=1e-15)
 
 
 @pytest.mark.parametrize("control", [None, ControlLaw(kP1=1e4, kP2=50.0, kD1=100.0, kD2=30.0)],
                          ids=["imposed", "pd_both_ends"])
 def test_third_order_on_a_linear_chain(control):
-    """A linear chain (viscous bit, no weight-on-bit loop; PD on both ends puts the corner
-    A[0, bit] in the system) from rest over 2 s: the error against expm(J t) falls 8x per
-    halving of the step (measured orders 2.986-2.998, errors 4.3e-5 ... 8.5e-8 imposed)."""
-    params = Parameters(string=rc.short_string(8), bit_rock=ViscousLaw())
+    """A linear chain (the bit torque affine in its speed with the viscous law's slope: the
+    loop's bit record replaced by the linearisation's tangent record, engine.layout
+    .bit_record; no weight-on-bit loop; PD on both ends puts the corner A[0, bit] in the
+    system) from rest over 2 s: the error against expm(J t) falls 8x per halving of the step
+    (measured orders 2.970-2.986, errors 8.8e-5 ... 1.4e-6 imposed; 2.969-2.985 with PD)."""
+    params = SHORT
     chain = params.chain()
     n = chain.inertia.size
-    fp, ip = rows(params, control)
+    prep = prepared(params, control)
+    slope = float(ViscousLaw().slope(W_REF, 245.0))
+    assert slope < 0
+    lin = prep.lin
+    batch = prep.loop()._replace(bit=bit_record(lin.records["law"], 1, 1, lin.t0, lin.w_ref,
+                                                lin.wob * 1e3, slope, 0.0))
     z0 = np.zeros(2 * n)
     if control is None:
         z0[n] = W_REF
-    zq = models.chain_equilibrium(chain, params, control, [W_REF], [245.0])[0]
-    J = chain_jacobian(chain, control, np.array(params.bit_rock.slope(W_REF, 245.0)),
-                       np.array(0.0))
+    zq = prep.zeq[0]  # the affine loop's equilibrium: the tangent's torque at w_ref is T(w_ref)
+    f = rates(batch, zq)[0]
+    assert np.abs(f).max() < 1e-10 * W_REF
+    J = chain_jacobian(chain, control, np.array(slope), np.array(0.0))
     keep = [i for i in range(2 * n) if control is not None or i not in (0, n)]
     T = 2.0
     exact = zq.copy()
     exact[keep] += scipy.linalg.expm(J * T) @ (z0 - zq)[keep]
-    errs = [np.abs(_linear_run(fp, ip, n, z0, T / k, k) - exact).max() for k in (50, 100, 200)]
+    errs = []
+    for k in (50, 100, 200):
+        z = z0.copy()
+        _linear_run(batch, z, T / k, k, *(np.empty(2 * n) for _ in range(3)),
+                    prep.stepper.workspace(2 * n))
+        errs.append(np.abs(z - exact).max())
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all((orders > 2.9) & (orders < 3.1)), (errs, orders)
 
@@ -316,15 +388,15 @@ def test_controlled_chain_matches_reference(control, sss_tol, tols):
 def test_method_choice():
     """auto: implicit for a string from geometry of more than AUTO_MIN_NODES nodes, rk4 for
     the lumped string; the step rule; the setting is validated."""
-    fp, ip = rows(SHORT, None, "auto")
-    assert ip[E.I_METHOD] == E.METHOD_IMPLICIT
+    prep = prepared(SHORT, None, "auto")
+    assert isinstance(prep.stepper, Rodas3) and prep.stepper.method == "implicit"
     M, K, _ = SHORT.chain().matrices()
     w_max = math.sqrt(scipy.linalg.eigh(K[1:, 1:], M[1:, 1:], eigvals_only=True)[-1])
-    assert fp[E.F_DT] == pytest.approx(min(0.02, 1.5 / w_max), rel=1e-12)
-    fp, ip = rows(SHORT, None, "rk4")
-    assert ip[E.I_METHOD] == E.METHOD_RK4
-    # the tridiagonal ω_max and lowest frequencies against the dense pencil (scipy's
-    # generalized eigh), both tops, on the 104-element land well
+    assert prep.dt[0] == pytest.approx(min(0.02, 1.5 / w_max), rel=1e-12)
+    assert prepared(SHORT, None, "rk4").stepper.method == "rk4"
+    # the tridiagonal ω_max (the implicit step's rule, Rodas3.step_sizes) and lowest
+    # frequencies against the dense pencil (scipy's generalized eigh), both tops, on the
+    # 104-element land well
     from stickslip.models.modes import natural_frequencies
     chain = Parameters.from_toml(
         Path(__file__).parents[1] / "examples" / "land_well_5km.toml").chain()
@@ -332,12 +404,13 @@ def test_method_choice():
     for top, r0, skip in (("fixed", 1, 0), ("free", 0, 1)):
         dense = np.sqrt(np.clip(scipy.linalg.eigh(K[r0:, r0:], M[r0:, r0:], eigvals_only=True),
                                 0.0, None))
-        assert I.highest_frequency(chain, top) == pytest.approx(dense[-1], rel=1e-12)
+        size = chain.inertia.size - r0
+        assert frequencies_by_index(chain, top, size - 1, size - 1)[0] == pytest.approx(
+            dense[-1], rel=1e-12)
         np.testing.assert_allclose(natural_frequencies(chain, top, 5), dense[skip:skip + 5],
                                    rtol=1e-11)
-    fp, ip = rows(Parameters(), None, "auto")
-    assert ip[E.I_METHOD] == E.METHOD_RK4
+    assert prepared(Parameters(), None, "auto").stepper.method == "rk4"
     with pytest.raises(InputError, match="integrator: 'implicit' integrates a string from"):
-        rows(Parameters(), None, "implicit")
+        prepared(Parameters(), None, "implicit")
     with pytest.raises(InputError, match="integrator must be one of auto, rk4, implicit"):
         SimSettings(integrator="rk45")
