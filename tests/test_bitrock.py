@@ -116,7 +116,7 @@ def test_compiled_law_equals_its_record_run_by_python(law):
 def test_engine_tanh_is_within_a_few_1e_16_of_numpy_everywhere():
     from numba import njit
 
-    from stickslip.models.bitrock import tanh
+    from stickslip.parts.bitlaws.tanh_rational import tanh
 
     @njit
     def many(x):

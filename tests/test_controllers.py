@@ -266,14 +266,9 @@ def test_law_batch_rows_equal_per_law_rows(init):
                     # LAPACK's eigenvectors may differ in the last bit between a stack and a
                     # single matrix: the settle bound kappa is compared to round-off
                     np.testing.assert_allclose(got[key], want[key], rtol=1e-12)
-                elif key == "case.zeq":
-                    # the equilibrium too, by the engine's bug (see
-                    # test_a_cases_equilibrium_does_not_depend_on_its_batch): measured 2.1e-15
-                    np.testing.assert_allclose(got[key], want[key], rtol=1e-14, atol=0,
-                                               err_msg=f"{name} {key}")
                 else:
                     np.testing.assert_array_equal(got[key], want[key], err_msg=f"{name} {key}")
-            np.testing.assert_allclose(prep.z0[k], one.z0[0], rtol=1e-14, atol=0)  # likewise
+            np.testing.assert_array_equal(prep.z0[k], one.z0[0])
             # the node states (a field controller's own states come with them; an observed
             # strategy's observer states follow them)
             zi = initial_state(TwoDOF(c), p, rpm[i] * RPM, wob[i], init)
@@ -286,12 +281,6 @@ def test_law_batch_rows_equal_per_law_rows(init):
             np.testing.assert_array_equal(a.z0, b2.z0)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "engine bug: stickslip/engine/linearize.py:157, Linear.equilibrium's Newton update "
-    "np.einsum('cij,cj->ci', pinv(A), r) sums in an order that depends on the batch (r is "
-    "a non-contiguous column selection): a case's equilibrium differs in the last bits "
-    "(2.1e-15 relative) between a batch and the case alone; np.matmul(pinv(A), "
-    "r[..., None])[..., 0] gives the same bits (measured)"))
 def test_a_cases_equilibrium_does_not_depend_on_its_batch():
     """Every case of a batch is prepared as that case alone would be, bit for bit: its
     equilibrium too (the settle test's, and the steady start). Twelve S3 gain sets on the

@@ -121,7 +121,7 @@ def test_auto_takes_imex_where_rk4_steps_short():
 def test_imex_refused_without_a_field_controller():
     with pytest.raises(InputError, match="'imex' integrates a field controller"):
         prepare(60.0, 100.0, settings=SimSettings(integrator="imex"))
-    with pytest.raises(InputError, match="'implicit' does not integrate"):
+    with pytest.raises(InputError, match="'implicit' integrates a string from geometry"):
         prepare(60.0, 100.0, control=get_strategy("pi").law({}),
                 settings=SimSettings(integrator="implicit"))
 

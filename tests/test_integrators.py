@@ -27,7 +27,7 @@ import scipy.linalg
 from closed_forms import chain_jacobian
 from numba import njit
 
-from stickslip.control.controllers import ControlLaw
+from stickslip.control.controllers import ControlLaw, get_strategy
 from stickslip.core.simulation import SimSettings, prepare, simulate
 from stickslip.engine.layout import bit_record
 from stickslip.engine.loop import rhs as loop_rhs
@@ -38,6 +38,7 @@ from stickslip.models.modes import frequencies_by_index
 from stickslip.models.parameters import Parameters
 from stickslip.models.strings import Damping
 from stickslip.parts.base import ref, take
+from stickslip.parts.strings import nodes
 from stickslip.validation import InputError
 
 W_REF = 60.0 * math.pi / 30.0
@@ -156,7 +157,7 @@ def test_stage_solve_equals_dense_solve(control, elements):
     z = slip_state(prep, control, n)
     h = 0.0117
     g = R3.GAMMA * h
-    work = prep.stepper.workspace(2 * n)
+    work = prep.stepper.workspace(2 * n, n)
     rng = np.random.default_rng(7)
     r = rng.standard_normal(2 * n)
     if control is None:
@@ -202,7 +203,7 @@ def test_speed_system_equals_solve_banded():
     z = slip_state(prep, None, n)
     h = 0.0117
     g = R3.GAMMA * h
-    work = prep.stepper.workspace(2 * n)
+    work = prep.stepper.workspace(2 * n, n)
     M, K, C = chain.matrices()
     A = M + g * C + g * g * K
     A[-1, -1] -= g * params.bit_rock.slope(z[2 * n - 1], 245.0)
@@ -275,7 +276,7 @@ def test_step_equals_textbook_rodas3(control, elements, damping):
     z = slip_state(prep, control, n)
     h = 0.0117
     want_y, want_u4 = _textbook_rodas3(prep, params, control, z, h)
-    work = prep.stepper.workspace(2 * n)
+    work = prep.stepper.workspace(2 * n, n)
     y = np.empty(2 * n)
     fy = np.full(2 * n, np.nan)
     ends = _step(prep.loop(), z, h, y, fy, np.empty(2 * n), np.empty(2 * n), work)
@@ -324,7 +325,7 @@ def test_third_order_on_a_linear_chain(control):
     for k in (50, 100, 200):
         z = z0.copy()
         _linear_run(batch, z, T / k, k, *(np.empty(2 * n) for _ in range(3)),
-                    prep.stepper.workspace(2 * n))
+                    prep.stepper.workspace(2 * n, n))
         errs.append(np.abs(z - exact).max())
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all((orders > 2.9) & (orders < 3.1)), (errs, orders)
@@ -414,3 +415,80 @@ def test_method_choice():
         prepared(Parameters(), None, "implicit")
     with pytest.raises(InputError, match="integrator must be one of auto, rk4, implicit"):
         SimSettings(integrator="rk45")
+
+
+# --- a field controller's states on the implicit step ---------------------------------------
+
+FIELD = {"pi": {}, "softtorque": {"compensation": 0.3}, "ztorque": {}}
+
+
+@njit(_nrt=False)
+def _field_stage(batch, z, h, u, y, into, work):
+    """One stage solve (woodbury, then solve: stage_solve with the controller's states
+    eliminated around it) at state z; returns 1 while the motor is below its limit."""
+    sys = take(batch, 0)
+    lp = ref(sys)
+    wp = ref(work)
+    n = nodes(sys.string)
+    cor = R3.woodbury(lp, n, z, h, wp)
+    kp1, kp2, _, _ = R3.linear_gains(sys.top)
+    R3.solve(lp, n, u, y, cor, R3.GAMMA * h, R3.first_row(lp), kp1, kp2, into, wp)
+    return work.sc[R3.SC_ON]
+
+
+@pytest.mark.parametrize("saturated", [False, True])
+@pytest.mark.parametrize("name", FIELD)
+def test_a_field_controllers_states_are_eliminated_exactly(name, saturated):
+    """One RODAS3 stage on the 8-element string under a field controller: the states
+    eliminated from the speed system (the torque a rank-2 correction of node 0's row, by
+    Woodbury with the bit's tangent) against numpy's dense solve of (I - γhJ) U = R over
+    every state, J the loop's Jacobian at the state (central differences of the compiled
+    right-hand side, the bit's tangent at the state's speed); saturated (the integral
+    of the speed error far too large), the torque's row of J is the limit's (none).
+    Measured: 8e-13 (pi, softtorque) and 5.4e-12 (ztorque) of max |U| unsaturated, the
+    finite differences' rounding; 5e-16 saturated."""
+    law = get_strategy(name).law(FIELD[name])
+    prep = prepared(SHORT, law)
+    n = SHORT.chain().inertia.size
+    m = prep.z0.shape[1]
+    assert prep.stepper.method == "implicit" and m > 2 * n
+    z = prep.zeq[0].copy()
+    rng = np.random.default_rng(5)
+    z[1:n] += 1e-3 * rng.standard_normal(n - 1)
+    z[n:2 * n] = W_REF * (1.0 + 1e-3 * rng.standard_normal(n))
+    z[2 * n - 1] = 0.8
+    if saturated:  # the speed error's integral q far too large (every rule's first state)
+        z[2 * n] = 1e8
+    h = 0.0117
+    g = R3.GAMMA * h
+    work = prep.stepper.workspace(m, n)
+    r = rng.standard_normal(m) * np.abs(np.where(z == 0.0, 1.0, z))
+    u = r.copy()
+    y = np.zeros(m)
+    on = _field_stage(prep.loop(), z, h, u, y, False, work)
+    assert on == (0.0 if saturated else 1.0)
+    wob = prep.wob[0] * 1e3
+    slope = SHORT.bit_rock.slope(np.array([z[2 * n - 1]]), wob / 1e3)
+    J = prep.lin.jacobian(z[None], slope=slope)[0]
+    want = np.linalg.solve(np.eye(m) - g * J, r)
+    np.testing.assert_allclose(u, want, rtol=0, atol=2e-11 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("name", FIELD)
+def test_a_field_controller_on_the_long_string_runs_implicit_and_agrees_with_rk4(name):
+    """On the 5 km string "auto" picks the implicit step for the field controllers (its
+    step ~30x RK4's, at ~3 RK4 steps' cost), and its runs agree with RK4's: SSS and the
+    bit's peak speed over 60 s in stick-slip. Measured: 2e-6-1.1e-5 relative."""
+    p = Parameters.from_toml(Path(__file__).parents[1] / "examples" / "land_well_5km.toml")
+    law = get_strategy(name).law(FIELD[name])
+    runs = {}
+    for method in ("auto", "rk4"):
+        st = SimSettings(duration=60.0, integrator=method, early_exit=False)
+        (_, prep), = prepare([60.0], [150.0], control=law, params=p, settings=st).groups
+        assert prep.stepper.method == ("implicit" if method == "auto" else "rk4")
+        runs[method] = simulate(60.0, 150.0, control=law, params=p, settings=st)
+    a, b = runs["auto"], runs["rk4"]
+    assert b.sss > 0.5 and a.status == b.status == "ok"
+    assert a.steps * 20 < b.steps
+    assert a.sss == pytest.approx(b.sss, rel=3e-5)
+    assert a.bit_rpm_max == pytest.approx(b.bit_rpm_max, rel=3e-5)

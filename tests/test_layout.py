@@ -62,3 +62,33 @@ def test_the_two_old_modules_that_became_packages_forward():
 def test_unknown_old_names_are_not_found():
     with pytest.raises(ModuleNotFoundError):
         importlib.import_module("stickslip.no_such_module")
+
+
+def test_no_engine_or_part_function_is_over_80_lines():
+    """The kernel reads as small functions: none in stickslip.engine or stickslip.parts is
+    longer than 80 lines (docstring included)."""
+    import ast
+    from pathlib import Path
+    root = Path(stickslip.__file__).parent
+    long = []
+    for sub in ("engine", "parts"):
+        for path in sorted((root / sub).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.FunctionDef) and node.end_lineno - node.lineno >= 80:
+                    long.append(f"{path.relative_to(root)}:{node.lineno} {node.name}")
+    assert long == []
+
+
+def test_a_part_lives_in_one_module_found_by_its_role():
+    """Each role's parts are the classes of its package's modules, one module each (a new
+    bit law or controller is one new file): the registry finds them by module."""
+    from stickslip.parts.bitlaws import laws
+    from stickslip.parts.controllers import controllers, field_controllers
+    from stickslip.parts.estimators import estimators
+    from stickslip.parts.strings import strings
+    for table in (laws(), controllers(), estimators(), strings()):
+        modules = [cls.__module__ for cls in table.values()]
+        assert len(set(modules)) == len(modules), table
+    assert set(laws()) == {"tanh_rational", "none", "viscous", "exponential"}
+    assert set(field_controllers()) == {"pi", "softtorque", "ztorque"}
+    assert {"imposed", "pd"} <= set(controllers())

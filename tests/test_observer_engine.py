@@ -128,12 +128,6 @@ def test_observer_converges_at_the_designed_rate_in_the_engine():
     assert abs(err_bit[-1]) < 1e-4 * abs(err0[2])   # e^{-1.7 * 6}: 3.7e-5 of the kick
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "engine bug: Linear.equilibrium (src/stickslip/engine/linearize.py:159) accepts a steady "
-    "rotation only if its residual is below EQ_TOL times the residual at the first guess; "
-    "with no bit torque the guess is the steady rotation and its residual (1.4e-14) is "
-    "rounding, so the residual after Newton (6.5e-16) fails and every state is NaN: "
-    "init=steady raises NoEquilibriumError ('needs a proportional gain', which it has)"))
 def test_the_steady_rotation_without_bit_torque_is_found():
     """S4-observed on a bit without torque: the steady rotation is the untwisted one (every
     speed and estimate at w_ref), and init=steady starts there with the bit kicked."""

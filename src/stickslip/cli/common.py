@@ -230,6 +230,12 @@ def print_mapping(log, a):
 
 # --- options several commands share ----------------------------------------------------------
 
+def field_names() -> str:
+    """``pi, softtorque, ztorque``: the field controllers, for help texts."""
+    from ..parts.controllers import field_controllers
+    return ", ".join(field_controllers())
+
+
 def strategy_names() -> str:
     """``s1, s2, s3, s4``: the registered strategies, for help texts."""
     from ..control.controllers import STRATEGIES
@@ -250,10 +256,11 @@ def run_options(p, *, init=True):
     p.add_argument("--window-start", type=float, default=None,
                    help="start of the steady-state window for SSS [s] (default: half the horizon)")
     p.add_argument("--integrator", default="auto",
-                   help="integrator: auto (default: implicit for a string from geometry of "
-                        "more than 3 nodes, imex for a stiff field controller, else rk4), rk4, "
-                        "implicit (docs/model.md §13.7) or imex (pi, softtorque, ztorque: "
-                        "§14.11)")
+                   help="integrator: auto (default: per case the cheapest run: implicit for "
+                        "a string from geometry of more than 3 nodes, imex for a stiff field "
+                        "controller on the lumped string, else rk4), rk4, implicit "
+                        "(docs/model.md §13.7) or imex (the field controllers, "
+                        f"{field_names()}: §14.11)")
 
 
 def bit_speed_option(p):

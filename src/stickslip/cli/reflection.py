@@ -16,8 +16,9 @@ def add(sub):
                                     "top-drive reflects back down, for each field controller set "
                                     "by its tuning rule on the string. Frequencies in Hz, "
                                     "impedance in N·m·s/rad.")
-    rf.add_argument("--strategies", default="pi,softtorque,ztorque",
-                    help="comma-separated: pi, softtorque, ztorque (default all three)")
+    names = c.field_names()
+    rf.add_argument("--strategies", default=names.replace(", ", ","),
+                    help=f"comma-separated: {names} (default all)")
     rf.add_argument("--zeta", type=float, default=None,
                     help="the string's impedance [N·m·s/rad] (default: from the string)")
     rf.add_argument("--f-c", dest="f_c", type=float, default=None,

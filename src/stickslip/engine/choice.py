@@ -42,8 +42,10 @@ def _general_stepper(system, integrator):
     observed = system.estimator.feedback_estimated
     chain = system.string.name == "chain"
     if integrator == "imex":
-        raise v.InputError("integrator: 'imex' integrates a field controller's states (pi, "
-                           "softtorque, ztorque); use 'auto', 'rk4' or 'implicit'")
+        from ..parts.controllers import field_controllers
+        raise v.InputError(f"integrator: 'imex' integrates a field controller's states "
+                           f"({', '.join(field_controllers())}); use 'auto', 'rk4' or "
+                           "'implicit'")
     if integrator == "implicit":
         if observed:
             raise v.InputError("integrator: 'implicit' has no observer states; with bit_speed "
