@@ -16,12 +16,19 @@ editable install). The mutation is
 * ``no-tests`` the entry names no test yet (a gap recorded on purpose, see its text).
 
 Why a script and not mutmut: the engine is numba-compiled, so a mutation only counts once
-the compiled code is rebuilt from the mutated source; numba's cache does not see a change
-in another file (``compiled_torque`` is inlined into the engine), so copies of a mutation
-in a file holding ``@njit`` code start with no compiled cache at all, while mutations in
-pure-Python files reuse the cache the baseline run compiled (the cache is keyed by the
-hash of each unchanged source file, so that is exact). ``NUMBA_CACHE_DIR`` is removed from
-the environment so each copy caches in its own ``__pycache__``.
+the compiled code is rebuilt from the mutated source. The engine caches its compiled
+kernels (``src/stickslip/engine/cache.py``) in a folder named by a hash of every source file
+under ``src/stickslip/parts`` and ``src/stickslip/engine``, under the root
+``$STICKSLIP_CACHE_DIR`` (``cache_root``): a mutation there gives its copy a new hash, so
+its kernels are always compiled afresh from the mutated source (no stale kernel can be
+loaded), while a mutation in any other file (pure Python: metrics, tuner, linear analysis,
+sweeps, ...) leaves the hash as the baseline's and reuses the kernels the baseline run
+compiled (exact: they were compiled from the same sources). So every copy, the baseline's
+included, runs with ``STICKSLIP_CACHE_DIR`` set to one shared root: a folder in the
+script's temporary directory, or ``--cache-dir`` to keep the kernels from one invocation to
+the next (safe for the same reason; numba's index also checks its own version).
+``NUMBA_CACHE_DIR`` is removed from the environment (the package has no other numba
+cache), and the copies leave out every ``__pycache__`` (no stale bytecode is copied).
 
 Before any mutation, the union of the selected mutations' tests runs once on an unmutated
 copy (the baseline): if it fails, the check aborts (status 2), since a failing test would
@@ -35,6 +42,7 @@ Usage (from the repository root, with the project's venv)::
     .venv/bin/python scripts/mutation_check.py --check      # only verify the snippets
     .venv/bin/python scripts/mutation_check.py --only engine-damping --only tuner-xtol
     .venv/bin/python scripts/mutation_check.py --jobs 2 --json mutation.json
+    .venv/bin/python scripts/mutation_check.py --cache-dir /tmp/mutation-kernels  # keep them
 
 Exit status: 0 only if every selected mutation is caught; 1 if any survived, errored or has
 no test; 2 if the list does not match the source or the baseline fails.
@@ -79,7 +87,11 @@ T_AN = "tests/test_analytic.py"
 T_BR = "tests/test_bitrock.py"
 T_CK = "tests/test_checkpoint.py"
 T_CT = "tests/test_controllers.py"
+T_CHK = "tests/test_chain_kernel.py"
 T_EE = "tests/test_early_exit.py"
+T_IMEX = "tests/test_imex.py"
+T_INT = "tests/test_integrators.py"
+T_LS = "tests/test_lazy_settle.py"
 T_MAP = "tests/test_maps.py"
 T_MET = "tests/test_metrics.py"
 T_PG = "tests/test_physics_guards.py"
@@ -88,181 +100,200 @@ T_TUN = "tests/test_tuning.py"
 T_TS = "tests/test_tuning_search.py"
 
 MUTATIONS: list[Mutation] = [
-    # --- engine ---------------------------------------------------------------------------
-    M("engine-rk4-weights", "core/engine.py",
+    # --- engine: the time loop (engine/kernel.py), the loop's rates (engine/loop.py), RK4 ----
+    M("engine-rk4-weights", "engine/steppers/rk4.py",
       "y[i] = z[i] + h / 6.0 * (d[i] + 2 * a[i] + 2 * b[i] + c[i])",
       "y[i] = z[i] + h / 6.0 * (d[i] + 3 * a[i] + 1 * b[i] + c[i])",
       [f"{T_AN}::test_imposed_linear_oscillator"],
-      "RK4 weights of the bit speed 1-3-1-1 instead of 1-2-2-1 (consistent, lower order)"),
-    M("engine-damping", "core/engine.py",
-      "+ cv[e] * (w[e] - w[e + 1])",
-      "+ 1.0002 * cv[e] * (w[e] - w[e + 1])",
+      "RK4 weights 1-3-1-1 instead of 1-2-2-1 (consistent, lower order)"),
+    M("engine-damping", "parts/strings/lumped.py",
+      "            t = self.k * (z[0] - z[1]) + self.c * (z[2] - z[3])\n"
+      "            dz[0] = z[2] - w_ref",
+      "            t = self.k * (z[0] - z[1]) + 1.0002 * self.c * (z[2] - z[3])\n"
+      "            dz[0] = z[2] - w_ref",
       [f"{T_AN}::test_imposed_linear_oscillator"],
-      "pipe damping x1.0002 in the engine"),
-    M("engine-bit-torque", "core/engine.py",
-      "tb = compiled_torque(ip[I_LAW], coef, wbit, wob)",
-      "tb = 1.0003 * compiled_torque(ip[I_LAW], coef, wbit, wob)",
+      "pipe damping x1.0002 in the lumped string's rates (the study's two-inertia string)"),
+    M("engine-chain-damping", "parts/strings/chain.py",
+      "te[e] = self.k[e] * (ph[e] - ph[e + 1]) + self.c[e] * (w[e] - w[e + 1])",
+      "te[e] = self.k[e] * (ph[e] - ph[e + 1]) + 1.0002 * self.c[e] * (w[e] - w[e + 1])",
+      [f"{T_CHK}::test_the_sized_specialisation_is_the_general_one_bit_for_bit"],
+      "element damping x1.0002 in the N-node chain's rates (its one-element chain is no "
+      "longer the lumped string)"),
+    M("engine-bit-torque", "engine/loop.py",
+      "tb = torque(sys.bit, s.bit_speed, w)",
+      "tb = 1.0003 * torque(sys.bit, s.bit_speed, w)",
       [f"{T_AN}::test_steady_state_twist_balances_the_bit_torque",
        f"{T_AN}::test_imposed_linear_oscillator"],
-      "bit torque x1.0003 in the engine"),
-    M("engine-kd2-sign", "core/engine.py",
-      "fp[F_KD2] * (wr - z[2 * n - 1]))",
-      "fp[F_KD2] * (z[2 * n - 1] - wr))",
+      "bit torque x1.0003 in the loop's right-hand side"),
+    M("engine-kd2-sign", "parts/controllers/pd.py",
+      "self.kd2 * (s.w_ref - s.fb_speed))",
+      "self.kd2 * (s.fb_speed - s.w_ref))",
       [f"{T_CT}::test_closed_loop_jacobian_matches_finite_differences",
        f"{T_AN}::test_two_dof_linear_oscillator_from_rest"],
-      "sign of the bit-speed derivative gain kD2 flipped"),
-    M("engine-wob-saturation", "core/engine.py",
-      "return min(max(wob, lo), hi)  # actuator saturation",
-      "return max(wob, lo)  # actuator saturation",
+      "sign of the bit-speed derivative gain kD2 flipped in the general law"),
+    M("engine-wob-saturation", "parts/wob.py",
+      "return min(max(self.wob_ref + feedback(self, s), self.lo), self.hi)",
+      "return max(self.wob_ref + feedback(self, s), self.lo)",
       [f"{T_CT}::test_weight_on_bit_is_the_saturated_law",
        f"{T_CT}::test_saturated_loop_matches_the_independent_reference"],
       "weight-on-bit command not saturated at (1 + f) W_ref"),
-    M("engine-wob-source", "core/engine.py",
-      "wob = wob + fp[F_KW] * (wbit - wr)",
-      "wob = wob + fp[F_KW] * (wtop - wr)",
+    M("engine-wob-source", "parts/wob.py",
+      "return rec.kw * (s.fb_speed - s.w_ref)",
+      "return rec.kw * (s.top_speed - s.w_ref)",
       [f"{T_CT}::test_saturated_loop_matches_the_independent_reference",
        f"{T_CT}::test_closed_loop_jacobian_matches_finite_differences"],
       "weight-on-bit feedback from the bit speed uses the top-drive speed"),
-    M("engine-substeps", "core/engine.py",
-      "if wsrc != 0 and _wob_switches(fp, wsrc, wmode, z[n],",
-      "if False and _wob_switches(fp, wsrc, wmode, z[n],",
+    M("engine-substeps", "engine/steppers/rk4.py",
+      "if crosses_clip(lp, z, y):",
+      "if False and crosses_clip(lp, z, y):",
       [f"{T_ACC}::test_weight_on_bit_saturation_switch_is_resolved"],
-      "steps across a saturation switch are not split into substeps"),
-    M("engine-cost-quadrature", "core/engine.py",
-      "return h / 6.0 * (e1 * e1 + 2 * e2s * e2s + 2 * e3s * e3s + e4s * e4s)",
+      "RK4 steps across a saturation switch are not split into substeps"),
+    M("engine-cost-quadrature", "engine/steppers/rk4.py",
+      "return h / 6.0 * (e1 * e1 + 2 * e2 * e2 + 2 * e3 * e3 + e4 * e4)",
       "return h * e1 * e1",
       [f"{T_TUN}::test_cost_is_the_spec_formula_on_the_recorded_series",
        f"{T_MET}::test_online_metrics_equal_the_recorded_series_metrics"],
       "integral of the top-drive speed error by the rectangle rule instead of RK4's stages"),
-    M("engine-window-start", "core/engine.py",
+    M("engine-window-start", "engine/kernel.py",
       "return t_new >= t_win - 1e-9 * dt",
       "return t_new >= 0.9 * t_win",
       [f"{T_MET}::test_online_metrics_equal_the_recorded_series_metrics",
        f"{T_MET}::test_custom_window_and_threshold_are_used"],
       "steady-state window starts at 0.9 of its start time"),
-    M("engine-hermite", "core/engine.py",
+    M("engine-hermite", "engine/kernel.py",
       "(s3 - 2 * s2 + s) * h * f0",
       "(s3 - 2 * s2 + s) * f0",
       [f"{T_MET}::test_online_metrics_equal_the_recorded_series_metrics"],
       "Hermite interpolant of the Poincare crossing without the step in its slope term"),
-    M("engine-period", "core/engine.py",
+    M("engine-period", "engine/kernel.py",
       "(t_last_win - t_first_win) / (n_cross_win - 1)",
       "(t_last_win - t_first_win) / n_cross_win",
       [f"{T_MET}::test_online_metrics_equal_the_recorded_series_metrics"],
       "mean period over n crossings instead of n - 1 intervals"),
-    M("engine-periodic-state", "core/engine.py",
+    M("engine-periodic-state", "engine/kernel.py",
       "if diff <= cycle_tol and same_period:",
       "if same_period:",
       [f"{T_EE}::test_a_decaying_oscillation_is_not_called_periodic",
        f"{T_ACC}::test_early_exit_matches_full_runs_on_the_default_grid"],
       "periodic criterion ignores the state at the Poincare section (period alone)"),
-    M("engine-periodic-skip", "core/engine.py",
+    M("engine-periodic-skip", "engine/kernel.py",
       "return math.floor((t_until - t_new) / period)",
       "return math.ceil((t_until - t_new) / period)",
       [f"{T_EE}::test_a_limit_cycle_is_periodic_and_skipping_it_is_exact"],
       "skipping periods runs past the horizon (ceil instead of floor)"),
-    M("engine-settle-widen", "core/engine.py",
+    M("engine-settle-widen", "engine/kernel.py",
       "if t < t_win or wmin > wmax:",
       "if False:",
       [f"{T_EE}::test_settled_bound_covers_the_rest_of_the_run"],
       "a run settled before the window gets no bit-speed bound (its window is empty)"),
-    M("engine-settle-kappa", "core/engine.py",
+    M("engine-settle-kappa", "engine/kernel.py",
       "return kappa * math.sqrt(s) / wr",
       "return math.sqrt(s) / wr",
       [f"{T_PG}::test_settled_exit_bounds_the_full_runs_sss_from_above"],
       "settle bound without the eigenvector condition number kappa"),
-    M("engine-settle-far-margin", "core/engine.py",
-      "return kappa / wr * math.sqrt(s) > tol * (1.0 + 1e-9)",
-      "return kappa / wr * math.sqrt(s) > tol * (1.0 - 1e-3)",
-      ["tests/test_lazy_settle.py::test_the_vectorised_pretest_skips_only_settle_tests_that_fail"],
-      "the vectorised settle pretest skips settle tests that would pass (no margin)"),
-    M("engine-divergence-guard", "core/engine.py",
-      "if not (_chain_finite(y, n) if len(tok) > 0 else _chain_finite_long(y, n)):",
+    M("engine-settle-dev-angles", "engine/kernel.py",
+      "        for i in range(n - 1, -1, -1):\n"
+      "            s += ((z[i] - zq[i]) * wn) ** 2",
+      "        for i in range(n - 1, 0, -1):\n"
+      "            s += ((z[i] - zq[i]) * wn) ** 2",
+      [f"{T_LS}::test_the_settle_deviation_is_the_scaled_norm_in_the_frozen_order"],
+      "the settle deviation of a loop that reads absolute angles leaves out node 0's angle "
+      "(a top-drive off its equilibrium angle counts as settled)"),
+    M("engine-divergence-guard", "engine/kernel.py",
+      "if not finite(y, n):",
       "if False:",
       [f"{T_PG}::test_a_blow_up_is_reported_as_diverged",
+       f"{T_PG}::test_a_chain_blow_up_is_reported_as_diverged",
        f"{T_PG}::test_tuning_cost_of_a_real_divergence_is_the_penalty"],
-      "divergence guard removed (non-finite or huge states are integrated on)"),
-    M("engine-divergence-guard-long", "core/engine.py",
-      "return ma < INF_BITS and ms <= _WMAX_BITS",
-      "return True",
-      ["tests/test_spans.py::test_long_divergence_test_equals_the_float_one",
-       f"{T_PG}::test_a_chain_blow_up_is_reported_as_diverged"],
-      "a long state's divergence test always passes (a chain integrates on through inf)"),
-    M("engine-cutoff-bound", "core/engine.py",
-      "if math.sqrt(e2 / t_end) + rng > jcut:",
-      "if math.sqrt(e2 / t_end) + rng > 0.9 * jcut:",
+      "divergence guard removed (non-finite or huge states are integrated on; the lumped "
+      "string and the chain share the one test)"),
+    M("engine-cutoff-bound", "engine/kernel.py",
+      "return math.sqrt(e2 / t_end) + rng > jcut",
+      "return math.sqrt(e2 / t_end) + rng > 0.9 * jcut",
       [f"{T_TUN}::test_cost_cutoff_stops_a_run_only_once_its_cost_provably_exceeds_it",
        f"{T_TUN}::test_engine_cutoff_stops_later_for_a_higher_cutoff_and_bounds_the_cost"],
       "cost cutoff stops a run before its cost provably exceeds the cutoff"),
-    M("engine-step-bound", "core/engine.py",
-      "return min(dt_max, courant / jacobian_radius)",
-      "return dt_max",
+    M("engine-step-bound", "engine/steppers/rk4.py",
+      "return np.where(np.isfinite(rho) & (rho > 0), dt, dt_max)",
+      "return np.full(rho.shape, float(dt_max))",
       [f"{T_ACC}::test_imposed_sss_matches_reference"],
       "the RK4 step ignores the stability bound courant / spectral radius (always dt_max)"),
-    # --- the chain's implicit integrator ----------------------------------------------------
-    M("implicit-woodbury", "core/integrators.py",
-      "return cor[0] * t0 + cor[1] * tb, cor[2] * t0 + cor[3] * tb",
-      "return cor[0] * t0, cor[2] * t0",
-      ["tests/test_integrators.py::test_stage_solve_equals_dense_solve"],
+    # --- the chain's implicit stepper (RODAS3) ---------------------------------------------
+    M("implicit-woodbury", "engine/steppers/rodas3.py",
+      "c0 = cor[0] * t0 + cor[1] * v[nb]\n    c1 = cor[2] * t0 + cor[3] * v[nb]",
+      "c0 = cor[0] * t0\n    c1 = cor[2] * t0",
+      [f"{T_INT}::test_stage_solve_equals_dense_solve"],
       "the stage solve leaves out the bit tangent's Woodbury correction (A0 instead of A)"),
-    M("implicit-twisted-middle", "core/integrators.py",
-      "xm = px[k] - (wk[W_OFFL] * yt + wk[W_OFFR] * yb) * wk[W_PMID]",
-      "xm = px[k] - wk[W_OFFL] * yt * wk[W_PMID]",
-      ["tests/test_integrators.py::test_stage_solve_equals_dense_solve",
-       "tests/test_integrators.py::test_speed_system_equals_solve_banded"],
+    M("implicit-twisted-middle", "engine/steppers/rodas3.py",
+      "xm = x[k] - (sc[SC_OFFL] * yt + sc[SC_OFFR] * yb) * sc[SC_PMID]",
+      "xm = x[k] - sc[SC_OFFL] * yt * sc[SC_PMID]",
+      [f"{T_INT}::test_stage_solve_equals_dense_solve",
+       f"{T_INT}::test_speed_system_equals_solve_banded"],
       "the twisted solve's middle row drops its coupling to the bottom half"),
-    M("implicit-prescale", "core/integrators.py",
+    M("implicit-prescale", "engine/steppers/rodas3.py",
       "                - gk[i] * (ph[i] - ph[i + 1])) * ipv[i]\n",
       "                - gk[i] * (ph[i] - ph[i + 1]))\n",
-      ["tests/test_integrators.py::test_stage_solve_equals_dense_solve",
-       "tests/test_integrators.py::test_speed_system_equals_solve_banded"],
+      [f"{T_INT}::test_stage_solve_equals_dense_solve",
+       f"{T_INT}::test_speed_system_equals_solve_banded"],
       "the stage solve's rows reach the sweeps unscaled by their 1/pivot"),
-    M("implicit-stage-rhs", "core/integrators.py",
+    M("implicit-stage-rhs", "engine/steppers/rodas3.py",
       "S4U3 = 1.0 + GAMMA * C43",
       "S4U3 = 1.0 + GAMMA * C42",
-      ["tests/test_integrators.py::test_step_equals_textbook_rodas3"],
+      [f"{T_INT}::test_step_equals_textbook_rodas3"],
       "stage 4's right-hand side on the affine rows from the wrong coefficient (c42, not c43)"),
-    M("implicit-end-rates", "core/integrators.py",
+    M("implicit-end-rates", "engine/steppers/rodas3.py",
       "FU1, FU2, FU3 = 2.0 - S3U1, -S3U2, 1.0 - S4U3",
       "FU1, FU2, FU3 = 2.0 - S3U1, -S3U2, -S4U3",
-      ["tests/test_integrators.py::test_step_equals_textbook_rodas3"],
+      [f"{T_INT}::test_step_equals_textbook_rodas3"],
       "f(y) from the stages leaves out U_3's own term (J U_3 without U_3 / g)"),
-    M("engine-bit-rate-damping", "core/engine.py",
-      "(tel - 0.0 - fp[inv + 4 * n - 1] * z[2 * n - 1] + tb)",
-      "(tel - 0.0 + tb)",
-      ["tests/test_integrators.py::test_step_equals_textbook_rodas3"],
+    M("engine-bit-rate-damping", "engine/steppers/rodas3.py",
+      "return (te - 0.0 - ch.ca[n - 1] * z[2 * n - 1] + tb) * ch.inv[n - 1]",
+      "return (te - 0.0 + tb) * ch.inv[n - 1]",
+      [f"{T_INT}::test_step_equals_textbook_rodas3"],
       "the bit's row of the implicit stages leaves out the bit's absolute damping"),
-    # --- bit-rock laws --------------------------------------------------------------------
-    M("bitrock-rational", "models/bitrock.py",
-      "coef[2] * w / (1.0 + coef[3] * w * w)",
-      "coef[2] * w / (1.0 + coef[3] * w)",
-      [f"{T_BR}::test_compiled_torque_equals_numpy_torque"],
-      "compiled law: b3 w instead of b3 w^2 in the rational term"),
-    M("bitrock-tanh", "models/bitrock.py",
+    # --- the field controllers' IMEX stepper (ARS(3,4,3)) ----------------------------------
+    M("imex-saturated-stage", "engine/steppers/ars343.py",
+      "cst = gh * sys.stepper.inv_top * ((tmax if tl > 0 else -tmax) - rest)",
+      "cst = 0.0",
+      [f"{T_IMEX}::test_torque_limit_in_the_implicit_stages"],
+      "an implicit stage past the motor's limit is solved without the limit torque's term"),
+    M("imex-weights", "engine/steppers/ars343.py",
+      "y[i] = z[i] + h * (B1 * a[i] + B2 * b[i] + GAMMA * c[i])",
+      "y[i] = z[i] + h * (B2 * a[i] + B1 * b[i] + GAMMA * c[i])",
+      [f"{T_IMEX}::test_observed_order_three_on_a_mild_loop"],
+      "ARS(3,4,3)'s weights b2, b3 swapped (consistent, lower order)"),
+    # --- bit-rock laws (parts/bitlaws: one compiled implementation, also run from Python) ---
+    M("bitrock-rational", "parts/bitlaws/tanh_rational.py",
+      "+ self.b2 * w / (1.0 + self.b3 * w * w))",
+      "+ self.b2 * w / (1.0 + self.b3 * w))",
+      [f"{T_BR}::test_default_law_is_the_spec_formula"],
+      "the study's law: b3 w instead of b3 w^2 in the rational term"),
+    M("bitrock-tanh", "parts/bitlaws/tanh_rational.py",
       "math.copysign(1.0 - 2.0 / (math.exp(2.0 * abs(x)) + 1.0), x)",
       "math.copysign(1.0 - 2.0 / (math.exp(2.01 * abs(x)) + 1.0), x)",
       [f"{T_BR}::test_engine_tanh_is_within_a_few_1e_16_of_numpy_everywhere"],
       "the engine's fast tanh with exp(2.01 |x|)"),
-    M("bitrock-numpy-law", "models/bitrock.py",
-      "np.tanh(self.b1 * w) + self.b2 * w / (1.0 + self._u(w)))",
-      "np.tanh(self.b1 * w) + self.b2 * w / (1.0 + self.b3 * w))",
-      [f"{T_BR}::test_default_law_is_the_spec_formula"],
-      "NumPy law: b3 w instead of b3 w^2"),
-    M("bitrock-slope", "models/bitrock.py",
-      "d = self.b1 * 4.0 * e / (1.0 + e) ** 2",
-      "d = self.b1 * 2.0 * e / (1.0 + e) ** 2",
+    M("bitrock-python-evaluation", "parts/bitlaws/evaluate.py",
+      "elif what == 1:",
+      "elif what == 3:",
+      [f"{T_BR}::test_slope_matches_central_differences"],
+      "the laws' evaluation from Python (the linearisation's tangent, the step bounds) "
+      "answers a slope request with dT/dW"),
+    M("bitrock-slope", "parts/bitlaws/tanh_rational.py",
+      "sech2 = 4.0 * e / ((1.0 + e) * (1.0 + e))",
+      "sech2 = 2.0 * e / ((1.0 + e) * (1.0 + e))",
       [f"{T_BR}::test_slope_matches_central_differences"],
       "slope: sech^2 with a factor 2 instead of 4"),
-    M("bitrock-max-slope", "models/bitrock.py",
-      "return self.b0 * (wob / self.wob_calibration) * (self.b1 + self.b2)",
-      "return self.b0 * (wob / self.wob_calibration) * (self.b1 + 0.9 * self.b2)",
+    M("bitrock-max-slope", "parts/bitlaws/__init__.py",
+      "return np.abs(self.slope(self.steepest_speed, wob))",
+      "return 0.9 * np.abs(self.slope(self.steepest_speed, wob))",
       [f"{T_BR}::test_max_abs_slope_is_a_true_and_tight_bound"],
-      "the slope bound used for the step size is 10 % too small in its rational term"),
-    M("bitrock-coefficients", "models/bitrock.py",
-      "c[:5] = self.b0, self.b1, self.b2, self.b3, self.wob_calibration * 1e3",
-      "c[:5] = self.b0, self.b1, self.b3, self.b2, self.wob_calibration * 1e3",
-      [f"{T_BR}::test_compiled_torque_equals_numpy_torque"],
-      "b2 and b3 swapped in the engine's coefficient vector"),
+      "the slope bound used for the step size is 10 % too small"),
+    M("bitrock-coefficients", "parts/bitlaws/tanh_rational.py",
+      '"b2": self.b2, "b3": self.b3,',
+      '"b2": self.b3, "b3": self.b2,',
+      [f"{T_BR}::test_default_law_is_the_spec_formula"],
+      "b2 and b3 swapped in the law's compiled record"),
     # --- metrics --------------------------------------------------------------------------
     M("metrics-sss", "core/metrics.py",
       "s = np.where(ok, (wmax - wmin) / (2.0 * w_ref), np.nan)",
@@ -275,13 +306,13 @@ MUTATIONS: list[Mutation] = [
       [f"{T_MET}::test_sss_of_a_sine_is_amplitude_over_w_ref"],
       "SSS of a recorded series without the factor 2"),
     M("metrics-period-limit-cycle", "core/metrics.py",
-      "period = np.where(ok & (s >= stable_tol), out[:, E.O_PERIOD], np.nan)",
-      "period = np.where(ok, out[:, E.O_PERIOD], np.nan)",
+      'period = np.where(ok & (s >= settings.stable_tol), out["period"], np.nan)',
+      'period = np.where(ok, out["period"], np.nan)',
       [f"{T_MET}::test_stick_slip_run_has_a_limit_cycle_and_a_stable_one_does_not"],
       "a period reported for stable runs too"),
     M("metrics-rms-horizon", "core/metrics.py",
-      "rms = np.where(ok, np.sqrt(out[:, E.O_E2] / fp[:, E.F_T]), np.nan)",
-      "rms = np.where(ok, np.sqrt(out[:, E.O_E2] / out[:, E.O_WINDOW]), np.nan)",
+      'rms = np.where(ok, np.sqrt(out["e2"] / settings.duration), np.nan)',
+      'rms = np.where(ok, np.sqrt(out["e2"] / out["window"]), np.nan)',
       [f"{T_TUN}::test_cost_is_the_spec_formula_on_the_recorded_series"],
       "RMS of the top-drive error over the window's length instead of the horizon"),
     M("metrics-stick-threshold-default", "core/simulation.py",
@@ -290,38 +321,42 @@ MUTATIONS: list[Mutation] = [
       [f"{T_PG}::test_stick_slip_sss_period_and_stick_fraction_match_reference[imposed-60]",
        f"{T_PG}::test_stick_slip_sss_period_and_stick_fraction_match_reference[s3b]"],
       "default stick threshold 0.05 -> 0.08 of w_ref"),
-    # --- linearisation --------------------------------------------------------------------
-    M("linear-imposed-slope", "models/linear.py",
-      "torque[..., nb, n + nb] += slope",
-      "torque[..., nb, n + nb] -= slope",
+    # --- linearisation: the Jacobian is central differences of the parts' compiled rates
+    # (engine/linearize.py), so its mutations are of the parts it differentiates
+    M("linear-imposed-slope", "parts/bitlaws/tanh_rational.py",
+      "return -self.b0 * (wob * self.inv_wcal) * (self.b1 * sech2 + self.b2 * r / (1.0 + u))",
+      "return self.b0 * (wob * self.inv_wcal) * (self.b1 * sech2 + self.b2 * r / (1.0 + u))",
       [f"{T_MAP}::test_jacobian_imposed_against_finite_differences",
        f"{T_MAP}::test_linear_map_matches_closed_form_eigenvalues"],
-      "imposed-speed Jacobian with the bit-rock slope's sign flipped"),
-    M("linear-bit-feedback", "models/linear.py",
-      'src = {"top": 0, "bit": nb}.get(control.wob_source)',
-      'src = {"top": 0}.get(control.wob_source)',
+      "the law's slope, the linearisation's tangent (the imposed-speed Jacobian's bit-rock "
+      "slope), with its sign flipped"),
+    M("linear-bit-feedback", "parts/wob.py",
+      "if rec.source == 2:",
+      "if rec.source == 3:",
       [f"{T_MAP}::test_jacobian_two_dof_with_wob_feedback_against_finite_differences",
        f"{T_CT}::test_closed_loop_jacobian_matches_finite_differences"],
-      "2-DOF Jacobian without the weight-on-bit loop from the bit speed"),
-    M("linear-top-kp2", "models/linear.py",
-      'torque[..., 0, nb] -= g["kP2"]',
-      'torque[..., 0, nb] += g["kP2"]',
+      "the actuator ignores the feedback from the bit speed: the 2-DOF Jacobian (and loop) "
+      "without the weight-on-bit loop from the bit"),
+    M("linear-top-kp2", "parts/controllers/pd.py",
+      "t = (-self.kp1 * s.top_angle - self.kp2 * s.fb_angle",
+      "t = (-self.kp1 * s.top_angle + self.kp2 * s.fb_angle",
       [f"{T_CT}::test_closed_loop_jacobian_matches_finite_differences"],
-      "2-DOF Jacobian: sign of the bit-angle gain kP2's pull on the top drive"),
+      "the general law (and so the 2-DOF Jacobian): sign of the bit-angle gain kP2's pull on "
+      "the top drive"),
     M("linear-eigenvalue", "models/linear.py",
-      "return np.linalg.eigvals(J).real.max(axis=-1)",
-      "return np.linalg.eigvals(J).real.min(axis=-1)",
+      "lambda J: np.linalg.eigvals(J).real.max(axis=-1)",
+      "lambda J: np.linalg.eigvals(J).real.min(axis=-1)",
       [f"{T_CT}::test_linear_stability_agrees_with_the_steady_start",
        f"{T_MAP}::test_linear_map_of_a_controlled_strategy_uses_its_law"],
       "stability from the smallest instead of the largest real part (2-DOF: the imposed "
       "model's complex pair has one real part)"),
-    M("linear-kappa-scaling", "models/linear.py",
-      "lam, V = np.linalg.eig(J * d[:, None] / d[None, :])  # D J D^-1",
-      "lam, V = np.linalg.eig(J)  # D J D^-1",
+    M("linear-kappa-scaling", "engine/layout.py",
+      "lam, V = np.linalg.eig(Jr[part] * d[:, None] / d[None, :])",
+      "lam, V = np.linalg.eig(Jr[part])",
       [f"{T_PG}::test_transient_bound_bounds_the_linear_growth_in_scaled_coordinates[10.0]",
        "tests/test_settle_spectrum.py::test_settle_spectrum_equals_the_definitions[well]"],
       "kappa from the unscaled Jacobian (the settle bound's coordinates)"),
-    M("linear-kappa-pairs", "models/linear.py",
+    M("linear-kappa-pairs", "engine/layout.py",
       "np.sqrt(2.0) * V.real, np.where(im < 0, np.sqrt(2.0) * V.imag",
       "V.real, np.where(im < 0, V.imag",
       ["tests/test_settle_spectrum.py::test_settle_spectrum_equals_the_definitions[well]"],
@@ -376,8 +411,8 @@ MUTATIONS: list[Mutation] = [
       [f"{T_TUN}::test_tuning_with_the_cutoff_equals_tuning_without_it"],
       "polls cut off below their start's cost (improvements lost)"),
     M("tuner-penalty", "sweeps/tuning.py",
-      "j = np.where(np.isfinite(j) & (st != E.ST_STALLED), j, PENALTY)",
-      "j = np.where(np.isfinite(j), np.where(st != E.ST_STALLED, j, PENALTY), 0.0)",
+      'j = np.where(np.isfinite(j) & (st != "stalled"), j, PENALTY)',
+      'j = np.where(np.isfinite(j), np.where(st != "stalled", j, PENALTY), 0.0)',
       # (a stalled run keeps its penalty: only the diverged one is mutated)
       [f"{T_TUN}::test_diverged_run_costs_a_finite_penalty"],
       "a diverged run costs nothing instead of the penalty"),
@@ -453,19 +488,20 @@ MUTATIONS: list[Mutation] = [
       '"stable_fraction": m.stable_fraction(tol=0.2), "points": int(s.size),',
       [f"{T_REP}::test_summary_matches_the_maps_on_disk"],
       "the summary's stable fraction at twice the stability tolerance"),
-    M("softtorque-compensation-sign", "control/parts.py",
-      "return (cp[co + 3] * p - cp[co + 4] * tpipe) / (cp[co + 3] - cp[co + 4])",
-      "return (cp[co + 3] * p + cp[co + 4] * tpipe) / (cp[co + 3] - cp[co + 4])",
+    # --- field controllers (parts/controllers) and the observer --------------------------
+    M("softtorque-compensation-sign", "parts/controllers/softtorque.py",
+      "t = (self.i0 * p - self.ic * s.top_load) / (self.i0 - self.ic)",
+      "t = (self.i0 * p + self.ic * s.top_load) / (self.i0 - self.ic)",
       [f"{T_FC}::test_compiled_pi_and_softtorque",
        f"{T_FC}::test_compiled_parts_in_a_loop_follow_the_reference"],
-      "SoftTorque's feed-forward with the pipe torque's sign flipped"),
-    M("ztorque-high-pass-input", "control/parts.py",
-      "dx[3] = (ylp - yhp) * cp[4]",
-      "dx[3] = (tpipe - yhp) * cp[4]",
+      "SoftTorque's feed-forward with the load torque's sign flipped"),
+    M("ztorque-high-pass-input", "parts/controllers/ztorque.py",
+      "dz[x + 3] = (z[x + 2] - z[x + 3]) * self.inv_hp",
+      "dz[x + 3] = (s.pipe_torque - z[x + 3]) * self.inv_hp",
       [f"{T_FC}::test_compiled_ztorque",
        f"{T_FC}::test_compiled_parts_in_a_loop_follow_the_reference"],
       "ZTorque's slow filter fed the raw pipe torque instead of the low-passed one"),
-    M("ztorque-impedance-no-low-pass", "control/field.py",
+    M("ztorque-impedance-no-low-pass", "parts/controllers/ztorque.py",
       "b = self.high_pass * s / ((1.0 + self.high_pass * s) * (1.0 + self.low_pass * s))",
       "b = self.high_pass * s / (1.0 + self.high_pass * s)",
       [f"{T_FC}::test_impedance_is_that_of_the_time_domain_law"],
@@ -476,19 +512,26 @@ MUTATIONS: list[Mutation] = [
       [f"{T_FC}::test_observer_model_is_the_lumped_string",
        f"{T_FC}::test_observer_converges_at_its_designed_rate"],
       "the surface torque's measurement row with the damping on the wrong speed"),
-    M("softtorque-ki-inertia", "control/field.py",
+    M("softtorque-ki-inertia", "parts/controllers/softtorque.py",
       "i_eff = (1.0 - k) * imp.inertia_top",
       "i_eff = imp.inertia_top",
       [f"{T_FC}::test_softtorque_rule_cancels_the_reactance_at_fc",
        f"{T_FC}::test_softtorque_reflects_exactly_0_6_at_fc"],
       "SoftTorque's Ki not reduced by the compensated inertia"),
+    M("observer-bit-estimate", "parts/estimators/observer.py",
+      "return with_feedback(s, angle, xh[2 * n - 2])",
+      "return with_feedback(s, angle, xh[2 * n - 3])",
+      [f"{T_FC}::test_compiled_observer_update_and_estimates"],
+      "the controllers and the actuator read the observer's estimate of the node above the "
+      "bit as the bit speed"),
 ]
 
 
 # --- running -------------------------------------------------------------------------------
 
 def _ignore(dirpath, names):
-    skip = {".git", ".venv", ".pytest_cache", ".hypothesis", "results", "build", "dist"}
+    skip = {".git", ".venv", ".pytest_cache", ".hypothesis", "results", "build", "dist",
+            "__pycache__"}
     return [n for n in names if n in skip or n.endswith(".egg-info")]
 
 
@@ -506,21 +549,22 @@ def _check_snippets(mutations) -> list[str]:
     return bad
 
 
-def _has_njit(text: str) -> bool:
-    return "@njit" in text or "numba.njit" in text
-
-
-def _env(copy: Path) -> dict:
+def _env(copy: Path, cache: Path) -> dict:
+    """The environment of a copy's runs: its ``src`` first on the path, the engine's kernels
+    cached under the shared root ``cache`` (in folders keyed by the kernel sources' hash:
+    the module docstring)."""
     env = dict(os.environ)
-    env.pop("NUMBA_CACHE_DIR", None)  # cache in the copy's own __pycache__
+    env.pop("NUMBA_CACHE_DIR", None)
+    env["STICKSLIP_CACHE_DIR"] = str(cache)
     env["PYTHONPATH"] = str(copy / "src")
     env.pop("PYTHONDONTWRITEBYTECODE", None)
     return env
 
 
-def _check_import(copy: Path):
+def _check_import(copy: Path, cache: Path):
     out = subprocess.run([sys.executable, "-c", "import stickslip; print(stickslip.__file__)"],
-                         cwd=copy, env=_env(copy), capture_output=True, text=True, timeout=300)
+                         cwd=copy, env=_env(copy, cache), capture_output=True, text=True,
+                         timeout=300)
     got = Path(out.stdout.strip()).resolve() if out.returncode == 0 else None
     want = (copy / PKG / "__init__.py").resolve()
     if got != want:
@@ -528,26 +572,19 @@ def _check_import(copy: Path):
                            f"({out.stderr.strip()[-300:]}), expected {want}")
 
 
-def _pytest(copy: Path, tests) -> tuple[int, str]:
+def _pytest(copy: Path, tests, cache: Path) -> tuple[int, str]:
     cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
            "-o", "addopts=", *tests]
     try:
-        p = subprocess.run(cmd, cwd=copy, env=_env(copy), capture_output=True, text=True,
-                           timeout=TIMEOUT)
+        p = subprocess.run(cmd, cwd=copy, env=_env(copy, cache), capture_output=True,
+                           text=True, timeout=TIMEOUT)
     except subprocess.TimeoutExpired:
         return -1, f"timeout after {TIMEOUT} s"
     tail = "\n".join((p.stdout + p.stderr).strip().splitlines()[-15:])
     return p.returncode, tail
 
 
-def _copy(base: Path, dest: Path, drop_numba_cache: bool):
-    shutil.copytree(base, dest, ignore=_ignore, symlinks=True)
-    if drop_numba_cache:
-        for f in (dest / PKG / "__pycache__").glob("*.nb[ic]"):
-            f.unlink()
-
-
-def run_one(m: Mutation, base: Path, work: Path) -> dict:
+def run_one(m: Mutation, base: Path, work: Path, cache: Path) -> dict:
     rec = {"id": m.id, "file": m.file, "description": m.description, "tests": list(m.tests)}
     if not m.tests:
         return {**rec, "result": "no-tests", "seconds": 0.0, "note": m.note}
@@ -555,11 +592,11 @@ def run_one(m: Mutation, base: Path, work: Path) -> dict:
     copy = work / m.id
     path = copy / PKG / m.file
     text = (base / PKG / m.file).read_text(encoding="utf-8")
-    _copy(base, copy, drop_numba_cache=_has_njit(text))
+    shutil.copytree(base, copy, ignore=_ignore, symlinks=True)
     try:
         path.write_text(text.replace(m.snippet, m.replacement, 1), encoding="utf-8")
-        _check_import(copy)
-        code, tail = _pytest(copy, m.tests)
+        _check_import(copy, cache)
+        code, tail = _pytest(copy, m.tests, cache)
     except Exception as e:  # noqa: BLE001 - reported as this mutation's error
         code, tail = -2, f"{type(e).__name__}: {e}"
     finally:
@@ -578,6 +615,9 @@ def main(argv=None) -> int:
                     "(repeatable; a trailing * matches a prefix, e.g. 'engine-*')")
     ap.add_argument("--jobs", type=int, default=1, help="mutations run at once (default 1)")
     ap.add_argument("--json", metavar="PATH", help="write the results as JSON here")
+    ap.add_argument("--cache-dir", metavar="PATH", help="root of the compiled kernels' cache "
+                    "shared by the copies (STICKSLIP_CACHE_DIR; default: a temporary folder "
+                    "removed at the end)")
     a = ap.parse_args(argv)
     if a.jobs < 1:
         ap.error("--jobs must be at least 1")
@@ -598,7 +638,7 @@ def main(argv=None) -> int:
     if a.list:
         for m in sel:
             tests = ", ".join(t.split("/")[-1] for t in m.tests) or f"NONE: {m.note}"
-            print(f"{m.id:34s} {m.file:15s} {m.description}\n{'':34s} tests: {tests}")
+            print(f"{m.id:30s} {m.file:32s} {m.description}\n{'':30s} tests: {tests}")
         return 0
     bad = _check_snippets(sel)
     if bad:
@@ -613,13 +653,15 @@ def main(argv=None) -> int:
         work = Path(tmp)
         base = work / "_baseline"
         shutil.copytree(ROOT, base, ignore=_ignore, symlinks=True)
-        for f in (base / PKG / "__pycache__").glob("*.nb[ic]"):
-            f.unlink()  # compile from this tree's source, never from a stale cache
+        # one root for every copy: a copy whose kernel sources are the baseline's reuses its
+        # kernels, a mutated one gets a folder of its own (module docstring)
+        cache = Path(a.cache_dir).resolve() if a.cache_dir else work / "_kernels"
+        cache.mkdir(parents=True, exist_ok=True)
         union = list(dict.fromkeys(t for m in sel for t in m.tests))
         if union:
-            _check_import(base)
+            _check_import(base, cache)
             t0 = time.perf_counter()
-            code, tail = _pytest(base, union)
+            code, tail = _pytest(base, union, cache)
             print(f"baseline: {len(union)} test ids, pytest status {code}, "
                   f"{time.perf_counter() - t0:.0f} s", flush=True)
             if code != 0:
@@ -636,7 +678,7 @@ def main(argv=None) -> int:
             return r
 
         with ThreadPoolExecutor(max_workers=a.jobs) as ex:
-            futs = [ex.submit(run_one, m, base, work) for m in sel]
+            futs = [ex.submit(run_one, m, base, work, cache) for m in sel]
             for f in futs:
                 report(f.result())
     total = time.perf_counter() - t_start
