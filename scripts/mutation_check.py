@@ -220,10 +220,23 @@ MUTATIONS: list[Mutation] = [
       "the RK4 step ignores the stability bound courant / spectral radius (always dt_max)"),
     # --- the chain's implicit stepper (RODAS3) ---------------------------------------------
     M("implicit-woodbury", "engine/steppers/rodas3.py",
-      "c0 = cor[0] * t0 + cor[1] * v[nb]\n    c1 = cor[2] * t0 + cor[3] * v[nb]",
-      "c0 = cor[0] * t0\n    c1 = cor[2] * t0",
+      "c0 = cor[0] * t0 + cor[1] * v[nb] + cor[4] * v[1]\n"
+      "    c1 = cor[2] * t0 + cor[3] * v[nb] + cor[5] * v[1]",
+      "c0 = cor[0] * t0 + cor[4] * v[1]\n    c1 = cor[2] * t0 + cor[5] * v[1]",
       [f"{T_INT}::test_stage_solve_equals_dense_solve"],
       "the stage solve leaves out the bit tangent's Woodbury correction (A0 instead of A)"),
+    M("implicit-field-torque-row", "engine/steppers/rodas3.py",
+      "    e01 = -g * w.X[base + 1] * on\n",
+      "    e01 = 0.0 * w.X[base + 1] * on\n",
+      [f"{T_INT}::test_a_field_controllers_states_are_eliminated_exactly"],
+      "a field controller's torque loses its node-1 column in the implicit stage (the pipe "
+      "torque's twist rate)"),
+    M("implicit-field-states", "engine/steppers/rodas3.py",
+      "ux = X[pp + 5 * p + 4 + i] + X[pp + 3 * p + i] * uw0 + X[pp + 4 * p + i] * uw1",
+      "ux = X[pp + 5 * p + 4 + i] + X[pp + 3 * p + i] * uw0",
+      [f"{T_INT}::test_a_field_controllers_states_are_eliminated_exactly"],
+      "a field controller's states lose their coupling to node 1's speed in the implicit "
+      "stage"),
     M("implicit-twisted-middle", "engine/steppers/rodas3.py",
       "xm = x[k] - (sc[SC_OFFL] * yt + sc[SC_OFFR] * yb) * sc[SC_PMID]",
       "xm = x[k] - sc[SC_OFFL] * yt * sc[SC_PMID]",

@@ -53,3 +53,23 @@ def test_editing_a_part_in_a_copy_of_the_package_changes_the_result(tmp_path):
     assert edited["sss"] != first["sss"]
     # a stronger bit torque brakes the bit: a lower peak speed after the slip
     assert edited["wmax"] < first["wmax"]
+
+
+@pytest.mark.slow
+def test_an_unreadable_index_is_a_miss_and_is_written_again(tmp_path):
+    """An index pickled by another copy of the package (it names modules this process
+    cannot import) or by a crash: the kernel compiles instead of failing, and the index
+    is replaced by a readable one."""
+    import pickle
+
+    import numba
+    cache = tmp_path / "cache"
+    first = _run(SRC.parent, cache)
+    indexes = sorted(Path(first["dir"]).glob("*.nbi"))
+    assert indexes
+    foreign = pickle.dumps(numba.__version__) + b"cno_such_module\nThing\n."
+    for index in indexes:
+        index.write_bytes(foreign)
+    assert _run(SRC.parent, cache) == first
+    for index in indexes:
+        assert index.read_bytes() != foreign

@@ -31,8 +31,11 @@ KERNEL_SOURCES = ("parts", "engine")
 
 @functools.cache
 def source_hash() -> str:
-    """sha256 of every kernel source file (path and content), hex."""
-    h = hashlib.sha256()
+    """sha256 of the package's import name and every kernel source file (path and
+    content), hex. The name is in it because a kernel's index pickles references to the
+    modules it was compiled from: the same sources imported under another name (a copy
+    of the package beside this one) must not read this one's index."""
+    h = hashlib.sha256(__name__.partition(".")[0].encode() + b"\0")
     for sub in KERNEL_SOURCES:
         for path in sorted((_PACKAGE / sub).rglob("*.py")):
             h.update(str(path.relative_to(_PACKAGE)).encode())
@@ -87,11 +90,24 @@ class _Impl(CompileResultCacheImpl):
 
 
 class _Cache(FunctionCache):
+    """numba's function cache, shared by processes, and never a reason to fail: an index
+    that cannot be read (truncated, or written by an incompatible numba) is a miss, and
+    is replaced when the kernel is saved."""
     _impl_class = _Impl
+
+    def load_overload(self, sig, target_context):
+        try:
+            return super().load_overload(sig, target_context)
+        except Exception:  # noqa: BLE001 - any unreadable entry means: compile
+            return None
 
     def save_overload(self, sig, data):
         with FileLock(Path(self._cache_path) / ".lock"):  # processes share the index
-            super().save_overload(sig, data)
+            try:
+                super().save_overload(sig, data)
+            except Exception:  # noqa: BLE001 - an unreadable index: start it again
+                Path(self._cache_file._index_path).unlink(missing_ok=True)
+                super().save_overload(sig, data)
 
 
 def entry(**options):
