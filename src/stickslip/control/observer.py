@@ -174,7 +174,7 @@ def design_observer(chain, method="luenberger", **options) -> Observer:
     return design_kalman(model, **options)
 
 
-# --- the observer as the engine runs it (CTRL_OBSERVED, docs/model.md §14.6) ----------------
+# --- the observer as the engine runs it (parts/estimators/observer.py, docs/model.md §14.6) --
 #: the engine's observer design: Luenberger at its default poles (the steady-state Kalman
 #: gain of the default noise assumptions puts a pole near −1000 1/s on the study's string,
 #: which would cut the RK4 step ~100-fold; design_kalman stays available from the API)

@@ -1,7 +1,7 @@
 """Batches on an executor: a ``concurrent.futures.Executor`` or a dask.distributed ``Client``.
 
 :func:`as_finished` submits every chunk at once and hands each result back as it finishes
-(the run loop, :func:`stickslip.core.simulation.run_rows`, uses it); :func:`start` connects to a
+(the run loop, :func:`stickslip.core.simulation.run_cases`, uses it); :func:`start` connects to a
 running scheduler or starts a ``LocalCluster`` (the CLI's ``--scheduler`` / ``--cluster``).
 dask.distributed is optional (``pip install 'stickslip[distributed]'``): nothing here
 imports it unless a cluster is asked for.

@@ -585,7 +585,7 @@ def _run_batch(req: _Request, records, ck, bar, on_chunk, workers, executor, chu
         return
     if chunk_size is None and executor is None:
         # ~20 checkpoints per map, but chunks big enough to keep every thread busy (an
-        # executor's chunks are run_rows's own, checkpointed as each one finishes)
+        # executor's chunks are run_cases's own, checkpointed as each one finishes)
         chunk_size = max(4 * threads(workers), math.ceil(req.n / 20))
 
     def save(idx, m):

@@ -263,7 +263,7 @@ def run_sensitivity(control=None, rpm=60.0, wob=100.0, *, params: Parameters | N
                  point for d uncertain parameters, all points in one batch
     params       the nominal model (default the study's); ``init`` its initial state
     seed         seeds Saltelli's design and SALib's bootstrap: same seed, same indices
-    workers, executor, chunk_size  as :func:`stickslip.core.simulation.run_rows` (results never
+    workers, executor, chunk_size  as :func:`stickslip.core.simulation.run_cases` (results never
                  depend on them); ``progress``: None (a bar on a terminal), True or False
     """
     from .ensembles import prepare_samples, run_samples
