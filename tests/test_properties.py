@@ -169,7 +169,7 @@ def test_parameters_from_dict_gives_valid_parameters_or_config_error(data):
     for x in (s.inertia_bit, s.inertia_top, s.stiffness):
         assert math.isfinite(x) and x > 0
     assert math.isfinite(s.damping) and s.damping >= 0
-    assert all(np.isfinite(p.bit_rock.coefficients()))
+    assert all(np.isfinite(list(p.bit_rock.values(1).values())))
     assert Parameters.from_dict(p.to_dict()) == p
 
 

@@ -22,8 +22,10 @@ from pathlib import Path
 #: the tops a composition can have: imposed speed, the study's PD law (measured or
 #: observed bit speed), the field controllers
 PD_TOPS = ("imposed", "pd", "pd-observed")
-#: the field controllers' steppers: RK4 or IMEX (the choice "auto" makes per case)
+#: the field controllers' steppers: RK4 or IMEX (the choice "auto" makes per case), and
+#: on a chain RODAS3 too
 FIELD_STEPPERS = ("rk4", "imex")
+FIELD_CHAIN_STEPPERS = FIELD_STEPPERS + ("implicit",)
 #: the chain's steppers under imposed speed or the PD law
 CHAIN_STEPPERS = ("implicit", "rk4")
 
@@ -57,7 +59,8 @@ def _tops_and_steppers(string: str, every: bool):
             pairs.append((top, "rk4"))  # the lumped string and the observer run on RK4
         else:
             pairs += [(top, s) for s in (CHAIN_STEPPERS if every else CHAIN_STEPPERS[:1])]
-    pairs += [(top, s) for top in _field_tops() for s in FIELD_STEPPERS]
+    field = FIELD_CHAIN_STEPPERS if string == "chain" else FIELD_STEPPERS
+    pairs += [(top, s) for top in _field_tops() for s in field]
     return pairs
 
 

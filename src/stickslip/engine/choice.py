@@ -93,7 +93,9 @@ def _cheapest(system, steppers, w_ref, wob, settings, implicit):
     over the horizon times a step's cost in RK4 steps (RODAS3 only if ``implicit``)."""
     from .linearize import Linear
     from .steppers.rk4 import stable_step
-    system.stepper = steppers[1]
+    # the linearisation's loop is compiled with its stepper (one entry point): take the
+    # one the cases are likeliest to run on, so that no kernel is compiled for nothing
+    system.stepper = steppers[2] if implicit else steppers[1]
     lin = Linear(system, w_ref, wob)
     rho, rho_e, _ = steppers[1].radius_bounds(lin)
     cost = [1.0 / stable_step(rho, settings.dt_max, settings.courant),
