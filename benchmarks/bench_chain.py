@@ -7,10 +7,10 @@ string      examples/land_well_5km.toml (5000 m of 5" pipe over 200 m of 6 1/2" 
 case        imposed top-drive speed 60 RPM, 245 kN, from rest, 200 s, SSS over the second half.
 stickslip   ``simulate_batch([60], [245], workers=1, record=False)`` with each integrator
             (SimSettings.integrator "rk4" and "implicit", docs/model.md §13.7), median of
-            --repeats after one warm-up (JIT compile excluded); its set-up (``prepare``: rows,
-            step rule, as run_batch builds them: a long string's settle test deferred, its
-            eigen-decomposition only if the run comes near its equilibrium) and kernel (``run_arrays``)
-            timed apart. Wall clock and CPU time (``time.process_time``: one thread, so on a
+            --repeats after one warm-up (JIT compile excluded); its set-up (``prepare``: the
+            parts' records, step rule, as run_batch builds them: a long string's settle test
+            deferred, its eigen-decomposition only if the run comes near its equilibrium; and
+            the kernel's input built from them) and kernel (``run_cases``) timed apart. Wall clock and CPU time (``time.process_time``: one thread, so on a
             shared machine the CPU time is the number to compare; both printed).
 scipy       what a Python user would write: the free nodes' M θ'' + C θ' + K θ = τ with the
             dense (M, K, C) of ``Chain.matrices()`` (node 0 prescribed at w_ref t), a numpy
@@ -34,30 +34,29 @@ import os
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
-import argparse  # noqa: E402
-import math  # noqa: E402
-import platform  # noqa: E402
-import statistics  # noqa: E402
-import time  # noqa: E402
-from dataclasses import replace  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import math
+import platform
+import statistics
+import time
+from dataclasses import replace
+from pathlib import Path
 
-import numpy as np  # noqa: E402
-import scipy  # noqa: E402
-import scipy.sparse as sp  # noqa: E402
-from scipy.integrate import solve_ivp  # noqa: E402
-
-# the flat layout's module names (stickslip.MOVED): bench_ab.py --chain imports this file in
-# trees from before the subpackages too
-from stickslip.parameters import Parameters  # noqa: E402
-from stickslip.validation import InputError  # noqa: E402
+import numpy as np
+import scipy
+import scipy.sparse as sp
+from scipy.integrate import solve_ivp
 
 RPM_60, WOB, DURATION, ELEMENT_LENGTH = 60.0, 245.0, 200.0, 52.1
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "land_well_5km.toml"
 
 
-def params_100():
-    p = Parameters.from_toml(EXAMPLE)
+def params_100(parameters=None):
+    """The 100-element string; ``parameters``: the Parameters class that reads it (default
+    stickslip's; bench_trees.py passes each tree's)."""
+    if parameters is None:
+        from stickslip.models.parameters import Parameters as parameters
+    p = parameters.from_toml(EXAMPLE)
     p = replace(p, string=replace(p.string, max_element_length=ELEMENT_LENGTH))
     assert p.chain().elements == 100, p.chain().elements
     return p
@@ -87,7 +86,7 @@ def scipy_run(params, method, rtol, atol=1e-6):
     w_ref = RPM_60 * math.pi / 30.0
     rhs, u0, sparsity = user_problem(params, w_ref, WOB)
     n = u0.size // 2
-    t_eval = np.linspace(DURATION / 2, DURATION, int(round(DURATION / 2 / 0.01)) + 1)
+    t_eval = np.linspace(DURATION / 2, DURATION, round(DURATION / 2 / 0.01) + 1)
     kw = {"jac_sparsity": sparsity} if method == "BDF" else {}
     t0, c0 = time.perf_counter(), time.process_time()
     r = solve_ivp(rhs, (0.0, DURATION), u0, method=method, rtol=rtol, atol=atol,
@@ -100,34 +99,33 @@ def scipy_run(params, method, rtol, atol=1e-6):
 
 
 def engine_runs(params, repeats, integrator):
-    """(median s of a whole simulate_batch run, of its set-up (prepare: rows, equilibrium,
-    step rule, the settle test's eigen-decomposition), of the kernel alone; SSS; status;
-    steps; median CPU s of the whole run, of its set-up, of its kernel)."""
-    from stickslip import engine as E
-    from stickslip.simulation import SimSettings, prepare, simulate_batch
+    """(median s of a whole simulate_batch run, of its set-up (prepare: the parts' records,
+    equilibrium, step rule, the kernel's input), of the kernel alone (run_cases, which runs
+    a deferred settle test if it comes due); SSS; status; steps; median CPU s of the whole
+    run, of its set-up, of its kernel)."""
+    from stickslip.core.simulation import (
+        SimSettings,
+        prepare,
+        run_cases,
+        simulate_batch,
+    )
     settings = SimSettings(duration=DURATION, integrator=integrator)
-    go = lambda: simulate_batch([RPM_60], [WOB], params=params, settings=settings,  # noqa: E731
+    go = lambda: simulate_batch([RPM_60], [WOB], params=params, settings=settings,
                                 record=False, workers=1)
-    try:
-        go()  # warm-up: JIT compile
-    except InputError as e:
-        if "a string from geometry" in str(e):
-            return None
-        raise
+    go()  # warm-up: JIT compile (or load from the kernel cache)
     wall, cpu, res = [], [], None
     for _ in range(repeats):
         t, c = [time.perf_counter()], [time.process_time()]
         res = go()
         t.append(time.perf_counter())
         c.append(time.process_time())
-        try:  # the rows as run_batch builds them (a long string's settle test deferred)
-            fp, ip, z0 = prepare([RPM_60], [WOB], params=params, settings=settings,
-                                 lazy_settle=True)
-        except TypeError:  # a tree from before the deferred settle test
-            fp, ip, z0 = prepare([RPM_60], [WOB], params=params, settings=settings)
+        # the cases as run_batch prepares them (a long string's settle test deferred)
+        cases = prepare([RPM_60], [WOB], params=params, settings=settings, lazy_settle=True)
+        for _, prep in cases.groups:
+            prep.loop()  # the kernel's input (records of the parts, steps, case values)
         t.append(time.perf_counter())
         c.append(time.process_time())
-        E.run_arrays(fp, ip, z0, workers=1)
+        run_cases(cases, settings, workers=1)
         t.append(time.perf_counter())
         c.append(time.process_time())
         wall.append(np.diff(t))
@@ -143,7 +141,7 @@ def paired_ratios(params, rounds):
     rounds). The machine's speed drifts over seconds to minutes and moves both, so it
     cancels in each round's ratio, where the medians above are taken tens of seconds
     apart."""
-    from stickslip.simulation import SimSettings, simulate_batch
+    from stickslip.core.simulation import SimSettings, simulate_batch
     settings = SimSettings(duration=DURATION, integrator="implicit")
 
     def ours():
@@ -191,11 +189,8 @@ def main():
               f"SSS {runs[0][1]:.6f} (|err| {abs(runs[0][1] - sss_ref):.1e}), "
               f"{runs[0][2]} evaluations")
     for integrator in ("rk4", "implicit"):
-        eng = engine_runs(params, a.repeats, integrator)
-        if eng is None:
-            print("stickslip engine: unavailable (simulate refuses a string from geometry)")
-            return
-        t, t_set, t_run, sss, status, steps, c, c_set, c_run = eng
+        t, t_set, t_run, sss, status, steps, c, c_set, c_run = engine_runs(
+            params, a.repeats, integrator)
         print(f"stickslip {integrator:8s} (1 thread): {t * 1e3:7.1f} ms/run (set-up "
               f"{t_set * 1e3:.1f}, kernel {t_run * 1e3:.1f}; CPU {c * 1e3:.1f}: set-up "
               f"{c_set * 1e3:.1f}, kernel {c_run * 1e3:.1f}; {steps} steps)  SSS {sss:.6f} "

@@ -4,8 +4,9 @@ size chosen from this; a paper-style estimate of a 10^7-run study on 100 cluster
 
 Work: --runs runs (default 20 000) of the study's 2-DOF at imposed speed, the 10 x 10 grid
 (40-160 RPM x 100-300 kN) repeated, from rest, the study's 200 s horizon with early exit,
-prepared once. Each round, interleaved: ``run_rows(..., workers=2)`` (numba threads in this
-process), then ``run_rows(..., executor=client, chunk_size=c)`` for every --chunks c on a
+prepared once (``core.simulation.prepare``). Each round, interleaved: ``run_cases(...,
+workers=2)`` (numba threads in this process), then ``run_cases(..., executor=client,
+chunk_size=c)`` for every --chunks c on a
 ``LocalCluster(n_workers=2, threads_per_worker=1, processes=True)``, and once with the
 default chunk (stickslip.core.cluster.chunk_runs). Medians over --rounds rounds after one warm-up
 (numba's cache loaded in every worker); each cluster result is checked bit-identical to the
@@ -17,7 +18,9 @@ its runs (submission, (de)serialisation, scheduling, the result's return); fitte
 squares to the medians T(c) against runs / c. The 10^7-run estimate on 100 cores applies
 the same model (--chunk for the chunk size), and also states the bound if the scheduler
 handled every chunk's overhead one after the other (a central scheduler: not divided by
-the cores). The overhead is also measured alone: --rounds batches of 400 tasks of no runs.
+the cores). The overhead is also measured alone: --rounds batches of 400 tasks of no runs
+(``engine.run.run`` on an empty subset of the prepared cases, as the cluster path ships
+a chunk: the composition, its records and case values, pickled).
 
     python benchmarks/bench_distributed.py
     python benchmarks/bench_distributed.py --runs 5000 --rounds 2 --chunks 50,500
@@ -42,7 +45,10 @@ def _timed(fn):
 
 
 def _same(a, b):
-    return all(np.array_equal(x, y, equal_nan=True) for x, y in zip(a[:2], b[:2]))
+    """Two run_cases results equal: every named output (NaN where NaN) and the status."""
+    return (a[0].keys() == b[0].keys()
+            and all(np.array_equal(a[0][k], b[0][k], equal_nan=True) for k in a[0])
+            and np.array_equal(a[1], b[1]))
 
 
 def main():
@@ -59,8 +65,8 @@ def main():
     from distributed import Client, LocalCluster
 
     from stickslip.core import cluster
-    from stickslip.core import engine as E
-    from stickslip.core.simulation import SimSettings, prepare, run_rows
+    from stickslip.core.simulation import SimSettings, prepare, run_cases
+    from stickslip.engine import run as R
 
     chunks = [int(c) for c in a.chunks.split(",")]
     slots = 2
@@ -68,16 +74,19 @@ def main():
     r, w = np.meshgrid(np.linspace(40.0, 160.0, 10), np.linspace(100.0, 300.0, 10))
     reps = -(-a.runs // 100)
     rpm, wob = np.tile(r.ravel(), reps)[:a.runs], np.tile(w.ravel(), reps)[:a.runs]
-    fp, ip, z0 = prepare(rpm, wob, settings=s)
-    n = fp.shape[0]
+    cases = prepare(rpm, wob, settings=s)
+    n = len(cases)
+    (_, prep), = cases.groups  # one composition: the imposed-speed 2-DOF on RK4
+    tol = (s.settle_tol, s.settle_hold, s.cycle_tol)
+    warm = np.arange(min(200, n))
     t0 = time.perf_counter()
     lc = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
     client = Client(lc, set_as_default=False)
     startup = time.perf_counter() - t0
     try:
         # warm-up: numba's compiled code loaded here and in both workers
-        run_rows(fp[:200], ip[:200], z0[:200], s, workers=2)
-        run_rows(fp[:200], ip[:200], z0[:200], s, executor=client, chunk_size=50)
+        run_cases(cases, s, todo=warm, workers=2)
+        run_cases(cases, s, todo=warm, executor=client, chunk_size=50)
         auto = cluster.chunk_runs(n, client)
         sizes = {f"cluster c={c}": c for c in chunks}
         if auto not in chunks:
@@ -86,15 +95,16 @@ def main():
         times = {k: [] for k in configs}
         identical = True
         empty = []  # the overhead alone: tasks of no runs, the same path
-        task = functools.partial(E.run_arrays, workers=1)
-        jobs = [(fp[:0], ip[:0], z0[:0])] * EMPTY_TASKS
+        task = functools.partial(R.run, workers=1)
+        jobs = [(prep.subset(np.arange(0)), tol)] * EMPTY_TASKS
         for _ in range(a.rounds):
             t, _ = _timed(lambda: list(cluster.as_finished(client, task, jobs)))
             empty.append(t * slots / EMPTY_TASKS)
-            t, ref = _timed(lambda: run_rows(fp, ip, z0, s, workers=2))
+            t, ref = _timed(lambda: run_cases(cases, s, workers=2))
             times["threads"].append(t)
             for k, c in sizes.items():
-                t, got = _timed(lambda: run_rows(fp, ip, z0, s, executor=client, chunk_size=c))
+                t, got = _timed(lambda c=c: run_cases(cases, s, executor=client,
+                                                          chunk_size=c))
                 times[k].append(t)
                 identical &= _same(got, ref)
     finally:

@@ -8,10 +8,13 @@ strategies s1 (kP = 1e4, kD = 100: the tuner's initial guess, the study's order 
            pi, softtorque, ztorque (their rules' defaults: field_control, docs/model.md §14).
 reported   median wall time of --repeats rounds after a warm-up (compile excluded; each
            round runs every strategy once, interleaved), per run
-           and per RK4 step, each with its ratio to S1. The step is each case's own (chosen
+           and per step, each with its ratio to S1. The step is each case's own (chosen
            from its spectral radius bound): the stiff PI's pole -Kp/I_TD and ZTorque's 1 ms
-           filters force small steps, so the per-run ratio is mostly the step count's and the
-           per-step ratio the cost of the controller's states in the right-hand side.
+           filters force small RK4 steps, so the per-run ratio is mostly the step count's and
+           the per-step ratio the cost of the controller's states in the right-hand side.
+           The stepper is the engine's choice (SimSettings.integrator "auto",
+           stickslip.engine.choice: IMEX where RK4's step would be more than STEP_COST times
+           shorter), whose step count the steps/run column shows.
 
     python benchmarks/bench_field.py            # 6 cases, 5 repeats
     python benchmarks/bench_field.py --quick    # 2 cases, 3 repeats
@@ -24,38 +27,53 @@ import time
 
 import numpy as np
 
-from stickslip.core import engine as E
-from stickslip.control.controllers import ControlLaw, get_strategy
-from stickslip.core.simulation import SimSettings, simulate_batch
+DURATION = 200.0
+S1_GAINS = {"kP1": 1e4, "kD1": 100.0}
+FIELD = ("pi", "softtorque", "ztorque")
+
+
+def points(quick=False):
+    """The cases' (rpm, wob): 3 x 2 (--quick: 2 x 1) of the study's grid."""
+    n_rpm, n_wob = (2, 1) if quick else (3, 2)
+    r, w = np.meshgrid(np.linspace(40.0, 160.0, n_rpm), np.linspace(100.0, 300.0, n_wob))
+    return r.ravel(), w.ravel()
+
+
+def laws(controllers):
+    """``{name: law}``: S1 and the field strategies, from ``controllers`` (the module
+    ``stickslip.control.controllers``, or a renamed tree's: bench_trees.py)."""
+    out = {"s1": controllers.ControlLaw(**S1_GAINS)}
+    for name in FIELD:
+        out[name] = controllers.get_strategy(name).law({})
+    return out
 
 
 def main():
+    from stickslip.control import controllers
+    from stickslip.core.simulation import SimSettings, simulate_batch
+
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--repeats", type=int, default=None)
     a = ap.parse_args()
-    n_rpm, n_wob = (2, 1) if a.quick else (3, 2)
     repeats = a.repeats or (3 if a.quick else 5)
-    r, w = np.meshgrid(np.linspace(40.0, 160.0, n_rpm), np.linspace(100.0, 300.0, n_wob))
-    r, w = r.ravel(), w.ravel()
-    st = SimSettings(duration=200.0, early_exit=False)
-    laws = {"s1": ControlLaw(kP1=1e4, kD1=100.0)}
-    for name in ("pi", "softtorque", "ztorque"):
-        laws[name] = get_strategy(name).law({})
-    for law in laws.values():
+    r, w = points(a.quick)
+    st = SimSettings(duration=DURATION, early_exit=False)
+    laws_ = laws(controllers)
+    for law in laws_.values():
         simulate_batch(r, w, control=law, settings=st, workers=1)  # warm-up (compile)
     # interleaved: each round runs every strategy once, so a change of the machine's load
     # during the benchmark shifts them alike and the ratios stay comparable
-    times = {name: [] for name in laws}
+    times = {name: [] for name in laws_}
     steps = {}
     for _ in range(repeats):
-        for name, law in laws.items():
+        for name, law in laws_.items():
             t0 = time.perf_counter()
             b = simulate_batch(r, w, control=law, settings=st, workers=1)
             times[name].append(time.perf_counter() - t0)
             steps[name] = b.steps.sum()
     rows = {}
-    for name in laws:
+    for name in laws_:
         t = statistics.median(times[name])
         rows[name] = (t / r.size, t / steps[name], steps[name] / r.size, None)
     base = rows["s1"]

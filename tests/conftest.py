@@ -17,3 +17,10 @@ def case_counter(monkeypatch):
 
     monkeypatch.setattr(R, "run", spy)
     return counted
+
+
+def pytest_collection_modifyitems(config, items):
+    """A browser or a cluster test is slow too: ``-m "not slow"`` leaves them out."""
+    for item in items:
+        if item.get_closest_marker("browser") or item.get_closest_marker("cluster"):
+            item.add_marker(pytest.mark.slow)

@@ -48,6 +48,7 @@ IMPOSED = [(GRID_RPM[i], GRID_WOB[j]) for i, j in
 
 
 @pytest.mark.parametrize("init", ["rest", "steady"])
+@pytest.mark.slow
 def test_imposed_sss_matches_reference(init):
     rpm = [p[0] for p in IMPOSED]
     wob = [p[1] for p in IMPOSED]
@@ -79,6 +80,7 @@ IDS = ["s1", "s1_max", "s1_soft", "s2", "s2_max", "s3", "s3_max", "s4", "s4_max"
 
 
 @pytest.mark.parametrize("law, rpm, wob, init", CONTROLLED, ids=IDS)
+@pytest.mark.slow
 def test_two_dof_sss_matches_reference(law, rpm, wob, init):
     got = simulate(rpm, wob, control=law, init=init, record=False)
     assert got.status != "diverged"
@@ -88,6 +90,7 @@ def test_two_dof_sss_matches_reference(law, rpm, wob, init):
     assert abs(got.sss - want) < tol, (got.sss, want)
 
 
+@pytest.mark.slow
 def test_weight_on_bit_saturation_switch_is_resolved():
     """The general law with top-drive-speed weight-on-bit feedback at kW = 1e3 and bit-angle
     feedback kP2 = 1e5: the top-drive swings by ~150 rad/s and crosses the unsaturated band

@@ -201,6 +201,7 @@ cli.main = main
 
 
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+@pytest.mark.slow
 def test_a_signal_after_the_command_is_done_keeps_exit_0(sig, tmp_path):
     """Once main has returned the command is done; Python's shutdown then took 0.3-0.5 s
     with its handlers reset, and a Ctrl-C or kill there exited 130/143 silently (3 of 3

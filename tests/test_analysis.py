@@ -2,7 +2,6 @@
 
 Tolerances are set from the errors measured on seeds 0-2 (noted at each), at ~3x.
 """
-import math
 
 import numpy as np
 import pytest

@@ -35,6 +35,7 @@ def oscillator(t, I, c, k, x0, v0):
 @pytest.mark.parametrize("params, cv_per_kn", [(NO_TORQUE, 0.0), (VISCOUS, 500.0 / 245.0)],
                          ids=["no_torque", "viscous"])
 @pytest.mark.parametrize("init", ["rest", "steady"])
+@pytest.mark.slow
 def test_imposed_linear_oscillator(params, cv_per_kn, init):
     rpm, wob = 80.0, 200.0
     w = rpm * RPM
@@ -83,6 +84,7 @@ LAWS = [ControlLaw(kP1=1e4, kD1=100.0), ControlLaw(kP1=300.0, kD1=20.0),
 @pytest.mark.parametrize("law", LAWS, ids=["s1", "s1_soft", "s4", "s1_max"])
 @pytest.mark.parametrize("params, cv_per_kn", [(NO_TORQUE, 0.0), (VISCOUS, 500.0 / 245.0)],
                          ids=["no_torque", "viscous"])
+@pytest.mark.slow
 def test_two_dof_linear_oscillator_from_rest(law, params, cv_per_kn):
     """The engine's recorded series against the modal solution.
 

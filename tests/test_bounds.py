@@ -78,6 +78,7 @@ def test_config_tuning_table():
             tuning_from_dict(bad)
 
 
+@pytest.mark.slow
 def test_cli_bounds(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text("[tuning.bounds]\nkW = [0, 30]\n")

@@ -47,6 +47,7 @@ def noisy(pipe, configured):
     return calibrate(_log(pipe, noise_rpm=1.0), params=configured)
 
 
+@pytest.mark.slow
 def test_the_bit_law_is_recovered_on_a_chain(noisy):
     law, ref = noisy.params.bit_rock, TanhRationalLaw()
     # measured over seeds 0-2: b0 0.08-0.17 %, b1 3.5-4.2 %, b2 2.2-3.3 %, b3 3.4-4.9 %,

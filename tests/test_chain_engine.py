@@ -62,6 +62,7 @@ SSS_TOLS = {"rk4": SSS_TOL, "implicit": 5e-4}
 
 @pytest.mark.parametrize("integrator", ["rk4", "implicit"])
 @pytest.mark.parametrize("control", [None, S1], ids=["imposed", "s1"])
+@pytest.mark.slow
 def test_short_string_metrics_match_reference(control, integrator):
     run = engine(60.0, 245.0, control=control, params=SHORT, record=False,
                  settings=SimSettings(duration=DURATION, integrator=integrator, **FULL))
@@ -94,6 +95,7 @@ def test_short_string_time_series_match_reference(control):
     assert np.all(err <= SERIES_TOL * scale), (err, scale)
 
 
+@pytest.mark.slow
 def test_wave_front_through_the_engine():
     """The pulse test (test_reference_chain.test_wave_front_reaches_the_bit_after_L_over_c)
     through the engine: the top started at 60 RPM from rest, no bit torque, no damping."""
@@ -115,6 +117,7 @@ def land_well():
     return Parameters.from_toml(Path(__file__).parents[1] / "examples" / "land_well_5km.toml")
 
 
+@pytest.mark.slow
 def test_land_well_runs_and_matches_reference():
     """examples/land_well_5km.toml (104 elements at 50 m), 60 RPM, 245 kN, from rest. A
     100 s horizon (window its second half, ~3 cycles of the ~15.5 s period) keeps the

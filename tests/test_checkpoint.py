@@ -198,6 +198,7 @@ def test_map_refuses_corrupt_or_foreign_checkpoint(tmp_path):
     assert not ckpt.exists()
 
 
+@pytest.mark.slow
 def test_cli_reports_a_corrupt_checkpoint_in_one_line(tmp_path):
     out = tmp_path / "m.nc"
     (tmp_path / "m.nc.ckpt").write_text('{"format": "stickslip.map-checkpoint", "format_ver')
@@ -218,6 +219,7 @@ _KILL_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_equals_uninterrupted(tmp_path, case_counter):
     """Kill the process (no clean-up runs) once some points are checkpointed; resume."""
     out = tmp_path / "m.nc"

@@ -331,6 +331,7 @@ def subprocess_outcomes(fixture_files):
 
 
 @pytest.mark.parametrize("cid", SUBPROCESS)
+@pytest.mark.slow
 def test_bad_input_subprocess(subprocess_outcomes, cid):
     """The same contract through the installed console script, as a user sees it."""
     expect = {c[0]: c[3] for c in CASES}[cid]

@@ -28,6 +28,7 @@ def result():
     return run_compare(NAMES, RPM, WOB, **OPTS)
 
 
+@pytest.mark.slow
 def test_each_map_is_the_map_command_s(result):
     """A strategy with free gains is the tuned map of ``map``; imposed its imposed map."""
     assert result.strategies == NAMES
@@ -120,6 +121,7 @@ def test_an_old_map_file_is_refused_by_name(result, tmp_path):
         CompareResult.load(d)
 
 
+@pytest.mark.slow
 def test_cli_small_grid(tmp_path):
     out = tmp_path / "cmp"
     args = [sys.executable, "-m", "stickslip.cli", "compare", "--strategies", "s1,imposed",

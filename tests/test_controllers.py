@@ -237,6 +237,7 @@ def _by_case(cases):
 
 
 @pytest.mark.parametrize("init", ["rest", "steady"])
+@pytest.mark.slow
 def test_law_batch_rows_equal_per_law_rows(init):
     """A batch of many gain sets (a LawBatch, or a field controller's free gains side by
     side) prepares every case as that case alone would be: its step, settle numbers,

@@ -23,6 +23,8 @@ RPM = np.linspace(40.0, 160.0, 10)
 WOB = np.linspace(100.0, 300.0, 10)
 SHORT = SimSettings(duration=40.0, window_start=20.0)
 
+pytestmark = pytest.mark.cluster
+
 
 @pytest.fixture(scope="module")
 def client():
@@ -74,6 +76,7 @@ def _once_each(seen, todo):
 
 
 @pytest.mark.parametrize("kind", ["threads", "cluster"])
+@pytest.mark.slow
 def test_executor_results_bit_identical_and_chunks_reported_once(kind, client):
     local = run_cases(_cases(), SHORT, workers=2)
     assert np.any(local[2]["sss"] > SHORT.stable_tol)  # stick-slip cases among them
@@ -101,6 +104,7 @@ def test_cluster_runs_a_subset_in_small_chunks(client):
     _once_each(seen, todo)
 
 
+@pytest.mark.slow
 def test_worker_killed_mid_run_loses_nothing_and_counts_nothing_twice(client):
     # every case to its horizon (no early exit): ~60 ms a chunk, so the other chunks are
     # still running when the first one reports (with the early exits a chunk of the study's
@@ -195,6 +199,7 @@ def test_scheduler_and_cluster_exclude_each_other(capsys):
     assert "not allowed with argument" in err
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_one_line_exit_2(capsys):
     with socket.socket() as s:  # a port nobody listens on: bound, then closed
         s.bind(("127.0.0.1", 0))
@@ -221,6 +226,7 @@ def test_without_distributed_the_options_say_how_to_install(option, capsys, monk
     assert f"{option[0]} needs dask.distributed: pip install 'stickslip[distributed]'" in err
 
 
+@pytest.mark.slow
 def test_cli_map_on_a_local_cluster_equals_threads(capsys):
     import json
     argv = ["map", "--rpm", "40:160:4", "--wob", "100:300:3", "--duration", "40",
@@ -243,6 +249,7 @@ def test_cli_map_on_a_running_scheduler_equals_threads(client, capsys, tmp_path)
     assert len(client.scheduler_info()["workers"]) == 2  # the cluster is left running
 
 
+@pytest.mark.slow
 def test_cli_compare_on_a_local_cluster_equals_threads(capsys):
     import json
     argv = ["compare", "--strategies", "imposed", "--rpm", "40:160:3", "--wob", "100:300:2",
@@ -296,6 +303,7 @@ UNCERTAIN = os.path.join(os.path.dirname(__file__), os.pardir, "examples", "stud
     ["tune", "--strategy", "s1", "--rpm", "60", "--wob", "245", "--samples", "3",
      "--starts", "2"],
 ], ids=["probabilistic-map", "sensitivity", "robust-tune"])
+@pytest.mark.slow
 def test_cli_sampled_sweeps_on_a_running_scheduler_equal_threads(argv, client, capsys):
     """The sweeps of many sampled models (probabilistic map, Sobol' indices, robust tuning)
     on the cluster give the same JSON as on local threads."""

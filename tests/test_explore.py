@@ -151,6 +151,7 @@ def _wait(cond, what, timeout=120.0):
 
 
 @pytest.mark.parametrize("string", ["study", "land_well_5km"])
+@pytest.mark.slow
 def test_background_map_completes_as_run_map(tmp_path, string):
     """The page's background map equals run_map's, for the study's string and for a string
     from geometry (the N-node engine; a short horizon keeps it quick)."""
@@ -172,6 +173,7 @@ def test_background_map_completes_as_run_map(tmp_path, string):
         jobs.shutdown()
 
 
+@pytest.mark.slow
 def test_background_map_cancel_and_idle_session(tmp_path):
     from stickslip.app.jobs import Jobs
     jobs = Jobs(tmp_path, idle_timeout=1.0)

@@ -14,7 +14,6 @@ import sys
 import tempfile
 import time
 import urllib.request
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -42,7 +41,8 @@ if MISSING is None and not CHROMIUM:
 if MISSING is None and not DRIVER:
     MISSING = "chromedriver is not installed (apt-get install chromium-driver)"
 
-pytestmark = pytest.mark.skipif(MISSING is not None, reason=f"no browser test: {MISSING}")
+pytestmark = [pytest.mark.browser,
+              pytest.mark.skipif(MISSING is not None, reason=f"no browser test: {MISSING}")]
 
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -151,11 +151,12 @@ def _type(drv, id_, text):
 def _choose(drv, dropdown_id, label_part):
     """Pick an option of a dcc.Dropdown by (part of) its label."""
     _find(drv, f"#{dropdown_id}").click()
-    opt = _wait(drv, lambda d: [o for o in d.find_elements(By.XPATH, f"//*[@role='option']")
+    opt = _wait(drv, lambda d: [o for o in d.find_elements(By.XPATH, "//*[@role='option']")
                                 if label_part in o.text], f"option {label_part}")
     opt[0].click()
 
 
+@pytest.mark.slow
 def test_slider_moves_the_response_to_the_apis_value(page, tmp_path):
     first = _wait(page, lambda d: _sss_shown(d) or False, "the first response")
     assert float(first) == simulate(100.0, 245.0).sss  # the page's initial point
@@ -179,6 +180,7 @@ def test_slider_moves_the_response_to_the_apis_value(page, tmp_path):
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_invalid_gain_shows_its_message_beside_the_field(page):
     _wait(page, lambda d: _sss_shown(d) or False, "the first response")
     _choose(page, "strategy", "s1:")
@@ -197,6 +199,7 @@ def test_invalid_gain_shows_its_message_beside_the_field(page):
           "the message cleared")
 
 
+@pytest.mark.slow
 def test_load_a_map_and_click_a_cell(page, tmp_path):
     settings = SimSettings(duration=100.0)
     result = run_map("imposed", np.linspace(40, 160, 5), np.linspace(100, 300, 5), settings=settings,
@@ -220,6 +223,7 @@ def test_load_a_map_and_click_a_cell(page, tmp_path):
         shutil.copyfile(shot, os.environ["STICKSLIP_SCREENSHOT"])
 
 
+@pytest.mark.slow
 def test_bad_map_file_shows_a_message(page, tmp_path):
     bad = tmp_path / "not_a_map.nc"
     bad.write_bytes(b"this is not NetCDF")
@@ -228,6 +232,7 @@ def test_bad_map_file_shows_a_message(page, tmp_path):
         "map_file not_a_map.nc: cannot read map file"), "the map file message")
 
 
+@pytest.mark.slow
 def test_background_map_cancel_and_tab_close(page, server):
     _wait(page, lambda d: _sss_shown(d) or False, "the first response")
     # a tuned S4 map of 100 points over 2000 s (the page's largest): ~4 min of work on 2
@@ -263,6 +268,7 @@ def test_background_map_cancel_and_tab_close(page, server):
     assert _status(server)["states"][-2:] == ["cancelled", "cancelled"]
 
 
+@pytest.mark.slow
 def test_geometry_string_is_simulated_with_its_space_time_panel(page):
     from stickslip.models.parameters import Parameters
     _wait(page, lambda d: _sss_shown(d) or False, "the first response")
@@ -285,6 +291,7 @@ def test_geometry_string_is_simulated_with_its_space_time_panel(page):
     _wait(page, lambda d: not _displayed(d, "space-time"), "no panel")
 
 
+@pytest.mark.slow
 def test_measured_log_severity_and_calibrated_overlay(page, tmp_path):
     from stickslip.analysis import Log, analyze
     from stickslip.analysis.synthetic import synthetic_log, write_log
@@ -302,6 +309,7 @@ def test_measured_log_severity_and_calibrated_overlay(page, tmp_path):
     assert "bit (calibrated model)" in names
 
 
+@pytest.mark.slow
 def test_uploaded_toml_becomes_the_string(page, tmp_path):
     from stickslip.models.parameters import Parameters
     _wait(page, lambda d: _sss_shown(d) or False, "the first response")

@@ -75,6 +75,7 @@ def reference(tmp_path_factory):
     return MapResult.load(out)
 
 
+@pytest.mark.slow
 def test_sigkill_three_times_then_resume_equals_uninterrupted(tmp_path, reference):
     rng = random.Random(20240606)
     out = tmp_path / "m.nc"
@@ -130,6 +131,7 @@ def test_sigkill_three_times_then_resume_equals_uninterrupted(tmp_path, referenc
     assert visible == ["m.nc"]
 
 
+@pytest.mark.slow
 def test_a_second_run_on_the_same_output_is_refused_while_the_first_runs(tmp_path, capsys):
     out = tmp_path / "m.nc"
     proc = subprocess.Popen(map_cmd(out, "--workers", "1"), stdout=subprocess.DEVNULL,
@@ -265,6 +267,7 @@ def test_checkpoint_of_another_version_is_not_reused(tmp_path, capsys, monkeypat
     assert_one_line_error(code, o, e, "different map")
 
 
+@pytest.mark.slow
 def test_output_killed_before_rename_never_looks_finished(tmp_path):
     """SIGKILL while the NetCDF is being written (the process stops inside the write): the
     target name never holds a partial file; a rerun completes it."""
@@ -301,6 +304,7 @@ def _default_sigint():
 
 
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.slow
 def test_ctrl_c_and_sigterm_keep_the_checkpoint_and_remove_the_lock(tmp_path, sig, status):
     out = tmp_path / "m.nc"
     # the child starts with SIGINT at its default and unblocked, as under a user's shell: a
@@ -330,6 +334,7 @@ def test_ctrl_c_and_sigterm_keep_the_checkpoint_and_remove_the_lock(tmp_path, si
 TUNED_CLI = ["--strategy", "s2", "--rpm", "40:160:4", "--wob", "100:300:4", "--duration", "60"]
 
 
+@pytest.mark.slow
 def test_tuned_map_without_warm_start_killed_midway_resumes_equal(tmp_path):
     """A cold tuned map keeps finished points as it goes: SIGKILL once points are
     checkpointed leaves some (not all) of them, and the resumed map equals an uninterrupted
@@ -360,6 +365,7 @@ def test_tuned_map_without_warm_start_killed_midway_resumes_equal(tmp_path):
     assert MapResult.load(out).identical(MapResult.load(ref_out))
 
 
+@pytest.mark.slow
 def test_reproduce_killed_as_a_stage_hands_over_loses_nothing(tmp_path):
     """SIGKILL right after the first tuned stage's checkpoint is removed: its data file is
     already in place (with its fingerprint), so the rerun reuses the stage."""

@@ -377,6 +377,7 @@ def _pipe(z):
 
 
 @pytest.mark.parametrize("tmax", [math.inf, 2000.0])
+@pytest.mark.slow
 def test_compiled_pi_and_softtorque(tmax):
     """PI: T = sat(Kp e + Ki q), q' = e, node 0 driven by T (20 random gains, one batch);
     SoftTorque: the motor gives P + I_comp w0' with I0 w0' = T − T_pipe, solved (numpy) for
@@ -415,6 +416,7 @@ def test_compiled_pi_and_softtorque(tmax):
             assert dz[0, 2] == pytest.approx(sol[1], rel=1e-9, abs=1e-9 * abs(tp) / i0)
 
 
+@pytest.mark.slow
 def test_compiled_ztorque():
     """e = w_ref − w_f − (g/ζ)(y_lp − y_hp), q' = e, w_f' = (w0 − w_f)/T_w,
     y_lp' = (T_pipe − y_lp)/T_lp, y_hp' = (y_lp − y_hp)/T_hp, T = sat(Kp e + Ki q), for 20
@@ -468,6 +470,7 @@ def test_pack_layouts():
         == [1, 1, 4]
 
 
+@pytest.mark.slow
 def test_engine_views_slice_the_case_state():
     """On the 5 km chain (n nodes) the controller reads the top-drive speed z[n] and the
     surface pipe torque, and writes its rates to z[2n:]; the observer's rates (lumped
@@ -501,6 +504,7 @@ def test_engine_views_slice_the_case_state():
         SoftTorqueController([s], node0_inertia=4.0).values(1, layout=lay)
 
 
+@pytest.mark.slow
 def test_compiled_observer_update_and_estimates():
     """The observer on the 5 km chain (the engine's Kalman design, its scaling) under S4:
     its rates F x̂ + B T + L (w0, T_pipe), and the estimates the law and the actuator read:
@@ -582,6 +586,7 @@ def test_compiled_parts_in_a_loop_follow_the_reference(name, options, duration, 
 DURATION = 100.0
 
 
+@pytest.mark.slow
 def test_reference_pi_is_the_study_pd_law():
     """From rest, ∫(w_ref − w0) dt = w_ref t − th0: the PI (no limit) is the study's law with
     kP1 = Ki, kD1 = Kp. Two independent implementations (integrator state, Radau; angle,
@@ -616,6 +621,7 @@ def _imposed_sss():
     return ref.solve(ref.model_from(PARAMS), 60.0, 245.0, duration=DURATION).sss()
 
 
+@pytest.mark.slow
 def test_reference_stiff_pi_approaches_imposed_speed():
     """Kp = 100 ζ, 1000 ζ (no limit): SSS → the imposed-speed SSS (tests/reference.py) like
     1/Kp (measured differences −0.0251, −0.00277: a ratio of 9.1)."""
@@ -640,6 +646,7 @@ def test_reflection_figure(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["r.png"]
 
 
+@pytest.mark.slow
 def test_computation_does_not_import_plotting():
     import subprocess
     import sys

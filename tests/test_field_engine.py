@@ -58,6 +58,7 @@ INTEGRATED = ([(*c, "rk4") for c in CASES]
 
 
 @pytest.mark.parametrize("name, opts, init, duration, tol, integrator", INTEGRATED)
+@pytest.mark.slow
 def test_engine_against_the_scipy_closed_loop(name, opts, init, duration, tol, integrator):
     """The engine's recorded run against Radau at rtol 1e-9 from the same initial state (the
     engine's rest or equilibrium-plus-kick state; the reference's absolute coordinates are
@@ -88,6 +89,7 @@ LAND = Parameters.from_toml("examples/land_well_5km.toml")
 @pytest.mark.parametrize("name, opts", [("pi", {}), ("softtorque", {"compensation": 0.3}),
                                          ("ztorque", {})])
 @pytest.mark.parametrize("params", [P, LAND], ids=["lumped", "geometry"])
+@pytest.mark.slow
 def test_engine_jacobian_is_the_loop_jacobian(name, opts, params):
     """At the prepared equilibrium (the closed form's, tests/closed_forms.field_equilibrium)
     the engine's right-hand side with its own bit law vanishes; the eigenvalues of its

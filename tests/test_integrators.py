@@ -142,6 +142,7 @@ def slip_state(prep, control, n):
 
 @pytest.mark.parametrize("elements", [1, 2, 3, 4, 5, 6, 7, 8, 13])
 @pytest.mark.parametrize("control", [None, S2, S4_PD], ids=["imposed", "s2", "s4_pd"])
+@pytest.mark.slow
 def test_stage_solve_equals_dense_solve(control, elements):
     """One stage: (I − γhJ) U = R solved by woodbury/stage_solve (the twisted factorisation
     of A0 + Woodbury for the bit's tangent and the corners) against numpy's dense solve with
@@ -257,6 +258,7 @@ def _textbook_rodas3(prep, params, control, z, h):
 @pytest.mark.parametrize("damping", ["modal", "rayleigh"])
 @pytest.mark.parametrize("elements", [1, 2, 8])
 @pytest.mark.parametrize("control", [None, S2, S3, S4_PD], ids=["imposed", "s2", "s3", "s4_pd"])
+@pytest.mark.slow
 def test_step_equals_textbook_rodas3(control, elements, damping):
     """One step (rodas3: stages 3 and 4's right-hand sides from the affine rows'
     J U_j = (U_j − R_j) / g, only the bit's speed row evaluated) against the textbook step
@@ -339,6 +341,7 @@ def land_well_reference():
     return params, sol
 
 
+@pytest.mark.slow
 def test_land_well_stick_slip_matches_reference():
     """examples/land_well_5km.toml (104 elements), imposed 60 RPM, 245 kN, from rest, 60 s:
     stick-slip (SSS ~2.55). Measured with the implicit method: SSS 1.3e-5, bit speed 3.1e-4
@@ -373,6 +376,7 @@ def short_reference(control):
     # measured SSS 3.0e-6, bit speed 1.8e-4, wob 7.1e-4, top speed 1.8e-5
     (S3, 1e-5, {"bit_speed": 6e-4, "wob": 2.5e-3, "top_speed": 6e-5}),
 ], ids=["s2", "s3"])
+@pytest.mark.slow
 def test_controlled_chain_matches_reference(control, sss_tol, tols):
     st = SimSettings(duration=100.0, integrator="implicit", **FULL)
     run = simulate(60.0, 245.0, control=control, params=SHORT, record=False, settings=st)
@@ -438,6 +442,7 @@ def _field_stage(batch, z, h, u, y, into, work):
 
 @pytest.mark.parametrize("saturated", [False, True])
 @pytest.mark.parametrize("name", FIELD)
+@pytest.mark.slow
 def test_a_field_controllers_states_are_eliminated_exactly(name, saturated):
     """One RODAS3 stage on the 8-element string under a field controller: the states
     eliminated from the speed system (the torque a rank-2 correction of node 0's row, by

@@ -34,6 +34,13 @@ def _run(pkg_root: Path, cache: Path) -> dict:
 
 @pytest.mark.slow
 def test_editing_a_part_in_a_copy_of_the_package_changes_the_result(tmp_path):
+    """Also: an index the process cannot read (pickled by a copy of the package imported
+    under another name: it names modules this process cannot import; or cut short by a
+    crash) is a miss: the kernel compiles instead of failing, and the index is replaced
+    by a readable one."""
+    import pickle
+
+    import numba
     root = tmp_path / "src"
     shutil.copytree(SRC, root / "stickslip", ignore=shutil.ignore_patterns("__pycache__"))
     cache = tmp_path / "cache"
@@ -41,6 +48,15 @@ def test_editing_a_part_in_a_copy_of_the_package_changes_the_result(tmp_path):
     assert Path(first["file"]).is_relative_to(root)  # the copy runs, not the install
     again = _run(root, cache)                        # unchanged: the same kernel, from disk
     assert again == first
+
+    indexes = sorted(Path(first["dir"]).glob("*.nbi"))
+    assert indexes
+    foreign = pickle.dumps(numba.__version__) + b"cno_such_module\nThing\n."
+    for index in indexes:
+        index.write_bytes(foreign)
+    assert _run(root, cache) == first
+    for index in indexes:
+        assert index.read_bytes() != foreign
 
     # the bit law's tanh, called by the kernel from another file: tanh x -> 1.02 tanh x
     law = root / "stickslip" / "parts" / "bitlaws" / "tanh_rational.py"
@@ -54,22 +70,3 @@ def test_editing_a_part_in_a_copy_of_the_package_changes_the_result(tmp_path):
     # a stronger bit torque brakes the bit: a lower peak speed after the slip
     assert edited["wmax"] < first["wmax"]
 
-
-@pytest.mark.slow
-def test_an_unreadable_index_is_a_miss_and_is_written_again(tmp_path):
-    """An index pickled by another copy of the package (it names modules this process
-    cannot import) or by a crash: the kernel compiles instead of failing, and the index
-    is replaced by a readable one."""
-    import pickle
-
-    import numba
-    cache = tmp_path / "cache"
-    first = _run(SRC.parent, cache)
-    indexes = sorted(Path(first["dir"]).glob("*.nbi"))
-    assert indexes
-    foreign = pickle.dumps(numba.__version__) + b"cno_such_module\nThing\n."
-    for index in indexes:
-        index.write_bytes(foreign)
-    assert _run(SRC.parent, cache) == first
-    for index in indexes:
-        assert index.read_bytes() != foreign

@@ -20,6 +20,7 @@ def _modules(sub):
     return [f"stickslip.{sub}.{m.name}" for m in pkgutil.iter_modules(pkg.__path__)]
 
 
+@pytest.mark.slow
 def test_no_computation_module_imports_plotting():
     # a fresh interpreter: every module of the computing subpackages, and the CLI, imported;
     # matplotlib (and stickslip.plotting) may only come in when a figure is drawn

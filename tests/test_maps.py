@@ -445,6 +445,7 @@ def _cli(*args, cwd=None):
                           capture_output=True, text=True, cwd=cwd, timeout=120)
 
 
+@pytest.mark.slow
 def test_cli_json_layout_matches_the_api(tmp_path):
     p = _cli("--rpm", "60:140:3", "--wob", "120:300:4", "--duration", "60", "--json",
              "--out", str(tmp_path / "m.nc"), "--plot", str(tmp_path / "m.png"))
@@ -458,6 +459,7 @@ def test_cli_json_layout_matches_the_api(tmp_path):
     assert not (tmp_path / "m.nc.ckpt").exists()
 
 
+@pytest.mark.slow
 def test_cli_linear_json_and_text_table():
     p = _cli("--method", "linear", "--rpm", "60:140:3", "--wob", "120:300:4", "--json")
     assert p.returncode == 0, p.stderr

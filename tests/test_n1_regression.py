@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from stickslip.core.simulation import simulate_batch
 
 import sys
 sys.path.insert(0, str(Path(__file__).resolve().parent / "data"))

@@ -4,7 +4,6 @@ stdout written through, symlinks followed, mode and owner kept, inputs never ove
 the figure format from the extension); lock files never follow a symlink; inputs are read
 from regular files only, with a size cap; crafted configs and checkpoints are clean errors."""
 import errno
-import json
 import math
 import os
 import shutil
@@ -14,7 +13,6 @@ import sys
 import threading
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from stickslip import files
@@ -24,7 +22,7 @@ from stickslip.sweeps.maps import MapResult, run_map
 from stickslip.core.metrics import WINDOW_SCORES
 from stickslip.models.parameters import Parameters
 from stickslip.core.simulation import SimSettings, simulate
-from stickslip.validation import CheckpointError, ConfigError, InputError
+from stickslip.validation import CheckpointError, ConfigError
 
 EXE = shutil.which("stickslip", path=str(Path(sys.executable).parent))
 CMD = [EXE] if EXE else [sys.executable, "-m", "stickslip.cli"]
@@ -106,6 +104,7 @@ def test_full_disk_map_keeps_checkpoint_and_resumes_without_recomputing(small_fs
     assert not (small_fs / "m.nc.ckpt").exists()
 
 
+@pytest.mark.slow
 def test_full_disk_cli_is_one_line_exit_1(small_fs):
     fill(small_fs, 8192)
     r = cli("map", "--rpm", "60:100:2", "--wob", "200:250:2", "--duration", "4",
@@ -115,6 +114,7 @@ def test_full_disk_cli_is_one_line_exit_1(small_fs):
     assert leftovers(small_fs) == []
 
 
+@pytest.mark.slow
 def test_full_disk_plot_and_csv_are_clean_oserrors(small_fs):
     run = simulate(100.0, 245.0, settings=SimSettings(duration=20.0), sample_interval=0.01)
     fill(small_fs, 0)
@@ -154,6 +154,7 @@ def test_csv_into_a_fifo_writes_through(tmp_path):
     assert lines[0].startswith("t_s,rpm_ref") and len(lines) == 202  # header + 0..2 s at 0.01
 
 
+@pytest.mark.slow
 def test_csv_dash_is_stdout_holding_only_the_csv(tmp_path):
     r = cli(*SIM, "--csv", "-", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -177,6 +178,7 @@ def test_csv_to_dev_stdout_redirected_to_a_file_appends_in_order(tmp_path):
     assert len(lines) == 2 + 202
 
 
+@pytest.mark.slow
 def test_symlink_output_writes_its_target_and_keeps_the_link(tmp_path):
     target = tmp_path / "real.csv"
     target.write_text("old\n")
@@ -222,6 +224,7 @@ def test_an_output_equal_to_an_input_is_refused(tmp_path, args):
 
 @pytest.mark.parametrize("ext,magic", [("png", b"\x89PNG\r\n\x1a\n"), ("pdf", b"%PDF-"),
                                        ("svg", b"<?xml")])
+@pytest.mark.slow
 def test_plot_extension_chooses_the_format(tmp_path, ext, magic):
     out = tmp_path / f"p.{ext.upper() if ext == 'pdf' else ext}"
     r = cli(*SIM, "--plot", str(out))
@@ -305,6 +308,7 @@ def test_deeply_nested_toml_is_a_clean_config_error(tmp_path):
 
 @pytest.mark.parametrize("text,match", [("[" * 100000, "nested too deeply"),
                                         ("1" * 100000, "corrupt")])
+@pytest.mark.slow
 def test_crafted_checkpoint_text_is_a_clean_error(tmp_path, text, match):
     ckpt = tmp_path / "m.nc.ckpt"
     ckpt.write_text(text)

@@ -95,6 +95,7 @@ NO_TORQUE = Parameters(bit_rock=NoTorqueLaw())
 S4_SLOW = {"kP1": 100.0, "kP2": 20.0, "kD1": 10.0, "kD2": 5.0, "kW": 0.0}
 
 
+@pytest.mark.slow
 def test_observer_converges_at_the_designed_rate_in_the_engine():
     """No bit torque: the observer's model is exact, so the error of the estimate started at
     the steady rotation while the bit is kicked obeys e' = F e: e(t) = expm(F t) e(0); its

@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 PROBE = r"""
@@ -22,6 +24,7 @@ print(json.dumps({"package": stickslip.__file__, "examples": [p.name for p in C.
 """
 
 
+@pytest.mark.slow
 def test_a_non_editable_install_ships_the_example_strings(tmp_path):
     # a copy of the sources, so that the build writes nothing into the repository
     src = tmp_path / "src_copy"

@@ -74,6 +74,7 @@ def reference_stick_fraction(sol, threshold):
 
 
 @pytest.mark.parametrize("law, rpm, wob, init", STICK_SLIP, ids=IDS)
+@pytest.mark.slow
 def test_stick_slip_sss_period_and_stick_fraction_match_reference(law, rpm, wob, init):
     run = simulate(rpm, wob, control=law, init=init, record=False)
     sol = reference(law, rpm, wob, init)

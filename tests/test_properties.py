@@ -84,6 +84,7 @@ def one_line(e):
 # --- validation helpers ----------------------------------------------------------------------
 @FAST
 @given(x=anything)
+@pytest.mark.slow
 def test_number_accepts_exactly_the_finite_reals(x):
     try:
         out = v.number("x", x)
@@ -424,6 +425,7 @@ def test_cli_in_process(opts):
 
 @SUBPROC
 @given(opts=st.lists(option, min_size=1, max_size=4))
+@pytest.mark.slow
 def test_cli_subprocess(opts):
     exe = shutil.which("stickslip", path=str(Path(sys.executable).parent))
     cmd = ([exe] if exe else [sys.executable, "-m", "stickslip.cli"]) + _argv(opts)

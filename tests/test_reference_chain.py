@@ -46,6 +46,7 @@ SERIES_TOL = {"top_speed": 3e-4, "bit_speed": 3e-4, "twist": 5e-5, "top_torque":
 
 
 @pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.slow
 def test_n1_reference_matches_the_two_dof_engine(name):
     sol, run = n1(name)
     want = sol.sss()
@@ -63,6 +64,7 @@ def test_n1_reference_matches_the_two_dof_engine(name):
 
 
 @pytest.mark.parametrize("control", [None, S1], ids=["imposed", "s1"])
+@pytest.mark.slow
 def test_energy_balance_of_a_ten_element_string(control):
     chain = rc.ten_element_string()
     assert chain.elements == 10 and chain.absolute_damping.min() > 0

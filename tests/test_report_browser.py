@@ -12,6 +12,8 @@ from stickslip.plotting.figures import plot_bit_rock
 from stickslip.models.parameters import Parameters
 from stickslip.study.report import Figure, Heading, Para, Report, Table, to_html, to_markdown
 
+pytestmark = pytest.mark.browser
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -35,6 +37,7 @@ def test_html_escapes_and_embeds(tmp_path):
 
 @pytest.mark.skipif(not (shutil.which("chromium") or shutil.which("chromium-browser")),
                     reason="Debian's chromium is not installed")
+@pytest.mark.slow
 def test_report_renders_in_headless_chromium(tmp_path):
     html = _report(tmp_path)
     # the page's folder is moved away: an embedded figure still renders, a linked one would not
@@ -48,6 +51,7 @@ def test_report_renders_in_headless_chromium(tmp_path):
 
 @pytest.mark.skipif(not (shutil.which("chromium") or shutil.which("chromium-browser")),
                     reason="Debian's chromium is not installed")
+@pytest.mark.slow
 def test_browser_check_catches_a_figure_that_does_not_decode(tmp_path):
     html = _report(tmp_path)
     (tmp_path / "fig.png").write_bytes(b"not a png" * 50)

@@ -31,6 +31,7 @@ def quick_run(tmp_path_factory):
     return out, p
 
 
+@pytest.mark.slow
 def test_every_figure_and_its_data(quick_run):
     out, _ = quick_run
     plan = Plan.make(True, 0)
@@ -145,6 +146,7 @@ def test_report_is_self_contained(quick_run):
         assert (out / path).is_file()
 
 
+@pytest.mark.slow
 def test_rerun_reuses_every_stage_and_gives_the_same_summary(quick_run):
     out, _ = quick_run
     before = (out / "summary.json").read_text()
@@ -155,6 +157,7 @@ def test_rerun_reuses_every_stage_and_gives_the_same_summary(quick_run):
     assert (out / "summary.json").read_text() == before
 
 
+@pytest.mark.slow
 def test_a_changed_stage_file_is_recomputed(quick_run, tmp_path):
     out, _ = quick_run
     # copy the run, then damage one stage: only that stage is computed again
@@ -169,6 +172,7 @@ def test_a_changed_stage_file_is_recomputed(quick_run, tmp_path):
     assert (dst / "summary.json").read_text() == (out / "summary.json").read_text()
 
 
+@pytest.mark.slow
 def test_bad_input_is_one_line(tmp_path):
     f = tmp_path / "file"
     f.write_text("x")
@@ -190,6 +194,7 @@ def test_a_second_run_into_the_same_folder_is_refused(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing written, lock gone
 
 
+@pytest.mark.slow
 def test_summary_is_not_written_over_data_another_run_replaced(quick_run, tmp_path,
                                                                monkeypatch):
     """A stage file replaced during the run (another run's data, another fingerprint): the

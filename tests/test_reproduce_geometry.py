@@ -53,6 +53,7 @@ def geometry_run(tmp_path_factory):
     return out, Parameters.from_toml(cfg)
 
 
+@pytest.mark.slow
 def test_every_stage_runs_on_the_chain(geometry_run):
     out, params = geometry_run
     assert params.chain().elements == 2

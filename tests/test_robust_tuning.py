@@ -126,6 +126,7 @@ def test_one_sample_of_a_vanishing_spread_gives_the_nominal_search(strategy):
     assert b.objective == "mean" and b.samples == 1 and b.sampling == "mc"
 
 
+@pytest.mark.slow
 def test_robust_gains_beat_the_nominal_gains_on_the_samples():
     """S2 at 60 RPM, 245 kN (the study's horizon): the nominal optimum kP ~ 4.0e4 sits at
     the edge of its steady basin and stick-slips on some of 8 samples; the robust search
@@ -244,6 +245,7 @@ def _cli(args):
                           stdin=subprocess.DEVNULL)
 
 
+@pytest.mark.slow
 def test_cli_robust_tune_json_and_figure_match_the_api(tmp_path):
     cfg, png = _config(tmp_path), tmp_path / "cmp.png"
     p = _cli(["tune", "--strategy", "s2", "--rpm", "60", "--wob", "245", "--starts", "2",
@@ -270,6 +272,7 @@ def test_cli_robust_tune_json_and_figure_match_the_api(tmp_path):
     assert sorted(x.name for x in tmp_path.iterdir()) == ["cmp.png", "u.toml"]
 
 
+@pytest.mark.slow
 def test_cli_robust_tune_bad_input(tmp_path):
     cfg, plain = _config(tmp_path), _config(tmp_path, uncertainty=False)
     base = ["tune", "--strategy", "s1", "--rpm", "100", "--wob", "245"]

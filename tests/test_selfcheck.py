@@ -13,6 +13,7 @@ from stickslip.models.parameters import Parameters
 from stickslip.core.simulation import SimSettings, simulate
 
 
+@pytest.mark.slow
 def test_cli_selfcheck_json_all_pass():
     p = subprocess.run([sys.executable, "-m", "stickslip.cli", "selfcheck", "--json"],
                        capture_output=True, text=True, timeout=300)
@@ -87,6 +88,7 @@ def test_scipy_solution_reproduces_the_steady_rotation():
 
 
 # --- issue 15, item 11: a stiff case is bounded, and what cannot be evaluated says so ----------
+@pytest.mark.slow
 def test_tiny_top_drive_inertia_runs_every_check(tmp_path, capsys):
     """inertia_top = 0.001 used to hang in DOP853 for more than 10 minutes (scipy_s2: a stable
     step ~2e-5 s over 200 s) and step_bound stopped the command on the MAX_STEPS guard. Now the

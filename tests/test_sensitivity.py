@@ -64,6 +64,7 @@ def _three(spread):
     return U.from_dict(table, P)
 
 
+@pytest.mark.slow
 def test_indices_of_sss_at_a_stick_slip_point():
     """60 RPM, 100 kN, imposed speed: half the models stick-slip (SSS mean 0.61, std 0.54)."""
     r = S.run_sensitivity(None, 60.0, 100.0, uncertainty=_three(1e-9), samples=64, seed=0,
@@ -266,6 +267,7 @@ def test_a_rare_stick_slip_run_makes_the_point_imprecise_not_ok():
     assert S._point(["a", "b"], sss, status, 0)[4] == "no_variance"
 
 
+@pytest.mark.slow
 def test_readme_example_ranking():
     """README's example (examples/study_uncertain.toml, 60 RPM, 100 kN, N = 512): the
     damping ratio decides; b0 and the natural frequency act through interactions."""
@@ -284,6 +286,7 @@ def test_readme_example_ranking():
         assert st[p] - ct[p] > s1[p] + c1[p]
 
 
+@pytest.mark.slow
 def test_computation_does_not_import_plotting():
     import subprocess
     import sys

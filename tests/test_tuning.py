@@ -308,6 +308,7 @@ EXE = shutil.which("stickslip", path=str(Path(sys.executable).parent))
 CMD = [EXE] if EXE else [sys.executable, "-m", "stickslip.cli"]
 
 
+@pytest.mark.slow
 def test_cli_tune_json_matches_the_api():
     args = ["tune", "--strategy", "s3", "--rpm", "100", "--wob", "245", "--starts", "2",
             "--seed", "3", "--duration", "40", "--json", "--workers", "2"]
@@ -325,6 +326,7 @@ def test_cli_tune_json_matches_the_api():
     assert d["sss"] == r.sss and d["status"] == r.status and d["evaluations"] == r.evaluations
 
 
+@pytest.mark.slow
 def test_cli_tune_text_and_bad_input():
     p = subprocess.run(CMD + ["tune", "--strategy", "s1", "--rpm", "100", "--wob", "245",
                               "--starts", "1", "--duration", "40"],

@@ -50,6 +50,7 @@ def de_optimum(c, popsize, maxiter):
     ("s1", 60.0, 245.0, SHORT, 10, 60), ("s1", 140.0, 150.0, SHORT, 10, 60),
     ("s2", 60.0, 245.0, SHORT, 8, 60), ("s3", 60.0, 245.0, SPEC, 8, 50)],
     ids=["s1-60", "s1-140", "s2-60", "s3-60"])
+@pytest.mark.slow
 def test_tuned_cost_reaches_the_differential_evolution_optimum(strategy, rpm, wob, settings,
                                                                 popsize, maxiter):
     r = T.tune(strategy, rpm, wob, settings=settings)

@@ -34,7 +34,7 @@ from ..models.parameters import DrillString, Parameters
 from ..models.strings import Damping, GeometryString
 from ..validation import InputError, choice, positive
 from .logs import Log
-from .severity import STICK_THRESHOLD, STABLE_TOL, analyze, despike, segments
+from .severity import STICK_THRESHOLD, analyze, despike, segments
 
 LAW_NAMES = {"tanh": "tanh_rational", "tanh_rational": "tanh_rational", "viscous": "viscous"}
 MAX_FIT_SAMPLES = 20_000  # slip samples used by the law's least squares (evenly strided)

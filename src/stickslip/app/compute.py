@@ -268,7 +268,7 @@ def to_toml(table: dict, prefix: str = "") -> str:
 def settings_toml(p: Point) -> str:
     """The current string and bit-rock law as a ``--config`` file; the operating point,
     strategy and gains as comments (the command line carries them)."""
-    head = [f"# stickslip explore: the settings on screen; run it again with", f"#   {command_line(p)}",
+    head = ["# stickslip explore: the settings on screen; run it again with", f"#   {command_line(p)}",
             f"# operating point: {_fmt(p.rpm)} RPM, {_fmt(p.wob)} kN, init {p.init}, "
             f"duration {_fmt(p.settings.duration)} s, strategy {p.strategy}"
             + (f", gains {_gains_text(p.gains)}" if p.gains else ""), ""]

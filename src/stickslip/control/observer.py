@@ -20,7 +20,6 @@ is x̂' = (A − L C) x̂ + B u + L y; the bit speed estimate is ω̂_N = x̂[2N
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

@@ -449,7 +449,6 @@ def _run_task(prep, tol):
 
 def _on_executor(prep, tol, executor, n_record):
     from .cluster import as_finished, chunk_runs
-    from ..engine.run import run
     step = chunk_runs(prep.cases, executor)
     starts = list(range(0, prep.cases, step))
     jobs = ((prep.subset(np.arange(s, min(prep.cases, s + step))), tol) for s in starts)
