@@ -153,9 +153,11 @@ class Linear:
         z = self.guess()
         cols, rows = self.unknowns()
         idx = np.arange(self.cases)
-        first = np.abs(self.rates(z, idx)[0][:, rows]).max(axis=1)
-        for _ in range(iterations):
-            r = self.rates(z, idx)[0][:, rows]
+        r = self.rates(z, idx)[0][:, rows]
+        first = np.abs(r).max(axis=1)
+        for i in range(iterations):
+            if i:
+                r = self.rates(z, idx)[0][:, rows]
             A = self.jacobian(z, cols=cols, rows=rows)
             # a matrix product per case (einsum's summation order would depend on the batch)
             z[:, cols] -= np.matmul(np.linalg.pinv(A), np.ascontiguousarray(r)[..., None])[..., 0]
@@ -252,16 +254,26 @@ def radius_bound(lin, block=None):
     :func:`bit_tangents`; with ``block`` (the IMEX step's implicit block over some
     coordinates: ``(index array of the reduced coordinates, (cases, p, p))``), also of
     the Jacobian less that block. Returns ``rho`` or ``(rho, rho_explicit)``."""
+    # the tangents' Jacobians in batches of the cases repeated: one call of the compiled
+    # rates and one eigenvalue solve for several tangents (per call, the Python around
+    # them costs more than a small loop's arithmetic); each row's numbers are the same
+    tangents = bit_tangents(lin)
+    c, m = lin.cases, lin.lay["m"]
+    per = max(1, MAX_DOUBLES // max(1, c * m * m))
     z = lin.guess()
-    rho = np.zeros(lin.cases)
-    rho_e = np.zeros(lin.cases)
-    for slope, dwob in bit_tangents(lin):
-        J = lin.reduced(lin.jacobian(z, slope, dwob))
-        rho = np.maximum(rho, _radius(J))
+    rho = np.zeros(c)
+    rho_e = np.zeros(c)
+    for lo in range(0, len(tangents), per):
+        group = tangents[lo:lo + per]
+        k = len(group)
+        sub = lin.subset(np.tile(np.arange(c), k)) if k > 1 else lin
+        J = lin.reduced(sub.jacobian(np.tile(z, (k, 1)), np.concatenate([t[0] for t in group]),
+                                     np.concatenate([t[1] for t in group])))
+        rho = np.maximum(rho, _radius(J).reshape(k, c).max(axis=0))
         if block is not None:
             idx, L = block
-            J[np.ix_(np.arange(J.shape[0]), idx, idx)] -= L
-            rho_e = np.maximum(rho_e, _radius(J))
+            J[np.ix_(np.arange(J.shape[0]), idx, idx)] -= np.tile(L, (k, 1, 1))
+            rho_e = np.maximum(rho_e, _radius(J).reshape(k, c).max(axis=0))
     return rho if block is None else (rho, rho_e)
 
 
