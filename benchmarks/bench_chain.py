@@ -1,5 +1,5 @@
-"""Benchmark: the N-node engine on a 100-element string against scipy solve_ivp (issue 11;
-targets: <= 50 ms per run on one core, >= 100x scipy).
+"""Benchmark: the N-node engine on a 100-element string against scipy solve_ivp
+(targets: <= 50 ms per run on one core, >= 100x scipy).
 
 string      examples/land_well_5km.toml (5000 m of 5" pipe over 200 m of 6 1/2" collars,
             modal_ratio 0.05) with max_element_length = 52.1 m: 96 + 4 = 100 elements, 101

@@ -1,5 +1,5 @@
 """Benchmark: ``compare`` of s1, s2, s3, s4 and imposed on a 10 x 10 grid of the study's
-string (issue 12, Performance: six strategies, the field controllers among them, under 2
+string (target: six strategies, the field controllers among them, under 2
 minutes on this machine).
 
 Times ``run_compare(strategies, rpm, wob)`` end to end at the study's defaults (grid 40-160

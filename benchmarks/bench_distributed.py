@@ -1,5 +1,5 @@
 """Benchmark: the same imposed-speed work on local threads vs a 2-process dask LocalCluster
-(issue 13, Performance: the cluster path within 25 % of the threads; the cluster's chunk
+(target: the cluster path within 25 % of the threads; the cluster's chunk
 size chosen from this; a paper-style estimate of a 10^7-run study on 100 cluster cores).
 
 Work: --runs runs (default 20 000) of the study's 2-DOF at imposed speed, the 10 x 10 grid

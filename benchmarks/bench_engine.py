@@ -1,4 +1,4 @@
-"""Benchmark: the compiled batch engine against a plain loop of scipy solve_ivp (issue 2, item 11;
+"""Benchmark: the compiled batch engine against a plain loop of scipy solve_ivp (
 target >= 100x per simulation on one core at equal SSS accuracy, more on all cores).
 
 cases       N imposed-speed operating points spread over the study's default grid (40..160 RPM

@@ -1,5 +1,5 @@
-"""Benchmark: the field controllers (issue 12) against S1 on the study's 2-DOF string, the
-same run (issue 12, Performance: a softtorque or ztorque run costs at most 1.5x an S1 run).
+"""Benchmark: the field controllers against S1 on the study's 2-DOF string, the
+same run (target: a softtorque or ztorque run costs at most 1.5x an S1 run).
 
 cases      N operating points of the study's grid (40..160 RPM x 100..300 kN; default 6 =
            3 x 2), from rest, 200 s, early exits off (every run to the horizon: the same

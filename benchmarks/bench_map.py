@@ -1,5 +1,5 @@
 """Benchmark: a 40 x 40 imposed-speed stability map, stickslip vs a loop of scipy solve_ivp
-(issue 3, item 6; bar 100x, aim 1000x).
+(bar 100x, aim 1000x).
 
 stickslip   ``run_map("imposed", rpm, wob)`` end to end (prepare, compiled RK4 batch on all
             cores with early exit, metrics, dataset), from rest, 200 s horizon, median of

@@ -1,4 +1,4 @@
-"""Benchmark: which optimiser tunes the gains best per unit of time (docs/model.md §8, issue 4).
+"""Benchmark: which optimiser tunes the gains best per unit of time (docs/model.md §8).
 
 Every candidate minimises the same cost (:class:`stickslip.sweeps.tuning.CostFunction`: the study's
 J on the full 200 s horizon, from rest, unit-cube gains) from the same starts (the study's

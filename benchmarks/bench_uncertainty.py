@@ -1,5 +1,5 @@
 """Benchmark: a probabilistic 10 x 10 imposed-speed stability map with 1000 samples per point
-(10^5 runs; issue 13, target <= 60 s on this machine).
+(10^5 runs; target <= 60 s on this machine).
 
 ``run_map("imposed", samples=1000, uncertainty=<examples/study_uncertain.toml's table>)`` end
 to end on the study's grid and horizon (200 s, from rest, early exit on): the seeded draw,

@@ -1,5 +1,4 @@
-"""Uncertain model parameters: distributions, seeded sampling, and samples as Parameters
-(issue 13: the sampling layer; its commands are not built yet).
+"""Uncertain model parameters: distributions, seeded sampling, and samples as Parameters.
 
 A config's ``[uncertainty]`` table gives a distribution for any model parameter by its
 dotted key (``"bit_rock.b0"``, ``"string.damping_ratio"``, ``"string.section[1].od"``, ...;

@@ -1,4 +1,4 @@
-"""Strategies compared on one string and one grid (issue 12, item 3).
+"""Strategies compared on one string and one grid.
 
 ``run_compare(["s1", "s3", ...], rpm, wob, ...)`` runs every strategy's stability map on
 the same grid and string through :func:`stickslip.sweeps.maps.run_map`: a strategy with free gains

@@ -1,4 +1,4 @@
-"""Probabilistic stability maps (issue 13, item 2; docs/model.md §15).
+"""Probabilistic stability maps (docs/model.md §15).
 
 ``run_map(..., uncertainty=U, samples=N, seed=S, sampling="mc"|"sobol"|"lhs")`` draws N
 models from the ``[uncertainty]`` table U around the nominal parameters (one seeded draw for

@@ -1,4 +1,4 @@
-"""Robust tuning (issue 13, item 4; docs/model.md §8.1): gains that minimise the expected
+"""Robust tuning (docs/model.md §8.1): gains that minimise the expected
 or tail cost over sampled models.
 
 Every candidate gain vector is run on the same ``N`` models, drawn once from the seed by

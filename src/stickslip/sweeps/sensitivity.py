@@ -1,4 +1,4 @@
-"""Variance-based (Sobol') sensitivity of SSS to the uncertain parameters (issue 13, item 3;
+"""Variance-based (Sobol') sensitivity of SSS to the uncertain parameters (
 docs/model.md §16).
 
 The estimator is SALib's, not ours: Saltelli's cross-sampled design on the unit cube
