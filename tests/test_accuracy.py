@@ -136,6 +136,7 @@ def test_imposed_time_series_match_reference(rpm, wob, init):
 
 @pytest.mark.parametrize("law, rpm, wob, init", [CONTROLLED[i] for i in (0, 1, 4, 6, 8)],
                          ids=[IDS[i] for i in (0, 1, 4, 6, 8)])
+@pytest.mark.slow
 def test_two_dof_time_series_match_reference(law, rpm, wob, init):
     run = simulate(rpm, wob, control=law, init=init)
     assert_series_close(run, reference(law, rpm, wob, init),

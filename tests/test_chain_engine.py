@@ -76,6 +76,7 @@ def test_short_string_metrics_match_reference(control, integrator):
 
 
 @pytest.mark.parametrize("control", [None, S1], ids=["imposed", "s1"])
+@pytest.mark.slow
 def test_short_string_time_series_match_reference(control):
     run = engine(60.0, 245.0, control=control, params=SHORT, record=True, sample_interval=0.01,
                  settings=SimSettings(duration=DURATION, **FULL))

@@ -297,6 +297,7 @@ def test_step_equals_textbook_rodas3(control, elements, damping):
 
 @pytest.mark.parametrize("control", [None, ControlLaw(kP1=1e4, kP2=50.0, kD1=100.0, kD2=30.0)],
                          ids=["imposed", "pd_both_ends"])
+@pytest.mark.slow
 def test_third_order_on_a_linear_chain(control):
     """A linear chain (the bit torque affine in its speed with the viscous law's slope: the
     loop's bit record replaced by the linearisation's tangent record, engine.layout

@@ -45,6 +45,7 @@ def test_every_figure_and_its_data(quick_run):
     assert ts["time"].values[-1] == pytest.approx(200.0)
 
 
+@pytest.mark.slow
 def test_summary_matches_the_maps_on_disk(quick_run):
     out, _ = quick_run
     summary = json.loads((out / "summary.json").read_text())
@@ -223,6 +224,7 @@ def test_summary_is_not_written_over_data_another_run_replaced(quick_run, tmp_pa
     assert json.loads((quick_run[0] / "summary.json").read_text())["fingerprints"]["s4"]
 
 
+@pytest.mark.slow
 def test_sensitivity_block_matches_maps_computed_directly(quick_run):
     """The summary's sensitivity numbers equal tuned maps run directly on its grid: one that
     the stage computed (S2, constrain, kW <= 10) and one it reused from the S3 map

@@ -70,6 +70,7 @@ def test_every_stage_runs_on_the_chain(geometry_run):
     assert "a chain of 2 elements" in report and "I0 (top-drive inertia)" not in report
 
 
+@pytest.mark.slow
 def test_the_stages_hold_the_chains_numbers(geometry_run):
     out, params = geometry_run
     ts = xr.load_dataset(out / "fig02_time_series.nc", engine="h5netcdf")
