@@ -19,7 +19,8 @@ from .system import system_for
 AUTO_MIN_NODES = 3
 #: an IMEX step's cost in RK4 steps of the same case (benchmarks/bench_field.py)
 STEP_COST = 2.4
-#: a RODAS3 step's cost in RK4 steps of a field controller on a chain (bench_field.py)
+#: a RODAS3 step's cost in RK4 steps of a field controller on a chain (measured 2.4-3.4
+#: on the 100-element 5 km string, docs/choices.md)
 IMPLICIT_COST = 3.0
 
 
