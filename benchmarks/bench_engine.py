@@ -1,5 +1,5 @@
-"""Benchmark: the compiled batch engine against a plain loop of scipy solve_ivp (
-target >= 100x per simulation on one core at equal SSS accuracy, more on all cores).
+"""Benchmark: the compiled batch engine against a plain loop of scipy solve_ivp
+(target >= 100x per simulation on one core at equal SSS accuracy, more on all cores).
 
 cases       N imposed-speed operating points spread over the study's default grid (40..160 RPM
             x 100..300 kN; default 20 = 5 speeds x 4 weights), from rest, 200 s horizon,

@@ -425,3 +425,26 @@ def test_early_exits_on_a_chain_agree_with_full_runs():
         assert list(a.metrics["status"]) == [status, status]
         np.testing.assert_allclose(a.metrics["sss"], b.metrics["sss"], rtol=0, atol=tol)
         assert np.all(a.steps < b.steps / 4)
+
+
+@pytest.mark.parametrize("control", [None, "s2", "s3-observed"], ids=["imposed", "s2", "observed"])
+def test_the_step_bound_over_every_tangent_at_once_is_the_one_tangent_at_a_time(control):
+    """radius_bound evaluates every bit tangent's Jacobian in one batch of the cases
+    repeated: exactly the largest |eigenvalue| of each tangent's own Jacobian, case by case
+    (on the lumped string and on the 5 km chain)."""
+    from stickslip.engine.linearize import Linear, bit_tangents, radius_bound
+    law = None if control is None else ControlLaw(
+        kP1=1e4, kD1=300.0, kW=1.0, wob_source="bit",
+        bit_speed="observed" if control == "s3-observed" else "measured")
+    land = Parameters.from_toml(Path(__file__).parents[1] / "examples" / "land_well_5km.toml")
+    rng = np.random.default_rng(3)
+    w, W = rng.uniform(4.0, 16.0, 5), rng.uniform(100.0, 300.0, 5)
+    for params in (Parameters(), land):
+        lin = Linear(system_for(law, params, RK4()), w, W)
+        z = lin.guess()
+        want = np.zeros(w.size)
+        for slope, dwob in bit_tangents(lin):
+            J = lin.reduced(lin.jacobian(z, slope, dwob))
+            want = np.maximum(want, np.abs(np.linalg.eigvals(J)).max(axis=-1))
+        assert np.all(want > 0)
+        np.testing.assert_array_equal(radius_bound(lin), want)

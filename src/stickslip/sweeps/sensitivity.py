@@ -1,5 +1,5 @@
-"""Variance-based (Sobol') sensitivity of SSS to the uncertain parameters (
-docs/model.md §16).
+"""Variance-based (Sobol') sensitivity of SSS to the uncertain parameters
+(docs/model.md §16).
 
 The estimator is SALib's, not ours: Saltelli's cross-sampled design on the unit cube
 (``SALib.sample.sobol.sample``, a scrambled Sobol' sequence of dimension 2d, seeded) is mapped
