@@ -1,5 +1,6 @@
 """Benchmark: the field controllers against S1 on the study's 2-DOF string, the
-same run (target: a softtorque or ztorque run costs at most 1.5x an S1 run).
+same run (target: a softtorque or ztorque run costs at most 1.5x an S1 run), and against
+imposed speed on the 100-element 5 km string (target: at most 2x the imposed run).
 
 cases      N operating points of the study's grid (40..160 RPM x 100..300 kN; default 6 =
            3 x 2), from rest, 200 s, early exits off (every run to the horizon: the same
@@ -16,8 +17,13 @@ reported   median wall time of --repeats rounds after a warm-up (compile exclude
            stickslip.engine.choice: IMEX where RK4's step would be more than STEP_COST times
            shorter), whose step count the steps/run column shows.
 
-    python benchmarks/bench_field.py            # 6 cases, 5 repeats
-    python benchmarks/bench_field.py --quick    # 2 cases, 3 repeats
+chain      (--string chain) the same cases on bench_chain.py's 100-element string
+           (examples/land_well_5km.toml), against imposed speed instead of S1 (the
+           engine's choice there is RODAS3 for every top).
+
+    python benchmarks/bench_field.py                 # 6 cases, 5 repeats
+    python benchmarks/bench_field.py --quick         # 2 cases, 3 repeats
+    python benchmarks/bench_field.py --string chain  # the 5 km string, against imposed
 """
 from __future__ import annotations
 
@@ -55,13 +61,19 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--repeats", type=int, default=None)
+    ap.add_argument("--string", choices=("lumped", "chain"), default="lumped")
     a = ap.parse_args()
     repeats = a.repeats or (3 if a.quick else 5)
     r, w = points(a.quick)
     st = SimSettings(duration=DURATION, early_exit=False)
     laws_ = laws(controllers)
-    for law in laws_.values():
-        simulate_batch(r, w, control=law, settings=st, workers=1)  # warm-up (compile)
+    params, base_name = None, "s1"
+    if a.string == "chain":
+        import bench_chain
+        params, base_name = bench_chain.params_100(), "imposed"
+        laws_ = {"imposed": None, **{k: x for k, x in laws_.items() if k != "s1"}}
+    for law in laws_.values():  # warm-up (compile)
+        simulate_batch(r, w, control=law, params=params, settings=st, workers=1)
     # interleaved: each round runs every strategy once, so a change of the machine's load
     # during the benchmark shifts them alike and the ratios stay comparable
     times = {name: [] for name in laws_}
@@ -69,16 +81,21 @@ def main():
     for _ in range(repeats):
         for name, law in laws_.items():
             t0 = time.perf_counter()
-            b = simulate_batch(r, w, control=law, settings=st, workers=1)
+            b = simulate_batch(r, w, control=law, params=params, settings=st, workers=1,
+                               record=False)
             times[name].append(time.perf_counter() - t0)
             steps[name] = b.steps.sum()
     rows = {}
     for name in laws_:
         t = statistics.median(times[name])
         rows[name] = (t / r.size, t / steps[name], steps[name] / r.size, None)
-    base = rows["s1"]
-    print(f"{r.size} runs of 200 s from rest, early exits off, 1 thread, median of {repeats}")
-    print(f"{'strategy':>10} {'ms/run':>9} {'x S1':>6} {'ns/step':>8} {'x S1':>6} "
+    base = rows[base_name]
+    label = "x S1" if base_name == "s1" else "x imp"
+    string = "the study's string" if params is None else \
+        f"the {params.chain().elements}-element 5 km string"
+    print(f"{r.size} runs of 200 s from rest on {string}, early exits off, 1 thread, "
+          f"median of {repeats}")
+    print(f"{'strategy':>10} {'ms/run':>9} {label:>6} {'ns/step':>8} {label:>6} "
           f"{'steps/run':>10}")
     for name, (per_run, per_step, n, _) in rows.items():
         print(f"{name:>10} {1e3 * per_run:9.2f} {per_run / base[0]:6.2f} {1e9 * per_step:8.1f} "

@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
 import reference as ref
@@ -87,6 +88,34 @@ def _sat(t, tmax):
     return min(max(t, -tmax), tmax)
 
 
+def field_top(L: FieldLoop, inertia, wr, w0, tpipe, tload, x):
+    """A field controller on the top-drive node (inertia [kg·m²], speed w0): its motor
+    torque, the node's acceleration and the controller states' rates. ``tpipe`` the pipe's
+    torque at the top (ZTorque's measurement), ``tload`` everything but the motor acting on
+    the node (the pipe's torque and the node's own damping)."""
+    if L.kind in ("pi", "softtorque"):
+        e = wr - w0
+        p = L.kp * e + L.ki * x[0]
+        dx = np.array([e])
+        if L.kind == "pi" or L.inertia_comp == 0.0:
+            ttop = _sat(p, L.torque_limit)
+            return ttop, (ttop - tload) / inertia, dx
+        th0dd = (p - tload) / (inertia - L.inertia_comp)
+        ttop = p + L.inertia_comp * th0dd
+        if abs(ttop) > L.torque_limit:
+            ttop = math.copysign(L.torque_limit, ttop)
+            th0dd = (ttop - tload) / inertia
+        return ttop, th0dd, dx
+    if L.kind == "ztorque":
+        q, wf, ylp, yhp = x
+        e = wr - wf - L.impedance_factor * (ylp - yhp) / L.zeta
+        dx = np.array([e, (w0 - wf) / L.speed_filter, (tpipe - ylp) / L.low_pass,
+                       (ylp - yhp) / L.high_pass])
+        ttop = _sat(L.kp * e + L.ki * q, L.torque_limit)
+        return ttop, (ttop - tload) / inertia, dx
+    raise ValueError(f"no reference for {L.kind}")
+
+
 class _Rhs:
     def __init__(self, loop: FieldLoop, w_ref, wob_ref):
         self.loop, self.w_ref, self.wob_ref = loop, w_ref, wob_ref
@@ -117,28 +146,8 @@ class _Rhs:
                 meas = meas + np.asarray(L.noise(t), float)
             dx = self.A @ xh + self.B * ttop + L.gain @ (meas - self.C @ xh)
             th0dd = (ttop - tpipe) / m.I0
-        elif L.kind in ("pi", "softtorque"):
-            e = wr - w0
-            p = L.kp * e + L.ki * x[0]
-            dx = np.array([e])
-            if L.kind == "pi" or L.inertia_comp == 0.0:
-                ttop = _sat(p, L.torque_limit)
-                th0dd = (ttop - tpipe) / m.I0
-            else:
-                th0dd = (p - tpipe) / (m.I0 - L.inertia_comp)
-                ttop = p + L.inertia_comp * th0dd
-                if abs(ttop) > L.torque_limit:
-                    ttop = math.copysign(L.torque_limit, ttop)
-                    th0dd = (ttop - tpipe) / m.I0
-        elif L.kind == "ztorque":
-            q, wf, ylp, yhp = x
-            e = wr - wf - L.impedance_factor * (ylp - yhp) / L.zeta
-            dx = np.array([e, (w0 - wf) / L.speed_filter, (tpipe - ylp) / L.low_pass,
-                           (ylp - yhp) / L.high_pass])
-            ttop = _sat(L.kp * e + L.ki * q, L.torque_limit)
-            th0dd = (ttop - tpipe) / m.I0
         else:
-            raise ValueError(f"no reference for {L.kind}")
+            ttop, th0dd, dx = field_top(L, m.I0, wr, w0, tpipe, tpipe, x)
         tb = m.torque(wb, wob)
         thbdd = (tb + tpipe) / m.I
         return th0dd, thbdd, ttop, wob, tb, tpipe, dx
@@ -196,3 +205,60 @@ def solve(loop: FieldLoop, rpm, wob, *, duration=100.0, y0=None, rtol=1e-9, atol
     if not r.success:
         raise RuntimeError(f"reference solve failed: {r.message}")
     return FieldSolution(loop, w_ref, wob, duration, r.sol, f)
+
+
+# --- the same controllers on the N-node chain ---------------------------------------------------
+
+def chain_rhs(cm, loop: FieldLoop, w_ref, wob):
+    """du/dt of the chain ``cm`` (tests/reference_chain.ChainModel, absolute coordinates
+    ``u = (θ_0..θ_N, θ'_0..θ'_N, controller states)``) with ``loop``'s controller on node 0
+    (its inertia and absolute damping; ``loop.m`` unused) and the bit law on node N at the
+    constant weight-on-bit ``wob`` [kN]."""
+    n1 = cm.inertia.size
+    inv = 1.0 / cm.inertia
+
+    def f(t, u):
+        th, om, x = u[:n1], u[n1:2 * n1], u[2 * n1:]
+        te = cm.stiffness * (th[:-1] - th[1:]) + cm.damping * (om[:-1] - om[1:])
+        net = -cm.absolute * om
+        net[:-1] -= te
+        net[1:] += te
+        net[-1] += float(cm.law.torque(om[-1], wob))
+        # node 0: the controller's torque against the pipe and the node's own damping
+        _, th0dd, dx = field_top(loop, cm.inertia[0], w_ref, om[0], te[0],
+                                 te[0] + cm.absolute[0] * om[0], x)
+        acc = net * inv
+        acc[0] = th0dd
+        return np.concatenate([om, acc, dx])
+    return f
+
+
+def chain_sparsity(n1, p):
+    """The pattern of chain_rhs's Jacobian (for scipy's grouped finite differences)."""
+    m = 2 * n1 + p
+    S = np.zeros((m, m), dtype=bool)
+    i = np.arange(n1)
+    S[i, n1 + i] = True                     # θ' = ω
+    for d in (-1, 0, 1):                    # a node's balance: its neighbours' θ and ω
+        j = i[(i + d >= 0) & (i + d < n1)]
+        S[n1 + j, j + d] = S[n1 + j, n1 + j + d] = True
+    top = np.r_[0, 1, n1, n1 + 1, np.arange(2 * n1, m)]
+    S[np.ix_(np.r_[n1, np.arange(2 * n1, m)], top)] = True   # node 0 and the controller
+    return sp.csr_matrix(S)
+
+
+def solve_chain(cm, loop: FieldLoop, rpm, wob, *, duration, rtol=1e-9, atol=1e-9):
+    """From rest, Radau with the exact sparsity: the bit speed's SSS over the second half
+    (extremes refined as in tests/reference.py) and the solution."""
+    w_ref = rpm * RPM
+    n1 = cm.inertia.size
+    r = solve_ivp(chain_rhs(cm, loop, w_ref, wob), (0.0, duration),
+                  np.zeros(2 * n1 + loop.n_ctrl), method="Radau", rtol=rtol, atol=atol,
+                  dense_output=True, jac_sparsity=chain_sparsity(n1, loop.n_ctrl))
+    if not r.success:
+        raise RuntimeError(f"reference solve failed: {r.message}")
+    t = np.linspace(duration / 2.0, duration, int(duration / 2.0 / 2e-3) + 1)
+    w = r.sol(t)[2 * n1 - 1]
+    lo = ref._refined(t, w, np.argmin(w), -1)
+    hi = ref._refined(t, w, np.argmax(w), +1)
+    return (hi - lo) / (2.0 * w_ref), r

@@ -23,9 +23,11 @@ def test_the_default_set_is_both_strings_under_every_controller_and_all_adds_eve
     assert {c.law for c in default} == {"tanh_rational"}
     assert "chain/tanh_rational/imposed/implicit" in names  # the chain's auto choice
     assert "lumped/tanh_rational/ztorque/imex" in names
-    # a field controller on a chain: auto's per-case choice can be any of the three
+    # a field controller on a chain: auto takes RODAS3; --all adds the --integrator choices
     assert {c.stepper for c in default if c.string == "chain" and c.top == "pi"} == \
-        {"rk4", "imex", "implicit"}
+        {"implicit"}
+    assert {c.stepper for c in W.compositions(every=True)
+            if c.string == "chain" and c.top == "pi"} == {"rk4", "imex", "implicit"}
     assert {c.stepper for c in default if c.string == "lumped" and c.top == "pi"} == \
         {"rk4", "imex"}
     every = W.compositions(every=True)

@@ -22,10 +22,10 @@ from pathlib import Path
 #: the tops a composition can have: imposed speed, the study's PD law (measured or
 #: observed bit speed), the field controllers
 PD_TOPS = ("imposed", "pd", "pd-observed")
-#: the field controllers' steppers: RK4 or IMEX (the choice "auto" makes per case), and
-#: on a chain RODAS3 too
+#: the field controllers' steppers on the lumped string: RK4 or IMEX (the choice "auto"
+#: makes per case); on a chain "auto" takes RODAS3, and an --integrator choice the others
 FIELD_STEPPERS = ("rk4", "imex")
-FIELD_CHAIN_STEPPERS = FIELD_STEPPERS + ("implicit",)
+FIELD_CHAIN_STEPPERS = ("implicit",) + FIELD_STEPPERS
 #: the chain's steppers under imposed speed or the PD law
 CHAIN_STEPPERS = ("implicit", "rk4")
 
@@ -59,7 +59,9 @@ def _tops_and_steppers(string: str, every: bool):
             pairs.append((top, "rk4"))  # the lumped string and the observer run on RK4
         else:
             pairs += [(top, s) for s in (CHAIN_STEPPERS if every else CHAIN_STEPPERS[:1])]
-    field = FIELD_CHAIN_STEPPERS if string == "chain" else FIELD_STEPPERS
+    field = FIELD_STEPPERS
+    if string == "chain":
+        field = FIELD_CHAIN_STEPPERS if every else FIELD_CHAIN_STEPPERS[:1]
     pairs += [(top, s) for top in _field_tops() for s in field]
     return pairs
 

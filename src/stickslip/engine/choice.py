@@ -2,9 +2,9 @@
 
 ``SimSettings.integrator``: ``"rk4"``, ``"implicit"`` (RODAS3, a string from geometry),
 ``"imex"`` (a field controller's stiff loop implicit) or ``"auto"``: RODAS3 for a chain of
-more than AUTO_MIN_NODES nodes under imposed speed or the general law (the lumped string,
-2 nodes, keeps RK4 and its frozen numbers), IMEX for a field controller whose RK4 step is
-more than STEP_COST times shorter than IMEX's, else RK4.
+more than AUTO_MIN_NODES nodes without the observer, whatever drives its top (the lumped
+string, 2 nodes, keeps RK4 and its frozen numbers); on the lumped string, IMEX for a field
+controller whose RK4 step is more than STEP_COST times shorter than IMEX's, else RK4.
 """
 from __future__ import annotations
 
@@ -19,9 +19,6 @@ from .system import system_for
 AUTO_MIN_NODES = 3
 #: an IMEX step's cost in RK4 steps of the same case (benchmarks/bench_field.py)
 STEP_COST = 2.4
-#: a RODAS3 step's cost in RK4 steps of a field controller on a chain (measured 2.4-3.4
-#: on the 100-element 5 km string, docs/choices.md)
-IMPLICIT_COST = 3.0
 
 
 def prepare_group(control, params, w_ref, wob, init, settings, lazy):
@@ -61,10 +58,11 @@ def _general_stepper(system, integrator):
 
 
 def _field_group(control, params, system, w_ref, wob, init, settings, wn, lazy):
-    """A field controller's cases on the stepper asked for, or ("auto") per case the one
-    whose run costs least: RK4 at its stable step, IMEX (STEP_COST RK4 steps a step) at
-    the stable step of its explicit part, on a chain of more than AUTO_MIN_NODES nodes
-    also RODAS3 (IMPLICIT_COST a step) at its step: one group per stepper used."""
+    """A field controller's cases on the stepper asked for, or ("auto") RODAS3 on a chain
+    of more than AUTO_MIN_NODES nodes (as every other top there: docs/choices.md, "The
+    stepper a case runs on"), else per case the one whose run costs least, RK4 at its
+    stable step or IMEX (STEP_COST RK4 steps a step) at the stable step of its explicit
+    part: one group per stepper used."""
     from .steppers.ars343 import Ars343
     integrator = settings.integrator
     chain = system.string.name == "chain"
@@ -73,9 +71,10 @@ def _field_group(control, params, system, w_ref, wob, init, settings, wn, lazy):
                            "N-node chain); the lumped [string] runs on 'rk4', 'imex' (or "
                            "'auto')")
     steppers = [RK4(), Ars343()] + ([Rodas3()] if chain else [])
-    if integrator == "auto":
-        pick = _cheapest(system, steppers, w_ref, wob, settings,
-                         chain and system.nodes > AUTO_MIN_NODES)
+    if integrator == "auto" and chain and system.nodes > AUTO_MIN_NODES:
+        pick = np.full(w_ref.size, 2)
+    elif integrator == "auto":
+        pick = _cheapest(system, steppers, w_ref, wob, settings)
     else:
         pick = np.full(w_ref.size, [s.method for s in steppers].index(integrator))
     out = []
@@ -89,18 +88,16 @@ def _field_group(control, params, system, w_ref, wob, init, settings, wn, lazy):
     return out
 
 
-def _cheapest(system, steppers, w_ref, wob, settings, implicit):
-    """Per case the index in ``steppers`` (RK4, IMEX, RODAS3) of the cheapest run: steps
-    over the horizon times a step's cost in RK4 steps (RODAS3 only if ``implicit``)."""
+def _cheapest(system, steppers, w_ref, wob, settings):
+    """Per case the index in ``steppers`` (RK4, IMEX) of the cheapest run: steps over the
+    horizon times a step's cost in RK4 steps."""
     from .linearize import Linear
     from .steppers.rk4 import stable_step
-    # the linearisation's loop is compiled with its stepper (one entry point): take the
-    # one the cases are likeliest to run on, so that no kernel is compiled for nothing
-    system.stepper = steppers[2] if implicit else steppers[1]
+    # the linearisation's loop is compiled with its stepper (one entry point): IMEX's,
+    # which its radius bounds need anyway
+    system.stepper = steppers[1]
     lin = Linear(system, w_ref, wob)
     rho, rho_e, _ = steppers[1].radius_bounds(lin)
     cost = [1.0 / stable_step(rho, settings.dt_max, settings.courant),
             STEP_COST / stable_step(rho_e, settings.dt_max, settings.courant)]
-    if implicit:
-        cost.append(IMPLICIT_COST / steppers[2].step_sizes(lin, settings))
     return np.argmin(np.vstack(cost), axis=0)

@@ -702,18 +702,19 @@ def top_tangent(lin) -> np.ndarray:
     a, b = system.layout()["top"]
     cols = np.r_[0, 1, n, n + 1, np.arange(a, b)]
     z = lin.guess()
-    rates = lin.jacobian(z, slope=np.zeros(lin.cases), cols=cols, rows=np.arange(a, b))
+    c, k = lin.cases, cols.size
+    rates = lin.jacobian(z, slope=np.zeros(c), cols=cols, rows=np.arange(a, b))
+    # the torque's differences: every case's 2k displaced states in one call
     h = lin.steps(z)[:, cols]
-    torque = np.empty((lin.cases, cols.size))
-    idx = np.arange(lin.cases)
-    for j, col in enumerate(cols):
-        zp, zm = z.copy(), z.copy()
-        zp[:, col] += h[:, j]
-        zm[:, col] -= h[:, j]
-        tp = lin.rates(zp, idx, slope=np.zeros(lin.cases))[1][:, 0]
-        tm = lin.rates(zm, idx, slope=np.zeros(lin.cases))[1][:, 0]
-        torque[:, j] = (tp - tm) / (zp[:, col] - zm[:, col])
-    return np.concatenate([torque, rates.reshape(lin.cases, -1)], axis=1)
+    zz = np.repeat(z[:, None, :], 2 * k, axis=1)
+    j = np.arange(k)
+    zz[:, 2 * j, cols] += h
+    zz[:, 2 * j + 1, cols] -= h
+    step = zz[:, 2 * j, cols] - zz[:, 2 * j + 1, cols]  # as represented
+    idx = np.repeat(np.arange(c), 2 * k)
+    t = lin.rates(zz.reshape(-1, z.shape[1]), idx, slope=np.zeros(c))[1][:, 0].reshape(c, k, 2)
+    torque = (t[..., 0] - t[..., 1]) / step
+    return np.concatenate([torque, rates.reshape(c, -1)], axis=1)
 
 
 class Rodas3(StepperPart):
