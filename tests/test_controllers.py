@@ -50,10 +50,13 @@ def test_strategy_gains_and_sources_follow_the_spec():
         "s1": "none", "s2": "top", "s3": "bit", "s4": "bit"}
     assert {k: s.cost for k, s in study.items()} == {
         "s1": "top_rms", "s2": "top_rms", "s3": "top_rms_bit_range", "s4": "top_rms_bit_range"}
-    # the field's controllers (issue 12): pi has free gains, the others are set by rules
+    # the field's controllers: pi's gains may be given (it runs by its rule) and are tuned
+    # as pi-tuned; the others are set by their rules
     assert {k: s.gains for k, s in STRATEGIES.items() if k not in study} == {
         "s3-observed": ("kP", "kD", "kW"), "s4-observed": ("kP1", "kP2", "kD1", "kD2", "kW"),
-        "pi": ("Kp", "Ki"), "softtorque": (), "ztorque": ()}
+        "pi": ("Kp", "Ki"), "pi-tuned": ("Kp", "Ki"), "softtorque": (), "ztorque": ()}
+    assert [k for k, s in STRATEGIES.items() if s.tuned] == [*study, "s3-observed",
+                                                             "s4-observed", "pi-tuned"]
     assert get_strategy("s4").bounds() == [(0.0, 1e5), (0.0, 1e5), (0.0, 1e3), (0.0, 1e3),
                                            (0.0, 1e3)]
 

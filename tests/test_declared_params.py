@@ -85,7 +85,8 @@ def test_cli_help_lists_the_declared_strategies_and_units(registered, capsys):
     with pytest.raises(SystemExit):
         cli.main(["tune", "--help"])
     out = " ".join(capsys.readouterr().out.split())
-    assert "s1, s2, s3, s4, s3-observed, s4-observed, pi, softtorque, ztorque, sx" in out
+    # the ones tune takes (argparse may wrap a name at its hyphen)
+    assert "s1, s2, s3, s4, s3-observed, s4-observed, pi-tuned, sx" in out.replace("- ", "-")
     assert "kTop 0…100000 N·m/rad" in out and "kW 0…1000 kN·s/rad" in out
 
 

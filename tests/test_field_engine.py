@@ -178,11 +178,12 @@ def test_map_of_softtorque_is_its_runs_and_the_linear_map_its_eigenvalues():
 
 
 def test_tune_pi_beats_the_stiff_pi_rule():
-    """tune pi at a stick-slip point: its cost (RMS top-drive speed error) is below the
-    stiff-PI rule's at the same settings, and the result reruns to that cost."""
+    """tune pi-tuned at a stick-slip point: its cost (RMS top-drive speed error) is below
+    the stiff-PI rule's at the same settings, and the result reruns to that cost as the
+    gains given to pi."""
     st = SimSettings(duration=30.0)
     rule = simulate(RPM, WOB, control=get_strategy("pi").law({}), settings=st, record=False)
-    r = tune("pi", RPM, WOB, settings=st, starts=2)
+    r = tune("pi-tuned", RPM, WOB, settings=st, starts=2)
     assert set(r.gains) == {"Kp", "Ki"}
     assert r.cost < 0.9 * rule.metrics["rms_top_error"]
     again = simulate(RPM, WOB, control=get_strategy("pi").law(r.gains), settings=st,

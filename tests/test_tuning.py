@@ -191,7 +191,7 @@ def test_tune_is_reproducible_and_independent_of_workers():
     assert c.to_dict() == a.to_dict()
 
 
-@pytest.mark.parametrize("strategy", sorted(k for k, s in STRATEGIES.items() if s.params))
+@pytest.mark.parametrize("strategy", sorted(k for k, s in STRATEGIES.items() if s.tuned))
 def test_tune_stays_in_bounds_and_beats_the_initial_guess(strategy):
     s = get_strategy(strategy)
     r = T.tune(strategy, 100, 245, settings=SHORT, starts=2, seed=1,

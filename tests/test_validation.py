@@ -308,7 +308,7 @@ def test_control_law_other_fields():
 
 
 def test_strategies_check_gains():
-    with raises("^strategy must be one of s1, s2, s3, s4, s3-observed, s4-observed, pi, softtorque, ztorque; got .s5."):
+    with raises("^strategy must be one of s1, s2, s3, s4, s3-observed, s4-observed, pi, pi-tuned, softtorque, ztorque; got .s5."):
         get_strategy("s5")
     s1 = get_strategy("s1")
     assert s1.check_gains({"kP": 1e4, "kD": 100}) == {"kP": 1e4, "kD": 100.0}

@@ -236,10 +236,11 @@ def field_names() -> str:
     return ", ".join(field_controllers())
 
 
-def strategy_names() -> str:
-    """``s1, s2, s3, s4``: the registered strategies, for help texts."""
+def strategy_names(tuned: bool = False) -> str:
+    """``s1, s2, s3, s4``: the registered strategies (``tuned``: those ``tune`` takes), for
+    help texts."""
     from ..control.controllers import STRATEGIES
-    return ", ".join(STRATEGIES)
+    return ", ".join(k for k, s in STRATEGIES.items() if s.tuned or not tuned)
 
 
 def gain_units() -> str:

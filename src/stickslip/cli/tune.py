@@ -13,11 +13,11 @@ COMPARE_RPM, COMPARE_WOB = "40:160:5", "100:300:5"
 
 def add(sub):
     t = sub.add_parser("tune", help="tune a strategy's gains at one operating point",
-                       description=f"Find the gains of strategy {c.strategy_names()} "
+                       description=f"Find the gains of strategy {c.strategy_names(tuned=True)} "
                                    "minimising the cost of "
                                    "docs/model.md §8 at one operating point (multi-start, "
                                    "seeded). " + c.UNITS)
-    t.add_argument("--strategy", required=True, help=c.strategy_names())
+    t.add_argument("--strategy", required=True, help=c.strategy_names(tuned=True))
     t.add_argument("--rpm", type=float, required=True, help="top-drive speed [RPM], > 0")
     t.add_argument("--wob", type=float, required=True, help="weight-on-bit [kN], >= 0")
     t.add_argument("--starts", type=int, default=8,

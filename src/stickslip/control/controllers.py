@@ -217,6 +217,8 @@ class Strategy:
     cost: str
     description: str = ""
     bit_speed: str = "measured"  # BIT_SPEEDS: how its law sees the bit
+    #: a map or a compare without given gains tunes it per point (else: its rule)
+    tuned: bool = True
 
     def __post_init__(self):
         names = [p.name for p in self.params]
@@ -230,6 +232,8 @@ class Strategy:
         v.choice("bit_speed", self.bit_speed, BIT_SPEEDS)
         if self.bit_speed == "observed" and not self.uses_bit_speed:
             raise ValueError(f"strategy {self.name}: observed, but its law has no bit term")
+        if not self.params:  # nothing to tune: it runs as declared
+            object.__setattr__(self, "tuned", False)
 
     @property
     def uses_bit_speed(self) -> bool:
@@ -510,10 +514,12 @@ class FieldLaw:
 @dataclass(frozen=True)
 class FieldStrategy(Strategy):
     """A field controller as a strategy: ``kind`` (its part's name), its free gains
-    (``params``, the part's ``gains``; none for a controller its rule sets) and its rule's
-    options."""
+    (``params``, the part's ``gains``, which may be given instead of the rule's; none for a
+    controller only its rule sets) and its rule's options. ``tuned``: a map without given
+    gains tunes them per point (``pi-tuned``); else it runs by the rule (``pi``)."""
 
     kind: str = "pi"
+    tuned: bool = False
 
     def __post_init__(self):
         super().__post_init__()
@@ -522,11 +528,6 @@ class FieldStrategy(Strategy):
     @property
     def options(self) -> tuple[Gain, ...]:
         return _field_part(self.kind).options
-
-    @property
-    def set_by_rule(self) -> bool:
-        """No free gains: the tuning rule sets it (``tune`` refuses it)."""
-        return not self.params
 
     def check_gains(self, gains: dict, bounds: dict | None = None) -> dict[str, float]:
         """Free gains (all or none) and rule options, by name; each a number within its
@@ -548,7 +549,10 @@ class FieldStrategy(Strategy):
             raise v.InputError(f"missing gain {missing!r} for {self.name}; give all of "
                                f"{', '.join(self.gains)} or none (the rule's)")
         if free:
-            b = check_bounds(self, bounds)
+            # given gains (a rig's loop as it is set) up to the physical ceilings; the
+            # tuning bounds only when asked for
+            b = check_bounds(self, bounds) if bounds is not None else \
+                {p.name: (p.minimum, p.ceiling) for p in self.params}
             for p in self.params:
                 out[p.name] = p.check(p.name, out[p.name], *b[p.name])
         return out
@@ -575,10 +579,16 @@ class FieldStrategy(Strategy):
 
 
 def _field_strategies():
+    """Each field controller by its rule (its name), and, where it has free gains, those
+    gains tuned per point (``NAME-tuned``: the same controller, searched like S1-S4)."""
     from ..parts.controllers import field_controllers
     for name, part in field_controllers().items():
         STRATEGIES[name] = FieldStrategy(name, part.gains, (), "none", "top_rms",
                                          part.description, kind=name)
+        if part.gains:
+            STRATEGIES[f"{name}-tuned"] = FieldStrategy(
+                f"{name}-tuned", part.gains, (), "none", "top_rms",
+                part.description + ", its gains tuned per point", kind=name, tuned=True)
 
 
 _field_strategies()

@@ -208,8 +208,24 @@ def engine_observer(chain, method=None, **options) -> Observer:
     estimated from the top-drive speed and the surface torque: the pair (A, C) is not
     observable (pole placement or the Riccati equation fails) or the design is not stable.
     (The imposed-speed model has no motor torque and no top-drive balance to observe with:
-    the CLI refuses --bit-speed observed there by name.)"""
+    the CLI refuses --bit-speed observed there by name.) The design of a string model is
+    kept (the same model gives the same observer): a tuner's batches on a 100-element
+    string would otherwise solve its Riccati equation (a second) at every batch."""
     method = engine_method(chain) if method is None else method
+    model = string_model(chain)   # milliseconds; the design is what costs
+    key = (method, repr(sorted(options.items())), model.A.tobytes(), model.B.tobytes(),
+           model.C.tobytes())
+    if key not in _DESIGNS:
+        if len(_DESIGNS) >= 32:
+            _DESIGNS.clear()
+        _DESIGNS[key] = _engine_observer(chain, method, **options)
+    return _DESIGNS[key]
+
+
+_DESIGNS: dict = {}
+
+
+def _engine_observer(chain, method, **options) -> Observer:
     try:
         with np.errstate(all="ignore"):
             obs = design_observer(chain, method, **options)

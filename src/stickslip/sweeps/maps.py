@@ -3,11 +3,13 @@
 ``run_map(strategy, rpm, wob, ...)`` returns a :class:`MapResult`, a labelled
 ``xarray.Dataset`` with dims ``("wob", "rpm")`` (kN, RPM). Three kinds of map:
 
-* ``method="nonlinear"``, imposed speed or a controlled strategy with fixed ``gains``: the
-  whole grid is one batch through the compiled engine, run in chunks; after each chunk the
-  finished points go to a checkpoint, so an interrupted map resumes where it stopped.
-* ``method="nonlinear"``, controlled strategy without ``gains``: every point is tuned
-  (:func:`stickslip.sweeps.tuning.tune_grid`) and the gains and cost are stored per point.
+* ``method="nonlinear"``, imposed speed, a controlled strategy with fixed ``gains`` or a
+  field controller by its rule: the whole grid is one batch through the compiled engine,
+  run in chunks; after each chunk the finished points go to a checkpoint, so an
+  interrupted map resumes where it stopped.
+* ``method="nonlinear"``, a tuned strategy (s1..s4, pi-tuned) without ``gains``: every
+  point is tuned (:func:`stickslip.sweeps.tuning.tune_grid`) and the gains and cost are
+  stored per point.
 * ``method="linear"``: the largest real part of the eigenvalues of the Jacobian about the
   steady rotation (imposed speed, or a controlled strategy with fixed gains).
 
@@ -260,7 +262,7 @@ class _Request:
     @property
     def tuned(self) -> bool:
         return (self.strategy != "imposed" and self.method == "nonlinear" and self.gains is None
-                and not getattr(get_strategy(self.strategy), "set_by_rule", False))
+                and get_strategy(self.strategy).tuned)
 
     @property
     def control(self):
@@ -321,7 +323,7 @@ def _request(strategy, rpm, wob, init, method, params, settings, gains, tune_opt
         raise v.InputError(f"a linear map of {strategy} needs gains "
                            f"({', '.join(names)}): the eigenvalues are those of fixed gains")
     tuned = (strategy != "imposed" and method == "nonlinear" and gains is None
-             and not getattr(get_strategy(strategy), "set_by_rule", False))
+             and get_strategy(strategy).tuned)
     if warm_start and not tuned:
         raise v.InputError("warm_start applies to tuned maps only (a controlled strategy, "
                            "method nonlinear, no fixed gains)")
@@ -374,8 +376,10 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
             sampling=None, keep_samples=False):
     """A stability map over ``rpm`` [RPM] x ``wob`` [kN] (default: the study's 10 x 10 grid).
 
-    strategy      ``imposed`` or ``s1``..``s4``; a controlled nonlinear map without ``gains``
-                  tunes every point (``tune_options``, ``warm_start``, ``seed`` go to tuning)
+    strategy      ``imposed`` or a strategy's name; a nonlinear map of a tuned strategy
+                  (s1..s4, pi-tuned) without ``gains`` tunes every point (``tune_options``,
+                  ``warm_start``, ``seed`` go to tuning); a field controller's
+                  (pi, softtorque, ztorque) runs by its rule
     method        ``nonlinear`` (simulate; SSS) or ``linear`` (largest real eigenvalue part)
     gains         fixed gains ``{name: value}`` of a controlled strategy (checked by
                   ``Strategy.check_gains``); required for a linear controlled map

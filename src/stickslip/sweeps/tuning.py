@@ -509,6 +509,9 @@ def _common(strategy, params, settings, init, starts, seed, workers):
     if not s.params:  # softtorque, ztorque: set by their tuning rules (docs/choices.md)
         raise v.InputError(f"strategy {s.name} is set by its tuning rule (no free gains to "
                            "tune); simulate or map it, its numbers overridable with --gains")
+    if not s.tuned:  # pi: by its rule; its gains are searched as pi-tuned
+        raise v.InputError(f"strategy {s.name} runs by its rule; tune {s.name}-tuned to "
+                           f"search its gains ({', '.join(s.gains)})")
     params = Parameters() if params is None else params
     settings = SimSettings() if settings is None else settings
     if not isinstance(params, Parameters):

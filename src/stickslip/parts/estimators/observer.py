@@ -49,14 +49,27 @@ class Observer(EstimatorPart):
         return g
 
     def values(self, cases, layout=None, **context):
+        # F x = A x - L (C x): the string model's A is sparse (a chain's couplings, ~5
+        # entries a row) and C is 2 x m, so a rate costs O(m), not the O(m²) of the dense F
+        from ...control.observer import torque_scale
         o = self.obs
-        return {"F": Shared(np.ascontiguousarray(o.F, dtype=float).ravel()),
+        s = np.ones(o.F.shape[0])   # the engine's scaling of the observer (observer.scaled)
+        s[-1] = 1.0 / torque_scale(o.model)
+        a = s[:, None] * o.model.A / s[None, :]
+        rows, cols = np.nonzero(a)
+        ptr = np.searchsorted(rows, np.arange(a.shape[0] + 1))
+        return {"ap": Shared(ptr.astype(np.int64)), "ai": Shared(cols.astype(np.int64)),
+                "ax": Shared(np.ascontiguousarray(a[rows, cols])),
+                "C": Shared(np.ascontiguousarray(o.model.C / s[None, :], dtype=float).ravel()),
                 "B": Shared(np.ascontiguousarray(o.B, dtype=float)),
                 "L": Shared(np.ascontiguousarray(o.L, dtype=float).ravel()),
                 "x0": layout["estimator"][0]}
 
     class Record(NamedTuple):
-        F: np.ndarray   # (m·m) row-major
+        ap: np.ndarray  # the scaled A by rows: row i's entries ap[i]:ap[i + 1]
+        ai: np.ndarray  # their columns
+        ax: np.ndarray  # their values
+        C: np.ndarray   # (2·m) row-major, scaled: the measurements (w_0, T_0) of x
         B: np.ndarray   # (m)
         L: np.ndarray   # (m·2) row-major
         x0: int         # the first estimate's index in the state
@@ -74,10 +87,13 @@ class Observer(EstimatorPart):
             m = self.B.size
             xh = z[self.x0:self.x0 + m]
             dx = dz[self.x0:self.x0 + m]
+            y0 = s.top_speed
+            y1 = s.pipe_torque
+            for j in range(m):   # the innovation y - C x
+                y0 -= self.C[j] * xh[j]
+                y1 -= self.C[m + j] * xh[j]
             for i in range(m):
-                acc = self.B[i] * t_top + self.L[2 * i] * s.top_speed \
-                    + self.L[2 * i + 1] * s.pipe_torque
-                row = i * m
-                for j in range(m):
-                    acc += self.F[row + j] * xh[j]
+                acc = self.B[i] * t_top + self.L[2 * i] * y0 + self.L[2 * i + 1] * y1
+                for k in range(self.ap[i], self.ap[i + 1]):
+                    acc += self.ax[k] * xh[self.ai[k]]
                 dx[i] = acc
