@@ -3,6 +3,7 @@
 Tolerances are set from the errors measured on seeds 0-2 (noted at each), at ~3x.
 """
 
+import json
 import numpy as np
 import pytest
 
@@ -238,3 +239,40 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, clean_log, capsys):
         assert code == 2, what
         assert len(err) == 1 and "Traceback" not in err[0] and "error:" in err[0], (what, err)
         assert not png.exists(), what
+
+
+@pytest.fixture(scope="module")
+def own_csv(tmp_path_factory):
+    """The tool's own log: ``simulate --rpm 80 --duration 60 --csv`` (period 8.82 s)."""
+    p = tmp_path_factory.mktemp("own") / "s80.csv"
+    assert main(["simulate", "--rpm", "80", "--duration", "60", "--csv", str(p)]) == 0
+    return p
+
+
+def test_the_tools_own_csv_reads_without_channel_flags(own_csv, capsys):
+    """Its set-points (rpm_ref, wob_ref_kN) are not measurements: no --channel needed."""
+    capsys.readouterr()
+    assert main(["analyze", str(own_csv), "--json"]) == 0
+    out = capsys.readouterr()
+    d = json.loads(out.out)
+    assert d["channels"]["top_speed"]["column"] == "top_speed_rpm"
+    assert d["channels"]["wob"]["column"] == "wob_kN"
+    assert d["period_s"] == pytest.approx(8.8177, abs=1e-3)
+
+
+def test_a_window_shorter_than_two_cycles_has_no_period_and_says_why(own_csv):
+    """10 s windows of an 8.82 s cycle: no period (they once read 2.58 to 19.1 s, two of them
+    longer than the window), with the reason; 20 and 30 s windows agree with the whole
+    log's (measured: crossings within 3e-8 s, the spectrum within 0.5 %)."""
+    log = Log.load(own_csv)
+    whole = analyze(log).summary
+    short = analyze(log, every=10.0).windows
+    assert len(short) == 6
+    for w in short:
+        assert w["period_s"] is None and w["spectral_period_s"] is None
+        assert "fewer than two cycles" in w["period_note"]
+    for every in (20.0, 30.0):
+        for w in analyze(log, every=every).windows:
+            assert w["period_s"] == pytest.approx(whole["period_s"], abs=1e-6)
+            assert w["spectral_period_s"] == pytest.approx(whole["period_s"], rel=0.01)
+            assert w["period_note"] is None

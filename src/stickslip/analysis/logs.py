@@ -52,12 +52,17 @@ TORQUE = {"torque", "tq", "trq", "tor"}
 AT_BIT = {"bit", "downhole", "dh", "bha"}
 AT_TOP = {"top", "surface", "surf", "td", "topdrive", "table"}
 WEIGHT = {"wob", "weight", "dwob", "swob"}
+#: a set-point (the operator's or the controller's reference), not a measurement: never a
+#: channel (``simulate --csv`` writes ``rpm_ref`` and ``wob_ref_kN`` beside the measured ones)
+SETPOINT = {"ref", "reference", "setpoint", "target", "cmd", "command", "demand"}
 
 
 def _match(ch: str, tok: set) -> bool:
     """Does a column whose name has tokens ``tok`` look like channel ``ch``?"""
     speed, torque, bit, top = tok & SPEED, tok & TORQUE, tok & AT_BIT, tok & AT_TOP
     weight = tok & WEIGHT
+    if tok & SETPOINT:
+        return False
     if ch == "time":
         return bool(tok & {"time", "t", "timestamp", "elapsed", "datetime"}) and not (
             speed or torque or bit or top or weight)

@@ -127,7 +127,10 @@ def crossing_period(t, w, level, arm, segs):
 
 def spectral_period(t, w):
     """1 / the frequency of the largest peak of the bit speed's spectrum, between two cycles
-    per record and the Nyquist frequency (parabolic interpolation on the log magnitude)."""
+    per record and the Nyquist frequency (parabolic interpolation on the log magnitude).
+    NaN when the largest magnitude in that band is at its low end and not a peak there
+    (the spectrum still rising towards lower frequencies: the period is longer than half
+    the record, which cannot hold it twice)."""
     from scipy.fft import next_fast_len, rfft, rfftfreq
 
     m = np.isfinite(w)
@@ -145,12 +148,11 @@ def spectral_period(t, w):
     if band.size < 3:
         return float("nan")
     k = band[np.argmax(mag[band])]
-    if 0 < k < mag.size - 1:
-        a, b, c = np.log(mag[k - 1:k + 2] + 1e-300)
-        den = a - 2 * b + c
-        shift = 0.5 * (a - c) / den if den != 0 else 0.0
-    else:
-        shift = 0.0
+    if not (0 < k < mag.size - 1 and mag[k] >= mag[k - 1] and mag[k] >= mag[k + 1]):
+        return float("nan")   # no interior peak: no period the record holds twice
+    a, b, c = np.log(mag[k - 1:k + 2] + 1e-300)
+    den = a - 2 * b + c
+    shift = 0.5 * (a - c) / den if den != 0 else 0.0
     return 1.0 / ((k + shift) * (f[1] - f[0]))
 
 
@@ -178,6 +180,7 @@ def window_metrics(t, wb, w0=None, wob=None, tb=None, *, stick_threshold=STICK_T
     d["frequency_hz"] = 1.0 / period if np.isfinite(period) else None
     sp = spectral_period(t, wb) if (cycle and spectral) else float("nan")
     d["spectral_period_s"] = sp if np.isfinite(sp) else None
+    d["period_note"] = _period_note(cycle, period, sp, spectral)
     d["bit_rpm_mean"] = time_mean(t, wb, segs) / RPM
     d["bit_rpm_min"], d["bit_rpm_max"] = wmin / RPM, wmax / RPM
     if top:
@@ -191,6 +194,20 @@ def window_metrics(t, wb, w0=None, wob=None, tb=None, *, stick_threshold=STICK_T
     d["duration_s"] = float(t[-1] - t[0])
     d["gap_s"] = float(sum(t[i] - t[i - 1] for i, _ in segs[1:]))
     return d
+
+
+def _period_note(cycle, period, spectral_period, spectral):
+    """Why a window has no period (None when it has both)."""
+    if not cycle:
+        return "no stick-slip cycle (SSS below stable_tol)"
+    missing = [name for name, x, asked in (("period_s", period, True),
+                                          ("spectral_period_s", spectral_period, spectral))
+               if asked and not np.isfinite(x)]
+    if not missing:
+        return None
+    return (f"{' and '.join(missing)}: the window holds fewer than two cycles (the crossing "
+            "period needs two upward crossings of the mean speed, the spectral one a peak "
+            "above two cycles per window)")
 
 
 def _stick_fraction(t, w, threshold, segs):
@@ -239,7 +256,7 @@ class AnalysisResult:
         """The windows (or the summary alone) as a table, units in the column names."""
         from ..files import atomic_write_text
         rows = self.windows or [self.summary]
-        keys = [k for k in rows[0] if k != "sss_reference"]
+        keys = [k for k in rows[0] if k not in ("sss_reference", "period_note")]  # numbers
         lines = [",".join(keys)]
         for r in rows:
             lines.append(",".join("" if r.get(k) is None else f"{r[k]:.9g}" for k in keys))

@@ -56,5 +56,7 @@ def _print_text(r):
     print(f"bit speed mean {d['bit_rpm_mean']:.1f}, min {d['bit_rpm_min']:.1f}, "
           f"max {d['bit_rpm_max']:.1f} RPM")
     for w in r.windows:
+        short = "  (fewer than two cycles in the window)" \
+            if w["period_s"] is None and w["sss"] >= d["stable_tol"] else ""
         print(f"  {w['t_start']:9.2f}-{w['t_end']:9.2f} s  SSS {w['sss']:.4f}  stick "
-              f"{w['stick_fraction']:.3f}  period {_num(w['period_s'], '.3f')} s")
+              f"{w['stick_fraction']:.3f}  period {_num(w['period_s'], '.3f')} s{short}")
