@@ -276,3 +276,22 @@ def test_a_window_shorter_than_two_cycles_has_no_period_and_says_why(own_csv):
             assert w["period_s"] == pytest.approx(whole["period_s"], abs=1e-6)
             assert w["spectral_period_s"] == pytest.approx(whole["period_s"], rel=0.01)
             assert w["period_note"] is None
+
+
+@pytest.mark.parametrize("row, cell", [(100, ""), (200, "NaN"), (-1, "")],
+                         ids=["empty", "nan", "last-empty"])
+def test_a_sample_without_a_time_stamp_is_dropped_from_every_channel(own_csv, tmp_path,
+                                                                      row, cell):
+    """As the Log docstring says (it was refused: "bit_speed has 6001 samples, time has
+    6000"): the row goes, the rest is read as it is."""
+    lines = own_csv.read_text().splitlines()
+    k = row % len(lines)
+    lines[k] = cell + "," + lines[k].split(",", 1)[1]
+    p = tmp_path / "gap.csv"
+    p.write_text("\n".join(lines) + "\n")
+    full, log = Log.load(own_csv), Log.load(p)
+    keep = np.arange(len(full)) != k - 1   # k - 1: the header is line 0
+    assert len(log) == len(full) - 1
+    np.testing.assert_array_equal(log.t, full.t[keep])
+    for ch in full.data:
+        np.testing.assert_array_equal(log.data[ch], full.data[ch][keep])

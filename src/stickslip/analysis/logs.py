@@ -388,11 +388,12 @@ class Log:
         if not keep.any():
             raise InputError(f"log: {path}: the time channel {mapping['time']!r} is empty")
         data, used, source = {}, {}, {}
+        n = t.size   # the rows read (the time's NaN rows go below, from every channel)
         for ch, col in mapping.items():
             a = arrays[col]
-            if a.size != t.size:
+            if a.size != n:
                 raise InputError(f"log: {path}: channel {ch} ({col!r}) has {a.size} samples, "
-                                 f"time has {t.size}")
+                                 f"time has {n}")
             unit, how = _unit_for(ch, col, units, table.file_units.get(col))
             used[ch], source[ch] = unit, how
             a = a if keep.all() else a[keep]
