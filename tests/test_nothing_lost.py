@@ -337,6 +337,8 @@ def _write_checkpoint(path, fp, records):
     ({"sss": None}, "sss must be a float"),
     ({"sss": "0.5"}, "sss must be a float"),
     ({"sss": -0.1}, "out of range"),
+    # beyond any run that did not diverge (|w| <= DIVERGED_SPEED): impossible, refused
+    ({"sss": 1e308}, "sss = 1e\\+308 is out of range"),
     ({"sss": float("nan")}, "NaN exactly when the run diverged"),
     ({"wob_excursion": -1.0}, "wob_excursion = -1.0 is out of range"),
     ({"status": "bogus"}, "status must be one of"),

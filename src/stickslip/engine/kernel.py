@@ -55,6 +55,8 @@ ST_OK, ST_SETTLED, ST_PERIODIC, ST_DIVERGED, ST_EXCEEDED, ST_STALLED, ST_INFEASI
 #: Case.exits bits; Case.settle: 0 off, 1 armed, 2 deferred (kappa 1 until resolved)
 EXIT_SETTLE, EXIT_CYCLE = 1, 2
 SETTLE_PENDING = 2
+#: a node speed beyond this [rad/s] is a diverged run (so no SSS beyond it / w_ref)
+DIVERGED_SPEED = 1e9
 #: recorded channels (then every node's speed and angle, then the controller's states)
 CHANNELS = ("top_speed", "bit_speed", "twist", "top_torque", "wob", "bit_torque")
 NCH = len(CHANNELS)
@@ -196,7 +198,7 @@ def exceeds_cutoff(e2, t_end, wmin, wmax, jbit, jcut):
 
 @njit(fastmath={"reassoc", "nsz"}, **HOT)
 def finite(y, n):
-    """The state is finite and no node speed absurdly large (|w| <= 1e9 rad/s). Two
+    """The state is finite and no node speed absurdly large (|w| <= DIVERGED_SPEED). Two
     passes without an early exit, so that they vectorise: the sum of the state is finite
     iff every entry is (NaN and inf carry through a sum; a finite state's sum overflows
     only far beyond the speed bound), then the largest speed."""
@@ -209,7 +211,7 @@ def finite(y, n):
     for i in range(n, 2 * n):
         a = abs(y[i])
         top = a if a > top else top
-    return top <= 1e9
+    return top <= DIVERGED_SPEED
 
 
 @njit(**HOT)

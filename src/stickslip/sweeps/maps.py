@@ -34,6 +34,7 @@ from ..control.controllers import (
     STRATEGIES, WOB_LIMIT_MODES, FieldStrategy, bounds_dict, check_bounds, get_strategy)
 from ..models.linear import max_real_eigenvalue
 from ..core.metrics import STATUSES, WINDOW_SCORES, is_stable
+from ..engine.kernel import DIVERGED_SPEED
 from ..models.systems import RPM
 from ..models.parameters import Parameters
 from ..progress import ProgressBar, wants_bar
@@ -523,6 +524,7 @@ def _record_validator(req: _Request):
     keys = {*FLOAT_VARS, "status"} | ({"cost", "gains"} if tuned else set())
     gain_names = set(get_strategy(req.strategy).gains) if tuned else set()
     searched = _bounds_record(req) or {}  # the tuner keeps every gain inside its bounds
+    rpm, _ = req.points()
 
     def finite_or_nan(rec, key, lo=0.0, hi=math.inf, *, open_lo=False):
         x = rec[key]
@@ -545,7 +547,8 @@ def _record_validator(req: _Request):
         if not isinstance(status, str) or status not in STATUSES:
             raise ValueError(f"status must be one of {', '.join(STATUSES)}, got "
                              f"{v._show(status)}")
-        sss = finite_or_nan(rec, "sss")
+        # a run's bit speed stays within the divergence bound: SSS <= DIVERGED_SPEED / w_ref
+        sss = finite_or_nan(rec, "sss", 0.0, DIVERGED_SPEED / (rpm[k] * math.pi / 30.0))
         if math.isnan(sss) != (status in ("diverged", "infeasible")):
             raise ValueError("sss is NaN exactly when the run diverged or was infeasible")
         finite_or_nan(rec, "stick_fraction", 0.0, 1.0)
