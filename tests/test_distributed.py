@@ -193,6 +193,25 @@ def test_bad_cluster_value_one_line_exit_2(bad, capsys):
     assert "--cluster must be local:N with N >= 1" in err
 
 
+def test_a_cluster_beyond_the_machine_is_refused_before_it_starts(capsys, monkeypatch):
+    """local:100000 once started spawning; now bound by the cores and the memory (one
+    ~300 MB worker process each within half the available memory)."""
+    import os
+    from stickslip.core import budget, cluster
+    assert cluster.max_local_workers() == min(os.cpu_count(), int(
+        budget.MEMORY_SHARE * budget.available_memory() // cluster.WORKER_BYTES))
+    assert cli.main(["map", "--rpm", "80:80:1", "--wob", "200:200:1", "--cluster",
+                     "local:100000"]) == 2
+    err = _err(capsys)
+    assert f"runs at most {cluster.max_local_workers()} worker processes" in err
+    # memory binds when it is short: 1 GB available holds one worker in its half
+    monkeypatch.setattr(budget, "available_memory", lambda: 1_000_000_000)
+    assert cluster.max_local_workers() == 1
+    assert cli.main(["map", "--rpm", "80:80:1", "--wob", "200:200:1", "--cluster",
+                     "local:2"]) == 2
+    assert "runs at most 1 worker processes" in _err(capsys)
+
+
 def test_scheduler_and_cluster_exclude_each_other(capsys):
     err = _one_line_exit_2(capsys, ["map", "--scheduler", "tcp://127.0.0.1:1",
                                     "--cluster", "local:2"])

@@ -84,12 +84,34 @@ def as_finished(executor, fn, jobs):
 
 
 # --- the CLI's clusters -------------------------------------------------------------------------
+#: a local worker process's memory once it has run a map (measured 201 MB RSS), rounded up
+WORKER_BYTES = 300e6
+
+
+def max_local_workers() -> int:
+    """The most worker processes a local cluster may have here: one a core (the engine is
+    bound by arithmetic: more processes than cores only share them) and no more than the
+    sweep's share of the available memory holds (core.budget)."""
+    from .budget import MEMORY_SHARE, available_memory
+    n = os.cpu_count() or 1
+    mem = available_memory()
+    if mem is not None:
+        n = min(n, max(1, int(MEMORY_SHARE * mem // WORKER_BYTES)))
+    return n
+
+
 def parse_cluster(text: str) -> int:
-    """``local:N`` (N >= 1 worker processes) -> N."""
+    """``local:N`` (1 <= N <= :func:`max_local_workers` worker processes) -> N."""
     kind, _, n = str(text).partition(":")
     if kind != "local" or not n.strip().isdigit() or int(n) < 1:
         raise v.InputError(f"--cluster must be local:N with N >= 1 worker processes, got "
                            f"{text!r}")
+    most = max_local_workers()
+    if int(n) > most:
+        raise v.InputError(f"--cluster local:{int(n)}: this machine runs at most {most} worker "
+                           f"processes ({os.cpu_count()} cores, ~{WORKER_BYTES / 1e6:.0f} MB "
+                           "each within half the available memory); use a scheduler "
+                           "(--scheduler) for more")
     return int(n)
 
 
