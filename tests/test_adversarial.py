@@ -224,3 +224,43 @@ def test_a_signal_after_the_command_is_done_keeps_exit_0(sig, tmp_path):
         p.kill()
     assert p.returncode == 0 and err == b"", (p.returncode, err)
     assert png.read_bytes().startswith(b"\x89PNG")
+
+
+# --- wording: the second adversarial run ---------------------------------------------------
+
+def test_a_huge_tuning_frequency_is_named_not_its_gain(capsys):
+    """``reflection --f-c 1e308`` said "ki must be a finite number"."""
+    assert cli.main(["reflection", "--f-c", "1e308"]) == 2
+    _one_line(capsys, "f_c must be in (0, 10000] Hz, got 1e+308")
+    assert cli.main(["reflection", "--f-c", "0.2", "--json"]) == 0
+
+
+def test_an_empty_uncertainty_table_shows_the_form_to_write(tmp_path, capsys):
+    cfg = tmp_path / "u.toml"
+    cfg.write_text("[uncertainty]\n")
+    assert cli.main(["map", "--config", str(cfg), "--samples", "4", "--rpm", "60:60:1",
+                     "--wob", "100:100:1"]) == 2
+    cap = _one_line(capsys, '"key" = { dist = ... } entries')
+    assert "{{" not in cap.err
+
+
+def test_a_drawn_geometry_that_is_no_string_is_refused_as_a_sample(tmp_path, capsys):
+    """An inner diameter drawn above the outer one was refused as if the config said so."""
+    cfg = tmp_path / "g.toml"
+    cfg.write_text('[string]\ntop_drive_inertia = 2900.0\nmax_element_length = 500.0\n'
+                   '[string.damping]\nmodal_ratio = 0.05\n[[string.section]]\nlength = 2000.0\n'
+                   'od = 5.0\nid = 4.276\ndiameter_unit = "in"\nmaterial = "steel"\n'
+                   '[uncertainty]\n"string.section[1].id" = { dist = "uniform", low = 0.10, '
+                   'high = 0.13 }\n')
+    assert cli.main(["map", "--config", str(cfg), "--samples", "16", "--rpm", "60:60:1",
+                     "--wob", "100:100:1"]) == 2
+    _one_line(capsys, "[uncertainty] sample 5 (seed 0) (string.section[1].id = 0.127383) is "
+                      "not a valid model", "must be < string.section[1].od", "narrow")
+
+
+def test_a_window_may_start_with_a_minus_without_an_equals_sign(log_csv, capsys):
+    """``--window -5:10`` needed ``--window=-5:10`` (argparse read -5:10 as an option)."""
+    assert cli.main(["analyze", str(log_csv), "--window", "-5:10", "--json"]) == 0
+    a = capsys.readouterr().out
+    assert cli.main(["analyze", str(log_csv), "--window=-5:10", "--json"]) == 0
+    assert capsys.readouterr().out == a

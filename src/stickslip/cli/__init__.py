@@ -63,9 +63,28 @@ def build_parser() -> Parser:
     return p
 
 
+#: options whose value is a range A:B that may start with a minus (``--window -5:1``):
+#: argparse would read "-5:1" as an option
+RANGE_OPTIONS = ("--window",)
+
+
+def _join_ranges(argv):
+    """``--window -5:1`` as ``--window=-5:1``."""
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] in RANGE_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") \
+                and ":" in argv[i + 1]:
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
 def main(argv=None) -> int:
     parser = build_parser()
-    a = parser.parse_args(argv)
+    a = parser.parse_args(_join_ranges(sys.argv[1:] if argv is None else list(argv)))
     with signals.terminate_as_interrupt():
         return _run(a)
 

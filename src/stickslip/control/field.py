@@ -49,13 +49,19 @@ def check_gain(name: str, value, unit: str) -> float:
     return x
 
 
+#: the highest tuning frequency taken [Hz]: far above any drill-string's or lab rig's
+#: torsional modes, and low enough that the rules' gains ((2π f_c)² I_TD) stay finite
+MAX_TUNING_FREQUENCY = 1e4
+
+
 def check_tuning_frequency(f_c, dt=None) -> float:
     """``f_c`` [Hz] in (0, Nyquist of the step ``dt`` [s]) = (0, 1/(2 dt)); without ``dt``
-    only f_c > 0 is required."""
+    in (0, MAX_TUNING_FREQUENCY]."""
     f = v.number("tuning_frequency", f_c, unit="Hz")
     if dt is None:
-        if f <= 0:
-            raise ControllerError(f"tuning_frequency must be > 0 Hz, got {f:g}")
+        if not 0 < f <= MAX_TUNING_FREQUENCY:
+            raise ControllerError(f"tuning_frequency f_c must be in (0, "
+                                  f"{MAX_TUNING_FREQUENCY:g}] Hz, got {f:g}")
         return f
     step = v.positive("dt", dt, unit="s")
     nyquist = 0.5 / step

@@ -171,7 +171,7 @@ def from_dict(table, params: Parameters, source: str = "config") -> Uncertainty:
     """The ``[uncertainty]`` table, checked against ``params`` (the nominal model)."""
     if not isinstance(table, dict) or not table:
         raise UncertaintyError(f"{source}: [uncertainty] must be a table of "
-                               "\"key\" = {{ dist = ... }} entries")
+                               "\"key\" = { dist = ... } entries")
     allowed = parameter_keys(params)
     out = []
     for key, spec in table.items():
@@ -203,8 +203,23 @@ def sample_parameters(unc: Uncertainty, params: Parameters, n: int, seed: int = 
     """``n`` models drawn from ``unc`` around ``params``: sample ``s`` is ``params`` with the
     uncertain parameters set to row ``s`` of :meth:`Uncertainty.sample` (same seed, same
     models, however the work is later split)."""
-    values = unc.sample(check_samples(n), seed, method)
-    return [apply(params, unc.names, row) for row in values]
+    return apply_rows(params, unc.names, unc.sample(check_samples(n), seed, method), seed)
+
+
+def apply_rows(params: Parameters, names, values, seed=None) -> list[Parameters]:
+    """:func:`apply` to each row of ``values`` (samples by ``seed``): a row that is no valid
+    model (e.g. a drawn inner diameter above the outer one) is refused as a sample, with
+    its drawn values."""
+    out = []
+    for s, row in enumerate(values):
+        try:
+            out.append(apply(params, names, row))
+        except v.InputError as e:
+            drawn = ", ".join(f"{k} = {x:.6g}" for k, x in zip(names, row))
+            which = f"sample {s}" + ("" if seed is None else f" (seed {seed})")
+            raise UncertaintyError(f"[uncertainty] {which} ({drawn}) is not a valid model: "
+                                   f"{v.one_line(e)}; narrow the distributions") from None
+    return out
 
 
 def _check_exclusive(keys, params, source):

@@ -42,7 +42,7 @@ from ..core.metrics import STATUSES
 from ..core.simulation import threads as _threads
 from ..progress import ProgressBar, wants_bar
 from ..models.uncertainty import (
-    SAMPLERS, Uncertainty, apply, check_samples, parameter_keys, sss_quantiles,
+    SAMPLERS, Uncertainty, apply_rows, check_samples, parameter_keys, sss_quantiles,
     stick_slip_probability)
 
 #: the confidence of the probability's interval
@@ -213,7 +213,7 @@ def run(req, smp: Sampling, *, ckpt_path, restart, progress, workers, executor, 
     budget.check_memory("samples", f"a probabilistic map of {S} samples x {n} points", total,
                         BYTES_PER_CASE)
     values = smp.uncertainty.sample(S, smp.seed, smp.method)
-    models = [apply(req.params, smp.uncertainty.names, row) for row in values]
+    models = apply_rows(req.params, smp.uncertainty.names, values, smp.seed)
     offset = n if req.tuned else 0  # checkpoint indices: tuned points, then the cases
     ck = (Checkpoint(ckpt_path, fingerprint({**req.identity(), "probabilistic": smp.identity()}),
                      offset + total, restart=bool(restart), validate=_case_validator(req, offset))

@@ -31,7 +31,7 @@ import numpy as np
 from .. import validation as v
 from ..models.parameters import Parameters
 from ..core.simulation import SimSettings
-from ..models.uncertainty import Uncertainty, apply
+from ..models.uncertainty import Uncertainty, apply_rows
 
 #: base sample count N (a power of two); the study runs N (d + 2) models per point.
 #: docs/choices.md (sensitivity) gives the measured confidence intervals behind it.
@@ -289,7 +289,7 @@ def run_sensitivity(control=None, rpm=60.0, wob=100.0, *, params: Parameters | N
     runs = samples * (len(names) + 2)
     budget.check_memory("samples", f"Sobol' indices from {runs} runs at {rpm.size * wob.size} "
                         "points", runs * rpm.size * wob.size, BYTES_PER_CASE)
-    models = [apply(params, names, row) for row in design(uncertainty, samples, seed)]
+    models = apply_rows(params, names, design(uncertainty, samples, seed), seed)
     W, R = np.meshgrid(wob, rpm, indexing="ij")  # point k = i * n_rpm + j
     batch = prepare_samples(R.ravel(), W.ravel(), models, control=law, init=init,
                             settings=settings)
