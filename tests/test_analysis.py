@@ -295,3 +295,29 @@ def test_a_sample_without_a_time_stamp_is_dropped_from_every_channel(own_csv, tm
     np.testing.assert_array_equal(log.t, full.t[keep])
     for ch in full.data:
         np.testing.assert_array_equal(log.data[ch], full.data[ch][keep])
+
+
+def test_calibrate_refuses_a_steady_log_naming_why(tmp_path, capsys):
+    """A steady record (no stick-slip) once gave b0..b3 "± inf", R² -inf and a TOML."""
+    p = write_log(synthetic_log(rpm=160.0, wob=100.0, duration=60.0), tmp_path / "steady.csv")
+    out = tmp_path / "cal.toml"
+    assert main(["calibrate", str(p), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "the log shows no stick-slip (SSS" in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_a_poor_calibration_is_reported_as_warnings(tmp_path, capsys):
+    """--law viscous on a stick-slip log: R² -8.3 and a model that does not stick-slip
+    (SSS 1e-6 against 1.23) were written silently; now each is a warning, in the text and in
+    --json, while the numbers stay what the log gives. The study's law has none."""
+    p = write_log(synthetic_log(duration=60.0), tmp_path / "ss.csv")
+    assert main(["calibrate", str(p), "--law", "viscous", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    w = d["warnings"]
+    assert d["fit"]["r2"] < 0.5 and any("fits the slip samples' torque poorly" in x for x in w)
+    assert any("model's SSS" in x and "more than 25 %" in x for x in w)
+    assert main(["calibrate", str(p), "--law", "viscous"]) == 0
+    assert "warning: the bit-rock law fits" in capsys.readouterr().out
+    assert main(["calibrate", str(p), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["warnings"] == []

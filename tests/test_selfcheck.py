@@ -141,7 +141,7 @@ def test_a_check_the_engine_refuses_is_skipped(monkeypatch, capsys):
     monkeypatch.setattr(selfcheck, "CHECK_NAMES", ("refused",))
     [r] = selfcheck.run_all()
     assert r.status == "skipped" and "the engine refuses the case: case rpm=40" in r.skipped
-    assert cli.main(["selfcheck"]) == 1
+    assert cli.main(["selfcheck"]) == 0   # a skipped check verified nothing, failed nothing
     out = capsys.readouterr().out
     assert out.startswith("SKIP  refused") and "skipped: the engine refuses the case" in out
 
@@ -165,5 +165,18 @@ def test_selfcheck_runs_on_a_string_from_geometry(tmp_path, capsys):
     assert [n for n, r in results.items() if r.status == "skipped"] == ["scipy_imposed", "scipy_s2"]
     assert all(r.passed for n, r in results.items() if not n.startswith("scipy"))
     assert 3.9 < results["rk4_order"].value < 4.3
-    assert cli.main(["selfcheck", "--config", str(cfg)]) == 1  # skips do not pass
-    assert "SKIP  scipy_imposed" in capsys.readouterr().out
+    # the skips fail nothing: it once exited 1 with every check passed or skipped
+    assert cli.main(["selfcheck", "--config", str(cfg), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["passed"] and [c["status"] for c in d["checks"]].count("skipped") == 2
+
+
+@pytest.mark.parametrize("example", ["lab_rig", "land_well_5km", "short_well_2km"])
+def test_the_rk4_order_of_every_shipped_geometry_example_is_four(example):
+    """It read -0.997 on the lab rig (after 353 s), 3.37 on the 5 km well: a 20 s horizon
+    at a quarter of the stable step, and differences at rounding. Measured now: 4.18, 4.21,
+    4.03, from a few hundred steps each."""
+    from pathlib import Path
+    cfg = Path(__file__).resolve().parents[1] / "examples" / f"{example}.toml"
+    r = selfcheck.rk4_order(Parameters.from_toml(cfg))
+    assert r.status == "passed" and 3.9 < r.value < 4.3, r

@@ -34,7 +34,7 @@ from ..models.parameters import DrillString, Parameters
 from ..models.strings import Damping, GeometryString
 from ..validation import InputError, choice, positive
 from .logs import Log
-from .severity import STICK_THRESHOLD, analyze, despike, segments
+from .severity import STABLE_TOL, STICK_THRESHOLD, analyze, despike, segments
 
 LAW_NAMES = {"tanh": "tanh_rational", "tanh_rational": "tanh_rational", "viscous": "viscous"}
 MAX_FIT_SAMPLES = 20_000  # slip samples used by the law's least squares (evenly strided)
@@ -277,6 +277,7 @@ class CalibrationResult:
     match: dict
     notes: list = field(default_factory=list)
     plot_data: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         law = self.params.bit_rock
@@ -288,7 +289,8 @@ class CalibrationResult:
                 "wob_kn": self.wob_kn,
                 "fit": {k: self.law_fit[k] for k in ("rmse", "r2", "samples", "excluded",
                                                      "torque_sign")},
-                "regression": self.regression, "match": self.match, "notes": self.notes}
+                "regression": self.regression, "match": self.match, "notes": self.notes,
+                "warnings": self.warnings}
 
     @property
     def geometry(self) -> bool:
@@ -358,6 +360,12 @@ def calibrate(log: Log, window=None, *, law="tanh_rational", wob=None, params=No
                          "--wob KN (wob= in the API)")
     an = analyze(log, window, despike_method=despike_method, stick_threshold=stick_threshold)
     s = an.summary
+    if not s["sss"] >= STABLE_TOL:
+        # a steady record holds one bit speed: the law's torque there, not its shape
+        raise InputError(f"calibrate: the log shows no stick-slip (SSS {s['sss']:.3g} < "
+                         f"{STABLE_TOL:g}): a steady bit speed gives the bit torque at one "
+                         "speed, which cannot determine the bit-rock law's velocity weakening; "
+                         "calibrate needs a record with stick-slip")
     w = an.log
     notes = []
     wob_kn = positive("wob", wob, unit="kN") if wob is not None else s["wob_kn_mean"]
@@ -389,6 +397,7 @@ def calibrate(log: Log, window=None, *, law="tanh_rational", wob=None, params=No
     sign = -1.0 if np.median(tb[slip]) > 0 else 1.0  # positive TOB: a magnitude
     torque = sign * tb
     law_obj, values, se, rmse, r2 = fit_law(wb[slip], torque[slip], wob_kn, law_name)
+    _check_determined(values, se, r2, wb[slip], s)
     law_fit = {"values": values, "stderr": se, "rmse": rmse, "r2": r2,
                "samples": int(slip.sum()), "excluded": int(ok.sum() - slip.sum()),
                "torque_sign": "positive magnitude (T_bit = -TOB)" if sign < 0
@@ -454,7 +463,50 @@ def calibrate(log: Log, window=None, *, law="tanh_rational", wob=None, params=No
                  "t": w.t, "bit_speed": wb, "period": period, "path": log.path}
     return CalibrationResult(params=params, rpm=rpm, wob_kn=wob_kn, law_fit=law_fit,
                              regression=regression, match=match, notes=notes,
-                             plot_data=plot_data)
+                             plot_data=plot_data, warnings=_fit_warnings(r2, match))
+
+
+#: a fit below these is reported as a warning (not refused: the numbers are what the log
+#: gives): the law's R² over the slip samples; the model's SSS and period against the log's
+#: (relative), the bars a calibrated model is held to
+POOR_R2 = 0.5
+SSS_MISMATCH = 0.25
+PERIOD_MISMATCH = 0.20
+
+
+def _check_determined(values, stderr, r2, w_slip, summary):
+    """Refuse a law the log cannot determine (an infinite standard error or R²: e.g. a
+    steady log, whose bit speed hardly varies), naming why."""
+    bad = [k for k in values if not np.isfinite(stderr[k])]
+    if not bad and np.isfinite(r2):
+        return
+    spread = float(np.ptp(w_slip)) / RPM
+    why = (f"the log shows no stick-slip (SSS {summary['sss']:.3g})"
+           if summary["sss"] < STABLE_TOL else
+           f"its bit speed spans only {spread:.3g} RPM over the slip samples")
+    raise InputError(f"calibrate: the log cannot determine the bit-rock law: {why}, so "
+                     f"{', '.join(bad) or 'its fit'} "
+                     f"{'is' if len(bad) == 1 else 'are'} not determined (infinite standard "
+                     "error); calibrate needs a record whose bit speed varies, e.g. stick-slip")
+
+
+def _fit_warnings(r2, match) -> list[str]:
+    """The poor fits of a calibration, one sentence each (also in --json)."""
+    out = []
+    if r2 < POOR_R2:
+        out.append(f"the bit-rock law fits the slip samples' torque poorly (R² {r2:.3g} < "
+                   f"{POOR_R2:g}): try another --law")
+    for key, bar, what in (("sss", SSS_MISMATCH, "SSS"),
+                           ("period", PERIOD_MISMATCH, "period")):
+        meas = match[f"{key}_measured" if key == "sss" else "period_measured_s"]
+        model = match[f"{key}_model" if key == "sss" else "period_model_s"]
+        if meas is None or not meas > 0:
+            continue
+        if model is None or abs(model - meas) > bar * meas:
+            shown = "none" if model is None else f"{model:.4g}"
+            out.append(f"the model's {what} ({shown}) differs from the log's ({meas:.4g}) by "
+                       f"more than {100 * bar:g} %")
+    return out
 
 
 def _match_lumped(start, sigma, base, law_obj, rpm, wob_kn, target, settings, refine):

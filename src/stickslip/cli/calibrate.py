@@ -73,3 +73,5 @@ def _print_text(d):
           f"{_num(m['period_model_s'])} s ({m['candidates']} candidates simulated)")
     for n in d["notes"]:
         print(f"note: {n}")
+    for n in d["warnings"]:
+        print(f"warning: {n}")

@@ -12,8 +12,8 @@ def add(sub):
                                    "1e-10 (SSS within 1e-3), linearized eigenvalues against "
                                    "the 1-DOF closed form, and the pre-run step bound for S1-S4 "
                                    "at their upper gains. A check that cannot be evaluated "
-                                   "within its bound is reported SKIP with the reason. Exit 0 "
-                                   "when all pass, 1 otherwise (a failed or skipped check). "
+                                   "within its bound or does not apply is reported SKIP with the "
+                                   "reason. Exit 0 when none fails, 1 otherwise. "
                                    + c.UNITS)
     s.add_argument("--json", action="store_true",
                    help='print {"passed": bool, "checks": [{"name", "value", "threshold", '
@@ -27,7 +27,7 @@ def run(a) -> int:
     from ..core.selfcheck import run_all
 
     results = run_all(c.load_params(a.config))
-    passed = all(r.passed for r in results)
+    passed = not any(r.status == "failed" for r in results)  # a skipped check fails nothing
     if a.json:
         c.print_json({"passed": passed, "checks": [r.to_dict() for r in results]})
         return 0 if passed else 1

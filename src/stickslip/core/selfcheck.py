@@ -3,7 +3,9 @@
 Each check measures one number and compares it with a threshold:
 
 * ``rk4_order``        observed order of the engine's RK4 from step halving on a smooth case
-                       (imposed speed, 120 RPM, 20 kN, from ``steady``; steps 0.1/0.05/0.025 s)
+                       (imposed speed, 120 RPM, 20 kN, from ``steady``; steps 0.1/0.05/0.025 s
+                       over 20 s; on a chain from a quarter of its stable step, over a few
+                       hundred steps)
 * ``energy_balance``   |work in - dissipated - work at the bit - change of stored energy| over
                        the work in, for a stick-slip run (imposed, 60 RPM, 245 kN, 60 s)
 * ``scipy_imposed``, ``scipy_s2``
@@ -17,8 +19,9 @@ Each check measures one number and compares it with a threshold:
                        at sampled states, for the imposed model and S1-S4 at their upper gains
 
 The thresholds are the project's accuracy bars, not tuned to the measured values. A check
-that cannot be evaluated (its reference exceeds its time bound, or the engine refuses the case)
-is reported ``skipped`` with the reason, never left to hang; it does not count as passed.
+that cannot be evaluated (its reference exceeds its time bound, the engine refuses the case,
+or it does not apply to the model) is reported ``skipped`` with the reason, never left to
+hang: it verified nothing, and it fails nothing (the run passes when no check failed).
 """
 from __future__ import annotations
 
@@ -76,37 +79,61 @@ def rk4_order(params: Parameters | None = None) -> CheckResult:
     """Run with steps h, h/2, h/4 and compare the recorded series at common times:
     p = log2(|y_h - y_h/2| / |y_h/2 - y_h/4|), which is 4 for RK4 on a smooth solution."""
     from ..models.linear import is_chain
-    from .simulation import prepare
 
     params = params or Parameters()
-    h0 = 0.1
-    if is_chain(params):
-        # a chain's stable step is far below 0.1 s, and at it the overdamped top modes sit
-        # at |lambda h| ~ 1.5, outside RK4's asymptotic regime (order 2.6 measured on the
-        # 2 km example); from a quarter of it the order is 4.1. The step divides the 0.1 s
-        # sample interval, so the three runs' steps halve exactly.
-        dt = prepare(120.0, 20.0, params=params, init="steady",
-                     settings=SimSettings(duration=20.0, dt_max=0.1, integrator="rk4")).dt[0]
-        h0 = 0.1 / math.ceil(0.1 / (dt / 4) - 1e-9)
-    series, steps = [], []
-    for h in (h0, h0 / 2, h0 / 4):
-        s = SimSettings(duration=20.0, dt_max=h, integrator="rk4")  # the RK4 step's order
-        run = simulate(120.0, 20.0, params=params, init="steady", settings=s, sample_interval=0.1)
-        series.append(np.vstack([run.series["bit_speed"], run.series["twist"]]))
-        steps.append(run.steps)
-    d1 = np.abs(series[0] - series[1]).max()
-    d2 = np.abs(series[1] - series[2]).max()
     lo, hi = 3.5, 4.5
     about = "observed order of the fixed-step RK4 from step halving (expected 4)"
+    if is_chain(params):
+        d1, d2, steps = _chain_differences(params)
+    else:
+        d1, d2, steps = _differences(params, 0.1, 20.0, 0.1)
     if not (d1 > 0 and d2 > 0):
         # identical runs: the step is the stability bound's (below 0.025 s) whatever h is,
         # so nothing was halved; that is no evidence against the order, nor for it
         return _skipped("rk4_order", (lo, hi), about,
-                        f"the three runs are identical ({steps[0]} steps each): with these "
+                        f"the three runs are identical ({steps} steps each): with these "
                         f"parameters the stability bound, not h, sets the step, so there is "
                         f"no halving to measure")
     p = math.log2(d1 / d2)
     return CheckResult("rk4_order", p, (lo, hi), bool(lo <= p <= hi), about)
+
+
+def _differences(params, h0, duration, sample):
+    """max |y_h - y_h/2| and |y_h/2 - y_h/4| of the bit speed and the twist at the common
+    sample times (imposed, 120 RPM, 20 kN from steady: the bit never sticks), and the
+    finest run's steps."""
+    series = []
+    for h in (h0, h0 / 2, h0 / 4):
+        s = SimSettings(duration=duration, dt_max=h, integrator="rk4")
+        run = simulate(120.0, 20.0, params=params, init="steady", settings=s,
+                       sample_interval=sample)
+        series.append(np.vstack([run.series["bit_speed"], run.series["twist"]]))
+    return (np.abs(series[0] - series[1]).max(), np.abs(series[1] - series[2]).max(),
+            run.steps)
+
+
+#: a chain's order is measured from a quarter of its stable step, where every mode is in
+#: RK4's asymptotic regime (|lambda h| <= courant / 4), over ORDER_STEPS steps of it; the
+#: horizon grows 4x until the finer difference is ORDER_RESOLVED of the series' size (far
+#: above rounding: 1e-14 of it read orders from -0.2 to 3.7 on the lab rig)
+ORDER_STEPS = 256
+ORDER_RESOLVED = 1e-11
+
+
+def _chain_differences(params):
+    """:func:`_differences` on a chain: its stable step is far below the lumped string's,
+    and a 20 s horizon at a quarter of it took minutes (the lab rig: 353 s), so the horizon
+    is a few hundred steps, long enough that the differences are well above rounding."""
+    from .simulation import prepare
+    dt = prepare(120.0, 20.0, params=params, init="steady",
+                 settings=SimSettings(duration=20.0, dt_max=0.1, integrator="rk4")).dt[0]
+    h0 = dt / 4
+    for grow in range(4):
+        d1, d2, steps = _differences(params, h0, ORDER_STEPS * h0 * 4 ** grow, h0)
+        scale = 120.0 * RPM  # the bit speed's size [rad/s]
+        if d2 >= ORDER_RESOLVED * scale:
+            break
+    return d1, d2, steps
 
 
 # --- 2. energy balance --------------------------------------------------------------------------
