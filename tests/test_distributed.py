@@ -212,6 +212,26 @@ def test_a_cluster_beyond_the_machine_is_refused_before_it_starts(capsys, monkey
     assert "runs at most 1 worker processes" in _err(capsys)
 
 
+def test_a_scheduler_address_that_answers_as_something_else_fails_in_seconds(tmp_path):
+    """An HTTP server (the dashboard's port is a plausible mistake) kept dask's client waiting
+    for over 60 s despite its 5 s connect timeout."""
+    import http.server
+    import subprocess
+    import sys
+    import threading
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        addr = f"tcp://127.0.0.1:{server.server_address[1]}"
+        p = subprocess.run([sys.executable, "-m", "stickslip.cli", "map", "--scheduler", addr,
+                            "--rpm", "80:80:1", "--wob", "200:200:1"], capture_output=True,
+                           text=True, timeout=60, cwd=tmp_path)
+    finally:
+        server.shutdown()
+    assert p.returncode == 2 and p.stderr.count("\n") == 1, p.stderr
+    assert f"{addr} accepts connections but is not a dask scheduler" in p.stderr
+
+
 def test_scheduler_and_cluster_exclude_each_other(capsys):
     err = _one_line_exit_2(capsys, ["map", "--scheduler", "tcp://127.0.0.1:1",
                                     "--cluster", "local:2"])

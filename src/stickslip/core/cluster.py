@@ -122,6 +122,34 @@ def _require_distributed(option: str):
         raise v.InputError(f"{option} needs dask.distributed: {INSTALL}") from None
 
 
+def _probe(scheduler: str, timeout: float):
+    """Refuse, within ``timeout`` s, a TCP address that accepts connections but is no dask
+    scheduler (e.g. its dashboard's HTTP port): a scheduler writes its handshake as soon as
+    it accepts, an HTTP server waits for a request, and dask's client would wait for ever.
+    Other protocols (tls, ucx, inproc) are left to dask."""
+    import socket
+    from distributed.comm.addressing import parse_address, parse_host_port
+    try:
+        scheme, loc = parse_address(scheduler)
+        if scheme != "tcp":
+            return
+        host, port = parse_host_port(loc)
+    except (ValueError, TypeError):
+        return  # dask's own message names what is wrong with the address
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            sock.settimeout(timeout)
+            first = sock.recv(16)
+    except socket.timeout:
+        first = None
+    except OSError:
+        return  # unreachable: dask's connect says so, after its timeout
+    if first is None or not first or first[:4] == b"HTTP":
+        raise v.InputError(f"--scheduler: {scheduler} accepts connections but is not a dask "
+                           f"scheduler (no handshake within {timeout:g} s; a scheduler "
+                           "listens on port 8786 by default, its dashboard on 8787)")
+
+
 @contextmanager
 def start(scheduler: str | None = None, cluster: str | None = None,
           timeout: float = CONNECT_TIMEOUT):
@@ -145,6 +173,7 @@ def start(scheduler: str | None = None, cluster: str | None = None,
                              dashboard_address=":0", silence_logs=logging.ERROR)
         client = Client(local, set_as_default=False)
     else:
+        _probe(scheduler, timeout)
         try:
             client = Client(scheduler, timeout=timeout, set_as_default=False)
         except (ValueError, TypeError) as e:  # not an address at all
