@@ -264,3 +264,44 @@ def test_a_window_may_start_with_a_minus_without_an_equals_sign(log_csv, capsys)
     a = capsys.readouterr().out
     assert cli.main(["analyze", str(log_csv), "--window=-5:10", "--json"]) == 0
     assert capsys.readouterr().out == a
+
+
+def _no_warnings(argv, capsys):
+    """``cli.main(argv)`` with every warning recorded: (exit status, stderr, warnings)."""
+    import warnings
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        rc = cli.main(argv)
+    return rc, capsys.readouterr().err, [str(w.message) for w in seen]
+
+
+def test_a_text_time_column_pandas_cannot_infer_is_one_line(tmp_path, capsys):
+    p = tmp_path / "odd.csv"
+    p.write_text("time,bit_speed_rpm\n" + "".join(f"12-{i % 28 + 1:02d}-2024 x{i},{60 + i % 7}\n"
+                                                  for i in range(200)))
+    rc, err, seen = _no_warnings(["analyze", str(p)], capsys)
+    assert rc == 2 and err.count("\n") == 1 and "column 'time' is not numeric" in err
+    assert seen == []
+
+
+def test_a_plain_hdf5_log_reads_without_a_warning(tmp_path, capsys):
+    import h5py
+    import numpy as np
+    p = tmp_path / "plain.h5"
+    t = np.arange(2000) * 0.01
+    with h5py.File(p, "w") as f:
+        f["t"] = t
+        f["bit_speed_rpm"] = 60.0 + 40.0 * np.sin(2.0 * np.pi * t / 4.0)
+    rc, err, seen = _no_warnings(["analyze", str(p), "--json"], capsys)
+    assert rc == 0 and seen == [], seen
+
+
+def test_a_section_too_short_to_be_a_pipe_is_refused_by_name(tmp_path, capsys):
+    """1e-300 m overflowed the element stiffness: RuntimeWarnings, then a traceback."""
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text('[string]\ntop_drive_inertia = 2900.0\n[string.damping]\nmodal_ratio = 0.05\n'
+                   '[[string.section]]\nlength = 1e-300\nod = 0.127\nid = 0.10861\n')
+    rc, err, seen = _no_warnings(["simulate", "--config", str(cfg), "--rpm", "60", "--wob",
+                                  "100"], capsys)
+    assert rc == 2 and err.count("\n") == 1 and seen == []
+    assert "string.section[1].length must be at least 0.001 m, got 1e-300 m" in err

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import warnings
 import stat
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -197,7 +198,9 @@ def _non_numeric(path, col, s):
     num = pd.to_numeric(s, errors="coerce")
     if num.notna().sum() >= 0.5 * max(1, s.notna().sum()) and num.notna().any():
         return num.to_numpy(dtype=np.float64)
-    dt = pd.to_datetime(s, errors="coerce", utc=True)
+    with warnings.catch_warnings():  # "could not infer format": each cell parsed alone, fine
+        warnings.simplefilter("ignore", UserWarning)
+        dt = pd.to_datetime(s, errors="coerce", utc=True)
     if dt.notna().sum() >= 0.5 * max(1, s.notna().sum()) and dt.notna().any():
         ns = dt.to_numpy(dtype="datetime64[ns]").astype("int64").astype(np.float64)
         ns[dt.isna().to_numpy()] = np.nan
@@ -271,7 +274,8 @@ def _xarray_table(path: Path) -> _Table:
     import xarray as xr
 
     try:
-        ds = xr.open_dataset(path, engine="h5netcdf")
+        # phony_dims: a plain HDF5 file's unnamed dimensions, named as netCDF-4 would
+        ds = xr.open_dataset(path, engine="h5netcdf", phony_dims="sort")
     except Exception:  # not NetCDF: try it as plain HDF5
         return _h5_table(path)
     names = [str(n) for n in list(ds.coords) + list(ds.data_vars)

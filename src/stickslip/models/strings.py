@@ -41,6 +41,11 @@ def polar_moment(od: float, id_: float) -> float:
     return math.pi / 32.0 * (od ** 4 - id_ ** 4)
 
 
+#: the shortest section taken [m]: a millimetre, far below any pipe joint or tool; at
+#: lengths like 1e-300 m the element stiffness G J / L overflows
+MIN_SECTION_LENGTH = 1e-3
+
+
 @dataclass(frozen=True)
 class Section:
     """One pipe section (SI). ``tool_joint_factor`` scales its inertia, not its stiffness.
@@ -63,6 +68,9 @@ class Section:
         n = self.name
         set_ = lambda k, x: object.__setattr__(self, k, x)  # noqa: E731
         set_("length", v.positive(f"{n}.length", self.length, unit="m"))
+        if self.length < MIN_SECTION_LENGTH:  # its stiffness G J / L would overflow
+            raise InputError(f"{n}.length must be at least {MIN_SECTION_LENGTH:g} m, got "
+                             f"{self.length:g} m")
         set_("od", v.positive(f"{n}.od", self.od, unit="m"))
         set_("id", v.positive(f"{n}.id", self.id, unit="m", allow_zero=True))
         if self.id >= self.od:
