@@ -305,3 +305,52 @@ def test_a_section_too_short_to_be_a_pipe_is_refused_by_name(tmp_path, capsys):
                                   "100"], capsys)
     assert rc == 2 and err.count("\n") == 1 and seen == []
     assert "string.section[1].length must be at least 0.001 m, got 1e-300 m" in err
+
+
+# --- CSV as rigs and spreadsheets write it ------------------------------------------------
+
+def _sine_rows(n=3000, t0=5.0):
+    import math
+    return [(t0 + i / 100.0, 60.0 + 40.0 * math.sin(2 * math.pi * i / 400.0)) for i in range(n)]
+
+
+def test_a_decimal_comma_is_seen_past_integer_first_rows(tmp_path, capsys):
+    """A semicolon file whose first rows are integers (0;60) was read with a decimal point
+    ("not numeric"): the comma is looked for over SNIFF_ROWS rows, not two."""
+    lines = ["t_s;bit_speed_rpm"] + [f"{i};60" for i in range(5)]
+    lines += [f"{t:.2f};{w:.4f}".replace(".", ",") for t, w in _sine_rows()]
+    p = tmp_path / "semi.csv"
+    p.write_text("\n".join(lines) + "\n")
+    assert cli.main(["analyze", str(p), "--json"]) == 0
+    import json
+    d = json.loads(capsys.readouterr().out)
+    assert d["samples"] == 3005 and abs(d["bit_rpm_max"] - 100.0) < 1e-3
+
+
+def test_a_latin1_header_reads_and_encoding_can_be_named(tmp_path, capsys):
+    p = tmp_path / "lat.csv"
+    body = "".join(f"{t:.2f},{w:.4f},20\n" for t, w in _sine_rows())
+    p.write_bytes("t_s,bit_speed_rpm,Temp \xb0C\n".encode("latin-1") + body.encode())
+    assert cli.main(["analyze", str(p)]) == 0          # auto: UTF-8 fails, Latin-1 reads
+    auto = capsys.readouterr().out
+    assert cli.main(["analyze", str(p), "--encoding", "cp1252"]) == 0
+    assert capsys.readouterr().out == auto
+    assert cli.main(["analyze", str(p), "--encoding", "klingon"]) == 2
+    _one_line(capsys, "encoding: unknown text encoding 'klingon'")
+
+
+def test_a_quoted_header_name_with_a_comma_is_one_column(tmp_path, capsys):
+    p = tmp_path / "quoted.csv"
+    p.write_text('t_s,"bit speed, rpm",note\n'
+                 + "".join(f"{t:.2f},{w:.4f},1\n" for t, w in _sine_rows()))
+    assert cli.main(["analyze", str(p), "--json"]) == 0
+    import json
+    d = json.loads(capsys.readouterr().out)
+    assert d["channels"]["bit_speed"]["column"] == "bit speed, rpm"
+
+
+def test_a_header_only_csv_says_it_has_no_data(tmp_path, capsys):
+    p = tmp_path / "head.csv"
+    p.write_text("t_s,bit_speed_rpm\n")
+    assert cli.main(["analyze", str(p)]) == 2
+    _one_line(capsys, "has a header row but no data rows")

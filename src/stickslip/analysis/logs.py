@@ -135,12 +135,44 @@ def _fail(path, what, e=None):
     raise InputError(f"{path}: {what}{extra}") from None
 
 
-def _csv_table(path: Path) -> _Table:
+#: data rows the CSV reader looks at to tell a decimal comma (a file may start with
+#: integer rows: 0;60;0 has no comma to see)
+SNIFF_ROWS = 200
+#: encodings tried in turn for a text log ("auto"): Latin-1 decodes any byte, so a file in
+#: a rig's Windows code page still reads (its letters may then be mis-shown, its numbers
+#: are not)
+AUTO_ENCODINGS = ("utf-8-sig", "latin-1")
+
+
+def _csv_encoding(path: Path, encoding: str | None) -> str:
+    """``encoding``, or the first of AUTO_ENCODINGS that decodes the whole file."""
+    if encoding not in (None, "auto"):
+        import codecs
+        try:
+            codecs.lookup(encoding)
+        except LookupError:
+            raise InputError(f"encoding: unknown text encoding {encoding!r} (e.g. utf-8, "
+                             "latin-1, cp1252)") from None
+        return encoding
+    for enc in AUTO_ENCODINGS:
+        try:
+            with open(path, "r", encoding=enc, newline="") as f:
+                while f.read(1 << 20):
+                    pass
+            return enc
+        except UnicodeDecodeError:
+            continue
+    return AUTO_ENCODINGS[-1]
+
+
+def _csv_table(path: Path, encoding: str | None = None) -> _Table:
+    import csv
     import pandas as pd
 
+    enc = _csv_encoding(path, encoding)
     try:
-        with open(path, "r", encoding="utf-8-sig", errors="replace", newline="") as f:
-            head = [f.readline() for _ in range(3)]
+        with open(path, "r", encoding=enc, errors="replace", newline="") as f:
+            head = [f.readline() for _ in range(SNIFF_ROWS + 1)]
     except OSError as e:
         _fail(path, "cannot read", e.strerror)
     header = head[0].rstrip("\r\n")
@@ -150,24 +182,31 @@ def _csv_table(path: Path) -> _Table:
     if header.count(sep) == 0:
         _fail(path, "has no delimited header row (expected comma, semicolon or tab separated "
                     "column names)")
-    names = [n.strip().strip('"') for n in header.split(sep)]
+    # the csv module reads quoted names: "Torque, surface" is one column
+    names = [n.strip() for n in next(csv.reader([header], delimiter=sep, skipinitialspace=True))]
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
         _fail(path, f"column {dup!r} appears twice in the header")
-    decimal = "." if sep != ";" or not re.search(r"\d,\d", head[1] + head[2]) else ","
+    rows = [r for r in head[1:] if r.strip()]
+    if not rows:
+        _fail(path, "has a header row but no data rows")
+    decimal = "." if sep != ";" or not any(re.search(r"\d,\d", r) for r in rows) else ","
     skip = []
     file_units = {}
-    second = [c.strip().strip('"') for c in head[1].rstrip("\r\n").split(sep)]
+    second = [c.strip() for c in next(csv.reader([head[1].rstrip("\r\n")], delimiter=sep,
+                                                skipinitialspace=True))]
     if head[1].strip() and len(second) == len(names) and not any(_is_number(c, decimal)
                                                                  for c in second):
         skip = [1]  # a row of units under the header
         file_units = {n: u for n, u in zip(names, second) if u}
+        if len(rows) == 1:
+            _fail(path, "has a header and a row of units but no data rows")
 
     def read(cols):
         try:
             df = pd.read_csv(path, sep=sep, decimal=decimal, usecols=cols, skiprows=skip,
                              engine="c", skipinitialspace=True, low_memory=False,
-                             on_bad_lines="error")
+                             on_bad_lines="error", encoding=enc)
         except (ValueError, pd.errors.ParserError, UnicodeDecodeError) as e:
             _fail(path, "cannot be read as CSV", e)
         out = {}
@@ -305,7 +344,7 @@ _CSV = {".csv", ".tsv", ".txt", ".dat", ".tab"}
 _NC = {".nc", ".nc4", ".cdf", ".h5", ".hdf5", ".hdf", ".he5"}
 
 
-def open_table(path) -> _Table:
+def open_table(path, encoding: str | None = None) -> _Table:
     if not isinstance(path, (str, os.PathLike)) or str(path) == "":
         raise InputError(f"log must be a file path, got {path!r}")
     p = Path(path)
@@ -332,7 +371,7 @@ def open_table(path) -> _Table:
     if suffix in _NC or is_h5 or magic.startswith(b"CDF"):
         return _xarray_table(p)
     if suffix in _CSV or not suffix:
-        return _csv_table(p)
+        return _csv_table(p, encoding)
     raise InputError(f"log: {p}: unknown file type {suffix!r}; expected .csv/.tsv/.txt, .mat, "
                      ".nc or .h5")
 
@@ -374,11 +413,13 @@ class Log:
 
     # construction -------------------------------------------------------------------------
     @classmethod
-    def load(cls, path, channels: dict | None = None, units: dict | None = None) -> "Log":
+    def load(cls, path, channels: dict | None = None, units: dict | None = None,
+             encoding: str | None = None) -> "Log":
         """Read ``path`` (see module docstring). ``channels``: channel -> column name
-        overrides; ``units``: channel -> unit (e.g. ``{"bit_speed": "rad/s"}``)."""
+        overrides; ``units``: channel -> unit (e.g. ``{"bit_speed": "rad/s"}``);
+        ``encoding``: a text log's (default "auto": UTF-8, else Latin-1)."""
         units = _check_units(units)
-        table = open_table(path)
+        table = open_table(path, encoding)
         if not table.names:
             raise InputError(f"log: {path} holds no numeric vector (one variable or column per "
                              "channel is expected)")

@@ -217,7 +217,7 @@ def load_log(a):
     """The log of FILE with --channel/--unit."""
     from ..analysis import Log
     return Log.load(a.file, channels=pairs(a.channel, "--channel"),
-                    units=pairs(a.unit, "--unit"))
+                    units=pairs(a.unit, "--unit"), encoding=a.encoding)
 
 
 def print_mapping(log, a):
@@ -315,6 +315,9 @@ def log_options(p):
     p.add_argument("--channel", action="append", default=[], metavar="CHANNEL=COLUMN",
                    help="use COLUMN for CHANNEL (time, bit_speed, top_speed, bit_torque, "
                         "top_torque, wob); repeatable. Default: found by name")
+    p.add_argument("--encoding", default="auto", metavar="NAME",
+                   help="text encoding of a CSV log (e.g. utf-8, latin-1, cp1252; default "
+                        "auto: UTF-8, else Latin-1)")
     p.add_argument("--unit", action="append", default=[], metavar="CHANNEL=UNIT",
                    help="unit of a channel: speeds rpm|rad/s, torques N.m|kN.m, wob kN|N|klbf, "
                         "time s|ms; repeatable. Default: from the name, else rpm, N.m, kN, s")
