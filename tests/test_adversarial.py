@@ -354,3 +354,24 @@ def test_a_header_only_csv_says_it_has_no_data(tmp_path, capsys):
     p.write_text("t_s,bit_speed_rpm\n")
     assert cli.main(["analyze", str(p)]) == 2
     _one_line(capsys, "has a header row but no data rows")
+
+
+def test_a_2_gb_nul_file_is_refused_before_it_is_read(tmp_path, capsys):
+    """It took analyze to 4.4 GB of memory; a sparse 2 GB file costs the test nothing."""
+    p = tmp_path / "nul.csv"
+    with open(p, "wb") as f:
+        f.truncate(2 << 30)
+    assert cli.main(["analyze", str(p)]) == 2
+    _one_line(capsys, "holds NUL bytes: a binary file, not a text log")
+
+
+def test_a_text_log_too_large_for_the_memory_is_refused_with_its_size(log_csv, capsys,
+                                                                      monkeypatch):
+    """A 2 GB CSV of padding took analyze to 21 GB of 24: the parse's memory (10 bytes a
+    byte) is checked against half the available memory first (here 1 MB available)."""
+    from stickslip.core import budget
+    monkeypatch.setattr(budget, "available_memory", lambda: 1_000_000)
+    assert cli.main(["analyze", str(log_csv)]) == 2
+    size = budget.fmt_bytes(log_csv.stat().st_size)
+    _one_line(capsys, f"is {size}: reading it as text needs about", "more than half the "
+              "available memory (1 MB)")

@@ -371,9 +371,33 @@ def open_table(path, encoding: str | None = None) -> _Table:
     if suffix in _NC or is_h5 or magic.startswith(b"CDF"):
         return _xarray_table(p)
     if suffix in _CSV or not suffix:
+        _check_text_log(p)
         return _csv_table(p, encoding)
     raise InputError(f"log: {p}: unknown file type {suffix!r}; expected .csv/.tsv/.txt, .mat, "
                      ".nc or .h5")
+
+
+#: the memory a text log's parse may take, in bytes per byte of file (pandas' buffers and
+#: object columns; a 2 GB file of 300 kB data then padding took 21 GB), and the bytes of its
+#: start looked at for NUL bytes (no text log holds one)
+TEXT_MEMORY_FACTOR = 10
+NUL_PROBE = 1 << 16
+
+
+def _check_text_log(p: Path):
+    """Refuse, before parsing, a text log that is binary (NUL bytes) or whose parse would
+    not fit in the memory a command may use (core.budget.MEMORY_SHARE), with its size."""
+    from ..core.budget import MEMORY_SHARE, available_memory, fmt_bytes
+    with open(p, "rb") as f:
+        if b"\0" in f.read(NUL_PROBE):
+            raise InputError(f"log: {p} holds NUL bytes: a binary file, not a text log")
+    size = p.stat().st_size
+    avail = available_memory()
+    if avail is not None and size * TEXT_MEMORY_FACTOR > MEMORY_SHARE * avail:
+        raise InputError(f"log: {p} is {fmt_bytes(size)}: reading it as text needs about "
+                         f"{fmt_bytes(size * TEXT_MEMORY_FACTOR)}, more than half the "
+                         f"available memory ({fmt_bytes(avail)}); cut it to the window you "
+                         "need, or convert it to .h5 or .nc (read lazily)")
 
 
 # --- the log ----------------------------------------------------------------------------------
