@@ -222,7 +222,7 @@ def test_explore_warns_off_loopback(monkeypatch, capsys):
         def shutdown(self):
             seen["shutdown"] = True
 
-    monkeypatch.setattr(server, "create_app", lambda config: (
+    monkeypatch.setattr(server, "create_app", lambda config, loopback=True: (
         FakeApp(), server.State(config=None, workdir=__import__("pathlib").Path("/nonexistent"),
                                 jobs=FakeJobs())))
     assert cli.main(["explore", "--no-browser", "--host", "0.0.0.0", "--port", "8123"]) == 0
@@ -266,3 +266,70 @@ def test_space_time_figure_is_the_runs_node_speed_over_depth():
     # the study's 2-DOF has no panel of its own
     assert not is_multi_node(C.simulate_point(C.read_point(dict(PAGE, duration="30"),
                                                            Parameters())))
+
+
+# --- the page's boundary (loopback only, but a browser on the machine can reach it) ---------
+
+@pytest.fixture(scope="module")
+def page(tmp_path_factory):
+    from stickslip.app.server import create_app
+    app, state = create_app(workdir=tmp_path_factory.mktemp("page"))
+    yield app.server.test_client()
+    state.jobs.shutdown()
+
+
+def test_only_loopback_host_names_are_answered(page):
+    """DNS rebinding: a page of another site that resolves its name to 127.0.0.1."""
+    assert page.get("/", headers={"Host": "127.0.0.1:8050"}).status_code == 200
+    assert page.get("/", headers={"Host": "localhost:8050"}).status_code == 200
+    r = page.get("/", headers={"Host": "evil.example:8050"})
+    assert r.status_code == 400 and b"loopback address only" in r.data
+
+
+def test_a_body_beyond_the_limit_is_refused_before_it_is_read(page):
+    from stickslip.app.server import MAX_REQUEST_BYTES
+    r = page.post("/_dash-update-component", data=b"x" * (MAX_REQUEST_BYTES + 1),
+                  headers={"Host": "127.0.0.1"}, content_type="application/json")
+    assert r.status_code == 413
+
+
+@pytest.mark.parametrize("body", [b"not json", b'{"output": 3}', b"[]"])
+def test_a_malformed_dash_request_is_a_400_not_a_traceback(page, body, capsys):
+    r = page.post("/_dash-update-component", data=body, headers={"Host": "127.0.0.1"},
+                  content_type="application/json")
+    assert r.status_code == 400 and "Traceback" not in capsys.readouterr().err
+
+
+def test_a_session_id_is_a_token_never_a_path(page):
+    from dash.exceptions import PreventUpdate
+    from stickslip.app.callbacks import checked_session
+    assert checked_session("0f3a_b-9") == "0f3a_b-9"
+    for bad in ("../../../../tmp/pwn", "a/b", "", "x" * 65, None, 3):
+        with pytest.raises(PreventUpdate):
+            checked_session(bad)
+    r = page.post("/_stickslip/close", data="../../tmp/pwn", headers={"Host": "127.0.0.1"})
+    assert r.status_code == 400
+
+
+def test_an_uploaded_string_finer_than_the_page_runs_is_refused():
+    """A 5000-element upload held a request for 63 s."""
+    import base64
+    toml = ('[string]\ntop_drive_inertia = 2900.0\nmax_element_length = 1.0\n'
+            '[string.damping]\nmodal_ratio = 0.05\n[[string.section]]\nlength = 5000.0\n'
+            'od = 0.127\nid = 0.10861\n')
+    up = "data:application/toml;base64," + base64.b64encode(toml.encode()).decode()
+    with pytest.raises(C.FieldError, match="has 5000 elements; the page runs strings of at "
+                                           "most 1000"):
+        C.load_string("upload", upload=up, upload_name="fine.toml")
+
+
+def test_explore_on_a_port_in_use_is_one_line_before_serving(capsys):
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert cli.main(["explore", "--no-browser", "--port", str(port)]) == 2
+    cap = capsys.readouterr()
+    assert "serving on" not in cap.out and cap.err.count("\n") == 1
+    assert f"--port {port}: cannot serve on 127.0.0.1:{port}" in cap.err

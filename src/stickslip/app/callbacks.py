@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -165,6 +166,23 @@ def log_figure(res, calib_run=None) -> go.Figure:
     fig.update_layout(margin={"l": 50, "r": 10, "t": 40, "b": 40},
                       legend={"orientation": "h", "y": 1.1})
     return fig
+
+
+#: a page session id: the page makes one of these (a uuid's hex or the like); anything
+#: else (e.g. "../../tmp/x") is refused before it can name a file
+SESSION = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+def valid_session(session) -> bool:
+    return isinstance(session, str) and SESSION.fullmatch(session) is not None
+
+
+def checked_session(session) -> str:
+    """``session`` if it is a token (:data:`SESSION`); else the callback does nothing."""
+    if not valid_session(session):
+        from dash.exceptions import PreventUpdate
+        raise PreventUpdate
+    return session
 
 
 def register(app, state) -> None:
@@ -332,7 +350,7 @@ def register(app, state) -> None:
     def load_map(contents, filename, session):
         from ..sweeps.maps import MapResult
         data = C.decode_upload(contents, "map_file", "map_file")
-        tmp = state.workdir / f"upload_{session}.nc"
+        tmp = state.workdir / f"upload_{checked_session(session)}.nc"
         atomic_write_bytes(tmp, data, name="upload")  # the page's upload, in its own work folder
         try:
             result = MapResult.load(tmp)
@@ -381,7 +399,7 @@ def register(app, state) -> None:
         from ..analysis import Log, analyze
         data = C.decode_upload(contents, "log_file", "log_file")
         suffix = Path(filename or "log.csv").suffix
-        tmp = state.workdir / f"log_{session}{suffix}"
+        tmp = state.workdir / f"log_{checked_session(session)}{suffix}"
         atomic_write_bytes(tmp, data, name="upload")  # the page's upload, in its own work folder
         try:
             log = Log.load(tmp)

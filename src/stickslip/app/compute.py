@@ -34,6 +34,9 @@ DISPLAY_SAMPLES = 2000
 CSV_SAMPLE_INTERVAL = 0.01
 #: a log uploaded from the page (bytes)
 MAX_UPLOAD_BYTES = 50 * 10 ** 6
+#: the finest string the page runs (an uploaded 5000-element one held a request for 63 s;
+#: 1000 elements run a preview in about a second)
+MAX_PAGE_ELEMENTS = 1000
 
 STRATEGY_NAMES = ("imposed", *STRATEGIES)
 GAIN_FIELDS = ("kP", "kD", "kW", "kP1", "kP2", "kD1", "kD2")
@@ -129,7 +132,13 @@ def load_string(choice: str, *, config=None, upload=None, upload_name=None) -> P
                 table = tomllib.loads(data.decode("utf-8"))
             except (UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
                 raise v.InputError(f"{source} is not valid TOML: {v.one_line(e)}") from None
-            return Parameters.from_dict(table, source=source)
+            params = Parameters.from_dict(table, source=source)
+            elements = params.chain().elements
+            if elements > MAX_PAGE_ELEMENTS:
+                raise v.InputError(f"{source} has {elements} elements; the page runs strings "
+                                   f"of at most {MAX_PAGE_ELEMENTS} (larger max_element_length, "
+                                   "or the command line for finer strings)")
+            return params
     except v.InputError as e:
         raise FieldError("string", f"string: {v.one_line(e)}") from None
     raise FieldError("string", f"string must be one of the listed choices, got {choice!r}")

@@ -12,6 +12,12 @@ from .. import validation as v
 from . import require_framework
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
+#: the largest request body taken [bytes]: an upload of MAX_UPLOAD_BYTES as the page sends it
+#: (base64, 4/3 of it) and its JSON; larger ones are refused (413) before they are read
+MAX_REQUEST_BYTES = 70 * 10 ** 6
+#: the names a page served on a loopback address may be reached by (a page on another name
+#: is a DNS-rebinding attempt: refused)
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]", "::1")
 WARNING = ("warning: serving on {host}:{port}: anyone who can reach this port can run "
            "simulations on this machine")
 
@@ -38,8 +44,34 @@ def _warm_up(state: State) -> None:
         state.warm.set()
 
 
-def create_app(config=None, workdir=None, idle_timeout: float = 90.0):
-    """The Dash app and its :class:`State`; ``config``: a ``--config`` TOML, checked here."""
+def _guard(server, loopback: bool):
+    """The Flask server's boundary: bodies above MAX_REQUEST_BYTES refused before they are
+    read, a Host header other than a loopback name refused when serving on loopback, and a
+    malformed request to Dash's routes answered 400 (not 500 with a traceback)."""
+    from flask import abort, request
+    from werkzeug.exceptions import HTTPException
+
+    server.config["MAX_CONTENT_LENGTH"] = MAX_REQUEST_BYTES
+
+    @server.before_request
+    def host_is_loopback():
+        name = request.host.rsplit(":", 1)[0] if not request.host.endswith("]") \
+            else request.host
+        if loopback and name not in LOOPBACK_HOSTS:
+            abort(400, description="this page answers on its loopback address only")
+
+    @server.errorhandler(Exception)
+    def malformed(e):
+        if isinstance(e, HTTPException):
+            return e
+        if request.path.startswith("/_dash-"):
+            return "malformed request", 400
+        raise e
+
+
+def create_app(config=None, workdir=None, idle_timeout: float = 90.0, loopback=True):
+    """The Dash app and its :class:`State`; ``config``: a ``--config`` TOML, checked here;
+    ``loopback``: served on a loopback address (only its names are answered)."""
     require_framework()
     import dash
     from flask import jsonify, request
@@ -57,10 +89,13 @@ def create_app(config=None, workdir=None, idle_timeout: float = 90.0):
                     assets_folder=str(Path(__file__).with_name("assets")))
     app.layout = lambda: layout.build(state.config)
     callbacks.register(app, state)
+    _guard(app.server, loopback)
 
     @app.server.route("/_stickslip/close", methods=["POST"])
     def close():
         session = request.get_data(as_text=True)[:64]
+        if not callbacks.valid_session(session):
+            return "", 400
         state.jobs.close(session)
         for kept in (state.maps, state.logs, state.calibrations):
             kept.pop(session, None)
@@ -75,10 +110,23 @@ def create_app(config=None, workdir=None, idle_timeout: float = 90.0):
     return app, state
 
 
+def _check_port_free(host: str, port: int):
+    """--port in use is one line before "serving on" is printed, not a failure after it."""
+    import socket
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind((host, port))
+        except OSError as e:
+            raise v.InputError(f"--port {port}: cannot serve on {host}:{port} "
+                               f"({e.strerror}); choose another port") from None
+
+
 def serve(config=None, host="127.0.0.1", port=8050, open_browser=True) -> int:
     host = str(host)
     port = v.integer("--port", port, minimum=1, maximum=65535)
-    app, state = create_app(config)
+    _check_port_free(host, port)
+    app, state = create_app(config, loopback=host in LOOPBACK)
     if host not in LOOPBACK:
         sys.stderr.write(WARNING.format(host=host, port=port) + "\n")
     url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '::') else host}:{port}/"
