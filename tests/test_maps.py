@@ -553,3 +553,22 @@ def test_run_map_rejects_bad_options_by_name(kwargs, needle):
     from stickslip.validation import InputError
     with pytest.raises(InputError, match=needle):
         run_map(**{"rpm": [60.0], "wob": [200.0], **kwargs})
+
+
+def test_a_linear_map_too_large_for_the_memory_is_refused_before_it_starts(tmp_path,
+                                                                           capsys,
+                                                                           monkeypatch):
+    """A 5000-element string's linear map ran 77 s, then "out of memory": one case's
+    linearisation is O(m²) (575 B per squared state measured at 2002 states)."""
+    from stickslip import cli
+    from stickslip.core import budget
+    monkeypatch.setattr(budget, "available_memory", lambda: 24_000_000_000)
+    cfg = tmp_path / "fine.toml"
+    cfg.write_text('[string]\ntop_drive_inertia = 2900.0\nmax_element_length = 1.0\n'
+                   '[string.damping]\nmodal_ratio = 0.05\n[[string.section]]\n'
+                   'length = 5000.0\nod = 0.127\nid = 0.10861\n')
+    assert cli.main(["map", "--config", str(cfg), "--method", "linear", "--rpm", "40:160:3",
+                     "--wob", "100:300:3"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "--method linear: the linearisation of this 10002-state loop needs about 60 GB" in err

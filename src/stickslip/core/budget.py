@@ -37,6 +37,10 @@ BYTES_PER_EVALUATION = 1300
 #: processes and to the allocator's fragmentation, and MemAvailable itself is an estimate
 MEMORY_SHARE = 0.5
 #: seconds per RK4 step of one case on one core, early exit off: benchmarks/bench_engine.py
+#: a linear map's peak bytes per squared state (m states): its Jacobians, their central
+#: differences, the set-up's spectra and eigenvectors (complex); measured 575 B on a
+#: 1000-element string (2002 states: 2.3 GB above the process's own), rounded up
+LINEAR_BYTES_PER_STATE2 = 600
 #: measured 2.0-2.2 ms per 10^4-step run (README, Performance), rounded up
 SECONDS_PER_STEP = 0.25e-6
 

@@ -364,6 +364,17 @@ def _check_budget(req: _Request) -> None:
     budget.check_memory("rpm x wob", f"a {req.method} map of {req.wob.size} wob x "
                         f"{req.rpm.size} rpm", req.n, budget.BYTES_PER_POINT[kind],
                         work=None if req.method == "linear" or req.tuned else work)
+    if req.method == "linear":
+        # the Jacobians are made in chunks, but one case's set-up is O(m²) doubles: on a
+        # fine string that alone is gigabytes (5000 elements ran out of memory after 77 s)
+        m = 2 * req.params.chain().inertia.size
+        need, avail = budget.LINEAR_BYTES_PER_STATE2 * m * m, budget.available_memory()
+        if avail is not None and need > budget.MEMORY_SHARE * avail:
+            raise v.InputError(f"--method linear: the linearisation of this {m}-state loop "
+                               f"needs about {budget.fmt_bytes(need)} of memory, but "
+                               f"{budget.fmt_bytes(avail)} is available and a sweep may use "
+                               f"{100 * budget.MEMORY_SHARE:.0f}% of it; use a coarser string "
+                               "(max_element_length) or the nonlinear map")
 
 
 # --- running ------------------------------------------------------------------------------------
