@@ -170,11 +170,11 @@ def log_figure(res, calib_run=None) -> go.Figure:
 
 #: a page session id: the page makes one of these (a uuid's hex or the like); anything
 #: else (e.g. "../../tmp/x") is refused before it can name a file
-SESSION = re.compile(r"[A-Za-z0-9_-]{1,64}")
+SESSION = r"[A-Za-z0-9_-]{1,64}"
 
 
 def valid_session(session) -> bool:
-    return isinstance(session, str) and SESSION.fullmatch(session) is not None
+    return isinstance(session, str) and re.fullmatch(SESSION, session) is not None
 
 
 def checked_session(session) -> str:
