@@ -396,3 +396,36 @@ def test_reproduce_killed_as_a_stage_hands_over_loses_nothing(tmp_path):
     assert p.returncode == 0, p.stderr
     prov = json.loads((tmp_path / "provenance.json").read_text())
     assert "s1" in prov["reused"] and not (tmp_path / ".reproduce.lock").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_a_long_kernel_run_within_2_s(tmp_path):
+    """Ctrl-C landed only between kernel calls (a run on a 5000-element string exited 31 s
+    after SIGINT): a long call runs in a worker thread and reads a stop flag every 256
+    steps. A 1000-element string (its set-up 0.1 s), 2000 s without early exits (~20 s of
+    kernel), interrupted 1 s in."""
+    import os
+    import signal
+    import threading
+    import time
+    from stickslip.models.parameters import Parameters
+    from stickslip.core.simulation import SimSettings, simulate
+    cfg = tmp_path / "fine.toml"
+    cfg.write_text('[string]\ntop_drive_inertia = 2900.0\nmax_element_length = 5.0\n'
+                   '[string.damping]\nmodal_ratio = 0.05\n[[string.section]]\n'
+                   'length = 5000.0\nod = 0.127\nid = 0.10861\n')
+    p = Parameters.from_toml(cfg)
+    simulate(60, 245, params=p, settings=SimSettings(duration=0.01), record=False)  # compiled
+    sent = {}
+
+    def fire():
+        time.sleep(1.0)
+        sent["t"] = time.perf_counter()
+        os.kill(os.getpid(), signal.SIGINT)
+    threading.Thread(target=fire, daemon=True).start()
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        simulate(60, 245, params=p, settings=SimSettings(duration=2000.0, early_exit=False),
+                 record=False)
+    assert time.perf_counter() - sent["t"] < 2.0
+    assert time.perf_counter() - t0 < 4.0

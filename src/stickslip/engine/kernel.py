@@ -467,12 +467,21 @@ def settle_check(cp, z, n, t, t_settled, rel, settle_tol, settle_hold):
 JOB_RUN, JOB_RATES = 0, 1
 
 
-def run_cases(batch, z0, tol, out, status, rec, idx, lo, hi, buf, work):
+#: steps between two reads of the stop flag (a read costs a load; 256 steps of the longest
+#: string measured are milliseconds)
+STOP_EVERY = 256
+
+
+def run_cases(batch, z0, tol, out, status, rec, idx, lo, hi, buf, work, stop=None):
     """Integrate cases ``idx[lo:hi]`` of a batch (a :class:`~stickslip.engine.loop.Loop`
     of batch records) from their initial states ``z0``: status and outputs (:data:`OUT`)
     in rows lo..hi-1 of ``status``, ``out`` (and records, if ``rec`` has room). ``buf``:
-    (7, m) work vectors, ``work``: the stepper's work arrays (reused case after case)."""
-    _entry(batch, JOB_RUN, z0, tol, out, status, rec, idx, lo, hi, buf, work)
+    (7, m) work vectors, ``work``: the stepper's work arrays (reused case after case).
+    ``stop``: an int64 array whose ``stop[0]`` set non-zero (by another thread) ends the
+    call within STOP_EVERY steps, the cases not finished left as they are."""
+    if stop is None:
+        stop = np.zeros(1, dtype=np.int64)
+    _entry(batch, JOB_RUN, z0, tol, out, status, rec, idx, lo, hi, buf, work, stop)
 
 
 def rates(batch, z, idx, out, buf, work):
@@ -481,11 +490,11 @@ def rates(batch, z, idx, out, buf, work):
     status = np.zeros(z.shape[0], dtype=np.int64)
     rec = np.zeros((z.shape[0], 1, 1))
     _entry(batch, JOB_RATES, z, (0.0, 0.0, 0.0), out, status, rec, idx, 0, z.shape[0], buf,
-           work)
+           work, np.zeros(1, dtype=np.int64))
 
 
 @entry(nogil=True, _nrt=False)
-def _entry(batch, job, z0, tol, out, status, rec, idx, lo, hi, buf, work):
+def _entry(batch, job, z0, tol, out, status, rec, idx, lo, hi, buf, work, stop):
     """The composition's one compiled entry point: :func:`run_cases` (``job`` JOB_RUN) or
     :func:`rates` (JOB_RATES). One, so that the loop's code is compiled once (a function's
     compilation covers everything it calls). The time loop of a case is here, in the
@@ -499,6 +508,8 @@ def _entry(batch, job, z0, tol, out, status, rec, idx, lo, hi, buf, work):
     settle_tol, settle_hold, cycle_tol = tol
     wp = ref(work)
     for j in range(lo, hi):
+        if stop[0] != 0:
+            return
         sys = take(batch, idx[j])
         lp = ref(sys)
         c = sys.case
@@ -558,4 +569,6 @@ def _entry(batch, job, z0, tol, out, status, rec, idx, lo, hi, buf, work):
                                                                     win.wmax, c.jbit, c.jcut):
                 st = ST_EXCEEDED
                 break
+            if steps % STOP_EVERY == 0 and stop[0] != 0:
+                return  # asked to stop: this case's row stays unfinished
         status[j] = finish(c, st, z, n, t, steps, e2, win, sec, wexc, out[j])

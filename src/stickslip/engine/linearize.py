@@ -159,8 +159,7 @@ class Linear:
             if i:
                 r = self.rates(z, idx)[0][:, rows]
             A = self.jacobian(z, cols=cols, rows=rows)
-            # a matrix product per case (einsum's summation order would depend on the batch)
-            z[:, cols] -= np.matmul(np.linalg.pinv(A), np.ascontiguousarray(r)[..., None])[..., 0]
+            z[:, cols] -= _newton_step(A, np.ascontiguousarray(r))
         res = np.abs(self.rates(z, idx)[0][:, rows]).max(axis=1)
         # a residual at rounding level passes too: the size of the terms that cancel in
         # the rates (a first guess that is the equilibrium already has no "first" to beat)
@@ -188,6 +187,17 @@ class Linear:
             n = self.system.nodes
             Jr[:, :n - 1] -= J[:, 0:1, keep]
         return Jr
+
+
+def _newton_step(A, r):
+    """``A^-1 r`` per case by LU (an SVD of a long chain's Jacobian took 52 s at 10 000
+    states), or, where some case's ``A`` is singular (no steady rotation to find: its
+    residual says so), the least-squares step of the pseudo-inverse for all."""
+    try:
+        return np.linalg.solve(A, r[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        # a matrix product per case (einsum's summation order would depend on the batch)
+        return np.matmul(np.linalg.pinv(A), r[..., None])[..., 0]
 
 
 def rows(rec, idx):

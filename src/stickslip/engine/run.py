@@ -168,12 +168,14 @@ def _run(prep, tol, idx, n_record, workers):
     threads = max(1, min(int(workers), k))
     m = prep.z0.shape[1]
 
+    stop = np.zeros(1, dtype=np.int64)
+
     def chunk(lo, hi):
         buf = np.zeros((7, m))
         K.run_cases(loop, prep.z0, tol, out, status, rec, idx, lo, hi, buf,
-                    prep.stepper.workspace(m, prep.system.nodes))
+                    prep.stepper.workspace(m, prep.system.nodes), stop)
 
-    if threads == 1:
+    if threads == 1 and _seconds(prep, idx) < WATCH_SECONDS:
         chunk(0, k)
         return out, status, rec
     size = max(1, min(64, k // (threads * 8)))
@@ -188,7 +190,40 @@ def _run(prep, tol, idx, n_record, workers):
                 return
             chunk(lo, min(k, lo + size))
 
-    with ThreadPoolExecutor(threads) as ex:
-        for f in [ex.submit(worker) for _ in range(threads)]:
-            f.result()
+    _watched([worker] * threads, stop)
     return out, status, rec
+
+
+#: a call estimated to run longer than this [s] runs in worker threads while this one
+#: waits, so that Ctrl-C (or SIGTERM, taken as it) stops the kernel within a fraction of a
+#: second; a shorter one runs here (a thread costs ~0.1 ms, a tuner makes thousands of calls)
+WATCH_SECONDS = 0.5
+#: a step's cost per state [s] for that estimate (2.3 us a step of the 210-state 5 km chain
+#: on RODAS3, 0.14 us of the 4-state lumped string on RK4: both about 1e-8 s per state)
+SECONDS_PER_STATE_STEP = 1.2e-8
+
+
+def _seconds(prep, idx) -> float:
+    """A rough run time of cases ``idx`` (no early exit)."""
+    t_end = np.asarray(prep.case["t_end"], dtype=float)
+    dt = np.asarray(prep.case["dt"], dtype=float)
+    steps = float(np.sum(np.broadcast_to(t_end / dt, (prep.cases,))[idx]))
+    return steps * prep.z0.shape[1] * SECONDS_PER_STATE_STEP
+
+
+def _watched(tasks, stop):
+    """Run ``tasks`` in threads; on an interrupt here set ``stop`` (the kernels end within
+    STOP_EVERY steps), wait for them and raise it on."""
+    with ThreadPoolExecutor(len(tasks)) as ex:
+        futures = [ex.submit(t) for t in tasks]
+        try:
+            for f in futures:
+                while True:
+                    try:
+                        f.result(timeout=0.1)
+                        break
+                    except TimeoutError:
+                        continue
+        except BaseException:
+            stop[0] = 1
+            raise
