@@ -189,15 +189,23 @@ class Linear:
         return Jr
 
 
+#: unknowns above which the Newton step is an LU solve, not the pseudo-inverse's (an SVD
+#: of a 10 000-state chain's Jacobian took 52 s, its LU seconds)
+LU_ABOVE = 500
+
+
 def _newton_step(A, r):
-    """``A^-1 r`` per case by LU (an SVD of a long chain's Jacobian took 52 s at 10 000
-    states), or, where some case's ``A`` is singular (no steady rotation to find: its
-    residual says so), the least-squares step of the pseudo-inverse for all."""
-    try:
-        return np.linalg.solve(A, r[..., None])[..., 0]
-    except np.linalg.LinAlgError:
-        # a matrix product per case (einsum's summation order would depend on the batch)
-        return np.matmul(np.linalg.pinv(A), r[..., None])[..., 0]
+    """The least-squares step ``A^+ r`` per case: the pseudo-inverse's minimum-norm step
+    keeps a loop without a steady rotation (a singular ``A``: no proportional action) from
+    reaching a false one, and its product per case is the same in any batch (einsum's
+    summation order would depend on it). Above LU_ABOVE unknowns, LU (the pseudo-inverse
+    where some case's ``A`` is exactly singular); the residual test after it decides."""
+    if A.shape[-1] > LU_ABOVE:
+        try:
+            return np.linalg.solve(A, r[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            pass
+    return np.matmul(np.linalg.pinv(A), r[..., None])[..., 0]
 
 
 def rows(rec, idx):
