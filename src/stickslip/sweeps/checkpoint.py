@@ -113,6 +113,7 @@ class Checkpoint:
                 self._unlink()
             elif self.path.exists():
                 self.records = self._read()
+            self.saved = len(self.records)   # the points on disk (an interrupt's count)
         except BaseException:  # refused (or interrupted): leave no lock file behind
             self._release_lock(delete=True)
             raise
@@ -186,7 +187,10 @@ class Checkpoint:
                 "fingerprint": self.fingerprint, "n_points": self.n_points,
                 "points": [[k, self.records[k]] for k in sorted(self.records)]}
         body["checksum"] = _checksum(body)
-        atomic_write_text(self.path, _canonical(body))
+        from ..signals import deferred_interrupts
+        with deferred_interrupts():  # the file and its count change together
+            atomic_write_text(self.path, _canonical(body))
+            self.saved = len(body["points"])
 
     @property
     def done(self) -> set[int]:

@@ -469,6 +469,8 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
                      validate=_record_validator(req))
           if ckpt_path is not None else None)
     records = ck.records if ck is not None else {}
+    if wants_bar(progress) and not req.tuned:
+        _say_estimate(req, req.n - len(records), workers, ck is not None)
     bar = ProgressBar(req.n, f"map {req.strategy}", enabled=wants_bar(progress),
                       initial=len(records))
     try:
@@ -478,13 +480,43 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
             else:
                 _run_batch(req, records, ck, bar, on_chunk, workers, executor, chunk_size)
         except KeyboardInterrupt as e:
-            raise MapInterrupted(len(records), req.n, ckpt_path if ck is not None else None) from e
+            # the points on disk: one may be saved before it is in records, or the other
+            # way round, when the interrupt lands between the two
+            done = ck.saved if ck is not None else len(records)
+            raise MapInterrupted(done, req.n, ckpt_path if ck is not None else None) from e
         finally:
             bar.close()
         return _finish(MapResult(_dataset(req, records)), attrs, out, ck, req.n)
     finally:
         if ck is not None:
             ck.close()
+
+
+#: a map estimated to compute longer than this [s] says so on stderr before it starts
+SAY_ESTIMATE_SECONDS = 60.0
+
+
+def _say_estimate(req: _Request, todo: int, workers, kept: bool):
+    """The rough computing time of ``todo`` points (the grid corners' steps, no early
+    exits: an upper estimate), on stderr, when it is long enough to matter."""
+    import sys
+    from ..core import budget
+    from ..engine.run import SECONDS_PER_STATE_STEP
+    if todo == 0:
+        return
+    r, w = req.rpm[[0, -1, 0, -1]], req.wob[[0, 0, -1, -1]]
+    cases = prepare(r, w, control=req.control, params=req.params, init=req.init,
+                    settings=req.settings)
+    steps = float(np.mean(req.settings.duration / cases.dt))
+    t = threads(workers)
+    m = 2 * req.params.chain().inertia.size
+    seconds = todo * steps * m * SECONDS_PER_STATE_STEP / max(1, t)
+    if seconds >= SAY_ESTIMATE_SECONDS:
+        sys.stderr.write(f"map {req.strategy}: {todo} points, at most about "
+                         f"{budget.fmt_seconds(seconds)} of computing on {t} thread(s) "
+                         "(early exits shorten it); "
+                         + ("Ctrl-C keeps the finished points in the checkpoint\n" if kept
+                            else "no checkpoint: give --out to keep finished points\n"))
 
 
 def _finish(result, attrs, out, ck, total, unit="points"):
