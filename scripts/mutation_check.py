@@ -439,7 +439,7 @@ MUTATIONS: list[Mutation] = [
       "return self.lo + U * self.span * (1.0 - 1e-12)",
       [f"{T_TUN}::test_unit_cube_maps_exactly_onto_the_bounds"],
       "the unit cube's upper face misses the gain bounds"),
-    # --- robust tuning (issue 13) -----------------------------------------------------------
+    # --- robust tuning -----------------------------------------------------------------------
     M("robust-cutoff-factor", "sweeps/robust.py",
       "return max((1.0 - self.alpha) * n, 1.0)",
       "return 1.0",

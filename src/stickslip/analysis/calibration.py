@@ -397,7 +397,7 @@ def calibrate(log: Log, window=None, *, law="tanh_rational", wob=None, params=No
     sign = -1.0 if np.median(tb[slip]) > 0 else 1.0  # positive TOB: a magnitude
     torque = sign * tb
     law_obj, values, se, rmse, r2 = fit_law(wb[slip], torque[slip], wob_kn, law_name)
-    _check_determined(values, se, r2, wb[slip], s)
+    _check_determined(values, se, r2, wb[slip])
     law_fit = {"values": values, "stderr": se, "rmse": rmse, "r2": r2,
                "samples": int(slip.sum()), "excluded": int(ok.sum() - slip.sum()),
                "torque_sign": "positive magnitude (T_bit = -TOB)" if sign < 0
@@ -474,20 +474,18 @@ SSS_MISMATCH = 0.25
 PERIOD_MISMATCH = 0.20
 
 
-def _check_determined(values, stderr, r2, w_slip, summary):
-    """Refuse a law the log cannot determine (an infinite standard error or R²: e.g. a
-    steady log, whose bit speed hardly varies), naming why."""
+def _check_determined(values, stderr, r2, w_slip):
+    """Refuse a law the log cannot determine (an infinite standard error or R²), naming
+    why. (A log without stick-slip is refused before the fit.)"""
     bad = [k for k in values if not np.isfinite(stderr[k])]
     if not bad and np.isfinite(r2):
         return
     spread = float(np.ptp(w_slip)) / RPM
-    why = (f"the log shows no stick-slip (SSS {summary['sss']:.3g})"
-           if summary["sss"] < STABLE_TOL else
-           f"its bit speed spans only {spread:.3g} RPM over the slip samples")
-    raise InputError(f"calibrate: the log cannot determine the bit-rock law: {why}, so "
-                     f"{', '.join(bad) or 'its fit'} "
-                     f"{'is' if len(bad) == 1 else 'are'} not determined (infinite standard "
-                     "error); calibrate needs a record whose bit speed varies, e.g. stick-slip")
+    raise InputError(f"calibrate: the log cannot determine the bit-rock law: its bit speed "
+                     f"spans only {spread:.3g} RPM over the slip samples, so "
+                     f"{', '.join(bad) or 'its fit'} {'is' if len(bad) == 1 else 'are'} not "
+                     "determined (infinite standard error); calibrate needs a record whose "
+                     "bit speed varies, e.g. stick-slip")
 
 
 def _fit_warnings(r2, match) -> list[str]:
@@ -496,10 +494,9 @@ def _fit_warnings(r2, match) -> list[str]:
     if r2 < POOR_R2:
         out.append(f"the bit-rock law fits the slip samples' torque poorly (R² {r2:.3g} < "
                    f"{POOR_R2:g}): try another --law")
-    for key, bar, what in (("sss", SSS_MISMATCH, "SSS"),
-                           ("period", PERIOD_MISMATCH, "period")):
-        meas = match[f"{key}_measured" if key == "sss" else "period_measured_s"]
-        model = match[f"{key}_model" if key == "sss" else "period_model_s"]
+    for what, meas, model, bar in (
+            ("SSS", match["sss_measured"], match["sss_model"], SSS_MISMATCH),
+            ("period", match["period_measured_s"], match["period_model_s"], PERIOD_MISMATCH)):
         if meas is None or not meas > 0:
             continue
         if model is None or abs(model - meas) > bar * meas:

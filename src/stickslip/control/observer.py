@@ -186,11 +186,17 @@ def torque_scale(model: StringModel) -> float:
     return float(1.0 / model.A[model.bit_speed_index, model.bit_torque_index] * model.omega1)
 
 
+def engine_scaling(model: StringModel) -> np.ndarray:
+    """The diagonal of S in the engine's coordinates x̃ = S x̂: 1, …, 1, 1/torque_scale."""
+    s = np.ones(model.states)
+    s[-1] = 1.0 / torque_scale(model)
+    return s
+
+
 def scaled(obs: Observer) -> Observer:
-    """The observer in the engine's coordinates x̃ = S x̂, S = diag(1, …, 1, 1/torque_scale):
+    """The observer in the engine's coordinates x̃ = S x̂ (:func:`engine_scaling`):
     S F S⁻¹, S B, S L (the same estimates of the twists and speeds)."""
-    s = np.ones(obs.F.shape[0])
-    s[-1] = 1.0 / torque_scale(obs.model)
+    s = engine_scaling(obs.model)
     f = s[:, None] * obs.F / s[None, :]
     return Observer(f, s * obs.B, s[:, None] * obs.L, obs.model, obs.method,
                     np.linalg.eigvals(f))

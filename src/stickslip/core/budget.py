@@ -43,6 +43,9 @@ MEMORY_SHARE = 0.5
 LINEAR_BYTES_PER_STATE2 = 600
 #: measured 2.0-2.2 ms per 10^4-step run (README, Performance), rounded up
 SECONDS_PER_STEP = 0.25e-6
+#: a step's cost per state [s] on a long string (2.3 us a step of the 210-state 5 km chain
+#: on RODAS3), rounded up
+SECONDS_PER_STATE_STEP = 1.2e-8
 
 
 def available_memory() -> int | None:
@@ -74,9 +77,12 @@ def fmt_seconds(s: float) -> str:
     return f"{s:.2g} s"
 
 
-def run_seconds(points: int, steps_per_point: float, threads: int) -> float:
-    """Rough wall time of ``points`` runs of ``steps_per_point`` RK4 steps (no early exit)."""
-    return points * steps_per_point * SECONDS_PER_STEP / max(1, threads)
+def run_seconds(points: int, steps_per_point: float, threads: int, states: int = 4) -> float:
+    """Rough wall time of ``points`` runs of ``steps_per_point`` steps of a loop of
+    ``states`` states (no early exit): a step costs at least SECONDS_PER_STEP, and
+    SECONDS_PER_STATE_STEP a state on long strings."""
+    per_step = max(SECONDS_PER_STEP, states * SECONDS_PER_STATE_STEP)
+    return points * steps_per_point * per_step / max(1, threads)
 
 
 def check_memory(name: str, what: str, points: int, bytes_per_point: float, *,

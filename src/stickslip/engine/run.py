@@ -198,17 +198,15 @@ def _run(prep, tol, idx, n_record, workers):
 #: waits, so that Ctrl-C (or SIGTERM, taken as it) stops the kernel within a fraction of a
 #: second; a shorter one runs here (a thread costs ~0.1 ms, a tuner makes thousands of calls)
 WATCH_SECONDS = 0.5
-#: a step's cost per state [s] for that estimate (2.3 us a step of the 210-state 5 km chain
-#: on RODAS3, 0.14 us of the 4-state lumped string on RK4: both about 1e-8 s per state)
-SECONDS_PER_STATE_STEP = 1.2e-8
 
 
 def _seconds(prep, idx) -> float:
-    """A rough run time of cases ``idx`` (no early exit)."""
+    """A rough run time of cases ``idx`` (no early exit; core.budget's cost a step)."""
+    from ..core.budget import run_seconds
     t_end = np.asarray(prep.case["t_end"], dtype=float)
     dt = np.asarray(prep.case["dt"], dtype=float)
     steps = float(np.sum(np.broadcast_to(t_end / dt, (prep.cases,))[idx]))
-    return steps * prep.z0.shape[1] * SECONDS_PER_STATE_STEP
+    return run_seconds(1, steps, 1, prep.z0.shape[1])
 
 
 def _watched(tasks, stop):

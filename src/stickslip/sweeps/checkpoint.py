@@ -24,6 +24,7 @@ import stat
 from pathlib import Path
 
 from ..files import NotReadable, atomic_write_text, check_writable, read_regular
+from ..signals import deferred_interrupts
 from ..validation import CheckpointError
 
 FORMAT = "stickslip.map-checkpoint"
@@ -187,7 +188,6 @@ class Checkpoint:
                 "fingerprint": self.fingerprint, "n_points": self.n_points,
                 "points": [[k, self.records[k]] for k in sorted(self.records)]}
         body["checksum"] = _checksum(body)
-        from ..signals import deferred_interrupts
         with deferred_interrupts():  # the file and its count change together
             atomic_write_text(self.path, _canonical(body))
             self.saved = len(body["points"])

@@ -351,14 +351,9 @@ def _check_budget(req: _Request) -> None:
     a tuned map's tuner checks its own, larger share in ``tune_grid``)."""
     from ..core import budget
 
-    def work():  # rough, from the step of the grid's corners, with no early exit
-        r, w = req.rpm[[0, -1, 0, -1]], req.wob[[0, 0, -1, -1]]
-        cases = prepare(r, w, control=req.control, params=req.params, init=req.init,
-                        settings=req.settings)
-        steps = float(np.mean(req.settings.duration / cases.dt))
-        t = threads(None)
-        return (f"roughly {budget.fmt_seconds(budget.run_seconds(req.n, steps, t))} "
-                f"of computing on {t} thread(s)")
+    def work():
+        seconds, t = _computing_seconds(req, req.n, None)
+        return f"roughly {budget.fmt_seconds(seconds)} of computing on {t} thread(s)"
 
     kind = "linear" if req.method == "linear" else "map"
     budget.check_memory("rpm x wob", f"a {req.method} map of {req.wob.size} wob x "
@@ -496,21 +491,26 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
 SAY_ESTIMATE_SECONDS = 60.0
 
 
-def _say_estimate(req: _Request, todo: int, workers, kept: bool):
-    """The rough computing time of ``todo`` points (the grid corners' steps, no early
-    exits: an upper estimate), on stderr, when it is long enough to matter."""
-    import sys
+def _computing_seconds(req: _Request, points: int, workers) -> tuple[float, int]:
+    """``(seconds, threads)``: the rough computing time of ``points`` points from the steps
+    of the grid's corners, with no early exit (an upper estimate)."""
     from ..core import budget
-    from ..engine.run import SECONDS_PER_STATE_STEP
-    if todo == 0:
-        return
     r, w = req.rpm[[0, -1, 0, -1]], req.wob[[0, 0, -1, -1]]
     cases = prepare(r, w, control=req.control, params=req.params, init=req.init,
                     settings=req.settings)
     steps = float(np.mean(req.settings.duration / cases.dt))
     t = threads(workers)
-    m = 2 * req.params.chain().inertia.size
-    seconds = todo * steps * m * SECONDS_PER_STATE_STEP / max(1, t)
+    return budget.run_seconds(points, steps, t, 2 * req.params.chain().inertia.size), t
+
+
+def _say_estimate(req: _Request, todo: int, workers, kept: bool):
+    """:func:`_computing_seconds` of ``todo`` points on stderr, when long enough to
+    matter."""
+    import sys
+    from ..core import budget
+    if todo == 0:
+        return
+    seconds, t = _computing_seconds(req, todo, workers)
     if seconds >= SAY_ESTIMATE_SECONDS:
         sys.stderr.write(f"map {req.strategy}: {todo} points, at most about "
                          f"{budget.fmt_seconds(seconds)} of computing on {t} thread(s) "

@@ -51,10 +51,9 @@ class Observer(EstimatorPart):
     def values(self, cases, layout=None, **context):
         # F x = A x - L (C x): the string model's A is sparse (a chain's couplings, ~5
         # entries a row) and C is 2 x m, so a rate costs O(m), not the O(m²) of the dense F
-        from ...control.observer import torque_scale
+        from ...control.observer import engine_scaling
         o = self.obs
-        s = np.ones(o.F.shape[0])   # the engine's scaling of the observer (observer.scaled)
-        s[-1] = 1.0 / torque_scale(o.model)
+        s = engine_scaling(o.model)   # the scaling of o's F, B, L (observer.scaled)
         a = s[:, None] * o.model.A / s[None, :]
         rows, cols = np.nonzero(a)
         ptr = np.searchsorted(rows, np.arange(a.shape[0] + 1))
