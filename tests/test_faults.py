@@ -402,8 +402,8 @@ def test_reproduce_killed_as_a_stage_hands_over_loses_nothing(tmp_path):
 def test_ctrl_c_stops_a_long_kernel_run_within_2_s(tmp_path):
     """Ctrl-C landed only between kernel calls (a run on a 5000-element string exited 31 s
     after SIGINT): a long call runs in a worker thread and reads a stop flag every 256
-    steps. A 1000-element string (its set-up 0.1 s), 2000 s without early exits (~20 s of
-    kernel), interrupted 1 s in."""
+    steps, and the set-up is O(N) (it took 12 s, uninterruptible, from a dense Jacobian).
+    The 5000-element string, 2000 s without early exits, interrupted 1 s in."""
     import os
     import signal
     import threading
@@ -411,7 +411,7 @@ def test_ctrl_c_stops_a_long_kernel_run_within_2_s(tmp_path):
     from stickslip.models.parameters import Parameters
     from stickslip.core.simulation import SimSettings, simulate
     cfg = tmp_path / "fine.toml"
-    cfg.write_text('[string]\ntop_drive_inertia = 2900.0\nmax_element_length = 5.0\n'
+    cfg.write_text('[string]\ntop_drive_inertia = 2900.0\nmax_element_length = 1.0\n'
                    '[string.damping]\nmodal_ratio = 0.05\n[[string.section]]\n'
                    'length = 5000.0\nod = 0.127\nid = 0.10861\n')
     p = Parameters.from_toml(cfg)

@@ -577,11 +577,13 @@ def test_a_linear_map_too_large_for_the_memory_is_refused_before_it_starts(tmp_p
 def test_a_long_map_says_its_estimated_time_before_it_starts(monkeypatch, capsys):
     """A 100 x 100 map on a 5000-element string (about 33 h) was accepted without a word."""
     monkeypatch.setattr(maps, "SAY_ESTIMATE_SECONDS", 0.0)
-    run_map("imposed", [60.0, 100.0], [150.0, 250.0], settings=SHORT, progress=True,
-            checkpoint=False)
-    err = capsys.readouterr().err
+    run_map("imposed", [60.0, 100.0], [150.0, 250.0], settings=SHORT, checkpoint=False)
+    err = capsys.readouterr().err   # (not a terminal: the line, not the bar)
     assert "map imposed: 4 points, at most about" in err and "of computing on" in err
     assert "no checkpoint: give --out to keep finished points" in err
+    run_map("imposed", [60.0, 100.0], [150.0, 250.0], settings=SHORT, progress=False,
+            checkpoint=False)
+    assert "at most about" not in capsys.readouterr().err
     monkeypatch.setattr(maps, "SAY_ESTIMATE_SECONDS", 1e9)
     run_map("imposed", [60.0, 100.0], [150.0, 250.0], settings=SHORT, progress=True,
             checkpoint=False)

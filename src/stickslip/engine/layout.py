@@ -138,7 +138,7 @@ def settle_numbers(lin, wn, lazy, zeq=None):
         kappa[has] = 1.0
         settle[has] = SETTLE_PENDING
         return np.where(has[:, None], zeq, 0.0), kappa, settle
-    if has.any():
+    if has.any() and lin.reduction()[0].size <= MAX_SETTLE_STATES:  # (else never armed)
         lam, k = tangent_spectrum(lin, has, wn)
         ok = (lam < 0) & np.isfinite(k)
         kappa[has] = np.where(np.isfinite(k), k, 0.0)

@@ -155,19 +155,75 @@ class Linear:
         idx = np.arange(self.cases)
         r = self.rates(z, idx)[0][:, rows]
         first = np.abs(r).max(axis=1)
+        sparse = cols.size > LU_ABOVE
         for i in range(iterations):
             if i:
                 r = self.rates(z, idx)[0][:, rows]
-            A = self.jacobian(z, cols=cols, rows=rows)
-            z[:, cols] -= _newton_step(A, np.ascontiguousarray(r))
+            if sparse:
+                A = self.sparse_jacobian(z, cols, rows)
+                z[:, cols] -= _sparse_newton_step(A, r)
+            else:
+                A = self.jacobian(z, cols=cols, rows=rows)
+                z[:, cols] -= _newton_step(A, np.ascontiguousarray(r))
         res = np.abs(self.rates(z, idx)[0][:, rows]).max(axis=1)
         # a residual at rounding level passes too: the size of the terms that cancel in
         # the rates (a first guess that is the equilibrium already has no "first" to beat)
-        terms = np.einsum("cij,cj->ci", np.abs(A), np.abs(z[:, cols])).max(axis=1)
+        if sparse:
+            terms = np.array([(abs(a) @ np.abs(zc)).max() for a, zc in zip(A, z[:, cols])])
+        else:
+            terms = np.einsum("cij,cj->ci", np.abs(A), np.abs(z[:, cols])).max(axis=1)
         floor = ROUNDING * np.finfo(float).eps * terms
         ok = np.isfinite(res) & (res <= np.maximum(EQ_TOL * np.maximum(first, 1e-300), floor))
         z[~ok] = np.nan
         return z
+
+    def sparse_jacobian(self, z, cols, rows):
+        """``∂f/∂z`` at states ``z`` (cases, m) as one scipy CSR matrix per case, rows
+        ``rows`` by columns ``cols``, from few differences: a node of the string's interior
+        (two nodes or more from either end) moves only its own and its neighbours' rows
+        (an angle their speeds' rates, a speed also its own angle's), so every third such
+        node's angles share one difference, their speeds another; the end nodes' and the
+        controller's and estimator's columns get one each. The tangent loop is affine, so
+        one random direction's difference checks the pattern; where it does not hold, the
+        dense :meth:`jacobian`."""
+        import scipy.sparse as sp
+        c, m = z.shape
+        n = self.system.nodes
+        inner = np.arange(2, n - 2)
+        single = np.setdiff1d(np.arange(m), np.r_[inner, n + inner])
+        groups = [[j] for j in single]
+        groups += [list(k + inner[inner % 3 == r]) for k in (0, n) for r in range(3)]
+        groups = [g for g in groups if g]
+        colored = _colored_entries(groups, n)
+        h = self.steps(z)
+        v = np.random.default_rng(0).standard_normal(m) * h   # the pattern's check
+        per = max(1, MAX_DOUBLES // (2 * (len(groups) + 1) * m))
+        out = []
+        for lo in range(0, c, per):
+            sl = np.arange(lo, min(c, lo + per))
+            diff = self._group_differences(z[sl], h[sl], v[sl], groups, sl)
+            for i, d in zip(sl, diff):
+                J = _assemble(d, groups, colored, h[i], m)
+                want = d[-1] / 2.0
+                if np.abs(J @ v[i] - want).max() > 1e-6 * max(np.abs(want).max(), 1e-300):
+                    J = sp.csr_matrix(self.subset([i]).jacobian(z[i:i + 1])[0])
+                out.append(J[rows][:, cols])
+        return out
+
+    def _group_differences(self, z, h, v, groups, idx):
+        """(cases, groups + 1, m): the rates' central differences (times 2 h) with each
+        group's columns moved by their steps, then along ``v``."""
+        c, m = z.shape
+        k = len(groups)
+        zz = np.repeat(z[:, None, :], 2 * k + 2, axis=1)
+        for g, cs in enumerate(groups):
+            zz[:, 2 * g, cs] += h[:, cs]
+            zz[:, 2 * g + 1, cs] -= h[:, cs]
+        zz[:, 2 * k] += v
+        zz[:, 2 * k + 1] -= v
+        dz = self.rates(zz.reshape(-1, m), np.repeat(idx, 2 * k + 2))[0]
+        dz = dz.reshape(c, k + 1, 2, m)
+        return dz[:, :, 0] - dz[:, :, 1]
 
     def reduction(self):
         """``(keep, relative)``: the coordinates of the loop's true states (node 0 dropped
@@ -206,6 +262,67 @@ def _newton_step(A, r):
         except np.linalg.LinAlgError:
             pass
     return np.matmul(np.linalg.pinv(A), r[..., None])[..., 0]
+
+
+def _assemble(diff, groups, colored, h, m):
+    """One case's CSR Jacobian from its group differences ``diff`` (groups + 1, m): a
+    group of one column is that column (its nonzero rows); a shared group's entries are
+    at the rows ``colored`` gives each of its columns."""
+    import scipy.sparse as sp
+    rr, cc, gg = colored
+    fixed = [g for g, cs in enumerate(groups) if len(cs) == 1]
+    hit = [np.nonzero(diff[g])[0] for g in fixed]
+    r = np.concatenate([rr] + hit)
+    c = np.concatenate([cc] + [np.full(x.size, groups[g][0]) for g, x in zip(fixed, hit)])
+    g = np.concatenate([gg] + [np.full(x.size, g) for g, x in zip(fixed, hit)])
+    return sp.csr_matrix((diff[g, r] / (2.0 * h[c]), (r, c)), shape=(m, m))
+
+
+def _colored_entries(groups, n):
+    """(rows, columns, groups) of the interior nodes' entries in the shared differences
+    of :meth:`Linear.sparse_jacobian`: an angle's column moves its node's and its
+    neighbours' speed rates, a speed's also its own angle's."""
+    rr, cc, gg = [], [], []
+    for g, cs in enumerate(groups):
+        if len(cs) == 1:
+            continue
+        cs = np.asarray(cs)
+        node = cs % n
+        hit = [n + node - 1, n + node, n + node + 1] + ([node] if cs[0] >= n else [])
+        rr += hit
+        cc += [cs] * len(hit)
+        gg += [np.full(cs.size, g)] * len(hit)
+    return (np.concatenate(rr), np.concatenate(cc), np.concatenate(gg)) if rr else (
+        np.zeros(0, int),) * 3
+
+
+def _sparse_newton_step(A, r):
+    """:func:`_newton_step` for the sparse Jacobians of a long string: LU of the rows that
+    depend on the unknowns (a rate that is zero at every guess, an integral's, drops out),
+    a least-squares solve where that is not square or is exactly singular."""
+    import scipy.sparse.linalg as sl
+    out = np.empty((len(A), A[0].shape[1]))
+    for i, a in enumerate(A):
+        keep = np.diff(a.indptr) > 0
+        a, ri = a[keep], r[i][keep]
+        try:
+            out[i] = (sl.splu(a.tocsc()).solve(ri) if a.shape[0] == a.shape[1]
+                      else _least_squares(a, ri))
+        except RuntimeError:
+            out[i] = sl.lsqr(a, ri, atol=1e-15, btol=1e-15, iter_lim=20 * a.shape[1])[0]
+    return out
+
+
+def _least_squares(a, r):
+    """``argmin |a x - r|`` of a sparse ``a`` of full column rank by its augmented system
+    ``[[s I, a], [a^T, 0]] [q; x] = [r; 0]`` (Björck), LU-factored: sparse like ``a``, and
+    not squaring its condition as the normal equations would; ``s`` ~ a's scale."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as sl
+    k, j = a.shape
+    s = abs(a).max()
+    big = sp.bmat([[s * sp.identity(k), a], [a.T, None]], format="csc")
+    return sl.splu(big).solve(np.r_[r, np.zeros(j)])[k:]
 
 
 def rows(rec, idx):

@@ -460,12 +460,14 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
         return probabilistic.run(req, sampled, ckpt_path=ckpt_path, restart=restart,
                                  progress=progress, workers=workers, executor=executor,
                                  chunk_size=chunk_size, on_chunk=on_chunk, out=out, attrs=attrs)
+    # (before the checkpoint: a set-up that fails leaves no file)
+    per_point = None if req.tuned else _computing_seconds(req, 1, workers)
     ck = (Checkpoint(ckpt_path, fingerprint(req.identity()), req.n, restart=bool(restart),
                      validate=_record_validator(req))
           if ckpt_path is not None else None)
     records = ck.records if ck is not None else {}
-    if wants_bar(progress) and not req.tuned:
-        _say_estimate(req, req.n - len(records), workers, ck is not None)
+    if per_point is not None and progress is not False:   # a line, also in a log file
+        _say_estimate(req, req.n - len(records), per_point, ck is not None)
     bar = ProgressBar(req.n, f"map {req.strategy}", enabled=wants_bar(progress),
                       initial=len(records))
     try:
@@ -473,7 +475,8 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
             if req.tuned:
                 _run_tuned(req, records, ck, bar, on_chunk, workers, executor)
             else:
-                _run_batch(req, records, ck, bar, on_chunk, workers, executor, chunk_size)
+                _run_batch(req, records, ck, bar, on_chunk, workers, executor,
+                           chunk_size or _chunk_size(req, workers, executor, per_point))
         except KeyboardInterrupt as e:
             # the points on disk: one may be saved before it is in records, or the other
             # way round, when the interrupt lands between the two
@@ -503,20 +506,37 @@ def _computing_seconds(req: _Request, points: int, workers) -> tuple[float, int]
     return budget.run_seconds(points, steps, t, 2 * req.params.chain().inertia.size), t
 
 
-def _say_estimate(req: _Request, todo: int, workers, kept: bool):
-    """:func:`_computing_seconds` of ``todo`` points on stderr, when long enough to
-    matter."""
+def _say_estimate(req: _Request, todo: int, per_point, kept: bool):
+    """The computing time of ``todo`` points (``per_point``: :func:`_computing_seconds`
+    of one) on stderr, when long enough to matter."""
     import sys
     from ..core import budget
-    if todo == 0:
-        return
-    seconds, t = _computing_seconds(req, todo, workers)
+    seconds, t = per_point[0] * todo, per_point[1]
     if seconds >= SAY_ESTIMATE_SECONDS:
         sys.stderr.write(f"map {req.strategy}: {todo} points, at most about "
                          f"{budget.fmt_seconds(seconds)} of computing on {t} thread(s) "
                          "(early exits shorten it); "
                          + ("Ctrl-C keeps the finished points in the checkpoint\n" if kept
                             else "no checkpoint: give --out to keep finished points\n"))
+
+
+#: a checkpointed chunk of a map is estimated to compute at most this long [s] (at least
+#: one point per thread): an interrupt or a kill loses at most the chunk it lands in
+CHUNK_SECONDS = 30.0
+
+
+def _chunk_size(req: _Request, workers, executor, per_point):
+    """Points per checkpointed chunk: ~20 checkpoints per map, each chunk big enough to
+    keep every thread busy and, on a long string, small enough to compute within
+    CHUNK_SECONDS; None with an executor (its chunks are run_cases's own, checkpointed as
+    each finishes)."""
+    if executor is not None:
+        return None
+    t = threads(workers)
+    size = max(4 * t, math.ceil(req.n / 20))
+    if per_point is not None and per_point[0] > 0:
+        size = min(size, max(t, int(CHUNK_SECONDS / per_point[0])))
+    return size
 
 
 def _finish(result, attrs, out, ck, total, unit="points"):
@@ -633,11 +653,6 @@ def _run_batch(req: _Request, records, ck, bar, on_chunk, workers, executor, chu
     todo = np.array([k for k in range(req.n) if k not in records], dtype=np.int64)
     if todo.size == 0:
         return
-    if chunk_size is None and executor is None:
-        # ~20 checkpoints per map, but chunks big enough to keep every thread busy (an
-        # executor's chunks are run_cases's own, checkpointed as each one finishes)
-        chunk_size = max(4 * threads(workers), math.ceil(req.n / 20))
-
     def save(idx, m):
         for pos, k in enumerate(idx):
             rec = {name: m[name][pos].item() for name in FLOAT_VARS}
