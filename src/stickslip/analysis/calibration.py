@@ -187,7 +187,8 @@ def regress_string(t, wb, w0, tb, tau):
 
 # --- 3. the string by simulation matching -----------------------------------------------------
 def _simulate_candidates(cands, law, rpm, wob, inertia_top, settings):
-    """SSS, period, stick fraction of candidates ``[(I, wn, xi), ...]`` in one engine call."""
+    """SSS, period, stick fraction of candidates ``[(I, wn, xi), ...]`` in one engine
+    call."""
     return _simulate_params([Parameters(string=DrillString.from_modal(inertia, inertia_top,
                                                                       wn, xi), bit_rock=law)
                              for inertia, wn, xi in cands], rpm, wob, settings)
@@ -326,10 +327,13 @@ class CalibrationResult:
         return "\n".join(lines) + "\n"
 
     def write_toml(self, path):
+        """Write :meth:`to_toml` to ``path`` (atomically): a ``--config`` file."""
         from ..files import atomic_write_text
         atomic_write_text(path, self.to_toml(), name="--out")
 
     def plot(self, path=None):
+        """The log against the calibrated model's fit; the figure (matplotlib), also written
+        to ``path`` (PNG, PDF or SVG by its extension) if given."""
         from ..plotting.logs import plot_calibration
         return plot_calibration(self, path=path)
 

@@ -93,7 +93,8 @@ def tokens(name: str) -> set[str]:
 
 
 def parse_unit(channel: str, text: str) -> str:
-    """The canonical unit of ``text`` for ``channel``, or an InputError naming what is allowed."""
+    """The canonical unit of ``text`` for ``channel``, or an InputError naming what is
+    allowed."""
     kind = KIND[channel]
     key = str(text).strip().lower().replace("·", ".").replace("*", ".").replace(" ", "")
     if key in _ALIASES[kind]:
@@ -118,7 +119,8 @@ def unit_from_name(channel: str, name: str) -> str | None:
 
 # --- the file readers: each gives a _Table (names, lazy reads, units from the file) --------
 class _Table:
-    """Columns of one file: ``names``, ``file_units[name]``, ``read(names) -> {name: array}``."""
+    """Columns of one file: ``names``, ``file_units[name]``, ``read(names) -> {name:
+    array}``."""
 
     def __init__(self, names, reader, file_units=None, times=None):
         self.names = list(names)
@@ -495,6 +497,8 @@ class Log:
         return channel in self.data
 
     def require(self, *channels, what="this command"):
+        """Refuse (InputError naming them and the channels found) a log without
+        ``channels``."""
         missing = [c for c in channels if c not in self.data]
         if missing:
             found = ", ".join(self.data) or "none"
@@ -571,7 +575,8 @@ def _unit_for(ch, col, units, file_unit):
 
 
 def detect(names, overrides: dict | None = None) -> dict:
-    """channel -> column: the overrides, then a unique name match for every other channel."""
+    """channel -> column: the overrides, then a unique name match for every other
+    channel."""
     overrides = dict(overrides or {})
     for ch, col in overrides.items():
         if ch not in CHANNELS:

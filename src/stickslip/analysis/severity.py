@@ -249,6 +249,8 @@ class AnalysisResult:
         return d
 
     def plot(self, path=None):
+        """The log's speeds, despiked, with the window analysed; the figure (matplotlib),
+        also written to ``path`` (PNG, PDF or SVG by its extension) if given."""
         from ..plotting.logs import plot_analysis
         return plot_analysis(self, path=path)
 
@@ -264,7 +266,8 @@ class AnalysisResult:
 
 
 def parse_window(text):
-    """``A:B`` [s], either end may be empty (the record's start or end) -> (A|None, B|None)."""
+    """``A:B`` [s], either end may be empty (the record's start or end) -> (A|None,
+    B|None)."""
     if text is None:
         return None, None
     parts = str(text).split(":")

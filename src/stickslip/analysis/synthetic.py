@@ -2,7 +2,7 @@
 sampling, gaps, NaNs, and every supported file format and naming style.
 
 The project ships no measured log; these are the test data of :mod:`stickslip.analysis`
-(known parameters in, recovered parameters out) and the data of the README's example.
+(known parameters in, recovered parameters out) and the data of the measured-log tutorial's example.
 """
 from __future__ import annotations
 

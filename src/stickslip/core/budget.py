@@ -41,7 +41,7 @@ MEMORY_SHARE = 0.5
 #: differences, the set-up's spectra and eigenvectors (complex); measured 575 B on a
 #: 1000-element string (2002 states: 2.3 GB above the process's own), rounded up
 LINEAR_BYTES_PER_STATE2 = 600
-#: measured 2.0-2.2 ms per 10^4-step run (README, Performance), rounded up
+#: measured 2.0-2.2 ms per 10^4-step run (docs/performance.md), rounded up
 SECONDS_PER_STEP = 0.25e-6
 #: a step's cost per state [s] on a long string (2.3 us a step of the 210-state 5 km chain
 #: on RODAS3), rounded up

@@ -28,7 +28,7 @@ def sss(t, w, w_ref, window_start):
 
 
 def stick_fraction(t, w, threshold, window_start):
-    """Share of the window (by time) with |w| below ``threshold`` [rad/s]."""
+    """Share of the window (by time) with ``|w|`` below ``threshold`` [rad/s]."""
     t = np.asarray(t)
     m = t >= window_start
     tt, ww = t[m], np.asarray(w)[m]
@@ -44,6 +44,8 @@ def upward_crossings(t, w, level):
 
 
 def oscillation_period(t, w, w_ref, window_start):
+    """Mean interval [s] between upward crossings of ``w_ref`` by ``w`` from
+    ``window_start``; NaN with fewer than two."""
     tc = upward_crossings(t, w, w_ref)
     tc = tc[tc >= window_start]
     return float(np.mean(np.diff(tc))) if tc.size >= 2 else float("nan")

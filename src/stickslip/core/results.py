@@ -50,7 +50,7 @@ class SimulationResult:
         raise AttributeError(name)
 
     def estimation_error(self, window_start: float) -> tuple[float, float] | None:
-        """RMS and largest |ŵ_bit − w_bit| [rad/s] over the recorded samples from
+        """RMS and largest ``|ŵ_bit − w_bit|`` [rad/s] over the recorded samples from
         ``window_start`` [s] of a run on the observed bit speed; None for another run."""
         if self.series is None or "bit_speed_estimate" not in self.series:
             return None
@@ -68,6 +68,8 @@ class SimulationResult:
         return d
 
     def plot(self, path=None, **kw):
+        """The recorded series against time; the figure (matplotlib), also written to
+        ``path`` (PNG, PDF or SVG by its extension) if given."""
         from ..plotting import figures as plotting
         _check_recorded([self], "plot()")
         return plotting.plot_runs([self], path=path, **kw)

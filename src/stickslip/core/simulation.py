@@ -28,7 +28,7 @@ class SimSettings:
     duration        simulated horizon [s] (default 200)
     window_start    start of the steady-state window [s]; ``None`` = duration / 2
     stable_tol      SSS below this counts as stable (default 0.1)
-    stick_threshold the bit counts as stuck while |thb'| < stick_threshold * w_ref. The
+    stick_threshold the bit counts as stuck while ``|thb'| < stick_threshold * w_ref``. The
                     regularised bit-rock law never stops the bit exactly (it creeps at
                     ~0.1-0.25 rad/s while stuck), so "nearly stopped" is relative: 5 %.
     perturbation    bit-speed kick of the ``steady`` initial state, as a fraction of w_ref

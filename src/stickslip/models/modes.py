@@ -25,7 +25,7 @@ TOPS = ("fixed", "free")
 @dataclass(frozen=True)
 class ModalResult:
     """``omega`` [rad/s] ascending; ``shapes[:, j]`` mode j at every node (node 0 included,
-    0 for a fixed top), scaled so its largest |value| is +1; ``damping_ratios``: φᵀCφ /
+    0 for a fixed top), scaled so its largest ``|value|`` is +1; ``damping_ratios``: φᵀCφ /
     (2 ω φᵀMφ) (exact for proportional damping, the decoupled estimate otherwise)."""
 
     top: str

@@ -2,7 +2,7 @@
 
 Immutable and validated on construction. ``k`` and ``c`` are derived from
 ``(I, wn, xi)`` as ``k = I wn²`` and ``c = 2 xi wn I`` unless given directly.
-A TOML file with sections ``[string]`` and ``[bit_rock]`` (see README) loads the same object;
+A TOML file with sections ``[string]`` and ``[bit_rock]`` (see docs/guide/commands.md) loads the same object;
 unknown sections and keys are rejected by name. A ``[string]`` table with ``[[string.section]]``
 entries builds a :class:`~stickslip.models.strings.GeometryString` instead (docs/model.md §13).
 """

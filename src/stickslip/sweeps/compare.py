@@ -41,7 +41,8 @@ def strategy_names() -> tuple[str, ...]:
 
 
 def check_strategies(names) -> list[str]:
-    """A list of strategy names (or ``"s1,s3"``), each known, none twice; else InputError."""
+    """A list of strategy names (or ``"s1,s3"``), each known, none twice; else
+    InputError."""
     if isinstance(names, str):
         names = [s.strip() for s in names.split(",")]
     try:
@@ -174,6 +175,8 @@ class CompareResult:
         return cls(maps)
 
     def plot(self, path=None, **kw):
+        """Every strategy's map side by side; the figure (matplotlib), also written to
+        ``path`` (PNG, PDF or SVG by its extension) if given."""
         from ..plotting import figures as plotting
         return plotting.plot_compare(self, path=path, **kw)
 

@@ -231,6 +231,8 @@ class MapResult(GridResult):
                              and set(ds.dims) == {"wob", "rpm"}, "stickslip map file"))
 
     def plot(self, path=None, **kw):
+        """SSS over weight-on-bit [kN] x top-drive speed [RPM]; the figure (matplotlib),
+        also written to ``path`` (PNG, PDF or SVG by its extension) if given."""
         from ..plotting import figures as plotting
         return plotting.plot_map(self, path=path, **kw)
 
@@ -284,7 +286,8 @@ class _Request:
         return R.ravel(), W.ravel()
 
     def identity(self) -> dict:
-        """Everything that determines the results (and nothing that does not, e.g. workers)."""
+        """Everything that determines the results (and nothing that does not, e.g.
+        workers)."""
         return {"strategy": self.strategy, "rpm": self.rpm, "wob": self.wob, "init": self.init,
                 "method": self.method, "parameters": self.params.to_dict(),
                 "settings": self.settings.to_dict(), "gains": self.gains,

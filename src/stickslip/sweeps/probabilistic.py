@@ -172,6 +172,8 @@ class ProbMapResult(GridResult):
                              "stickslip probabilistic map file"))
 
     def plot(self, path=None, **kw):
+        """The probability of stick-slip at every point; the figure (matplotlib), also
+        written to ``path`` (PNG, PDF or SVG by its extension) if given."""
         from ..plotting import figures as plotting
         return plotting.plot_probability_map(self, path=path, **kw)
 

@@ -11,10 +11,12 @@ bootstrap confidence intervals (second order off). The same seed gives the same 
 however the runs are split over threads, executors or machines.
 
 A point is not analysed (its indices NaN, with the reason) when
+
   * a run failed (diverged or infeasible): Saltelli's estimator needs the whole matrix, and
     dropping rows would bias it silently;
   * every run settled (early exit: the oscillation decayed below ``settle_tol``) or SSS is
     the same in every run: there is no stick-slip variance to apportion.
+
 A point whose indices are computed but whose confidence half-widths exceed ``MAX_HALF_WIDTH``
 is marked ``imprecise`` (indices kept): typically a few rare stick-slip runs among settled
 ones carry all of the variance, and the estimator cannot tell 0 from 1 there.
@@ -146,7 +148,8 @@ class SensitivityResult:
         return model_runs(self.samples, len(self.names))
 
     def to_dict(self) -> dict:
-        """JSON-ready (NaN -> None); every grid array ``[i][j]`` at ``wob[i]``, ``rpm[j]``."""
+        """JSON-ready (NaN -> None); every grid array ``[i][j]`` at ``wob[i]``,
+        ``rpm[j]``."""
         return {"rpm": _list(self.rpm), "wob": _list(self.wob), "parameters": list(self.names),
                 "samples": self.samples, "runs_per_point": self.runs_per_point,
                 "seed": self.seed, "strategy": self.strategy, "confidence": self.confidence,
@@ -194,6 +197,9 @@ class SensitivityResult:
         return cls.from_dict(doc)
 
     def plot(self, path=None, title=None):
+        """The first-order and total Sobol' indices of each parameter; the figure
+        (matplotlib), also written to ``path`` (PNG, PDF or SVG by its extension) if
+        given."""
         from ..plotting.sobol import plot_sobol
         return plot_sobol(self, path=path, title=title)
 

@@ -53,7 +53,7 @@ differences evaluated with the cost in one batch of n + 1) and ``direct``
 (scipy.optimize.direct, locally biased, maxfun 400, one simulation per call). Means over
 the points of the gap to the best J any method found, of the simulations run, and of the
 wall time (median of 3 repeats, 2 cores; simulation counts and costs are exact and
-reproducible, times vary by ~10 % between runs):
+reproducible, times vary by ~10 % between runs)::
 
     strategy  method          gap %   sims  wall s
     s1        pattern         0.00     82    0.05
