@@ -26,6 +26,15 @@ html_theme = "furo"
 html_title = f"stickslip {release}"
 html_static_path = []
 
+# every cross-reference must resolve: to a documented object of the package, or (not
+# linked, there is no network at build time) to the libraries it names
+nitpicky = True
+nitpick_ignore_regex = [(r"py:.*", r"(numpy|np|xarray|xr|pandas|pd|scipy|dask|distributed|"
+                                   r"matplotlib|pathlib|tomllib|typing|collections|"
+                                   r"concurrent|numba)(\..*)?"),
+                        (r"py:class", r"(optional|array_like|callable|Path|ndarray)"),
+                        (r"py:class", r".*\._\w+")]   # a private class in a signature
+
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
 autodoc_default_options = {"undoc-members": True}

@@ -1,6 +1,6 @@
 """Drilling logs: a time vector and named channels, SI inside, read from the usual formats.
 
-A :class:`Log` holds ``t`` [s] and up to five channels (:data:`CHANNELS` after ``time``):
+A :class:`Log` holds ``t`` [s] and up to five channels (``CHANNELS`` after ``time``):
 speeds in rad/s, torques in N·m, weight-on-bit in N. ``Log.load(path)`` reads
 
 * CSV / TSV / text with a header row (comma, semicolon or tab, found from the header; an
@@ -13,7 +13,7 @@ Channels are found by the tokens of the column names (see :func:`tokens` and ``R
 ``channels={"bit_speed": "COLUMN"}`` overrides, an ambiguous match is refused with the
 candidates. Units come from ``units={"bit_speed": "rad/s"}``, else from the column name
 (``_rpm``, ``[kN]``) or the file's ``units`` attribute, else the defaults of
-:data:`DEFAULT_UNITS`. ``Log.mapping_lines()`` says what was used.
+``DEFAULT_UNITS``. ``Log.mapping_lines()`` says what was used.
 """
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ One general law covers every strategy:
     W     = sat( W_ref + kW (w_src - w_ref) ),   sat to [(1-f) W_ref, (1+f) W_ref]
 
 with ``w_src`` the top-drive or the bit speed. A :class:`Strategy` declares its free
-parameters (:class:`Gain`: name, unit, tuning bounds, physical ceiling), how they feed the
+parameters (:class:`~stickslip.parts.base.Gain`: name, unit, tuning bounds, physical ceiling), how they feed the
 general law, its weight-on-bit source and its tuning cost (docs/model.md §8). The tuner,
 the bounds checks, the CLI's help and the config's ``[tuning.bounds]`` read these
 declarations; nothing recognises a strategy by its name.
@@ -53,7 +53,7 @@ LAW_GAINS = tuple(p.name for p in LAW_PARAMS)
 
 def check_bounds(strategy: "Strategy", bounds) -> dict[str, tuple[float, float]]:
     """User tuning bounds ``{name: (lo, hi)}`` for ``strategy``, validated: names that are
-    parameters of the strategy, each pair as :meth:`Gain.check_pair` (within the
+    parameters of the strategy, each pair as :meth:`~stickslip.parts.base.Gain.check_pair` (within the
     parameter's physical limits). Returns every parameter's bounds, the declared default
     where not given."""
     out = {p.name: p.bounds for p in strategy.params}
@@ -206,7 +206,7 @@ class LawBatch:
 @dataclass(frozen=True)
 class Strategy:
     """A special case of :class:`ControlLaw`, declared as data: its free parameters
-    (:class:`Gain`, in order), which general-law gain each feeds (``feeds``: pairs
+    (:class:`~stickslip.parts.base.Gain`, in order), which general-law gain each feeds (``feeds``: pairs
     (law gain, free parameter); the law's other gains are zero), its weight-on-bit source
     and its tuning cost (:data:`TUNING_COSTS`)."""
 

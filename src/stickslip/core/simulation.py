@@ -135,7 +135,7 @@ class Cutoff(NamedTuple):
 
 class Cases:
     """A prepared batch: its cases in groups of one composition each (the engine's
-    :class:`~stickslip.engine.run.Prepared`, whose layout is the engine's own), and per
+    ``stickslip.engine.run.Prepared``, whose layout is the engine's own), and per
     case its operating point and step."""
 
     def __init__(self, groups, n):
@@ -470,7 +470,7 @@ class _record_task:
 def simulate_batch(rpm, wob, *, control=None, controls=None, params: Parameters | None = None,
                    init="rest", settings: SimSettings | None = None, record=False,
                    sample_interval=0.01, workers=None, executor=None):
-    """Simulate every (rpm, wob) pair (broadcast) in one batch; see :class:`BatchResult`."""
+    """Simulate every (rpm, wob) pair (broadcast) in one batch; see :class:`~stickslip.core.results.BatchResult`."""
     from .results import BatchResult
 
     import numba
@@ -524,7 +524,7 @@ def _check_budget(rpm, wob, settings, record, sample_interval, workers, params):
 
 def simulate(rpm, wob, *, control=None, params: Parameters | None = None, init="rest",
              settings: SimSettings | None = None, record=True, sample_interval=0.01):
-    """One run at ``rpm`` [RPM] and ``wob`` [kN]; returns a :class:`SimulationResult`."""
+    """One run at ``rpm`` [RPM] and ``wob`` [kN]; returns a :class:`~stickslip.core.results.SimulationResult`."""
     for name, x in (("rpm", rpm), ("wob", wob)):
         if np.ndim(x) != 0:
             raise v.InputError(f"{name} must be a single number for simulate(); use simulate_batch")

@@ -61,7 +61,7 @@ class DrillString:
 class Parameters:
     """The string and the bit-rock law. ``Parameters()`` is the study's calibration.
 
-    ``string`` is the lumped :class:`DrillString` or a :class:`GeometryString`; the latter
+    ``string`` is the lumped :class:`DrillString` or a :class:`~stickslip.models.strings.GeometryString`; the latter
     simulates on the N-node chain engine; calibration and ``reproduce`` still need the
     lumped one (:meth:`require_lumped`).
     """

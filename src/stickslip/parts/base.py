@@ -7,7 +7,7 @@ stepper. Each lives in one module and declares, in one class:
 * its parameters (:class:`Param`: name, unit, allowed range, default), validated at the
   boundary by :meth:`Part.check`;
 * its states (``n_states``), the signals it reads (``inputs``) and the ones it produces
-  (``outputs``), by name: the loop is wired by these names (:mod:`stickslip.engine.system`);
+  (``outputs``), by name: the loop is wired by these names (``stickslip.engine.system``);
 * a **record**: a ``typing.NamedTuple`` class holding the part's numbers for one case (the
   engine builds one row per case) and, as methods, its compiled code. The engine calls
   those methods through the interface functions of its role (``torque``, ``rates``, ...,
@@ -238,6 +238,7 @@ def positive(name, unit, default, description=""):
 
 
 def nonnegative(name, unit, default, description=""):
+    """A :class:`Param` allowed from 0 up."""
     return Param(name, unit, default, description, low=0.0)
 
 
@@ -301,7 +302,7 @@ class Part:
     ``top``, ``estimator``, ``stepper``); ``name``: its registry key (a config's or the
     CLI's choice); ``params``: its :class:`Param` declarations (a dataclass part has one
     field per declared parameter, checked by :meth:`check` with ``label_prefix``);
-    ``inputs``/``outputs``: the signals it reads and produces (:mod:`stickslip.engine.system`);
+    ``inputs``/``outputs``: the signals it reads and produces (``stickslip.engine.system``);
     ``Record``: its compiled record class."""
 
     role: ClassVar[str] = ""

@@ -240,7 +240,7 @@ def _edges(x):
 
 
 def plot_modes(result, path=None, title=None):
-    """Mode shapes (node angle, largest |value| = 1) against depth [m], frequencies in the
+    """Mode shapes (node angle, largest ``|value|`` = 1) against depth [m], frequencies in the
     legend. The lumped string (no depth) is drawn against the node index."""
     depth = result.chain.depth
     lumped = not np.all(np.isfinite(depth))

@@ -5,7 +5,7 @@ the same grid and string through :func:`stickslip.sweeps.maps.run_map`: a tuned 
 (s1..s4, pi-tuned) is tuned per point (the tuned map), a field controller runs as its rule
 sets it, a strategy with given gains at those, ``imposed`` holds the top-drive speed. It returns a :class:`CompareResult`: the maps, and per strategy a
 scoreboard computed from its map's own arrays (:func:`scoreboard`). Names come from
-:data:`stickslip.control.controllers.STRATEGIES` (and ``imposed``); nothing here lists them.
+``stickslip.control.controllers.STRATEGIES`` (and ``imposed``); nothing here lists them.
 Interface units: RPM, kN, kN·m.
 """
 from __future__ import annotations
@@ -81,7 +81,7 @@ def _map_options(name: str, bounds, wob_limit_mode, gains=None) -> dict:
 
 def scoreboard(m: MapResult) -> dict:
     """One strategy's scoreboard from its map's arrays (docs/choices.md, "compare"):
-    stable fraction (:meth:`MapResult.stable_fraction`: diverged, infeasible and stalled
+    stable fraction (:meth:`~stickslip.sweeps.maps.MapResult.stable_fraction`: diverged, infeasible and stalled
     points are not stable) and stalled fraction (the bit stopped: its SSS is small, never
     good); the largest and the mean SSS over the points whose bit turns (not stalled), the
     mean of the points' mean weight-on-bit [kN], the largest peak top-drive torque [kN·m],

@@ -133,7 +133,7 @@ class RobustCost(CostFunction):
 
 
 def draw_models(params, uncertainty, samples, seed=0, sampling="mc") -> list:
-    """The ``samples`` models of a robust study (:func:`uncertainty.sample_parameters`)."""
+    """The ``samples`` models of a robust study (:func:`~stickslip.models.uncertainty.sample_parameters`)."""
     from ..models.uncertainty import Uncertainty, sample_parameters
     if not isinstance(uncertainty, Uncertainty):
         raise v.InputError("samples need an uncertainty (the config's [uncertainty] table), "

@@ -3,7 +3,7 @@
 
 The estimator is SALib's, not ours: Saltelli's cross-sampled design on the unit cube
 (``SALib.sample.sobol.sample``, a scrambled Sobol' sequence of dimension 2d, seeded) is mapped
-column by column through each parameter's inverse CDF (:meth:`Distribution.ppf`), the
+column by column through each parameter's inverse CDF (:meth:`~stickslip.models.uncertainty.Distribution.ppf`), the
 ``N (d + 2)`` models are run at every operating point in ONE batch
 (:func:`stickslip.sweeps.ensembles.prepare_samples` / :func:`~stickslip.sweeps.ensembles.run_samples`), and
 ``SALib.analyze.sobol.analyze`` gives the first-order and total indices S1, ST with their

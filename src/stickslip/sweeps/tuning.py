@@ -332,7 +332,7 @@ class CostFunction:
 # --- starts --------------------------------------------------------------------------------
 
 def initial_guess(strategy: Strategy) -> dict:
-    """The strategy's declared guess (:attr:`stickslip.control.controllers.Param.initial`): the
+    """The strategy's declared guess (``Param.initial``): the
     study's (kP, kD) = (1e4, 100), S4's torque gains kP1, kD1 the same, every other gain 0."""
     return strategy.initial_guess()
 
@@ -563,7 +563,7 @@ def tune(strategy, rpm, wob, *, params: Parameters | None = None,
 
     ``starts``: starting points in all, the initial guess and ``starts - 1`` seeded others;
     ``x0``: the initial guess {gain: value} (default: the study's, :func:`initial_guess`;
-    clipped into ``bounds``); ``options``: see :data:`DEFAULT_OPTIONS`;
+    clipped into ``bounds``); ``options``: see ``DEFAULT_OPTIONS``;
     ``bounds``: ``{gain: (lo, hi)}`` replacing the study's bounds of those gains (units as
     the gains'; :func:`stickslip.control.controllers.check_bounds`); ``wob_limit_mode``:
     ``"saturate"`` (default) or ``"constrain"`` (docs/model.md §7).

@@ -58,7 +58,7 @@ class BitLaw(Part):
     label_prefix: ClassVar[str] = "bit_rock."
     inputs: ClassVar[tuple] = ("bit_speed", "wob")
     outputs: ClassVar[tuple] = ("bit_torque",)
-    #: the bit speed [rad/s] where |slope| is largest (the step-size bound reads it there)
+    #: the bit speed [rad/s] where ``|slope|`` is largest (the step-size bound reads it there)
     steepest_speed: ClassVar[float] = 0.0
 
     def __post_init__(self):
@@ -91,11 +91,11 @@ class BitLaw(Part):
         return self._eval(2, w, wob) * 1e3
 
     def max_abs_slope(self, wob) -> float:
-        """|slope| at :attr:`steepest_speed` (its largest: the step-size bound)."""
+        """``|slope|`` at :attr:`steepest_speed` (its largest: the step-size bound)."""
         return np.abs(self.slope(self.steepest_speed, wob))
 
     def max_abs_torque(self, wob) -> float:
-        """An upper bound of |torque| over all bit speeds (inf when the law has none)."""
+        """An upper bound of ``|torque|`` over all bit speeds (inf when the law has none)."""
         return math.inf
 
     def to_dict(self) -> dict:
