@@ -25,6 +25,7 @@ from . import (
     selfcheck,
     sensitivity,
     simulate,
+    torque_drag,
     tune,
     warmup,
 )
@@ -47,7 +48,7 @@ _Parser = Parser  # the name of the flat module's one-line parser
 
 #: the subcommands in the order ``stickslip --help`` lists them
 COMMANDS = (simulate, map, tune, compare, sensitivity, selfcheck, reproduce, analyze,
-            calibrate, modes, reflection, explore, warmup)
+            calibrate, modes, reflection, torque_drag, explore, warmup)
 
 __all__ = ["UNITS", "apply_bit_speed", "axis_arg", "build_parser", "check_outputs",
            "control_from_args", "load_params", "main", "parse_bounds", "parse_gains",

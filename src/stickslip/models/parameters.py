@@ -108,6 +108,12 @@ class Parameters:
     def from_dict(cls, data: dict, source: str = "config") -> "Parameters":
         if not isinstance(data, dict):
             raise ConfigError(f"{source}: expected a table with [string] and [bit_rock]")
+        well = [k for k in ("well", "contact") if k in data]
+        if well:
+            raise ConfigError(f"{source}: [{well[0]}] describes a deviated well, which "
+                              "`stickslip torque-drag` reads; the simulation commands model "
+                              "the string without contact along the hole: remove [well] and "
+                              "[contact] for them")
         unknown = set(data) - {"string", "bit_rock", "tuning", "uncertainty"}
         if unknown:
             raise ConfigError(f"{source}: unknown section [{sorted(unknown, key=str)[0]}]; "

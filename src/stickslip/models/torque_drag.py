@@ -1,0 +1,159 @@
+"""Torque and drag: the soft-string model of a string in a well (docs/model.md §17.2).
+
+Johancsik, Friesen & Dawson, "Torque and drag in directional wells: prediction and
+measurement", SPE 11380 (1984); Aadnøy & Andersen (2001). The string is a cable along the
+well's path (no bending stiffness), loaded by its buoyed weight per length
+``w = g A ρ_e (1 − ρ_mud/ρ)`` (A the steel area, ρ_e the density with tool joints), the
+wall's normal force and Coulomb friction. With ``t`` the unit tangent (down the hole) and
+``T`` the tension, equilibrium of an element gives, per unit length::
+
+    N = | T dt/ds + w (ĝ − (ĝ·t) t) |                  (ĝ: vertically down)
+    dT/ds = −(w cos θ + s_a μ N)                      (s_a: +1 pulling out, −1 running in,
+                                                        0 rotating)
+    dM/ds = −μ N r_o                                   (rotating; r_o the pipe's outer radius)
+
+integrated from the bit up (T = −WOB, M = the bit torque on bottom; 0 and 0 off bottom) over
+elements of at most ELEMENT_LENGTH, split at the survey's stations and the sections'
+joints, by Heun's method (second order). ``μ`` is the contact's dynamic friction. The
+hook load is the tension at the surface [kN], the surface torque the torque there [kN·m].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import validation as v
+from .well import GRAVITY, Well
+
+#: the longest element of the integration [m]
+ELEMENT_LENGTH = 1.0
+#: the operations and the sign of their axial friction
+OPERATIONS = {"tripping_out": 1.0, "tripping_in": -1.0, "rotating_off_bottom": 0.0,
+              "rotating_on_bottom": 0.0}
+
+
+@dataclass(frozen=True)
+class Profile:
+    """One operation along measured depth (top to bit): ``md`` [m], tension [N], torque
+    [N·m], normal force per length [N/m] (at the elements' midpoints: ``normal``)."""
+
+    md: np.ndarray
+    tension: np.ndarray
+    torque: np.ndarray
+    normal: np.ndarray
+
+    @property
+    def hook_load_kn(self) -> float:
+        """The tension at the surface [kN]."""
+        return float(self.tension[0]) / 1e3
+
+    @property
+    def surface_torque_knm(self) -> float:
+        """The torque at the surface [kN·m]."""
+        return float(self.torque[0]) / 1e3
+
+
+@dataclass(frozen=True)
+class TorqueDragResult:
+    """Each operation's :class:`Profile`, at ``wob`` [kN] and bit torque ``tob`` [N·m]."""
+
+    profiles: dict
+    wob: float
+    tob: float
+
+    def to_json_dict(self) -> dict:
+        """The ``stickslip torque-drag --json`` object (kN, kN·m, kN/m)."""
+        p = self.profiles
+        on = p["rotating_on_bottom"]
+        out = {k: {"surface_torque_knm": p[k].surface_torque_knm,
+                   "hook_load_kn": p[k].hook_load_kn}
+               for k in ("rotating_off_bottom", "rotating_on_bottom")}
+        out.update({k: {"hook_load_kn": p[k].hook_load_kn}
+                    for k in ("tripping_in", "tripping_out")})
+        out["wob_kn"], out["bit_torque_knm"] = self.wob, self.tob / 1e3
+        out["profiles"] = {"operation": "rotating_on_bottom", "md_m": on.md.tolist(),
+                           "tension_kn": (on.tension / 1e3).tolist(),
+                           "torque_knm": (on.torque / 1e3).tolist(),
+                           "normal_force_kn_per_m": (np.r_[on.normal, on.normal[-1]]
+                                                     / 1e3).tolist()}
+        return out
+
+    def plot(self, path=None):
+        """Tension, torque and normal force against measured depth for every operation;
+        the figure (matplotlib), also written to ``path`` if given."""
+        from ..plotting.wells import plot_torque_drag
+        return plot_torque_drag(self, path=path)
+
+
+def string_along(sections, length_limit: float):
+    """``(joints, r_o, w_dry, rho)``: the sections' joints [m] from the top and, per
+    section, the outer radius [m], the weight per length in air [N/m] (with its tool
+    joints) and the steel's density [kg/m³]."""
+    joints = np.r_[0.0, np.cumsum([s.length for s in sections])]
+    if joints[-1] > length_limit * (1 + 1e-12):
+        raise v.InputError(f"the string ({joints[-1]:g} m) is longer than the well's survey "
+                           f"({length_limit:g} m): extend the survey to the bit's depth")
+    area = np.array([np.pi / 4 * (s.od ** 2 - s.id ** 2) for s in sections])
+    rho_e = np.array([s.effective_density for s in sections])
+    return (joints, np.array([s.od / 2 for s in sections]), GRAVITY * area * rho_e,
+            np.array([s.density for s in sections]))
+
+
+def torque_drag(string, well: Well, wob: float = 0.0, tob: float = 0.0) -> TorqueDragResult:
+    """The four operations of ``string`` (a GeometryString) in ``well``: on bottom at
+    ``wob`` [kN] with the bit taking the torque ``tob`` [N·m] from the string."""
+    wob = v.positive("wob", wob, unit="kN", allow_zero=True)
+    tob = v.number("tob", tob, unit="N·m")
+    joints, r_o, w_dry, rho = string_along(string.sections, well.survey.length)
+    md = _nodes(joints, well.survey.md)
+    sec = np.clip(np.searchsorted(joints, 0.5 * (md[:-1] + md[1:])) - 1, 0, len(r_o) - 1)
+    w = w_dry[sec] * (1.0 - well.mud_density / rho[sec])
+    t = well.survey.directions(md)
+    mu = well.contact.friction_dynamic
+    profiles = {}
+    for op, sa in OPERATIONS.items():
+        bottom = op == "rotating_on_bottom"
+        T, M, N = _integrate(md, t, w, r_o[sec], mu, sa, -wob * 1e3 if bottom else 0.0,
+                             tob if bottom else 0.0, rotating=op.startswith("rotating"))
+        profiles[op] = Profile(md, T, M, N)
+    return TorqueDragResult(profiles, wob, tob)
+
+
+def _nodes(joints, stations):
+    """The integration's nodes: every joint and every station above the bit, and at most
+    ELEMENT_LENGTH apart."""
+    L = joints[-1]
+    fixed = np.unique(np.r_[joints, stations[stations < L]])
+    out = [fixed[:1]]
+    for a, b in zip(fixed[:-1], fixed[1:]):
+        k = max(1, int(np.ceil((b - a) / ELEMENT_LENGTH - 1e-9)))
+        out.append(np.linspace(a, b, k + 1)[1:])
+    return np.concatenate(out)
+
+
+def _normal(T, ta, tb, ds, w):
+    """The normal force per length [N/m] on an element from tangent ``ta`` to ``tb``."""
+    tm = ta + tb
+    tm = tm / np.linalg.norm(tm)
+    g_perp = np.array([0.0, 0.0, 1.0]) - tm[2] * tm
+    return float(np.linalg.norm(T * (tb - ta) / ds + w * g_perp))
+
+
+def _integrate(md, t, w, r_o, mu, sa, t_bit, m_bit, rotating):
+    """Tension, torque at the nodes and the normal force per element, from the bit up."""
+    n = md.size
+    T = np.empty(n)
+    M = np.empty(n)
+    N = np.empty(n - 1)
+    T[-1], M[-1] = t_bit, m_bit
+    for i in range(n - 2, -1, -1):
+        ds = md[i + 1] - md[i]
+        cos_m = 0.5 * (t[i, 2] + t[i + 1, 2]) / np.linalg.norm(0.5 * (t[i] + t[i + 1]))
+        nb = _normal(T[i + 1], t[i], t[i + 1], ds, w[i])
+        ta = T[i + 1] + ds * (w[i] * cos_m + sa * mu * nb)   # Heun: predictor, then average
+        nm = 0.5 * (nb + _normal(ta, t[i], t[i + 1], ds, w[i]))
+        N[i] = nm
+        T[i] = T[i + 1] + ds * (w[i] * cos_m + sa * mu * nm)
+        M[i] = M[i + 1] + (ds * mu * nm * r_o[i] if rotating else 0.0)
+    return T, M, N
