@@ -110,3 +110,19 @@ def test_a_long_strings_map_checkpoints_chunks_of_bounded_time():
     assert maps._chunk_size(Req, 2, None, (1e-3, 2)) == 500
     assert maps._chunk_size(Req, 2, None, (0.1, 2)) == 300
     assert maps._chunk_size(Req, 2, object(), (25.0, 2)) is None
+
+
+def test_the_observer_on_a_string_too_long_for_its_dense_design_is_refused_at_once(
+        tmp_path, monkeypatch):
+    """A 5000-element string's observed run spent minutes in dense matrix products (not
+    interruptible) before its design; it is refused by name before building anything."""
+    from stickslip.control import observer
+    from stickslip.core.simulation import simulate
+    from stickslip.validation import ControllerError
+
+    def refuse(chain):
+        raise AssertionError("the dense model of a string beyond the bound")
+    monkeypatch.setattr(observer, "string_model", refuse)
+    p = _string(tmp_path, 1.0, length=4800.0)
+    with pytest.raises(ControllerError, match="at most 400 elements, this string has 5000"):
+        simulate(60, 245, params=p, control=get_strategy("s3-observed").law(S3))

@@ -4,8 +4,6 @@ from __future__ import annotations
 from .. import validation as v
 from . import common as c
 
-RPM = 3.141592653589793 / 30.0
-
 
 def add(sub):
     o = sub.add_parser("torque-drag", help="hook load and surface torque in a deviated well "
@@ -38,6 +36,7 @@ def run(a) -> int:
     from pathlib import Path
 
     from ..models.parameters import Parameters, read_config
+    from ..models.systems import RPM
     from ..models.strings import GeometryString
     from ..models.torque_drag import torque_drag
     from ..models.well import Well

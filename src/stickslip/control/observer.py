@@ -218,6 +218,12 @@ def engine_observer(chain, method=None, **options) -> Observer:
     kept (the same model gives the same observer): a tuner's batches on a 100-element
     string would otherwise solve its Riccati equation (a second) at every batch."""
     method = engine_method(chain) if method is None else method
+    if chain.elements > MAX_OBSERVER_ELEMENTS:
+        raise v.ControllerError(
+            f"the bit-speed observer is designed on the string's dense linear model (its "
+            f"Riccati equation costs ~n³: 2.3 s at 100 elements, 101 s at 400); at most "
+            f"{MAX_OBSERVER_ELEMENTS} elements, this string has {chain.elements}: use a "
+            "larger max_element_length")
     model = string_model(chain)   # milliseconds; the design is what costs
     key = (method, repr(sorted(options.items())), model.A.tobytes(), model.B.tobytes(),
            model.C.tobytes())
@@ -229,6 +235,10 @@ def engine_observer(chain, method=None, **options) -> Observer:
 
 
 _DESIGNS: dict = {}
+#: the longest string the observer is designed for (measured on 2 cores: the design took
+#: 2.3 s at 100 elements, 18 s at 200, 101 s at 400; the dense model of 5000 elements
+#: would need minutes of uninterruptible matrix products before the design starts)
+MAX_OBSERVER_ELEMENTS = 400
 
 
 def _engine_observer(chain, method, **options) -> Observer:
