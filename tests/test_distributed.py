@@ -4,11 +4,13 @@ finishes, results bit-identical to the local run; a worker killed mid-run loses 
 and counts nothing twice; the map's checkpoint resumes on the cluster to the same file;
 the CLI's --cluster / --scheduler."""
 import os
+import re
 import signal
 import socket
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+
 import pytest
 
 distributed = pytest.importorskip("distributed")
@@ -273,8 +275,9 @@ def test_cli_map_on_a_local_cluster_equals_threads(capsys):
     assert cli.main(argv + ["--workers", "2"]) == 0
     local = json.loads(capsys.readouterr().out)
     assert cli.main(argv + ["--cluster", "local:2"]) == 0
-    dist = json.loads(capsys.readouterr().out)
-    assert dist == local
+    got = capsys.readouterr()
+    assert json.loads(got.out) == local
+    assert re.search(r"^dask dashboard: http://127\.0\.0\.1:\d+/status$", got.err, re.M)
 
 
 def test_cli_map_on_a_running_scheduler_equals_threads(client, capsys, tmp_path):
@@ -284,7 +287,10 @@ def test_cli_map_on_a_running_scheduler_equals_threads(client, capsys, tmp_path)
     assert cli.main(argv + ["--workers", "2"]) == 0
     local = json.loads(capsys.readouterr().out)
     assert cli.main(argv + ["--scheduler", client.scheduler.address]) == 0
-    assert json.loads(capsys.readouterr().out) == local
+    got = capsys.readouterr()
+    assert json.loads(got.out) == local
+    # the dashboard's address, where the workers can be watched, on stderr
+    assert f"dask dashboard: {client.dashboard_link}\n" in got.err
     assert len(client.scheduler_info()["workers"]) == 2  # the cluster is left running
 
 
@@ -351,4 +357,7 @@ def test_cli_sampled_sweeps_on_a_running_scheduler_equal_threads(argv, client, c
     assert cli.main(argv + ["--workers", "2"]) == 0
     local = json.loads(capsys.readouterr().out)
     assert cli.main(argv + ["--scheduler", client.scheduler.address]) == 0
-    assert json.loads(capsys.readouterr().out) == local
+    got = capsys.readouterr()
+    assert json.loads(got.out) == local
+    # the dashboard's address, where the workers can be watched, on stderr
+    assert f"dask dashboard: {client.dashboard_link}\n" in got.err

@@ -76,8 +76,10 @@ class ProgressBar:
         elapsed = now - self._t0
         new = self.count - self._start_count
         eta = ""
+        if 0 < new and elapsed > 0:   # the rate of this run (a resumed one's saved work aside)
+            eta = f", {new / elapsed:.3g} {self.unit}/s"
         if 0 < new and self.count < self.total:
-            eta = f", ~{elapsed / new * (self.total - self.count):.0f} s left"
+            eta += f", ~{elapsed / new * (self.total - self.count):.0f} s left"
         label = f"{self.label} " if self.label else ""
         self.stream.write(f"\r{label}[{bar}] {self.count}/{self.total} {self.unit}, "
                           f"{elapsed:.0f} s{eta}  ")

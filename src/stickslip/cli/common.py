@@ -187,6 +187,9 @@ def sweep_executor(a):
     unreachable scheduler or no dask.distributed: an InputError (one line, exit 2)."""
     from ..core.cluster import start
     with start(getattr(a, "scheduler", None), getattr(a, "cluster", None)) as client:
+        if client is not None:   # where to watch the workers (stderr: stdout is the result)
+            sys.stderr.write(f"dask dashboard: {client.dashboard_link}\n")
+            sys.stderr.flush()
         yield client
 
 
