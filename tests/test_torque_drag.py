@@ -17,6 +17,7 @@ their closed forms (1 m elements, second-order steps).
 """
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -250,3 +251,16 @@ def test_a_simulation_of_a_deviated_well_is_refused_not_run_without_its_contact(
     cfg.write_text(CONFIG.format(survey=f"survey = {ROWS}"))
     with pytest.raises(ConfigError, match=r"\[well\] describes a deviated well"):
         Parameters.from_toml(cfg)
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda p: p.mkdir(), "is a directory|not a regular file|folder"),
+    (lambda p: os.mkfifo(p), "FIFO|not a regular file"),
+    (lambda p: p.write_bytes(b"\x00" * 100), "not a CSV table|3 columns|every value"),
+    (lambda p: p.write_text("md,inc,azi\n0,0,0\n100,abc,0\n"), "every value must be a number"),
+])
+def test_a_bad_survey_file_is_refused_in_one_line(tmp_path, make, match):
+    f = tmp_path / "survey.csv"
+    make(f)
+    with pytest.raises(InputError, match=match):
+        Survey.from_csv(f)

@@ -28,8 +28,9 @@ from ..validation import ConfigError
 
 #: gravity [m/s²]
 GRAVITY = 9.80665
-#: a survey's stations at most (a file's rows)
+#: a survey's stations at most (a file's rows), and its file's size
 MAX_STATIONS = 100_000
+SURVEY_MAX_BYTES = 16 << 20
 
 
 @dataclass(frozen=True)
@@ -69,11 +70,19 @@ class Survey:
     @classmethod
     def from_csv(cls, path, name="survey_file") -> "Survey":
         """From a CSV file: a header row, then md [m], inclination [deg], azimuth [deg]."""
+        import io
+
         import pandas as pd
-        try:
-            table = pd.read_csv(path, nrows=MAX_STATIONS + 1)
+
+        from ..files import NotReadable, read_regular
+        try:   # a regular file of bounded size: a FIFO or /dev/zero would never end
+            data = read_regular(path, SURVEY_MAX_BYTES)
         except FileNotFoundError:
             raise v.InputError(f"{name}: file not found: {path}") from None
+        except NotReadable as e:
+            raise v.InputError(f"{name}: {path} {e}") from None
+        try:
+            table = pd.read_csv(io.BytesIO(data))
         except (OSError, ValueError, UnicodeDecodeError) as e:
             raise v.InputError(f"{name}: {path} is not a CSV table ({v.one_line(e)})") from None
         if table.shape[1] != 3:
