@@ -140,6 +140,8 @@ def test_the_string_is_laid_from_the_top_and_a_longer_string_is_refused():
                                    Section(length=200.0, od=0.1651, id=0.0714)),
                          top_drive_inertia=2900.0)
     r = torque_drag(two, w)
+    with pytest.raises(InputError, match="integrates at most 100000 m"):
+        torque_drag(_string(2e5), _well([[0, 0, 0], [3e5, 0, 0]]))
     w2 = GRAVITY * math.pi / 4 * (0.1651 ** 2 - 0.0714 ** 2) * RHO * (1 - MUD / RHO)
     assert _hooks(r)["rotating_off_bottom"] == pytest.approx(600 * W + 200 * w2, rel=1e-12)
 

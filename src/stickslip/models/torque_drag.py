@@ -26,8 +26,10 @@ import numpy as np
 from .. import validation as v
 from .well import GRAVITY, Well
 
-#: the longest element of the integration [m]
+#: the longest element of the integration [m], and the most elements (100 km of string;
+#: the deepest wells drilled are ~12 km)
 ELEMENT_LENGTH = 1.0
+MAX_NODES = 100_000
 #: the operations and the sign of their axial friction
 OPERATIONS = {"tripping_out": 1.0, "tripping_in": -1.0, "rotating_off_bottom": 0.0,
               "rotating_on_bottom": 0.0}
@@ -124,6 +126,9 @@ def _nodes(joints, stations):
     """The integration's nodes: every joint and every station above the bit, and at most
     ELEMENT_LENGTH apart."""
     L = joints[-1]
+    if L / ELEMENT_LENGTH > MAX_NODES:
+        raise v.InputError(f"the string is {L:g} m long; torque and drag integrates at most "
+                           f"{MAX_NODES * ELEMENT_LENGTH:g} m (in {ELEMENT_LENGTH:g} m elements)")
     fixed = np.unique(np.r_[joints, stations[stations < L]])
     out = [fixed[:1]]
     for a, b in zip(fixed[:-1], fixed[1:]):

@@ -425,8 +425,9 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
 
     Returns a :class:`MapResult` (a :class:`~stickslip.sweeps.probabilistic.ProbMapResult` with
     ``samples``).
-    Raises :class:`~stickslip.validation.InputError` on bad input, :class:`~stickslip.validation.CheckpointError` for a corrupt or
-    foreign checkpoint and :class:`MapInterrupted` (a KeyboardInterrupt) on Ctrl-C.
+    Raises :class:`~stickslip.validation.InputError` on bad input,
+    :class:`~stickslip.validation.CheckpointError` for a corrupt or foreign checkpoint and
+    :class:`MapInterrupted` (a KeyboardInterrupt) on Ctrl-C.
     """
     from ..files import check_writable
 
