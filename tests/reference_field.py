@@ -262,3 +262,84 @@ def solve_chain(cm, loop: FieldLoop, rpm, wob, *, duration, rtol=1e-9, atol=1e-9
     lo = ref._refined(t, w, np.argmin(w), -1)
     hi = ref._refined(t, w, np.argmax(w), +1)
     return (hi - lo) / (2.0 * w_ref), r
+
+
+# --- the observer's PD law on the N-node chain ----------------------------------------------------
+
+def chain_observer_matrices(cm):
+    """(A, B, C) of the chain's observer model, rebuilt from its numbers: x = (twists θ_e −
+    θ_{e+1} (N), node speeds (N+1), bit torque), y = (θ_0', T_pipe)."""
+    n1 = cm.inertia.size
+    ne = n1 - 1
+    d = np.zeros((ne, n1))
+    d[np.arange(ne), np.arange(ne)] = 1.0
+    d[np.arange(ne), np.arange(1, n1)] = -1.0
+    minv = np.diag(1.0 / cm.inertia)
+    m = 2 * n1
+    a = np.zeros((m, m))
+    a[:ne, ne:ne + n1] = d
+    a[ne:ne + n1, :ne] = -minv @ d.T @ np.diag(cm.stiffness)
+    a[ne:ne + n1, ne:ne + n1] = -minv @ (d.T @ np.diag(cm.damping) @ d + np.diag(cm.absolute))
+    a[m - 2, m - 1] = 1.0 / cm.inertia[-1]
+    b = np.zeros(m)
+    b[ne] = 1.0 / cm.inertia[0]
+    c = np.zeros((2, m))
+    c[0, ne] = 1.0
+    c[1, 0], c[1, ne], c[1, ne + 1] = cm.stiffness[0], cm.damping[0], -cm.damping[0]
+    return a, b, c
+
+
+def chain_observed_rhs(cm, control, gain, w_ref, wob_ref):
+    """du/dt of the chain with the general PD law (a ControlLaw's kP1, kP2, kD1, kD2 and its
+    weight-on-bit feedback) on an observer's estimates of the bit's angle and speed;
+    u = (θ (N+1), θ' (N+1), x̂ (2N+2)), absolute coordinates; ``gain`` the observer's L
+    in these coordinates."""
+    n1 = cm.inertia.size
+    inv = 1.0 / cm.inertia
+    a, b, c = chain_observer_matrices(cm)
+    g = control
+
+    def f(t, u):
+        th, om, xh = u[:n1], u[n1:2 * n1], u[2 * n1:]
+        te = cm.stiffness * (th[:-1] - th[1:]) + cm.damping * (om[:-1] - om[1:])
+        thb_hat, wb_hat = th[0] - xh[:n1 - 1].sum(), xh[2 * n1 - 2]
+        ttop = (g.kP1 * (w_ref * t - th[0]) + g.kP2 * (w_ref * t - thb_hat)
+                + g.kD1 * (w_ref - om[0]) + g.kD2 * (w_ref - wb_hat))
+        wob = wob_ref
+        if g.wob_source != "none":
+            src = om[0] if g.wob_source == "top" else wb_hat
+            wob = min(max(wob_ref + g.kW * (src - w_ref), (1 - g.wob_limit) * wob_ref),
+                      (1 + g.wob_limit) * wob_ref)
+        net = -cm.absolute * om
+        net[:-1] -= te
+        net[1:] += te
+        net[-1] += float(cm.law.torque(om[-1], wob))
+        net[0] += ttop
+        dx = a @ xh + b * ttop + gain @ (np.array([om[0], te[0]]) - c @ xh)
+        return np.concatenate([om, net * inv, dx])
+    return f
+
+
+def solve_chain_observed(cm, control, gain, rpm, wob, *, duration, rtol=1e-9, atol=1e-9):
+    """From rest (estimates too), Radau with the Jacobian's sparsity: the bit speed's SSS
+    over the second half and the solution."""
+    w_ref = rpm * RPM
+    n1 = cm.inertia.size
+    m = 4 * n1
+    pattern = chain_sparsity(n1, 0).toarray()
+    S = np.zeros((m, m), dtype=bool)
+    S[:2 * n1, :2 * n1] = pattern
+    S[:, 2 * n1:] |= True                       # the estimates (the observer's gain is dense)
+    S[2 * n1:, np.r_[0, 1, n1, n1 + 1]] = True  # the measurements and the motor torque
+    S[2 * n1 - 1, 2 * n1:] = True
+    S[n1, 2 * n1:] = True
+    r = solve_ivp(chain_observed_rhs(cm, control, gain, w_ref, wob), (0.0, duration),
+                  np.zeros(m), method="Radau", rtol=rtol, atol=atol, dense_output=True,
+                  jac_sparsity=sp.csr_matrix(S))
+    if not r.success:
+        raise RuntimeError(f"reference solve failed: {r.message}")
+    t = np.linspace(duration / 2.0, duration, int(duration / 2.0 / 2e-3) + 1)
+    w = r.sol(t)[2 * n1 - 1]
+    lo = ref._refined(t, w, np.argmin(w), -1)
+    hi = ref._refined(t, w, np.argmax(w), +1)
+    return (hi - lo) / (2.0 * w_ref), r

@@ -206,7 +206,8 @@ def test_observed_strategies_declare_the_gains_of_their_measured_twins():
         assert "bit_speed" not in a.law(a.initial_guess()).to_dict()
 
 
-def test_the_implicit_integrator_is_refused_for_the_observer():
+def test_the_implicit_integrator_is_refused_for_the_observer_on_the_lumped_string():
+    """(RODAS3 integrates a chain, observer or not: tests/test_observer_chain.py.)"""
     law = get_strategy("s3-observed").law(S3)
     with pytest.raises(InputError, match="integrator"):
         prepare(60.0, 245.0, control=law, settings=SimSettings(integrator="implicit"))

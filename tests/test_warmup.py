@@ -26,6 +26,11 @@ def test_the_default_set_is_both_strings_under_every_controller_and_all_adds_eve
     # a field controller on a chain: auto takes RODAS3; --all adds the --integrator choices
     assert {c.stepper for c in default if c.string == "chain" and c.top == "pi"} == \
         {"implicit"}
+    # the observer on a chain: RODAS3 with its states; RK4 with --all
+    assert {c.stepper for c in default if c.string == "chain" and c.top == "pd-observed"} \
+        == {"implicit"}
+    assert {c.stepper for c in W.compositions(every=True)
+            if c.string == "chain" and c.top == "pd-observed"} == {"implicit", "rk4"}
     assert {c.stepper for c in W.compositions(every=True)
             if c.string == "chain" and c.top == "pi"} == {"rk4", "imex", "implicit"}
     assert {c.stepper for c in default if c.string == "lumped" and c.top == "pi"} == \

@@ -55,8 +55,8 @@ def _tops_and_steppers(string: str, every: bool):
     an ``--integrator`` choice reaches too."""
     pairs = []
     for top in PD_TOPS:
-        if string == "lumped" or top == "pd-observed":
-            pairs.append((top, "rk4"))  # the lumped string and the observer run on RK4
+        if string == "lumped":
+            pairs.append((top, "rk4"))  # the lumped string runs on RK4
         else:
             pairs += [(top, s) for s in (CHAIN_STEPPERS if every else CHAIN_STEPPERS[:1])]
     field = FIELD_STEPPERS

@@ -2,7 +2,8 @@
 
 ``SimSettings.integrator``: ``"rk4"``, ``"implicit"`` (RODAS3, a string from geometry),
 ``"imex"`` (a field controller's stiff loop implicit) or ``"auto"``: RODAS3 for a chain of
-more than AUTO_MIN_NODES nodes without the observer, whatever drives its top (the lumped
+more than AUTO_MIN_NODES nodes, whatever drives its top and whether the controllers see the
+bit or an observer's estimate of it (the lumped
 string, 2 nodes, keeps RK4 and its frozen numbers); on the lumped string, IMEX for a field
 controller whose RK4 step is more than STEP_COST times shorter than IMEX's, else RK4.
 """
@@ -37,7 +38,6 @@ def prepare_group(control, params, w_ref, wob, init, settings, lazy):
 
 
 def _general_stepper(system, integrator):
-    observed = system.estimator.feedback_estimated
     chain = system.string.name == "chain"
     if integrator == "imex":
         from ..parts.controllers import field_controllers
@@ -45,14 +45,11 @@ def _general_stepper(system, integrator):
                            f"({', '.join(field_controllers())}); use 'auto', 'rk4' or "
                            "'implicit'")
     if integrator == "implicit":
-        if observed:
-            raise v.InputError("integrator: 'implicit' has no observer states; with bit_speed "
-                               "observed use 'rk4' (or 'auto')")
         if not chain:
             raise v.InputError("integrator: 'implicit' integrates a string from geometry (the "
                                "N-node chain); the lumped [string] runs on 'rk4' (or 'auto')")
         return Rodas3()
-    if integrator == "auto" and chain and not observed and system.nodes > AUTO_MIN_NODES:
+    if integrator == "auto" and chain and system.nodes > AUTO_MIN_NODES:
         return Rodas3()
     return RK4()
 

@@ -156,6 +156,9 @@ class Linear:
         r = self.rates(z, idx)[0][:, rows]
         first = np.abs(r).max(axis=1)
         sparse = cols.size > LU_ABOVE
+        # an observer on a chain: hundreds of unknowns and no frozen numbers to keep, LU
+        # (an SVD of the 5 km string's 420 x 420 Jacobian took 0.16 s, its LU 10 ms)
+        lu = self.system.estimator.feedback_estimated and self.system.nodes > 2
         for i in range(iterations):
             if i:
                 r = self.rates(z, idx)[0][:, rows]
@@ -164,7 +167,7 @@ class Linear:
                 z[:, cols] -= _sparse_newton_step(A, r)
             else:
                 A = self.jacobian(z, cols=cols, rows=rows)
-                z[:, cols] -= _newton_step(A, np.ascontiguousarray(r))
+                z[:, cols] -= _newton_step(A, np.ascontiguousarray(r), lu)
         res = np.abs(self.rates(z, idx)[0][:, rows]).max(axis=1)
         # a residual at rounding level passes too: the size of the terms that cancel in
         # the rates (a first guess that is the equilibrium already has no "first" to beat)
@@ -250,13 +253,14 @@ class Linear:
 LU_ABOVE = 500
 
 
-def _newton_step(A, r):
+def _newton_step(A, r, lu=False):
     """The least-squares step ``A^+ r`` per case: the pseudo-inverse's minimum-norm step
     keeps a loop without a steady rotation (a singular ``A``: no proportional action) from
     reaching a false one, and its product per case is the same in any batch (einsum's
     summation order would depend on it). Above LU_ABOVE unknowns, LU (the pseudo-inverse
-    where some case's ``A`` is exactly singular); the residual test after it decides."""
-    if A.shape[-1] > LU_ABOVE:
+    where some case's ``A`` is exactly singular), and wherever ``lu``; the residual test
+    after it decides."""
+    if lu or A.shape[-1] > LU_ABOVE:
         try:
             return np.linalg.solve(A, r[..., None])[..., 0]
         except np.linalg.LinAlgError:

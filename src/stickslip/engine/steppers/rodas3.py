@@ -34,6 +34,11 @@ row: two independent recurrences of N/2 the processor overlaps); ``E`` on rows a
 top-drive speed) enters by the Woodbury identity through ``A0^-1 e_0`` and ``A0^-1 e_bit``,
 cached with the factors. Under imposed speed node 0 is held (its row and column dropped).
 
+**An observer's states** (S3, S4 on the estimated bit speed) are solved beside the
+string's: the observer's model is the chain too (:mod:`.observer_block`, O(N)), and its
+couplings to the string are five rank-1 terms (the section "the bit-speed observer's
+states" below).
+
 **The cost quadrature**: ``∫ (w_ref − θ0')² dt`` over a step by the corrected trapezoid
 (fourth order). A step whose embedded error estimate exceeds ``LOCAL_TOL`` is redone in
 error-controlled substeps; one across a switch of the weight-on-bit clip in N_SUB.
@@ -46,14 +51,16 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 from numba import njit
 
-from ...parts.base import HOT, default, deref, interface
+from ...parts.base import HOT, Shared, default, deref, interface
 from ...parts.bitlaws import dtorque_dwob, slope, torque
 from ...parts.controllers import close, held, stateful, torque_limit
 from ...parts.strings import nodes
 from ...parts.controllers import command as top_command
+from ...parts.estimators import feedback_estimated
 from ...parts.wob import command, gain
 from ..loop import rhs, signals
 from . import N_SUB, StepperPart
+from . import observer_block as ob
 from .rk4 import copy, crosses_clip
 
 #: RODAS3's coefficients (module docstring); GAMMA its diagonal γ
@@ -110,9 +117,24 @@ class Work(NamedTuple):
     dd: np.ndarray
     sc: np.ndarray
     X: np.ndarray     # a controller's states' block for the step size (top_refresh)
+    O: np.ndarray     # (5, m) the observer's block: Z_0..Z_4 (obs_refresh)
+    OF: np.ndarray    # (observer_block.F_ROWS, n) its model's factors
+    K: np.ndarray     # its Woodbury matrices and the step's bit tangent (K_*)
 
 
 # --- A0: build, factor, solve ---------------------------------------------------------------
+
+@njit(**HOT)
+def chain_gains(lp):
+    """The top law's gains on the string's own coordinates (A0's): :func:`linear_gains`;
+    on an observer's estimates the bit terms act on the estimator's states (the feedback
+    angle is node 0's minus the estimated twists: kP2 joins kP1), :func:`obs_refresh`."""
+    sys = deref(lp)
+    kp1, kp2, kd1, kd2 = linear_gains(sys.top)
+    if feedback_estimated(sys.estimator):
+        return kp1 + kp2, 0.0, kd1, 0.0
+    return kp1, kp2, kd1, kd2
+
 
 @njit(**HOT)
 def first_row(lp):
@@ -143,7 +165,7 @@ def assemble(lp, n, g, wp):
         dg[e + 1] += a
         off[e] = -a
     if first_row(lp) == 0:
-        kp1, kp2, kd1, kd2 = linear_gains(sys.top)
+        kp1, kp2, kd1, kd2 = chain_gains(lp)
         dg[0] += g * kd1 + g * g * kp1
         return g * kd2 + g * g * kp2
     return 0.0
@@ -200,6 +222,8 @@ def refresh(lp, n, h, wp):
         a0_solve(n, i0, w.F, w.sc, q0)
     if stateful(deref(lp).top):
         top_refresh(lp, g, wp)
+    if feedback_estimated(deref(lp).estimator):
+        obs_refresh(lp, n, g, wp)
     w.sc[SC_KEY] = h
 
 
@@ -421,6 +445,151 @@ def top_woodbury(lp, n, z, g, ct, cb, dl, wp):
             i10 * ct + i11 * dl, i00 * e01, i10 * e01)
 
 
+# --- the bit-speed observer's states, solved with the string's -------------------------------
+#
+# On an observer's estimates (feedback_estimated) the stage matrix is S - sum_k u_k v_k^T: S
+# the string's stage operator (A0 with chain_gains) beside the observer model's
+# (observer_block), and five rank-1 couplings:
+#   0: the bit's tangent, u = g/I_bit e_wb, v = dT/dw e_wb + dT/dW kW e_src (per step);
+#   1: the law's bit terms on the estimates, u = g/I_0 e_w0, v = kP2 sum e_twist^ - kD2 e_wb^;
+#   2: the motor torque into the observer, u = g B, v = dT_top/dz;
+#   3, 4: the innovation, u = g L_j, v = dy_j/dz - C_j (y = top-drive speed, pipe torque).
+# Woodbury: U = x + Z (I - V^T Z)^-1 V^T x with x = S^-1 R and Z = S^-1 U, kept per step size
+# (Z_0, Z_1 on the string's rows, Z_2..Z_4 on the observer's) with rows 1..4 of V^T Z; row
+# 0 and the 5 x 5 inverse per step. Every v_k is sparse but the innovation's C rows: O(N).
+
+#: Work.K: V^T Z (5 x 5), (I - V^T Z)^-1, Gauss-Jordan's scratch, the step's bit tangent
+#: (dT/dw, dT/dW kW, the feedback source's column or -1)
+K_VZ, K_INV, K_GJ, K_SL, K_SIZE = 0, 25, 50, 100, 104
+NO_COR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@njit(**HOT)
+def obs_v(lp, n, j, x, K):
+    """v_j^T x (the section above) for a vector x of the loop's state."""
+    sys = deref(lp)
+    st = sys.stepper
+    xo = st.xo
+    if j == 0:
+        col = int(K[K_SL + 2])
+        return K[K_SL] * x[2 * n - 1] + (K[K_SL + 1] * x[col] if col >= 0 else 0.0)
+    if j <= 2:
+        kp1, kp2, kd1, kd2 = linear_gains(sys.top)
+        acc = -kd2 * x[xo + 2 * n - 2]
+        if kp2 != 0.0:
+            for e in range(n - 1):
+                acc += kp2 * x[xo + e]
+        if j == 2:
+            acc -= (kp1 + kp2) * x[0] + kd1 * x[n]
+        return acc
+    ch = sys.string
+    if j == 3:
+        acc = x[n]
+        row = st.od[ob.OD_C0]
+    else:
+        acc = ch.k[0] * (x[0] - x[1]) + ch.c[0] * (x[n] - x[n + 1])
+        row = st.od[ob.OD_C1]
+    for i in (0, n - 1, n):   # C's columns (observer_block.measured_columns)
+        acc -= row[i] * x[xo + i]
+    return acc
+
+
+@njit(**HOT)
+def obs_column(od, row, xo, n, g, F, z):
+    """Z = S^-1 (g times the observer's column ``row`` of od), on the observer's rows."""
+    for i in range(2 * n):
+        z[xo + i] = g * od[row, i]
+    ob.solve(n, g, F, z, xo)
+
+
+@njit(**HOT)
+def obs_refresh(lp, n, g, wp):
+    """Work.O and rows 1..4 of V^T Z for the stage factor g (A0's factors done)."""
+    sys = deref(lp)
+    w = deref(wp)
+    st = sys.stepper
+    O, K, F = w.O, w.K, w.OF
+    ob.factor(st.od, n, g, F)
+    for k in range(5):
+        for i in range(O.shape[1]):
+            O[k, i] = 0.0
+    O[0, 2 * n - 1] = g * sys.string.inv[n - 1]
+    O[1, n] = g * sys.string.inv[0]
+    kp1, kp2, _, _ = chain_gains(lp)
+    for k in range(2):
+        stage_solve(O[k], O[k], w.F, w.sc, NO_COR, g, n, 0, kp1, kp2, False)
+    obs_column(st.od, ob.OD_B, st.xo, n, g, F, O[2])
+    obs_column(st.od, ob.OD_L0, st.xo, n, g, F, O[3])
+    obs_column(st.od, ob.OD_L1, st.xo, n, g, F, O[4])
+    for j in range(1, 5):
+        for k in range(5):
+            K[K_VZ + 5 * j + k] = obs_v(lp, n, j, O[k], K)
+
+
+@njit(**HOT)
+def obs_woodbury(lp, n, g, sl, dtw, src, wp):
+    """The step's row 0 of V^T Z (the bit's tangent ``sl``, ``dtw`` at its start) and
+    (I - V^T Z)^-1; returns no correction for :func:`stage_solve` (its Woodbury is this)."""
+    w = deref(wp)
+    O, K = w.O, w.K
+    K[K_SL] = sl
+    K[K_SL + 1] = dtw
+    K[K_SL + 2] = n if src == 1 else (deref(lp).stepper.xo + 2 * n - 2 if src == 2 else -1)
+    for k in range(5):
+        K[K_VZ + k] = obs_v(lp, n, 0, O[k], K)
+    M = K[K_GJ:K_GJ + 50]
+    for i in range(5):
+        for j in range(5):
+            M[i * 10 + j] = (1.0 if i == j else 0.0) - K[K_VZ + 5 * i + j]
+            M[i * 10 + 5 + j] = 1.0 if i == j else 0.0
+    gauss_jordan(M, 5)
+    for i in range(5):
+        for j in range(5):
+            K[K_INV + 5 * i + j] = M[i * 10 + 5 + j]
+    return NO_COR
+
+
+@njit(**HOT)
+def obs_solve(lp, n, u, y, g, into, wp):
+    """A stage's solve with the observer's states (the section above); ``y += U`` if
+    ``into``."""
+    sys = deref(lp)
+    w = deref(wp)
+    O, K = w.O, w.K
+    xo = sys.stepper.xo
+    kp1, kp2, _, _ = chain_gains(lp)
+    stage_solve(u, y, w.F, w.sc, NO_COR, g, n, 0, kp1, kp2, False)
+    ob.solve(n, g, w.OF, u, xo)
+    t0, t1, t2 = obs_v(lp, n, 0, u, K), obs_v(lp, n, 1, u, K), obs_v(lp, n, 2, u, K)
+    t3, t4 = obs_v(lp, n, 3, u, K), obs_v(lp, n, 4, u, K)
+    c = K[K_GJ:K_GJ + 5]   # (scratch: the inverse is read from K_INV)
+    for k in range(5):
+        r = K_INV + 5 * k
+        c[k] = K[r] * t0 + K[r + 1] * t1 + K[r + 2] * t2 + K[r + 3] * t3 + K[r + 4] * t4
+    if c[1] != 0.0:   # (zero when the law has no bit terms, S3: Z_1's column is unused)
+        for i in range(2 * n):
+            u[i] += c[0] * O[0, i] + c[1] * O[1, i]
+    else:
+        for i in range(2 * n):
+            u[i] += c[0] * O[0, i]
+    for i in range(xo, xo + 2 * n):
+        u[i] += c[2] * O[2, i] + c[3] * O[3, i] + c[4] * O[4, i]
+    if into:
+        for i in range(u.size):
+            y[i] += u[i]
+
+
+@njit(**HOT)
+def obs_end_rates(lp, n, g, wp, fy):
+    """f(y) on the observer's rows from the stages (affine rows, as :func:`end_rates`)."""
+    w = deref(wp)
+    xo = deref(lp).stepper.xo
+    ig = 1.0 / g
+    u1, u2, u3, u4 = w.U[0], w.U[1], w.U[2], w.U[3]
+    for i in range(xo, xo + 2 * n):
+        fy[i] = (FU1 * u1[i] + FU2 * u2[i] + FU3 * u3[i] + u4[i]) * ig
+
+
 # --- the step's speed system and its stage solves ---------------------------------------------
 
 @njit(**HOT)
@@ -445,6 +614,8 @@ def woodbury(lp, n, z, h, wp):
     dl = -g * sl - (g * dtw if src == 2 else 0.0)
     cb = -g * dtw if (src == 1 and not held(sys.top)) else 0.0  # A[bit, 0]
     ct = w.sc[SC_CTOP]
+    if feedback_estimated(sys.estimator):
+        return obs_woodbury(lp, n, g, sl, dtw, src, wp)
     if stateful(sys.top):
         return top_woodbury(lp, n, z, g, ct, cb, dl, wp)
     q0, qb = w.F[F_Q0], w.F[F_QB]
@@ -518,6 +689,9 @@ def bit_rate(lp, n, z):
 def solve(lp, n, u, y, cor, g, i0, kp1, kp2, into, wp):
     """:func:`stage_solve`, with a controller's states eliminated around it."""
     w = deref(wp)
+    if feedback_estimated(deref(lp).estimator):
+        obs_solve(lp, n, u, y, g, into, wp)
+        return
     top = stateful(deref(lp).top)
     if top:
         top_pre(lp, n, g, u, wp)
@@ -537,7 +711,7 @@ def rodas3(lp, n, z, d, h, y, wp):
     u1, u2, u3, u4 = w.U[0], w.U[1], w.U[2], w.U[3]
     cor = woodbury(lp, n, z, h, wp)
     i0 = first_row(lp)
-    kp1, kp2, _, _ = linear_gains(sys.top)
+    kp1, kp2, _, _ = chain_gains(lp)
     ih = 1.0 / h
     for i in range(m):
         u1[i] = g * d[i]
@@ -609,7 +783,9 @@ def cost(lp, n, z, d, y, fy, h):
 @njit(**HOT)
 def error_estimate(lp, n, u4):
     """RODAS3's embedded estimate (the stage U_4) in units of LOCAL_TOL: max over the
-    nodes of |U_4,w| / w_ref and |U_4,φ| wn / w_ref (the settle norm's scaling)."""
+    nodes of |U_4,w| / w_ref and |U_4,φ| wn / w_ref (the settle norm's scaling); an
+    observer's estimates alike (its twists as angles; its speeds and its bit torque, in
+    rad/s in the engine's scaling, as speeds)."""
     sys = deref(lp)
     mp = 0.0
     mw = 0.0
@@ -620,6 +796,14 @@ def error_estimate(lp, n, u4):
             mp = a
         if b > mw:
             mw = b
+    if feedback_estimated(sys.estimator):
+        xo = sys.stepper.xo
+        for i in range(2 * n):
+            a = abs(u4[xo + i])
+            if i < n - 1:
+                mp = max(mp, a)
+            else:
+                mw = max(mw, a)
     sc = 1.0 / (LOCAL_TOL * sys.case.w_ref)
     return max(mw * sc, mp * sys.case.wn * sc)
 
@@ -685,6 +869,8 @@ def implicit_step(lp, z, d, h, y, nd, wp):
             copy(w.dd, nd)
         else:
             end_rates(n, GAMMA * h, wp, nd)
+            if feedback_estimated(deref(lp).estimator):
+                obs_end_rates(lp, n, GAMMA * h, wp, nd)
             if stateful(deref(lp).top):
                 top_end(lp, n, y, nd, wp)
             de2 = cost(lp, n, z, d, y, nd, h)
@@ -717,6 +903,16 @@ def top_tangent(lin) -> np.ndarray:
     return np.concatenate([torque, rates.reshape(c, -1)], axis=1)
 
 
+def observer_array(system) -> np.ndarray:
+    """The observer's model in the engine's scaling as observer_block's array."""
+    from ...control.observer import engine_scaling
+    est = system.estimator
+    o = est.obs
+    s = engine_scaling(o.model)
+    a = s[:, None] * o.model.A / s[None, :]
+    return ob.diagonals(a, o.B, o.L, o.model.C / s[None, :], system.nodes)
+
+
 class Rodas3(StepperPart):
     """RODAS3 on the chain at the case's fixed step (refined where needed)."""
 
@@ -724,10 +920,20 @@ class Rodas3(StepperPart):
     method: ClassVar[str] = "implicit"
 
     def values(self, cases, lin=None, **context):
-        if lin is None or not lin.system.top.stateful:  # (the linearisation's own loop)
-            return {"G": np.zeros((cases, 1)), "x0": 0, "p": 0}
-        a, b = lin.system.layout()["top"]
-        return {"G": top_tangent(lin), "x0": a, "p": b - a}
+        out = {"G": np.zeros((cases, 1)), "x0": 0, "p": 0,
+               "od": Shared(np.zeros((ob.OD_ROWS, 2))), "xo": 0}
+        if lin is None:   # (the linearisation's own loop)
+            return out
+        system = lin.system
+        if system.top.stateful:
+            a, b = system.layout()["top"]
+            out.update(G=top_tangent(lin), x0=a, p=b - a)
+        if system.estimator.feedback_estimated:
+            if system.top.stateful:
+                raise ValueError("the implicit step solves an observer's states beside a "
+                                 "stateless top law only")
+            out.update(od=Shared(observer_array(system)), xo=system.layout()["estimator"][0])
+        return out
 
     def step_sizes(self, lin, settings):
         from ...models.modes import frequencies_by_index
@@ -743,12 +949,15 @@ class Rodas3(StepperPart):
         n = nodes
         p = m - 2 * n
         return Work(np.zeros((7, n)), np.zeros((4, m)), np.zeros(m), np.zeros(m),
-                    np.zeros(m), np.zeros(m), np.zeros(7), np.zeros(3 * p * p + 6 * p + 8))
+                    np.zeros(m), np.zeros(m), np.zeros(7), np.zeros(3 * p * p + 6 * p + 8),
+                    np.zeros((5, m)), np.zeros((ob.F_ROWS, n)), np.zeros(K_SIZE))
 
     class Record(NamedTuple):
         G: np.ndarray   # a controller's tangent ((1 + p)(4 + p)), TOP_COLS; else unused
         x0: int         # its first state's row
         p: int          # its states
+        od: np.ndarray  # an observer's model (observer_block.diagonals); else unused
+        xo: int         # its first state's row
 
         def step(self, lp, z, d, h, y, nd, wp):
             return implicit_step(lp, z, d, h, y, nd, wp)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from ..base import Part, interface
+from ..base import Part, flag, interface
 
 
 @interface
@@ -21,6 +21,12 @@ def feedback(self, z, s):
 def observe(self, z, dz, s, t_top):
     """The estimator's states' rates into ``dz`` (``t_top`` the motor torque just
     computed: the observer's input)."""
+
+
+@flag
+def feedback_estimated(self):
+    """True when the controllers' bit feedback is an estimate with states of its own (the
+    implicit step solves them with the string's)."""
 
 
 class EstimatorPart(Part):
