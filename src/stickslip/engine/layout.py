@@ -134,11 +134,14 @@ def settle_numbers(lin, wn, lazy, zeq=None):
     m = zeq.shape[1]
     kappa = np.zeros(lin.cases)
     settle = np.zeros(lin.cases, dtype=np.int64)
+    armable = lin.reduction()[0].size <= MAX_SETTLE_STATES   # (else never armed)
     if lazy and m >= LAZY_SETTLE_STATES:
-        kappa[has] = 1.0
-        settle[has] = SETTLE_PENDING
+        # deferred only where it can be armed: a deferred test that comes due reruns the
+        # case, for nothing where its test would not be armed then
+        kappa[has] = 1.0 if armable else 0.0
+        settle[has] = SETTLE_PENDING if armable else 0
         return np.where(has[:, None], zeq, 0.0), kappa, settle
-    if has.any() and lin.reduction()[0].size <= MAX_SETTLE_STATES:  # (else never armed)
+    if has.any() and armable:
         lam, k = tangent_spectrum(lin, has, wn)
         ok = (lam < 0) & np.isfinite(k)
         kappa[has] = np.where(np.isfinite(k), k, 0.0)
