@@ -252,13 +252,21 @@ def solve_chain(cm, loop: FieldLoop, rpm, wob, *, duration, rtol=1e-9, atol=1e-9
     (extremes refined as in tests/reference.py) and the solution."""
     w_ref = rpm * RPM
     n1 = cm.inertia.size
-    r = solve_ivp(chain_rhs(cm, loop, w_ref, wob), (0.0, duration),
-                  np.zeros(2 * n1 + loop.n_ctrl), method="Radau", rtol=rtol, atol=atol,
-                  dense_output=True, jac_sparsity=chain_sparsity(n1, loop.n_ctrl))
+    return _radau_sss(chain_rhs(cm, loop, w_ref, wob), 2 * n1 + loop.n_ctrl,
+                      chain_sparsity(n1, loop.n_ctrl), 2 * n1 - 1, w_ref, duration, rtol,
+                      atol)
+
+
+def _radau_sss(f, m, sparsity, bit, w_ref, duration, rtol, atol):
+    """Radau from rest (``m`` states) with the Jacobian's ``sparsity``: the SSS of state
+    ``bit`` (the bit's speed) over the second half, extremes refined as in
+    tests/reference.py, and the solution."""
+    r = solve_ivp(f, (0.0, duration), np.zeros(m), method="Radau", rtol=rtol, atol=atol,
+                  dense_output=True, jac_sparsity=sparsity)
     if not r.success:
         raise RuntimeError(f"reference solve failed: {r.message}")
     t = np.linspace(duration / 2.0, duration, int(duration / 2.0 / 2e-3) + 1)
-    w = r.sol(t)[2 * n1 - 1]
+    w = r.sol(t)[bit]
     lo = ref._refined(t, w, np.argmin(w), -1)
     hi = ref._refined(t, w, np.argmax(w), +1)
     return (hi - lo) / (2.0 * w_ref), r
@@ -333,13 +341,5 @@ def solve_chain_observed(cm, control, gain, rpm, wob, *, duration, rtol=1e-9, at
     S[2 * n1:, np.r_[0, 1, n1, n1 + 1]] = True  # the measurements and the motor torque
     S[2 * n1 - 1, 2 * n1:] = True
     S[n1, 2 * n1:] = True
-    r = solve_ivp(chain_observed_rhs(cm, control, gain, w_ref, wob), (0.0, duration),
-                  np.zeros(m), method="Radau", rtol=rtol, atol=atol, dense_output=True,
-                  jac_sparsity=sp.csr_matrix(S))
-    if not r.success:
-        raise RuntimeError(f"reference solve failed: {r.message}")
-    t = np.linspace(duration / 2.0, duration, int(duration / 2.0 / 2e-3) + 1)
-    w = r.sol(t)[2 * n1 - 1]
-    lo = ref._refined(t, w, np.argmin(w), -1)
-    hi = ref._refined(t, w, np.argmax(w), +1)
-    return (hi - lo) / (2.0 * w_ref), r
+    return _radau_sss(chain_observed_rhs(cm, control, gain, w_ref, wob), m,
+                      sp.csr_matrix(S), 2 * n1 - 1, w_ref, duration, rtol, atol)

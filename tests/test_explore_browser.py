@@ -131,6 +131,26 @@ def _text(drv, id_):
     return drv.find_element(By.ID, id_).get_attribute("textContent")
 
 
+def _settled_plot_area(drv, graph):
+    """The plot area of the Plotly graph ``graph`` once its size and place stopped
+    changing: a graph laid out again after it appeared (its colour bar, its title) moves
+    its plot area, and a click at a centre measured before that lands on another cell
+    (seen in CI: the top row's instead of the middle's)."""
+    last = [None]
+
+    def settled(d):
+        areas = d.find_elements(By.CSS_SELECTOR, f"{graph} .nsewdrag")
+        if not areas:
+            return False
+        r = areas[0].rect
+        rect = tuple(round(r[k]) for k in ("x", "y", "width", "height"))
+        same, last[0] = rect == last[0] and rect[2] > 0, rect
+        return areas[0] if same else False
+    return WebDriverWait(drv, WAIT, poll_frequency=0.5,
+                         ignored_exceptions=(StaleElementReferenceException,)).until(
+        settled, message=f"timed out waiting for {graph}'s plot area to settle")
+
+
 def _sss_shown(drv):
     return _text(drv, "sss-value")
 
@@ -208,7 +228,7 @@ def test_load_a_map_and_click_a_cell(page, tmp_path):
         str(tmp_path / "map.nc"))
     _wait(page, lambda d: _text(d, "map-progress").startswith("loaded map.nc: 5 wob x 5 rpm"),
           "the map loaded")
-    drag = _wait(page, lambda d: d.find_elements(By.CSS_SELECTOR, "#map .nsewdrag"), "the map")[0]
+    drag = _settled_plot_area(page, "#map")
     drag.click()  # the middle of the plot area: the middle cell (100 RPM, 200 kN)
     _wait(page, lambda d: d.find_elements(By.ID, "cell-sss-value"), "the cell's run")
     expected = simulate(100.0, 200.0, settings=settings).sss
