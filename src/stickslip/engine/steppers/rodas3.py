@@ -566,12 +566,8 @@ def obs_solve(lp, n, u, y, g, into, wp):
     for k in range(5):
         r = K_INV + 5 * k
         c[k] = K[r] * t0 + K[r + 1] * t1 + K[r + 2] * t2 + K[r + 3] * t3 + K[r + 4] * t4
-    if c[1] != 0.0:   # (zero when the law has no bit terms, S3: Z_1's column is unused)
-        for i in range(2 * n):
-            u[i] += c[0] * O[0, i] + c[1] * O[1, i]
-    else:
-        for i in range(2 * n):
-            u[i] += c[0] * O[0, i]
+    for i in range(2 * n):
+        u[i] += c[0] * O[0, i] + c[1] * O[1, i]
     for i in range(xo, xo + 2 * n):
         u[i] += c[2] * O[2, i] + c[3] * O[3, i] + c[4] * O[4, i]
     if into:
