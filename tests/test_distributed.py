@@ -361,3 +361,39 @@ def test_cli_sampled_sweeps_on_a_running_scheduler_equal_threads(argv, client, c
     assert json.loads(got.out) == local
     # the dashboard's address, where the workers can be watched, on stderr
     assert f"dask dashboard: {client.dashboard_link}\n" in got.err
+
+
+@pytest.mark.slow
+def test_streamed_map_loses_no_chunk_to_a_killed_worker(client, tmp_path, monkeypatch):
+    """A probabilistic map streamed to a Zarr store on the cluster (a window of chunks in
+    flight): a busy worker killed after the first chunk is written; every chunk ends in the
+    store once, and the numbers are the threads' in-memory map's."""
+    from stickslip.models import uncertainty as U
+    from stickslip.models.parameters import Parameters
+    from stickslip.sweeps import store
+    monkeypatch.setattr(store, "CHUNK_RUNS", 40)   # 4 samples x 10 points a chunk: 6 chunks
+    table = {"bit_rock.b0": {"dist": "normal", "mean": 5671.0, "std": 500.0, "low": 1000.0},
+             "string.damping_ratio": {"dist": "uniform", "low": 0.15, "high": 0.35}}
+    long = SimSettings(duration=2000.0, window_start=1000.0, early_exit=False)  # ~0.5 s a chunk
+    kw = dict(rpm=RPM[:5], wob=WOB[:2], settings=long, samples=24, seed=4, progress=False,
+              uncertainty=U.from_dict(table, Parameters()))
+    ref = run_map(keep_samples=True, workers=2, **kw)
+    killed, seen = [], []
+
+    def on_chunk(done, total):
+        seen.append(done)
+        if killed:
+            return
+        busy = {w: k for w, k in client.processing().items() if k}
+        assert busy   # the window keeps the other slot's chunks running
+        addr = sorted(busy)[0]
+        killed.append(addr)
+        os.kill(client.run(os.getpid, workers=[addr])[addr], signal.SIGKILL)
+
+    res = run_map(out=tmp_path / "m.zarr", executor=client, on_chunk=on_chunk, **kw)
+    assert killed and seen == [40, 80, 120, 160, 200, 240]
+    np.testing.assert_array_equal(res["sss"], ref["sss"])
+    np.testing.assert_array_equal(res["status"], ref["status"].astype(str))
+    for k in ("probability", "sss_mean", "sss_q50", "samples_counted"):
+        np.testing.assert_array_equal(res[k], ref[k])
+    client.wait_for_workers(2, timeout=60)

@@ -28,8 +28,9 @@ class ProgressBar:
 
     def __init__(self, total: int, label: str = "", *, enabled: bool = True, stream=None,
                  width: int = 30, min_interval: float = 0.1, initial: int = 0,
-                 unit: str = "points"):
+                 unit: str = "points", chunks: int = 0, chunks_done: int = 0):
         self.unit = unit
+        self.chunks, self.chunks_done = int(chunks), int(chunks_done)
         self.total = max(int(total), 0)
         self.label = label
         self.enabled = enabled
@@ -44,7 +45,9 @@ class ProgressBar:
         if self.enabled:
             self._draw(force=True)
 
-    def update(self, n: int = 1):
+    def update(self, n: int = 1, chunks: int = 0):
+        """``n`` more units done (and ``chunks`` more chunks, when the bar counts them)."""
+        self.chunks_done += int(chunks)
         self.count = min(self.count + int(n), self.total) if self.total else self.count + int(n)
         if self.enabled:
             self._draw(force=self.count >= self.total)
@@ -81,6 +84,7 @@ class ProgressBar:
         if 0 < new and self.count < self.total:
             eta += f", ~{elapsed / new * (self.total - self.count):.0f} s left"
         label = f"{self.label} " if self.label else ""
-        self.stream.write(f"\r{label}[{bar}] {self.count}/{self.total} {self.unit}, "
+        chunks = f" ({self.chunks_done}/{self.chunks} chunks)" if self.chunks else ""
+        self.stream.write(f"\r{label}[{bar}] {self.count}/{self.total} {self.unit}{chunks}, "
                           f"{elapsed:.0f} s{eta}  ")
         self.stream.flush()

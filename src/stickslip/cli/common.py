@@ -208,11 +208,15 @@ def check_outputs(*pairs, inputs=(), stdout=()):
     log). Only the options in ``stdout`` may be ``-`` (standard output), and only where the
     command writes them there; a ``--plot`` extension must name its format."""
     from ..files import check_writable, figure_format, is_stdout, same_file
+    from ..sweeps import store
     seen = {}
     for path, name in pairs:
         if path is None:
             continue
-        check_writable(path, name, allow_stdout=name in stdout)
+        if name == "--out" and store.is_store(path):   # a Zarr store: a folder
+            store.check_target(path, name)
+        else:
+            check_writable(path, name, allow_stdout=name in stdout)
         if name == "--plot":
             figure_format(path, name)
         for src, src_name in inputs:

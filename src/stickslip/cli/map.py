@@ -35,9 +35,12 @@ def add(sub):
     m.add_argument("--seed", type=int, default=None,
                    help="seed of a tuned map's tuning and of --samples' draw (default 0)")
     _sampling_options(m)
-    m.add_argument("--out", default=None, metavar="FILE.nc",
-                   help="write the map as NetCDF; a checkpoint FILE.nc.ckpt beside it lets an "
-                        "interrupted map resume (run the same command again)")
+    m.add_argument("--out", default=None, metavar="FILE.nc|STORE.zarr",
+                   help="write the map as NetCDF (a checkpoint FILE.nc.ckpt beside it lets an "
+                        "interrupted map resume: run the same command again), or as a Zarr "
+                        "store: with --samples each finished chunk of samples is written into "
+                        "it as it arrives (the store is the checkpoint, the client's memory "
+                        "stays bounded, every sample is kept): for sweeps of 10^5 runs and more")
     m.add_argument("--restart", action="store_true",
                    help="discard an existing checkpoint and start the map over")
     m.add_argument("--plot", default=None, metavar="FILE.png",
@@ -70,7 +73,8 @@ def _sampling_options(m):
     m.add_argument("--keep-samples", action="store_true",
                    help="with --samples and --out: keep every sample's SSS and status in the "
                         "NetCDF (dimension sample, with the sampled parameter values); "
-                        "default: only the per-point reductions")
+                        "default: only the per-point reductions (a Zarr store keeps them "
+                        "always)")
 
 
 def run(a) -> int:
@@ -148,7 +152,8 @@ def _check_sampling_options(a, tuned):
     if a.config is None:
         raise v.InputError("--samples needs --config FILE with an [uncertainty] table")
     if a.keep_samples and a.out is None:
-        raise v.InputError("--keep-samples needs --out FILE.nc (the samples are kept there)")
+        raise v.InputError("--keep-samples needs --out FILE.nc or STORE.zarr (the samples are "
+                           "kept there)")
 
 
 def _uncertainty(a, params):

@@ -47,40 +47,75 @@ def chunk_runs(n: int, executor) -> int:
     return max(1, min(CHUNK_RUNS, math.ceil(n / (CHUNKS_PER_SLOT * slots(executor)))))
 
 
-def as_finished(executor, fn, jobs):
-    """Submit ``fn(*args)`` for every ``args`` of ``jobs`` at once; yield ``(j, result)`` (j
-    the job's position) as each finishes, every job exactly once.
+def as_finished(executor, fn, jobs, window=None):
+    """Submit ``fn(*args)`` for every ``args`` of ``jobs``; yield ``(j, result)`` (j the
+    job's position) as each finishes, every job exactly once. ``window``: at most this many
+    jobs submitted and unfinished at once, the next taken from ``jobs`` as one finishes (a
+    sweep's memory stays bounded: ``jobs`` may be a generator); None: all at once.
 
     A dask Client: ``pure=False`` (no hashing of the rows; two equal chunks are two tasks)
     and no ``retries``: the engine is deterministic, so a task that raised would raise
     again; a worker that dies mid-task is the scheduler's business (it reruns the task on
     another worker, up to its ``allowed-failures``) and the future finishes once either way.
-    Any other executor with ``submit``: its futures in order, if they are not
-    ``concurrent.futures`` ones. On an error or an interrupt the unfinished jobs are
-    cancelled."""
+    Any other executor with ``submit``: its futures as they finish if they are
+    ``concurrent.futures`` ones, else in order. On an error or an interrupt the unfinished
+    jobs are cancelled."""
+    jobs = enumerate(jobs)
+    window = math.inf if window is None else max(1, int(window))
     if is_dask_client(executor):
-        from distributed import as_completed
-        futs = [executor.submit(fn, *args, pure=False) for args in jobs]
-        pos = {f.key: j for j, f in enumerate(futs)}
-        try:
-            # this client's loop: it need not be the default client
-            for f, result in as_completed(futs, loop=executor.loop, with_results=True):
-                yield pos[f.key], result
-        finally:
-            executor.cancel([f for f in futs if not f.done()])
+        yield from _dask_finished(executor, fn, jobs, window)
         return
-    futs = [executor.submit(fn, *args) for args in jobs]
+    live = {}   # future -> position
+
+    def fill():
+        while len(live) < window:
+            nxt = next(jobs, None)
+            if nxt is None:
+                return
+            live[executor.submit(fn, *nxt[1])] = nxt[0]
+
     try:
-        if all(isinstance(f, cf.Future) for f in futs):
-            pos = {id(f): j for j, f in enumerate(futs)}
-            for f in cf.as_completed(futs):
-                yield pos[id(f)], f.result()
-        else:
-            for j, f in enumerate(futs):
+        fill()
+        while live:
+            if all(isinstance(f, cf.Future) for f in live):
+                finished = cf.wait(live, return_when=cf.FIRST_COMPLETED).done
+            else:
+                finished = [next(iter(live))]
+            for f in sorted(finished, key=live.get):
+                j = live.pop(f)
                 yield j, f.result()
+            fill()
     finally:
-        for f in futs:
+        for f in live:
             f.cancel()  # a no-op on finished or running ones
+
+
+def _dask_finished(client, fn, jobs, window):
+    from distributed import as_completed
+    live = {}   # key -> (position, future)
+
+    def submit():
+        nxt = next(jobs, None)
+        if nxt is None:
+            return None
+        f = client.submit(fn, *nxt[1], pure=False)
+        live[f.key] = (nxt[0], f)
+        return f
+
+    first = []
+    while len(first) < window and (f := submit()) is not None:
+        first.append(f)
+    # this client's loop: it need not be the default client
+    done = as_completed(first, loop=client.loop, with_results=True)
+    try:
+        for f, result in done:
+            j = live.pop(f.key)[0]
+            nxt = submit()
+            if nxt is not None:
+                done.add(nxt)
+            yield j, result
+    finally:
+        client.cancel([f for _, f in live.values()])
 
 
 # --- the CLI's clusters -------------------------------------------------------------------------

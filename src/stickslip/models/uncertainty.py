@@ -206,12 +206,12 @@ def sample_parameters(unc: Uncertainty, params: Parameters, n: int, seed: int = 
     return apply_rows(params, unc.names, unc.sample(check_samples(n), seed, method), seed)
 
 
-def apply_rows(params: Parameters, names, values, seed=None) -> list[Parameters]:
-    """:func:`apply` to each row of ``values`` (samples by ``seed``): a row that is no valid
-    model (e.g. a drawn inner diameter above the outer one) is refused as a sample, with
-    its drawn values."""
+def apply_rows(params: Parameters, names, values, seed=None, start=0) -> list[Parameters]:
+    """:func:`apply` to each row of ``values`` (samples ``start``, ``start + 1``, ... of the
+    draw by ``seed``): a row that is no valid model (e.g. a drawn inner diameter above the
+    outer one) is refused as a sample, with its drawn values."""
     out = []
-    for s, row in enumerate(values):
+    for s, row in enumerate(values, start=start):
         try:
             out.append(apply(params, names, row))
         except v.InputError as e:

@@ -113,20 +113,28 @@ class GridResult:
         return self.dataset[name].values
 
     def save(self, path):
-        """Write NetCDF (h5netcdf) atomically: the file is complete or absent."""
+        """Write NetCDF (h5netcdf), or a Zarr store for a ``.zarr`` path, atomically: the
+        file or store is complete or absent."""
         from ..files import write_netcdf
+        from . import store
 
-        write_netcdf(self.dataset, path, "map output")
+        if store.is_store(path):
+            store.save(self.dataset, path)
+        else:
+            write_netcdf(self.dataset, path, "map output")
         return Path(path)
 
     @staticmethod
     def _read(path, is_ours, what: str) -> xr.Dataset:
-        """The dataset of a map file; ``is_ours(ds)`` tells whether it is ``what``."""
+        """The dataset of a map file or store; ``is_ours(ds)`` tells whether it is ``what``."""
+        from . import store
         p = Path(path)
-        if not p.is_file():
-            raise v.InputError(f"map file not found: {p}")
+        zarr = store.is_store(p)
+        if not (p.is_dir() if zarr else p.is_file()):
+            raise v.InputError(f"map {'store' if zarr else 'file'} not found: {p}")
         try:
-            ds = xr.load_dataset(p, engine="h5netcdf")
+            ds = (xr.open_zarr(p, chunks=None, consolidated=False).load() if zarr
+                  else xr.load_dataset(p, engine="h5netcdf"))
         except Exception as e:  # any reader failure means: not a readable map file
             raise v.InputError(f"cannot read map file {p}: {e.__class__.__name__}") from None
         if not is_ours(ds):
@@ -431,7 +439,7 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
     """
     from ..files import check_writable
 
-    from . import probabilistic
+    from . import probabilistic, store
 
     req = _request(strategy, rpm, wob, init, method, params, settings, gains, tune_options,
                    warm_start, seed, bounds, wob_limit_mode)
@@ -448,7 +456,13 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
         chunk_size = v.integer("chunk_size", chunk_size, minimum=1)
     if progress not in (None, True, False):
         raise v.InputError(f"progress must be true, false or None, got {progress!r}")
-    if out is not None:
+    streamed = store.is_store(out)
+    if streamed:
+        store.check_target(out, "out")
+        if checkpoint not in (None, True):
+            raise v.InputError("checkpoint: a Zarr store (out=*.zarr) of a probabilistic map "
+                               "is its own checkpoint; give no checkpoint")
+    elif out is not None:
         check_writable(out, "map output")
 
     if req.method == "linear":  # milliseconds: nothing to checkpoint
@@ -459,6 +473,10 @@ def run_map(strategy="imposed", rpm=None, wob=None, *, init="rest", method="nonl
             result.save(out)
         return result
 
+    if sampled is not None and streamed:
+        return probabilistic.run_streamed(req, sampled, out, restart=restart, progress=progress,
+                                          workers=workers, executor=executor,
+                                          on_chunk=on_chunk, attrs=attrs)
     ckpt_path = _checkpoint_path(checkpoint, out)
     if sampled is not None:
         return probabilistic.run(req, sampled, ckpt_path=ckpt_path, restart=restart,
@@ -569,7 +587,8 @@ def _checkpoint_path(checkpoint, out):
                 raise v.InputError("checkpoint=True needs out (the checkpoint goes beside it)")
             return None
         from ..files import is_regular_target
-        if not is_regular_target(out):
+        from .store import is_store
+        if not is_store(out) and not is_regular_target(out):
             # a device, FIFO or stdout has no folder to keep a checkpoint in
             if checkpoint is True:
                 raise v.InputError(f"checkpoint=True needs out to be a file; {out} is not")

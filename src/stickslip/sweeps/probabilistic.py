@@ -30,6 +30,7 @@ import json
 import math
 import re
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import xarray as xr
@@ -166,8 +167,20 @@ class ProbMapResult(GridResult):
             d[name] = _json_list(self[name])
         return d
 
+    def __getitem__(self, name) -> np.ndarray:
+        var = self.dataset[name]
+        if "flag_meanings" in var.attrs:   # a store's status codes (store.decode_status)
+            names = np.array(["", *var.attrs["flag_meanings"].split()], dtype=object)
+            return names[np.asarray(var.values, dtype=np.int64) + 1]
+        return var.values
+
     @classmethod
     def load(cls, path) -> "ProbMapResult":
+        """A map from its NetCDF file or its Zarr store (a streamed map's samples stay on
+        disk until read)."""
+        from . import store
+        if store.is_sample_store(path):
+            return cls(store.load(path))
         return cls(cls._read(path, lambda ds: ds.attrs.get("stickslip_probabilistic_map") == 1,
                              "stickslip probabilistic map file"))
 
@@ -297,6 +310,132 @@ def _run_cases(req, smp, models, tuner, ck, sss, status, done, offset, show, wor
         bar.close()
 
 
+# --- streamed to a Zarr store -------------------------------------------------------------
+class _ChunkTask:
+    """One chunk of whole samples (a picklable task for an executor's worker): its models
+    from the drawn rows, their cases and runs; returns ``(sss, status)`` per case,
+    sample-major."""
+
+    def __init__(self, req, smp, laws, workers=1):
+        self.params, self.names, self.seed = req.params, smp.uncertainty.names, smp.seed
+        self.rpm, self.wob = req.points()
+        self.init, self.settings, self.laws, self.workers = req.init, req.settings, laws, workers
+
+    def __call__(self, rows, first):
+        from .ensembles import prepare_samples, run_samples
+        models = apply_rows(self.params, self.names, rows, self.seed, start=first)
+        batch = prepare_samples(self.rpm, self.wob, models, init=self.init,
+                                settings=self.settings, **self.laws)
+        _, status, metrics = run_samples(batch, self.settings, workers=self.workers)
+        return metrics["sss"], status
+
+
+def run_streamed(req, smp: Sampling, path, *, restart, progress, workers, executor, on_chunk,
+                 attrs) -> ProbMapResult:
+    """The probabilistic map of ``req`` and ``smp`` streamed to the Zarr store ``path``
+    (:mod:`stickslip.sweeps.store`): chunk by chunk of whole samples, at most a window of
+    chunks in flight, each written as it arrives; a store of the same request resumes.
+    The client holds no array over the runs: its memory does not grow with them."""
+    from dataclasses import replace
+    from . import store as zs
+    from .maps import MapInterrupted, _run_tuned
+
+    smp = replace(smp, keep_samples=True)   # the store holds every sample: it is the checkpoint
+    n, S = req.n, smp.samples
+    q = zs.chunk_samples(n)
+    values = smp.uncertainty.sample(S, smp.seed, smp.method)
+    for s0 in range(0, S, q):   # every sample a valid model before anything runs
+        apply_rows(req.params, smp.uncertainty.names, values[s0:s0 + q], smp.seed, start=s0)
+    fp = fingerprint({**req.identity(), "probabilistic": smp.identity(),
+                      "store": {"format": zs.FORMAT_VERSION, "chunk_samples": q}})
+    template = _sampled_vars(req, smp, values).assign_coords(_grid_coords(req))
+    template.attrs.update(_attrs(req, smp))
+    show = wants_bar(progress)
+    with zs.SampleStore(path, fp, template, q, restart=bool(restart)) as st:
+        done = st.done()
+        runs_done = n * sum(b - a for a, b in map(st.samples_of, np.flatnonzero(done)))
+        try:
+            tuner = _store_tuning(req, st, show, on_chunk, workers, executor, _run_tuned)
+            bar = ProgressBar(S * n, f"map {req.strategy}: {S} samples", enabled=show,
+                              initial=runs_done, unit="runs", chunks=st.n_chunks,
+                              chunks_done=int(done.sum()))
+            try:
+                for j, (sss, status) in _stream(req, smp, values, st, done, tuner, workers,
+                                                executor):
+                    st.write(j, sss, status)
+                    runs_done += sss.size
+                    bar.update(sss.size, chunks=1)
+                    if on_chunk is not None:
+                        on_chunk(runs_done, S * n)
+            finally:
+                bar.close()
+        except KeyboardInterrupt as e:
+            raise MapInterrupted(runs_done, S * n, path, unit="runs") from e
+        _finish_store(req, smp, st, tuner, attrs)
+    return ProbMapResult(zs.load(path))
+
+
+def _stream(req, smp, values, st, done, tuner, workers, executor):
+    """Yield ``(chunk, (sss, status))`` for every chunk not on disk: in this process one
+    after another (the engine's threads), or on ``executor`` with at most
+    :data:`WINDOW_PER_SLOT` chunks a slot in flight, in the order they finish."""
+    todo = np.flatnonzero(~done)
+    laws = _laws(req, tuner)
+    jobs = ((values[slice(*st.samples_of(j))], st.samples_of(j)[0]) for j in todo)
+    if executor is None:
+        task = _ChunkTask(req, smp, laws, workers=workers)
+        for j, args in zip(todo, jobs):
+            yield int(j), task(*args)
+        return
+    from ..core.cluster import as_finished, slots
+    task = _ChunkTask(req, smp, laws)
+    for k, result in as_finished(executor, task, jobs, window=WINDOW_PER_SLOT * slots(executor)):
+        yield int(todo[k]), result
+
+
+#: chunks in flight per executor slot (one running, one queued: no slot waits for the client)
+WINDOW_PER_SLOT = 2
+
+
+def _store_tuning(req, st, show, on_chunk, workers, executor, run_tuned) -> dict:
+    """A tuned map's per-point gains: from the store, or tuned (its points checkpointed in a
+    JSON file beside the store until they are in it)."""
+    if not req.tuned:
+        return {}
+    if "cost" in st.group:
+        s = get_strategy(req.strategy)
+        cost = st.group["cost"][...].ravel()
+        gains = {g: st.group[f"gain_{g}"][...].ravel() for g in s.gains}
+        return {k: {"cost": float(cost[k]), "gains": {g: float(a[k]) for g, a in gains.items()}}
+                for k in range(req.n)}
+    from .maps import _record_validator
+    path = Path(str(st.path) + ".tuning.ckpt")
+    with Checkpoint(path, st.fingerprint, req.n, validate=_record_validator(req)) as ck:
+        tuner = dict(ck.records)
+        bar = ProgressBar(req.n, f"map {req.strategy}: tuning the nominal model", enabled=show,
+                          initial=len(tuner))
+        try:
+            run_tuned(req, tuner, ck, bar, on_chunk, workers, executor)
+        finally:
+            bar.close()
+        st.add_vars(xr.Dataset(_tuned_vars(req, tuner), coords=_grid_coords(req)))
+        ck.remove()
+    return tuner
+
+
+def _finish_store(req, smp, st, tuner, attrs):
+    """The reductions, block by block of points (every sample of a point at once), then
+    the map's attributes."""
+    red = {k: np.full(req.n, np.nan) for k in REDUCED_VARS}
+    red["samples_counted"] = np.zeros(req.n, dtype=np.int64)
+    for cols, sss, status in st.point_blocks():
+        for k, a in reduce(sss, status, req.settings.stable_tol).items():
+            red[k][cols] = a
+    extra = (attrs() if callable(attrs) else attrs) if attrs else {}
+    st.finish(xr.Dataset(_point_vars(req, red, tuner), coords=_grid_coords(req)),
+              {**_attrs(req, smp), **extra})
+
+
 # --- reductions and the dataset --------------------------------------------------------------
 def reduce(sss, status, stable_tol):
     """Per point (axis 1 of the (samples, points) arrays): the reduced variables of
@@ -320,13 +459,34 @@ def variable_name(key: str) -> str:
 
 
 def _dataset(req, smp, values, sss, status, tuner) -> xr.Dataset:
-    from .maps import request_attrs
-
     shape = (req.wob.size, req.rpm.size)
-    dims = ("wob", "rpm")
     grid_sss = sss.reshape(smp.samples, req.n)
     grid_status = status.reshape(smp.samples, req.n)
     red = reduce(grid_sss, grid_status, req.settings.stable_tol)
+    data = _point_vars(req, red, tuner)
+    coords = _grid_coords(req)
+    if smp.keep_samples:
+        sdims = ("sample", "wob", "rpm")
+        data["sss"] = (sdims, grid_sss.reshape(smp.samples, *shape),
+                       {"units": "1", "long_name": "stick-slip severity of each sample"})
+        data["status"] = (sdims, grid_status.reshape(smp.samples, *shape),
+                          {"long_name": "how each sample's run ended (as a map's status)"})
+        sampled = _sampled_vars(req, smp, values)
+        data.update(sampled.data_vars)
+        coords["sample"] = sampled["sample"]
+    return xr.Dataset(data, coords=coords, attrs=_attrs(req, smp))
+
+
+def _grid_coords(req) -> dict:
+    return {"wob": ("wob", req.wob.copy(), {"units": "kN", "long_name": "weight-on-bit"}),
+            "rpm": ("rpm", req.rpm.copy(), {"units": "RPM", "long_name": "top-drive speed"})}
+
+
+def _point_vars(req, red, tuner) -> dict:
+    """The per-point variables over (wob, rpm): the reductions ``red`` (:func:`reduce`, flat
+    over the points) and a tuned map's cost and gains."""
+    shape = (req.wob.size, req.rpm.size)
+    dims = ("wob", "rpm")
     data = {}
     for name, (units, long_name) in REDUCED_VARS.items():
         data[name] = (dims, red[name].reshape(shape), {"units": units, "long_name": long_name})
@@ -334,30 +494,40 @@ def _dataset(req, smp, values, sss, status, tuner) -> xr.Dataset:
                                {"long_name": "samples with an SSS (not diverged, not "
                                              "infeasible): the count of the probability"})
     if req.tuned:
-        s = get_strategy(req.strategy)
-        data["cost"] = (dims, np.array([tuner[k]["cost"] for k in range(req.n)]).reshape(shape),
-                        {"units": "rad/s", "long_name": f"tuning cost ({s.cost}) of the "
-                         "nominal model at the tuned gains"})
-        for g in s.gains:
-            data[f"gain_{g}"] = (dims, np.array([tuner[k]["gains"][g] for k in range(req.n)])
-                                 .reshape(shape), {"units": s.param(g).unit, "long_name":
-                                 f"gain {g} tuned on the nominal model, used by every sample"})
-    coords = {"wob": ("wob", req.wob.copy(), {"units": "kN", "long_name": "weight-on-bit"}),
-              "rpm": ("rpm", req.rpm.copy(), {"units": "RPM", "long_name": "top-drive speed"})}
-    if smp.keep_samples:
-        sdims = ("sample", *dims)
-        data["sss"] = (sdims, grid_sss.reshape(smp.samples, *shape),
-                       {"units": "1", "long_name": "stick-slip severity of each sample"})
-        data["status"] = (sdims, grid_status.reshape(smp.samples, *shape),
-                          {"long_name": "how each sample's run ended (as a map's status)"})
-        units = parameter_keys(req.params)
-        for j, key in enumerate(smp.uncertainty.names):
-            data[variable_name(key)] = (("sample",), values[:, j].copy(),
-                                        {"units": units[key] or "1", "parameter": key,
-                                         "long_name": f"sampled value of {key}"})
-        coords["sample"] = ("sample", np.arange(smp.samples, dtype=np.int64),
-                            {"long_name": "sample index (row of the seeded draw)"})
-    attrs = {
+        data.update(_tuned_vars(req, tuner))
+    return data
+
+
+def _tuned_vars(req, tuner) -> dict:
+    """A tuned map's per-point cost and gains over (wob, rpm)."""
+    shape, dims = (req.wob.size, req.rpm.size), ("wob", "rpm")
+    s = get_strategy(req.strategy)
+    data = {"cost": (dims, np.array([tuner[k]["cost"] for k in range(req.n)]).reshape(shape),
+                     {"units": "rad/s", "long_name": f"tuning cost ({s.cost}) of the nominal "
+                                                     "model at the tuned gains"})}
+    for g in s.gains:
+        data[f"gain_{g}"] = (dims, np.array([tuner[k]["gains"][g] for k in range(req.n)])
+                             .reshape(shape), {"units": s.param(g).unit, "long_name":
+                             f"gain {g} tuned on the nominal model, used by every sample"})
+    return data
+
+
+def _sampled_vars(req, smp, values) -> xr.Dataset:
+    """The sample coordinate and the sampled parameter values over it."""
+    units = parameter_keys(req.params)
+    data = {}
+    for j, key in enumerate(smp.uncertainty.names):
+        data[variable_name(key)] = (("sample",), values[:, j].copy(),
+                                    {"units": units[key] or "1", "parameter": key,
+                                     "long_name": f"sampled value of {key}"})
+    coords = {"sample": ("sample", np.arange(smp.samples, dtype=np.int64),
+                         {"long_name": "sample index (row of the seeded draw)"})}
+    return xr.Dataset(data, coords=coords)
+
+
+def _attrs(req, smp) -> dict:
+    from .maps import request_attrs
+    return {
         "stickslip_probabilistic_map": 1,
         "title": f"stickslip probabilistic stability map: {req.strategy}, {smp.samples} "
                  f"samples ({smp.method}, seed {smp.seed}), init {req.init}",
@@ -366,4 +536,3 @@ def _dataset(req, smp, values, sss, status, tuner) -> xr.Dataset:
         "uncertainty": json.dumps(smp.uncertainty.to_dict()),
         "confidence": CONFIDENCE, "kept_samples": int(smp.keep_samples),
     }
-    return xr.Dataset(data, coords=coords, attrs=attrs)
