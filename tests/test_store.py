@@ -248,3 +248,34 @@ def test_cli_store_one_line_errors(tmp_path, capsys):
     code = cli.main(["map", "--samples", "4", "--config", str(cfg), "--out", str(file)])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "--out" in err and "Zarr store" in err
+
+
+def test_reduction_blocks_cover_the_grid_within_their_bytes(tmp_path, monkeypatch, memory):
+    """Blocks of part of a row (a few hundred bytes a block here) give the same map."""
+    monkeypatch.setattr(store, "REDUCE_BYTES", 9 * N * 2)   # two points a block
+    _same_as_memory(_prob(out=tmp_path / "m.zarr"), memory)
+
+
+def test_client_memory_does_not_grow_with_the_runs(tmp_path, monkeypatch):
+    """5x the samples: the in-memory map's peak of traced allocations (numpy's included)
+    grows by its ~1.5 kB a case; the streamed map's by less than a tenth of that, what
+    the reduction of one point holds (every sample of it at once, 9 bytes a sample and
+    its quantiles' copies; store.REDUCE_BYTES, here one point's worth, bounds the block)."""
+    import tracemalloc
+    monkeypatch.setattr(store, "REDUCE_BYTES", 9 * 500)
+
+    def peak(samples, **kw):
+        tracemalloc.start()
+        try:
+            _prob(samples=samples, **kw)
+            return tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+
+    # each measured twice, the least kept: a first run also loads what it uses once
+    streamed = [min(peak(s, out=tmp_path / f"{s}-{k}.zarr") for k in range(2))
+                for s in (100, 500)]
+    memory = [min(peak(s) for _ in range(2)) for s in (100, 500)]
+    cases = 400 * 6
+    assert memory[1] - memory[0] > 1000 * cases   # the control: a path that holds its cases
+    assert streamed[1] - streamed[0] < 0.1 * (memory[1] - memory[0]), (streamed, memory)

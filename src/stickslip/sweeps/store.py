@@ -228,14 +228,19 @@ class SampleStore:
 
     def point_blocks(self):
         """Yield ``(cols, sss, status)``: every sample at a block of points (flat indices
-        ``cols`` of the grid), the status as names, within :data:`REDUCE_BYTES`."""
-        per_point = max(1, self.n_samples * 9)
-        rows = max(1, min(self.shape[0], REDUCE_BYTES // (per_point * self.shape[1])))
-        for i0 in range(0, self.shape[0], rows):
-            i1 = min(self.shape[0], i0 + rows)
-            sss = self.sss[:, i0:i1, :].reshape(self.n_samples, -1)
-            status = decode_status(self.status[:, i0:i1, :]).reshape(self.n_samples, -1)
-            yield np.arange(i0 * self.shape[1], i1 * self.shape[1]), sss, status
+        ``cols`` of the grid), the status as names, at most :data:`REDUCE_BYTES` of SSS and
+        status a block (whole rows of the grid, or part of one)."""
+        nw, nr = self.shape
+        fit = max(1, REDUCE_BYTES // (9 * self.n_samples))   # points a block
+        rows, cols = (max(1, fit // nr), nr) if fit >= nr else (1, fit)
+        for i0 in range(0, nw, rows):
+            i1 = min(nw, i0 + rows)
+            for j0 in range(0, nr, cols):
+                j1 = min(nr, j0 + cols)
+                sss = self.sss[:, i0:i1, j0:j1].reshape(self.n_samples, -1)
+                codes = self.status[:, i0:i1, j0:j1].reshape(self.n_samples, -1)
+                flat = (np.arange(i0, i1)[:, None] * nr + np.arange(j0, j1)[None, :]).ravel()
+                yield flat, sss, decode_status(codes)
 
     def add_vars(self, ds: xr.Dataset):
         """Write (or replace) the variables of ``ds`` (a tuned map's gains, the reductions),
