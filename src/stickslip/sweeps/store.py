@@ -17,7 +17,7 @@ Layout (Zarr v3; ``xarray.open_zarr`` reads it, :func:`load` gives the map):
 A chunk is on disk once its ``status`` chunk file is: the SSS is written first, and zarr's
 local store replaces every chunk file atomically, so a kill leaves each chunk complete or
 absent. The group attribute ``store_fingerprint`` (a hash of everything that determines the
-results, :func:`stickslip.sweeps.checkpoint.fingerprint`) keeps another map's store from
+results, as a map checkpoint's ``fingerprint``) keeps another map's store from
 being mixed in; a lock file beside the store keeps two runs from writing it at once.
 """
 from __future__ import annotations
@@ -205,6 +205,7 @@ class SampleStore:
 
     # --- chunks --------------------------------------------------------------------------
     def samples_of(self, j: int) -> tuple[int, int]:
+        """The samples ``[first, end)`` of chunk ``j``."""
         return j * self.q, min(self.n_samples, (j + 1) * self.q)
 
     def done(self) -> np.ndarray:
@@ -255,6 +256,7 @@ class SampleStore:
         self.group.attrs.update({**attrs, "store_complete": 1})
 
     def close(self):
+        """Release the lock and remove its file (the store stays)."""
         if self._lock.is_locked:
             self._lock.release()
         try:
