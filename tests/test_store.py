@@ -279,3 +279,74 @@ def test_client_memory_does_not_grow_with_the_runs(tmp_path, monkeypatch):
     cases = 400 * 6
     assert memory[1] - memory[0] > 1000 * cases   # the control: a path that holds its cases
     assert streamed[1] - streamed[0] < 0.1 * (memory[1] - memory[0]), (streamed, memory)
+
+
+def test_a_store_killed_while_it_is_created_leaves_nothing_in_the_way(tmp_path, monkeypatch,
+                                                                      memory):
+    """The store is built beside its path and renamed into place: a creation that dies
+    half-way leaves no folder at the path (a leftover build is cleared by the next run)."""
+    import xarray
+
+    def die(*a, **k):
+        raise KeyboardInterrupt
+    with monkeypatch.context() as mp:
+        mp.setattr(xarray.Dataset, "to_zarr", die)
+        with pytest.raises(KeyboardInterrupt):
+            _prob(out=tmp_path / "m.zarr")
+    assert not (tmp_path / "m.zarr").exists() and list(tmp_path.iterdir()) == []
+    (tmp_path / ".m.zarr.0123abcd.tmp").mkdir()   # as a SIGKILL would leave it
+    _same_as_memory(_prob(out=tmp_path / "m.zarr"), memory)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.zarr"]
+
+
+@pytest.mark.parametrize("damage", ["truncate status", "truncate sss", "delete sss",
+                                    "code status"])
+def test_damaged_chunks_are_run_again(tmp_path, memory, damage, capsys):
+    """A chunk whose files do not decode, whose SSS is missing (NaN where the status says
+    the run ended well) or whose status is no known code is run again, alone."""
+    import zarr
+    out = tmp_path / "m.zarr"
+    _prob(out=out)
+    what, var = damage.split()
+    f = out / var / "c" / "2" / "0" / "0"
+    if what == "truncate":
+        f.write_bytes(f.read_bytes()[:10])
+    elif what == "delete":
+        f.unlink()
+    else:
+        zarr.open_array(str(out / "status"), mode="r+")[10:15] = 99
+    again = []
+    res = _prob(out=out, on_chunk=lambda done, total: again.append(done))
+    assert len(again) == 1   # that chunk alone
+    assert "1 chunk(s) on disk do not read back" in capsys.readouterr().err
+    _same_as_memory(res, memory)
+
+
+def test_a_nominal_map_never_replaces_a_streamed_store(tmp_path):
+    out = tmp_path / "m.zarr"
+    _prob(out=out, samples=6)
+    with pytest.raises(InputError, match="streamed map's store"):
+        maps.run_map(rpm=RPM, wob=WOB, settings=SHORT, out=out, progress=False)
+    assert store.is_sample_store(out)
+
+
+def test_restart_of_a_tuned_store_tunes_again(tmp_path):
+    kw = dict(strategy="s1", rpm=[60.0, 140.0], wob=[150.0], samples=4,
+              tune_options={"starts": 2})
+    out = tmp_path / "t.zarr"
+    calls = []
+
+    def stop(done, total):
+        calls.append(done)
+        raise KeyboardInterrupt   # after the first tuned point
+
+    with pytest.raises(maps.MapInterrupted, match="1 of 2 tuned points kept in"):
+        _prob(out=out, on_chunk=stop, **kw)
+    counted = []
+    res = _prob(out=out, on_chunk=lambda d, t: counted.append(d), restart=True, seed=5, **kw)
+    assert counted[:2] == [1, 2]   # both points tuned again, from the start
+    assert res.dataset.attrs["seed"] == 5
+
+
+def test_store_name_is_by_suffix():
+    assert store.is_store("a/.zarr") and store.is_store("X.ZARR") and not store.is_store("x.nc")

@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -352,10 +353,14 @@ def run_streamed(req, smp: Sampling, path, *, restart, progress, workers, execut
     template.attrs.update(_attrs(req, smp))
     show = wants_bar(progress)
     with zs.SampleStore(path, fp, template, q, restart=bool(restart)) as st:
-        done = st.done()
+        done, damaged = st.done()
+        if damaged:
+            sys.stderr.write(f"store {path}: {damaged} chunk(s) on disk do not read back "
+                             "(truncated or edited files); they are run again\n")
+        tuner = _store_tuning(req, st, bool(restart), show, on_chunk, workers, executor,
+                              _run_tuned)
         runs_done = n * sum(b - a for a, b in map(st.samples_of, np.flatnonzero(done)))
         try:
-            tuner = _store_tuning(req, st, show, on_chunk, workers, executor, _run_tuned)
             bar = ProgressBar(S * n, f"map {req.strategy}: {S} samples", enabled=show,
                               initial=runs_done, unit="runs", chunks=st.n_chunks,
                               chunks_done=int(done.sum()))
@@ -369,9 +374,9 @@ def run_streamed(req, smp: Sampling, path, *, restart, progress, workers, execut
                         on_chunk(runs_done, S * n)
             finally:
                 bar.close()
+            _finish_store(req, smp, st, tuner, attrs)
         except KeyboardInterrupt as e:
             raise MapInterrupted(runs_done, S * n, path, unit="runs") from e
-        _finish_store(req, smp, st, tuner, attrs)
     return ProbMapResult(zs.load(path))
 
 
@@ -397,30 +402,45 @@ def _stream(req, smp, values, st, done, tuner, workers, executor):
 WINDOW_PER_SLOT = 2
 
 
-def _store_tuning(req, st, show, on_chunk, workers, executor, run_tuned) -> dict:
+def _store_tuning(req, st, restart, show, on_chunk, workers, executor, run_tuned) -> dict:
     """A tuned map's per-point gains: from the store, or tuned (its points checkpointed in a
-    JSON file beside the store until they are in it)."""
+    JSON file beside the store until they are in it; ``restart`` discards that file)."""
     if not req.tuned:
         return {}
-    if "cost" in st.group:
-        s = get_strategy(req.strategy)
-        cost = st.group["cost"][...].ravel()
-        gains = {g: st.group[f"gain_{g}"][...].ravel() for g in s.gains}
-        return {k: {"cost": float(cost[k]), "gains": {g: float(a[k]) for g, a in gains.items()}}
-                for k in range(req.n)}
-    from .maps import _record_validator
+    tuner = _stored_tuning(req, st)
+    if tuner is not None:
+        return tuner
+    from .maps import MapInterrupted, _record_validator
     path = Path(str(st.path) + ".tuning.ckpt")
-    with Checkpoint(path, st.fingerprint, req.n, validate=_record_validator(req)) as ck:
+    with Checkpoint(path, st.fingerprint, req.n, restart=restart,
+                    validate=_record_validator(req)) as ck:
         tuner = dict(ck.records)
         bar = ProgressBar(req.n, f"map {req.strategy}: tuning the nominal model", enabled=show,
                           initial=len(tuner))
         try:
             run_tuned(req, tuner, ck, bar, on_chunk, workers, executor)
+        except KeyboardInterrupt as e:
+            raise MapInterrupted(ck.saved, req.n, path, unit="tuned points") from e
         finally:
             bar.close()
         st.add_vars(xr.Dataset(_tuned_vars(req, tuner), coords=_grid_coords(req)))
         ck.remove()
     return tuner
+
+
+def _stored_tuning(req, st) -> dict | None:
+    """The tuned points in the store: every one of its cost and gains there and finite
+    (else None: tuned again, a kill between two variables leaves some out)."""
+    names = ["cost", *(f"gain_{g}" for g in get_strategy(req.strategy).gains)]
+    try:
+        arrays = {k: np.asarray(st.group[k][...], dtype=float).ravel() for k in names}
+    except Exception:   # a variable missing or unreadable
+        return None
+    if any(a.size != req.n or not np.all(np.isfinite(a)) for a in arrays.values()):
+        return None
+    cost = arrays.pop("cost")
+    return {k: {"cost": float(cost[k]), "gains": {g[5:]: float(a[k]) for g, a in arrays.items()}}
+            for k in range(req.n)}
 
 
 def _finish_store(req, smp, st, tuner, attrs):

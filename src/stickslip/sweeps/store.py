@@ -52,7 +52,7 @@ NOT_RUN = -1
 
 def is_store(path) -> bool:
     """Whether ``path`` names a Zarr store (by its ``.zarr`` suffix)."""
-    return path is not None and Path(os.fspath(path)).suffix.lower() == SUFFIX
+    return path is not None and Path(os.fspath(path)).name.lower().endswith(SUFFIX)
 
 
 def chunk_samples(n_points: int) -> int:
@@ -70,6 +70,8 @@ def check_target(path, name="--out") -> Path:
         raise v.InputError(f"{name}: {p} is a symbolic link; give the store's own path")
     if p.exists() and not p.is_dir():
         raise v.InputError(f"{name}: {p} exists and is not a Zarr store (a folder)")
+    if p.is_dir() and not os.access(p, os.W_OK | os.X_OK):
+        raise v.InputError(f"{name}: store {p} is not writable")
     parent = p.parent if str(p.parent) else Path(".")
     if not parent.is_dir():
         raise v.InputError(f"{name}: folder {parent} does not exist")
@@ -110,12 +112,20 @@ def save(ds: xr.Dataset, path):
     """Write a (small) map's dataset as a Zarr store at ``path``, atomically: built in a
     folder beside it, then renamed into place. An existing store there is replaced only if
     it is a map's (a stickslip dataset); any other folder is refused."""
-    import uuid
+    from filelock import FileLock, Timeout
     p = check_target(path, "map output")
+    if p.exists() and _ours(p) is not None:
+        raise v.InputError(f"map output: {p} is a streamed map's store (its checkpoint); "
+                           "remove it or choose another output")
     if p.exists() and not _is_map_store(p):
         raise v.InputError(f"map output: {p} exists and is not a stickslip map store; remove "
                            "it or choose another output")
-    tmp = p.with_name(f".{p.name}.{uuid.uuid4().hex[:8]}.tmp")
+    lock = FileLock(str(p) + ".lock")
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        raise v.InputError(f"map output: {p} is in use by another running map") from None
+    tmp = _temp_beside(p)
     try:
         ds.to_zarr(str(tmp), mode="w-", zarr_format=3, consolidated=False)
         if p.exists():
@@ -124,6 +134,29 @@ def save(ds: xr.Dataset, path):
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)
+        lock.release()
+        _unlink(lock.lock_file)
+
+
+def _temp_beside(p: Path) -> Path:
+    """A new folder's name beside ``p``, hidden (``.NAME.XXXXXXXX.tmp``)."""
+    import uuid
+    return p.with_name(f".{p.name}.{uuid.uuid4().hex[:8]}.tmp")
+
+
+def _stale_temps(p: Path):
+    """Folders a killed run left half-built beside ``p`` (:func:`_temp_beside`'s names)."""
+    import re
+    pattern = re.compile(re.escape(f".{p.name}.") + r"[0-9a-f]{8}\.tmp")
+    parent = p.parent if str(p.parent) else Path(".")
+    return [q for q in parent.iterdir() if pattern.fullmatch(q.name) and q.is_dir()]
+
+
+def _unlink(path):
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
 
 
 def _is_map_store(p: Path) -> bool:
@@ -177,16 +210,28 @@ class SampleStore:
                     f"store {self.path} belongs to a different map (other grid, strategy, "
                     "samples, parameters, settings or version); rerun with the original "
                     "options to resume it, or pass --restart / restart=True to start over")
+        for stale in _stale_temps(self.path):   # a creation killed half-way (we hold the lock)
+            shutil.rmtree(stale, ignore_errors=True)
         if not self.path.exists():
             self._create(template)
         self.group = zarr.open_group(str(self.path), mode="r+")
         self.sss, self.status = self.group["sss"], self.group["status"]
 
     def _create(self, template):
-        """The empty store: the big arrays by zarr (nothing materialised: unwritten chunks
-        are the fill value), then the coordinates and sampled values by xarray."""
+        """The empty store, built in a folder beside it and renamed into place (a kill
+        leaves no half-made store): the big arrays by zarr (nothing materialised: unwritten
+        chunks are the fill value), then the coordinates and sampled values by xarray."""
+        tmp = _temp_beside(self.path)
+        try:
+            self._build(tmp, template)
+            os.rename(tmp, self.path)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp)
+
+    def _build(self, path, template):
         import zarr
-        group = zarr.open_group(str(self.path), mode="w-", zarr_format=3)
+        group = zarr.open_group(str(path), mode="w-", zarr_format=3)
         dims = ("sample", "wob", "rpm")
         shape, chunks = (self.n_samples, *self.shape), (self.q, *self.shape)
         group.create_array("sss", shape=shape, chunks=chunks, dtype="float64",
@@ -198,7 +243,7 @@ class SampleStore:
                                "long_name": "how each sample's run ended (as a map's status)",
                                "flag_values": list(range(len(STATUSES))),
                                "flag_meanings": " ".join(STATUSES)})
-        template.to_zarr(str(self.path), mode="a", consolidated=False)
+        template.to_zarr(str(path), mode="a", consolidated=False)
         group.attrs.update({"store_format": FORMAT, "store_format_version": FORMAT_VERSION,
                             "store_fingerprint": self.fingerprint,
                             "store_chunk_samples": self.q, "store_complete": 0})
@@ -208,16 +253,38 @@ class SampleStore:
         """The samples ``[first, end)`` of chunk ``j``."""
         return j * self.q, min(self.n_samples, (j + 1) * self.q)
 
-    def done(self) -> np.ndarray:
-        """(n_chunks,) bool: the chunks on disk (their status chunk file is)."""
-        done = np.zeros(self.n_chunks, dtype=bool)
+    def done(self) -> tuple[np.ndarray, int]:
+        """``(done, damaged)``: (n_chunks,) bool, the chunks on disk (their status chunk
+        file is) whose data verify (:meth:`verify`), and how many chunk files were there
+        but did not verify (they count as not done: run again, they are overwritten)."""
+        claimed = np.zeros(self.n_chunks, dtype=bool)
         folder = self.path / "status" / "c"
         if folder.is_dir():
             for entry in os.scandir(folder):
                 if entry.name.isdigit() and int(entry.name) < self.n_chunks and \
                         (Path(entry.path) / "0" / "0").is_file():
-                    done[int(entry.name)] = True
-        return done
+                    claimed[int(entry.name)] = True
+        done = claimed.copy()
+        for j in np.flatnonzero(claimed):
+            done[j] = self.verify(j)
+        return done, int(claimed.sum() - done.sum())
+
+    def verify(self, j: int) -> bool:
+        """Whether chunk ``j`` reads back as a run chunk: every status a known code, the SSS
+        NaN exactly where the run diverged or was infeasible and finite >= 0 elsewhere (a
+        truncated, edited or missing chunk file fails)."""
+        s0, s1 = self.samples_of(j)
+        try:
+            codes = np.asarray(self.status[s0:s1])
+            sss = np.asarray(self.sss[s0:s1])
+        except Exception:   # a chunk file that does not decode
+            return False
+        if codes.min() < 0 or codes.max() >= len(STATUSES):
+            return False
+        failed = np.isin(codes, [STATUSES.index("diverged"), STATUSES.index("infeasible")])
+        with np.errstate(invalid="ignore"):
+            good = np.where(failed, np.isnan(sss), np.isfinite(sss) & (sss >= 0))
+        return bool(good.all())
 
     def write(self, j: int, sss, status_names):
         """Chunk ``j``'s results (its samples x the grid, sample-major): the SSS, then the
@@ -259,10 +326,7 @@ class SampleStore:
         """Release the lock and remove its file (the store stays)."""
         if self._lock.is_locked:
             self._lock.release()
-        try:
-            os.unlink(self._lock.lock_file)
-        except OSError:
-            pass
+            _unlink(self._lock.lock_file)
 
     def __enter__(self):
         return self
