@@ -113,6 +113,10 @@ NUMPY_SAVERS = {"save", "savez", "savez_compressed", "savetxt"}  # np.save(targe
 #: open() for writing that is not an output, by (module, reason)
 OPEN_ALLOWED = {"checkpoint.py": "the lock file beside a checkpoint (holds no data)",
                 "synthetic.py": "the MAT v7.3 header, written into the atomic_path temporary"}
+#: to_zarr() into a store, by (module, reason): a store is a folder, not a file
+ZARR_ALLOWED = {"store.py": "built in a hidden folder beside its path and renamed into place, "
+                            "then written chunk file by chunk file, each replaced atomically "
+                            "by zarr's local store (tests/test_store.py kills it mid-write)"}
 
 
 def _with_atomic_names(tree) -> set[str]:
@@ -151,7 +155,8 @@ def _writer_violations(path: Path) -> list[str]:
                                          and getattr(f.value, "id", "") in ("np", "numpy"))) \
                 and node.args:
             target = node.args[0] if name != "dump" else (node.args[1] if len(node.args) > 1 else None)
-            if name == "dump" and target is None:
+            if (name == "dump" and target is None) or (name == "to_zarr"
+                                                        and path.name in ZARR_ALLOWED):
                 continue
             if not (isinstance(target, ast.Name) and target.id in ok_names):
                 bad.append(f"{where} {name}() not into an atomic_path temporary")

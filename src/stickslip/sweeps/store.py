@@ -147,9 +147,9 @@ def _temp_beside(p: Path) -> Path:
 def _stale_temps(p: Path):
     """Folders a killed run left half-built beside ``p`` (:func:`_temp_beside`'s names)."""
     import re
-    pattern = re.compile(re.escape(f".{p.name}.") + r"[0-9a-f]{8}\.tmp")
+    pattern = re.escape(f".{p.name}.") + r"[0-9a-f]{8}\.tmp"
     parent = p.parent if str(p.parent) else Path(".")
-    return [q for q in parent.iterdir() if pattern.fullmatch(q.name) and q.is_dir()]
+    return [q for q in parent.iterdir() if re.fullmatch(pattern, q.name) and q.is_dir()]
 
 
 def _unlink(path):
