@@ -79,15 +79,8 @@ def test_streamed_map_equals_the_in_memory_map(tmp_path, memory):
 
 def test_interrupted_store_resumes_without_redoing_a_chunk(tmp_path, memory):
     out = tmp_path / "m.zarr"
-    seen = []
-
-    def stop(done, total):
-        seen.append(done)
-        if len(seen) == 2:
-            raise KeyboardInterrupt
-
     with pytest.raises(maps.MapInterrupted) as e:
-        _prob(out=out, on_chunk=stop)
+        _prob(out=out, on_chunk=_stop_after(2))
     assert (e.value.done, e.value.total) == (60, 6 * N)
     assert "60 of 138 runs kept in" in str(e.value)
     kept = _chunk_times(out)
@@ -97,6 +90,17 @@ def test_interrupted_store_resumes_without_redoing_a_chunk(tmp_path, memory):
     assert again == [90, 120, 138]   # the three chunks not on disk, and only those
     assert all(_chunk_times(out)[k] == t for k, t in kept.items())
     _same_as_memory(res, memory)
+
+
+def _stop_after(k):
+    """An on_chunk that interrupts the map at its k-th call."""
+    calls = []
+
+    def stop(done, total):
+        calls.append(done)
+        if len(calls) == k:
+            raise KeyboardInterrupt
+    return stop
 
 
 def _chunk_times(path):
@@ -142,15 +146,8 @@ def test_tuned_map_streamed_equals_the_in_memory_map(tmp_path):
               tune_options={"starts": 2})
     memory = _prob(keep_samples=True, **kw)
     out = tmp_path / "t.zarr"
-    seen = []
-
-    def stop(done, total):
-        seen.append(done)
-        if len(seen) == 3:   # two points tuned, one chunk of samples
-            raise KeyboardInterrupt
-
-    with pytest.raises(maps.MapInterrupted):
-        _prob(out=out, on_chunk=stop, **kw)
+    with pytest.raises(maps.MapInterrupted):   # two points tuned, one chunk of samples
+        _prob(out=out, on_chunk=_stop_after(3), **kw)
     assert not (tmp_path / "t.zarr.tuning.ckpt").exists()   # its gains are in the store
     res = _prob(out=out, **kw)
     _same_as_memory(res, memory)
@@ -334,14 +331,8 @@ def test_restart_of_a_tuned_store_tunes_again(tmp_path):
     kw = dict(strategy="s1", rpm=[60.0, 140.0], wob=[150.0], samples=4,
               tune_options={"starts": 2})
     out = tmp_path / "t.zarr"
-    calls = []
-
-    def stop(done, total):
-        calls.append(done)
-        raise KeyboardInterrupt   # after the first tuned point
-
     with pytest.raises(maps.MapInterrupted, match="1 of 2 tuned points kept in"):
-        _prob(out=out, on_chunk=stop, **kw)
+        _prob(out=out, on_chunk=_stop_after(1), **kw)   # after the first tuned point
     counted = []
     res = _prob(out=out, on_chunk=lambda d, t: counted.append(d), restart=True, seed=5, **kw)
     assert counted[:2] == [1, 2]   # both points tuned again, from the start
@@ -350,3 +341,39 @@ def test_restart_of_a_tuned_store_tunes_again(tmp_path):
 
 def test_store_name_is_by_suffix():
     assert store.is_store("a/.zarr") and store.is_store("X.ZARR") and not store.is_store("x.nc")
+
+
+def test_a_map_too_big_for_memory_is_pointed_at_a_store(monkeypatch):
+    from stickslip.core import budget
+    monkeypatch.setattr(budget, "available_memory", lambda: 200_000)   # 100 kB for the sweep
+    with pytest.raises(InputError, match=r"samples: .* or stream it to a Zarr store \(--out"):
+        _prob(samples=1000)
+
+
+def test_streamed_map_on_an_executor_keeps_a_window_of_chunks(tmp_path, memory):
+    """On an executor of 2 slots at most 2 x 2 chunks are submitted and unfinished at once
+    (of 5), and the map is the same. (Each task first sleeps 50 ms, so none finishes while
+    the first ones are submitted.)"""
+    lock = threading.Lock()
+    live, peak = [0], [0]
+
+    class Counting(ThreadPoolExecutor):
+        def submit(self, fn, *args, **kw):
+            with lock:
+                live[0] += 1
+                peak[0] = max(peak[0], live[0])
+            def slow(*a, **k):
+                time.sleep(0.05)
+                return fn(*a, **k)
+            fut = super().submit(slow, *args, **kw)
+            fut.add_done_callback(lambda f: _done())
+            return fut
+
+    def _done():
+        with lock:
+            live[0] -= 1
+
+    with Counting(2) as ex:
+        res = _prob(out=tmp_path / "m.zarr", executor=ex)
+    assert peak[0] == 4
+    _same_as_memory(res, memory)

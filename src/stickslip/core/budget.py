@@ -86,11 +86,12 @@ def run_seconds(points: int, steps_per_point: float, threads: int, states: int =
 
 
 def check_memory(name: str, what: str, points: int, bytes_per_point: float, *,
-                 work=None, available: int | None = None) -> None:
+                 work=None, available: int | None = None,
+                 remedy: str = "split the sweep") -> None:
     """Refuse (InputError naming ``name``) a sweep of ``points`` whose estimated memory
     exceeds ``MEMORY_SHARE`` of the available memory. ``what`` describes the sweep;
     ``work()``, called only when refusing, says how long it would run (e.g. from
-    :func:`run_seconds`), for the message."""
+    :func:`run_seconds`), for the message; ``remedy`` ends it."""
     avail = available_memory() if available is None else available
     if avail is None:  # nothing to compare with: do not guess
         return
@@ -109,4 +110,4 @@ def check_memory(name: str, what: str, points: int, bytes_per_point: float, *,
         f"{name}: {what} ({points:.3g} points) needs about {fmt_bytes(need)} of memory "
         f"(~{fmt_bytes(bytes_per_point)} a point){time}, but {fmt_bytes(avail)} is available "
         f"and a sweep may use {MEMORY_SHARE:.0%} of it ({fmt_bytes(allowed)}): use at most "
-        f"~{most:.3g} points, or split the sweep")
+        f"~{most:.3g} points, or {remedy}")

@@ -170,9 +170,9 @@ class ProbMapResult(GridResult):
 
     def __getitem__(self, name) -> np.ndarray:
         var = self.dataset[name]
-        if "flag_meanings" in var.attrs:   # a store's status codes (store.decode_status)
-            names = np.array(["", *var.attrs["flag_meanings"].split()], dtype=object)
-            return names[np.asarray(var.values, dtype=np.int64) + 1]
+        if "flag_meanings" in var.attrs:   # a store's status codes
+            from .store import decode_status
+            return decode_status(var.values)
         return var.values
 
     @classmethod
@@ -227,7 +227,8 @@ def run(req, smp: Sampling, *, ckpt_path, restart, progress, workers, executor, 
     n, S = req.n, smp.samples
     total = n * S
     budget.check_memory("samples", f"a probabilistic map of {S} samples x {n} points", total,
-                        BYTES_PER_CASE)
+                        BYTES_PER_CASE, remedy="stream it to a Zarr store (--out STORE.zarr, "
+                                               "out='STORE.zarr'), which holds no case in memory")
     values = smp.uncertainty.sample(S, smp.seed, smp.method)
     models = apply_rows(req.params, smp.uncertainty.names, values, smp.seed)
     offset = n if req.tuned else 0  # checkpoint indices: tuned points, then the cases
@@ -339,7 +340,7 @@ def run_streamed(req, smp: Sampling, path, *, restart, progress, workers, execut
     The client holds no array over the runs: its memory does not grow with them."""
     from dataclasses import replace
     from . import store as zs
-    from .maps import MapInterrupted, _run_tuned
+    from .maps import MapInterrupted
 
     smp = replace(smp, keep_samples=True)   # the store holds every sample: it is the checkpoint
     n, S = req.n, smp.samples
@@ -357,8 +358,7 @@ def run_streamed(req, smp: Sampling, path, *, restart, progress, workers, execut
         if damaged:
             sys.stderr.write(f"store {path}: {damaged} chunk(s) on disk do not read back "
                              "(truncated or edited files); they are run again\n")
-        tuner = _store_tuning(req, st, bool(restart), show, on_chunk, workers, executor,
-                              _run_tuned)
+        tuner = _store_tuning(req, st, bool(restart), show, on_chunk, workers, executor)
         runs_done = n * sum(b - a for a, b in map(st.samples_of, np.flatnonzero(done)))
         try:
             bar = ProgressBar(S * n, f"map {req.strategy}: {S} samples", enabled=show,
@@ -402,7 +402,7 @@ def _stream(req, smp, values, st, done, tuner, workers, executor):
 WINDOW_PER_SLOT = 2
 
 
-def _store_tuning(req, st, restart, show, on_chunk, workers, executor, run_tuned) -> dict:
+def _store_tuning(req, st, restart, show, on_chunk, workers, executor) -> dict:
     """A tuned map's per-point gains: from the store, or tuned (its points checkpointed in a
     JSON file beside the store until they are in it; ``restart`` discards that file)."""
     if not req.tuned:
@@ -410,7 +410,7 @@ def _store_tuning(req, st, restart, show, on_chunk, workers, executor, run_tuned
     tuner = _stored_tuning(req, st)
     if tuner is not None:
         return tuner
-    from .maps import MapInterrupted, _record_validator
+    from .maps import MapInterrupted, _record_validator, _run_tuned
     path = Path(str(st.path) + ".tuning.ckpt")
     with Checkpoint(path, st.fingerprint, req.n, restart=restart,
                     validate=_record_validator(req)) as ck:
@@ -418,7 +418,7 @@ def _store_tuning(req, st, restart, show, on_chunk, workers, executor, run_tuned
         bar = ProgressBar(req.n, f"map {req.strategy}: tuning the nominal model", enabled=show,
                           initial=len(tuner))
         try:
-            run_tuned(req, tuner, ck, bar, on_chunk, workers, executor)
+            _run_tuned(req, tuner, ck, bar, on_chunk, workers, executor)
         except KeyboardInterrupt as e:
             raise MapInterrupted(ck.saved, req.n, path, unit="tuned points") from e
         finally:

@@ -92,14 +92,19 @@ def decode_status(codes) -> np.ndarray:
     return names[np.asarray(codes, dtype=np.int64) + 1]
 
 
-def _ours(path: Path) -> dict | None:
-    """The store's group attributes if ``path`` is a stickslip sample store, else None."""
+def _group_attrs(path: Path) -> dict | None:
+    """The group attributes of the Zarr store at ``path`` (None: no store there)."""
     import zarr
     try:
-        attrs = dict(zarr.open_group(str(path), mode="r").attrs)
-    except Exception:  # any reader failure: not a store of ours
+        return dict(zarr.open_group(str(path), mode="r").attrs)
+    except Exception:  # any reader failure: not a store
         return None
-    return attrs if attrs.get("store_format") == FORMAT else None
+
+
+def _ours(path: Path) -> dict | None:
+    """The store's group attributes if ``path`` is a stickslip sample store, else None."""
+    attrs = _group_attrs(path)
+    return attrs if attrs is not None and attrs.get("store_format") == FORMAT else None
 
 
 def is_sample_store(path) -> bool:
@@ -117,7 +122,8 @@ def save(ds: xr.Dataset, path):
     if p.exists() and _ours(p) is not None:
         raise v.InputError(f"map output: {p} is a streamed map's store (its checkpoint); "
                            "remove it or choose another output")
-    if p.exists() and not _is_map_store(p):
+    if p.exists() and not any(k in (_group_attrs(p) or {}) for k in (
+            "stickslip_map", "stickslip_probabilistic_map")):
         raise v.InputError(f"map output: {p} exists and is not a stickslip map store; remove "
                            "it or choose another output")
     lock = FileLock(str(p) + ".lock")
@@ -157,16 +163,6 @@ def _unlink(path):
         os.unlink(path)
     except OSError:
         pass
-
-
-def _is_map_store(p: Path) -> bool:
-    import zarr
-    try:
-        attrs = zarr.open_group(str(p), mode="r").attrs
-    except Exception:
-        return False
-    return any(k in attrs for k in ("stickslip_map", "stickslip_probabilistic_map",
-                                    "store_format"))
 
 
 class SampleStore:
