@@ -93,3 +93,50 @@ def test_skip_window_sums_add_one_cycles_integrals_per_skipped_period():
     # before the window (the clock stops at its start) or no skip: nothing added
     assert call("skip_window_sums", False, 56.0, 8.0, 4.0, 800.0, 2e6, 0.0, 0.0, 0.0) == (0, 0, 0)
     assert call("skip_window_sums", True, 0.0, 8.0, 4.0, 800.0, 2e6, 1.0, 2.0, 3.0) == (1, 2, 3)
+
+
+def _cubic(c, t):
+    return c[0] + c[1] * t + c[2] * t * t + c[3] * t ** 3
+
+
+def _dcubic(c, t):
+    return c[1] + 2 * c[2] * t + 3 * c[3] * t * t
+
+
+@pytest.mark.parametrize("c", [
+    (1.0, 4.0, -30.0, 20.0),     # a maximum and a minimum inside the step
+    (0.0, 2.0, -1.0, 0.0),       # a parabola: one maximum inside (the derivative linear)
+    (1.0, 1.0, 0.5, 0.1),        # monotone: the ends
+    (2.0, -8.0, 5.0, 0.0),       # a minimum inside
+])
+def test_hermite_extremes_of_a_cubic_are_its_own(c):
+    """A cubic is its own Hermite interpolant: the extremes over the step are the cubic's
+    (dense sampling, to its resolution)."""
+    import numpy as np
+    h = 0.8
+    got = call("hermite_extremes", _cubic(c, 0.0), _dcubic(c, 0.0), _cubic(c, h),
+               _dcubic(c, h), h)
+    v = _cubic(c, np.linspace(0.0, h, 200001))
+    assert got[0] == pytest.approx(v.min(), abs=1e-10)
+    assert got[1] == pytest.approx(v.max(), abs=1e-10)
+
+
+def test_step_range_of_a_fixed_step_is_its_end_point():
+    assert call("step_range", False, 0.0, 50.0, 2.0, -5.0, 0.1, 0.3) == (2.0, 2.0, 0.0)
+    assert call("step_range", False, 3.0, 0.0, 0.2, 0.0, 0.1, 0.3) == (0.2, 0.2, 0.1)
+
+
+def test_step_range_of_an_adaptive_step_times_the_stick_band_crossing():
+    """A bit leaving the stick band (|w| < 0.3) inside the step: stuck until the cubic's
+    own crossing (brentq), and its overshoot inside the step is its maximum."""
+    from scipy.optimize import brentq
+    c, h, thr = (0.1, 2.0, 20.0, -40.0), 0.4, 0.3
+    y0, f0, y1, f1 = _cubic(c, 0.0), _dcubic(c, 0.0), _cubic(c, h), _dcubic(c, h)
+    lo, hi, stuck = call("step_range", True, y0, f0, y1, f1, h, thr)
+    assert stuck == pytest.approx(brentq(lambda t: _cubic(c, t) - thr, 0.0, h), abs=1e-12)
+    ts = [h * k / 100000 for k in range(100001)]
+    assert hi == pytest.approx(max(_cubic(c, t) for t in ts), abs=1e-9) and hi > max(y0, y1)
+    # entering the band (time reversed): stuck from the crossing to the step's end
+    lo2, hi2, stuck2 = call("step_range", True, y1, -f1, y0, -f0, h, thr)
+    assert stuck2 == pytest.approx(stuck, abs=1e-12)
+    assert (lo2, hi2) == pytest.approx((lo, hi), abs=1e-14)

@@ -88,10 +88,12 @@ def test_auto_runs_the_observer_on_the_chain_on_rodas3(params):
 def test_a_listening_observer_leaves_the_string_as_it_is(params):
     """Without weight-on-bit feedback S3's law reads no estimate: the string on the
     observer's stepper (its couplings, the bit's tangent among them, through the 5 x 5
-    Woodbury matrix) is the string on the measured one's, to rounding."""
+    Woodbury matrix) is the string on the measured one's, to the error control's
+    tolerance (the observer's states join the error estimate, so the two runs take
+    different steps: measured 6.8e-7 of SSS)."""
     gains = {"kP": 1e4, "kD": 100.0, "kW": 0.0}
     runs = [simulate(60.0, 245.0, control=_law(name, gains), params=params,
                      settings=SimSettings(duration=DURATION), record=False)
             for name in ("s3", "s3-observed")]
     assert runs[0].sss > 2.0   # stick-slip
-    assert runs[1].sss == pytest.approx(runs[0].sss, rel=1e-9)
+    assert runs[1].sss == pytest.approx(runs[0].sss, rel=3e-6)

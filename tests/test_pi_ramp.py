@@ -25,8 +25,9 @@ def test_the_top_drive_follows_the_ramped_set_point_on_both_steppers(shape):
     """60 RPM off bottom, S = 5 s, the stiff PI's rule: the top-drive speed follows the
     set-point (lag 60 (1 − e^(−t/5)), linear 60 min(t/5, 1) RPM) within the loop's own lag
     while the string winds up and breaks free (measured at most 1.13 and 1.56 RPM), and
-    RODAS3 and RK4 give the same top-drive speed (measured within 3.4e-6 RPM on the lag,
-    5.4e-3 on the linear ramp, whose corner RODAS3 takes explicitly)."""
+    RODAS3 and RK4 give the same top-drive speed (measured within 1.5e-5 RPM on the lag,
+    at RODAS3's error-controlled steps, 5.4e-3 on the linear ramp, whose corner RODAS3
+    takes explicitly)."""
     law = dataclasses.replace(get_strategy("pi").law({}), ramp=(shape, 5.0))
     runs = {}
     for integrator in ("implicit", "rk4"):
@@ -38,7 +39,7 @@ def test_the_top_drive_follows_the_ramped_set_point_on_both_steppers(shape):
     want = 60.0 * (1.0 - np.exp(-t / 5.0)) if shape == "lag" else 60.0 * np.minimum(t / 5.0, 1.0)
     for w in runs.values():
         assert np.abs(w - want).max() < 2.0
-    assert np.abs(runs["implicit"] - runs["rk4"]).max() < (1e-5 if shape == "lag" else 1.5e-2)
+    assert np.abs(runs["implicit"] - runs["rk4"]).max() < (5e-5 if shape == "lag" else 1.5e-2)
 
 
 def test_a_ramp_is_checked_and_is_the_pi_strategys():

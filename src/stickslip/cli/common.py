@@ -147,10 +147,12 @@ def off_bottom_option(p):
 
 
 def sim_settings(a):
-    """The SimSettings of --duration, --window-start and --integrator."""
+    """The SimSettings of --duration, --window-start, --integrator, --step-tol and
+    --resolve-waves."""
     from ..core.simulation import SimSettings
     return SimSettings(duration=a.duration, window_start=a.window_start,
-                       integrator=a.integrator)
+                       integrator=a.integrator, step_tol=a.step_tol,
+                       resolve_waves=a.resolve_waves)
 
 
 def apply_bit_speed(a) -> str:
@@ -278,6 +280,13 @@ def run_options(p, *, init=True):
                         "controller on the lumped string, else rk4), rk4, implicit "
                         "(docs/model.md §13.7) or imex (the field controllers, "
                         f"{field_names()}: §14.11)")
+    p.add_argument("--step-tol", type=float, default=1e-5,
+                   help="the implicit integrator's local error tolerance, relative to the "
+                        "reference speed (default 1e-5; its steps are as long as this error "
+                        "allows, up to 20 ms)")
+    p.add_argument("--resolve-waves", action="store_true",
+                   help="the implicit step also at most 1.5 / (the string's highest natural "
+                        "frequency [rad/s]): wave fronts resolved element by element")
 
 
 def bit_speed_option(p):

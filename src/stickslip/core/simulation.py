@@ -38,6 +38,11 @@ class SimSettings:
                     docs/model.md §13.7), "imex" (a field controller's stiff loop implicit,
                     §14.11) or "auto" (default): the one a case runs fastest on
                     (stickslip.engine.choice)
+    step_tol        the implicit stepper's local error tolerance, relative to w_ref (default
+                    1e-5): its steps are as long as this error allows, up to dt_max
+    resolve_waves   the implicit step also at most 1.5 / (the chain's highest natural
+                    frequency), so that torsional wave fronts are resolved element by
+                    element (default false: the step follows the error tolerance)
     early_exit      end cases that have provably settled or become periodic (see engine)
     settle_tol, settle_hold, cycle_tol  the early-exit criteria (relative; s; relative)
 
@@ -58,6 +63,8 @@ class SimSettings:
     settle_hold: float = 0.0
     cycle_tol: float = 1e-5
     integrator: str = "auto"
+    step_tol: float = 1e-5
+    resolve_waves: bool = False
 
     def __post_init__(self):
         d = v.positive("duration", self.duration, unit="s")
@@ -76,6 +83,9 @@ class SimSettings:
         v.positive("settle_hold", self.settle_hold, unit="s", allow_zero=True)
         v.positive("cycle_tol", self.cycle_tol)
         v.choice("integrator", self.integrator, INTEGRATORS)
+        v.in_range("step_tol", self.step_tol, 1e-12, 1e-1)
+        if not isinstance(self.resolve_waves, bool):
+            raise v.InputError(f"resolve_waves must be true or false, got {self.resolve_waves!r}")
 
     @property
     def window(self) -> float:
@@ -83,8 +93,10 @@ class SimSettings:
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        if d["integrator"] == "auto":  # the default: files and fingerprints as before it existed
-            del d["integrator"]
+        # the defaults: files and fingerprints as before these existed
+        for key, default in (("integrator", "auto"), ("step_tol", 1e-5), ("resolve_waves", False)):
+            if d[key] == default:
+                del d[key]
         return d
 
 
@@ -165,6 +177,14 @@ class Cases:
     def dt(self) -> np.ndarray:
         """Each case's step [s]."""
         return self._gather("dt")
+
+    @property
+    def adaptive(self) -> np.ndarray:
+        """Whether each case's stepper chooses its own steps (``dt`` its longest)."""
+        out = np.zeros(self.n, dtype=bool)
+        for idx, p in self.groups:
+            out[idx] = p.stepper.adaptive
+        return out
 
     def with_cutoff(self, cutoff: Cutoff | None) -> "Cases":
         if cutoff is None:
@@ -271,8 +291,10 @@ def _check_steps(cases: Cases, settings):
     dt = cases.dt
     steps = settings.duration / dt
     rpm, wob = cases.w_ref / RPM, cases.wob
-    short = np.nonzero(steps < 1.0)[0]
-    if short.size:  # no whole step: the window would hold no sample (SSS undefined)
+    # no whole fixed step: the window would hold no sample (SSS undefined); an adaptive
+    # stepper's steps end where the horizon and the window start
+    short = np.nonzero((steps < 1.0) & ~cases.adaptive)[0]
+    if short.size:
         i = short[0]
         raise v.InputError(f"duration ({settings.duration:g} s) must be at least one integration "
                            f"step ({dt[i]:.3g} s for case rpm={rpm[i]:g}, wob={wob[i]:g} kN)")

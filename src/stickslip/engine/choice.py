@@ -32,12 +32,12 @@ def prepare_group(control, params, w_ref, wob, init, settings, lazy):
     integrator = settings.integrator
     if getattr(system.top, "angle_free", False) and not system.held():
         return _field_group(control, params, system, w_ref, wob, init, settings, wn, lazy)
-    system.stepper = _general_stepper(system, integrator)
+    system.stepper = _general_stepper(system, integrator, settings)
     return [(np.arange(w_ref.size), prepare(system, w_ref, wob, settings, wn=wn, init=init,
                                             lazy=lazy))]
 
 
-def _general_stepper(system, integrator):
+def _general_stepper(system, integrator, settings):
     chain = system.string.chain
     if integrator == "imex":
         from ..parts.controllers import field_controllers
@@ -48,9 +48,9 @@ def _general_stepper(system, integrator):
         if not chain:
             raise v.InputError("integrator: 'implicit' integrates a string from geometry (the "
                                "N-node chain); the lumped [string] runs on 'rk4' (or 'auto')")
-        return Rodas3()
+        return Rodas3(tol=settings.step_tol)
     if integrator == "auto" and chain and system.nodes > AUTO_MIN_NODES:
-        return Rodas3()
+        return Rodas3(tol=settings.step_tol)
     return RK4()
 
 
@@ -67,7 +67,7 @@ def _field_group(control, params, system, w_ref, wob, init, settings, wn, lazy):
         raise v.InputError("integrator: 'implicit' integrates a string from geometry (the "
                            "N-node chain); the lumped [string] runs on 'rk4', 'imex' (or "
                            "'auto')")
-    steppers = [RK4(), Ars343()] + ([Rodas3()] if chain else [])
+    steppers = [RK4(), Ars343()] + ([Rodas3(tol=settings.step_tol)] if chain else [])
     if integrator == "auto" and chain and system.nodes > AUTO_MIN_NODES:
         pick = np.full(w_ref.size, 2)
     elif integrator == "auto":

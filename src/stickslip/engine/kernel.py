@@ -40,7 +40,7 @@ from ..parts.strings import nodes
 from ..parts.wob import excursion, infeasible_above, settled_excursion
 from .loop import rhs, signals
 from .cache import entry
-from .steppers import begin, step
+from .steppers import adaptive, begin, step, taken
 
 #: outputs per case, by name (their order in the kernel's output rows)
 OUT = ("wmin", "wmax", "stick", "window", "e2", "period", "t_stop", "steps", "bit_range_t",
@@ -215,23 +215,67 @@ def finite(y, n):
 
 
 @njit(**HOT)
-def window_step(win, t_win, dt, t_new, h, wb, stuck, ttop, dt2, dw, de2, bit_angle):
-    """:class:`Window` after the step ending at ``t_new`` (bit speed ``wb``)."""
+def window_step(win, t_win, dt, t_new, h, lo, hi, stuck, ttop, dt2, dw, de2, bit_angle):
+    """:class:`Window` after the step ending at ``t_new`` (the bit speed's extremes over
+    it ``lo``, ``hi``; ``stuck`` seconds of it stuck)."""
     if not in_window(t_new, t_win, dt):
         return win
     started, a1, t1 = win.started, win.angle1, win.t1
     if not started:
         started, a1, t1 = True, bit_angle, t_new
-    return Window(wb if wb < win.wmin else win.wmin, wb if wb > win.wmax else win.wmax,
-                  win.span + h, win.stick + h if stuck else win.stick,
+    return Window(lo if lo < win.wmin else win.wmin, hi if hi > win.wmax else win.wmax,
+                  win.span + h, win.stick + stuck,
                   max(win.tpeak, abs(ttop)), win.t2 + dt2, win.wint + dw, win.e2w + de2,
                   started, a1, t1)
 
 
 @njit(**HOT)
-def cycle_step(cy, h, wb, stuck, dt2, dw, de2):
-    return Cycle(cy.e2 + de2, cy.stick + h if stuck else cy.stick, cy.t + h,
-                 min(cy.lo, wb), max(cy.hi, wb), cy.t2 + dt2, cy.w + dw, cy.e2w + de2)
+def cycle_step(cy, h, lo, hi, stuck, dt2, dw, de2):
+    return Cycle(cy.e2 + de2, cy.stick + stuck, cy.t + h,
+                 min(cy.lo, lo), max(cy.hi, hi), cy.t2 + dt2, cy.w + dw, cy.e2w + de2)
+
+
+@njit(**HOT)
+def hermite_extremes(y0, f0, y1, f1, h):
+    """The extremes over the step of the cubic Hermite interpolant of a signal (values
+    ``y0``, ``y1`` and rates ``f0``, ``f1`` at its ends): its ends and the roots in (0, 1)
+    of its derivative ``A s² + B s + C``."""
+    lo, hi = min(y0, y1), max(y0, y1)
+    a = 6.0 * (y0 - y1) + 3.0 * h * (f0 + f1)
+    b = 6.0 * (y1 - y0) - h * (4.0 * f0 + 2.0 * f1)
+    c = h * f0
+    if a == 0.0:
+        roots = (-c / b if b != 0.0 else -1.0, -1.0)
+    else:
+        disc = b * b - 4.0 * a * c
+        if disc < 0.0:
+            return lo, hi
+        q = -0.5 * (b + math.copysign(math.sqrt(disc), b))   # (no cancellation)
+        roots = (q / a, c / q if q != 0.0 else -1.0)
+    for s in roots:
+        if 0.0 < s < 1.0:
+            v = hermite(y0, f0, y1, f1, h, s)
+            lo, hi = min(lo, v), max(hi, v)
+    return lo, hi
+
+
+@njit(**HOT)
+def step_range(ad, z3, d3, y3, nd3, h, thr):
+    """``(lo, hi, stuck)``: the bit speed's extremes over the step and its time stuck
+    (``|w| < thr``). A fixed step's are its end point's (and the whole step stuck or not);
+    an adaptive stepper's long steps (``ad``) take them from the Hermite interpolant: its
+    interior extremes, and the time of the crossing of the stick band when the step enters
+    or leaves it."""
+    stuck1 = abs(y3) < thr
+    if not ad:
+        return y3, y3, h if stuck1 else 0.0
+    lo, hi = hermite_extremes(z3, d3, y3, nd3, h)
+    stuck0 = abs(z3) < thr
+    if stuck0 == stuck1:
+        return lo, hi, h if stuck1 else 0.0
+    edge = math.copysign(thr, y3 if stuck0 else z3)   # the band's edge crossed
+    s = crossing_time(z3, d3, y3, nd3, edge, h)
+    return lo, hi, s * h if stuck0 else (1.0 - s) * h
 
 
 @njit(**HOT)
@@ -393,6 +437,32 @@ def record(rec, j, z, n, ttop, wob, tb):
 
 
 @njit(**HOT)
+def longest_step(c, ad, t, k_rec):
+    """The step to ask the stepper for at ``t``: the case's step, to the horizon; an
+    adaptive stepper's (``ad``: its longest) also ending on the sample grid of a recorded
+    run (sample ``k_rec`` next) and where the window starts."""
+    h = min(c.dt, c.t_end - t)
+    if ad and c.rec_every > 0:
+        h = min(h, k_rec * c.dt * c.rec_every - t)
+    if ad and t < c.t_win:
+        h = min(h, c.t_win - t)
+    return h
+
+
+@njit(**HOT)
+def sample(c, ad, t, steps, k_rec, rec, z, n, ttop, wob, tb):
+    """Record the state after a step when it ends on the sample grid: every rec_every-th
+    fixed step, or an adaptive stepper's step reaching sample ``k_rec``'s time. Returns the
+    next sample of an adaptive stepper."""
+    if c.rec_every > 0 and ad and t >= k_rec * c.dt * c.rec_every - 1e-9 * c.dt:
+        record(rec, k_rec, z, n, ttop, wob, tb)
+        return k_rec + 1
+    if c.rec_every > 0 and not ad and steps % c.rec_every == 0:
+        record(rec, steps // c.rec_every, z, n, ttop, wob, tb)
+    return k_rec
+
+
+@njit(**HOT)
 def finish(c, status, z, n, t, steps, e2, win, sec, wexc, out):
     """The case's outputs into ``out`` (OUT); returns the final status (``stalled`` when
     the bit's mean speed over the window is below the stick threshold)."""
@@ -525,10 +595,13 @@ def _entry(batch, job, z0, tol, out, status, rec, idx, lo, hi, buf, work, stop):
         t, steps, st, e2, t_settled = 0.0, 0, ST_OK, 0.0, -1.0
         sec = Section(0, 0.0, 0.0, False, -1.0, -1.0, 0)
         cy = Cycle(0.0, 0.0, 0.0, np.inf, -np.inf, 0.0, 0.0, 0.0)
+        ad = adaptive(sys.stepper)
+        k_rec = 1   # (an adaptive stepper's) next sample, at k_rec * dt * rec_every
         while t < c.t_end - 1e-9 * c.dt:
-            h = min(c.dt, c.t_end - t)
+            h = longest_step(c, ad, t, k_rec)
             ttop0, wob0 = ttop, wob
             de2, ttop, wob, tb = step(sys.stepper, lp, z, d, h, y, nd, wp)
+            h = taken(sys.stepper, h, wp)
             if not finite(y, n):
                 st = ST_DIVERGED
                 break
@@ -539,10 +612,10 @@ def _entry(batch, job, z0, tol, out, status, rec, idx, lo, hi, buf, work, stop):
             dw = 0.5 * h * (wob0 + wob)
             wexc = max(wexc, excursion(sys.wob, signals(lp, y)))
             wb = y[ib]
-            stuck = abs(wb) < c.stick
-            win = window_step(win, c.t_win, c.dt, t_new, h, wb, stuck, ttop, dt2, dw, de2,
+            lo, hi, stuck = step_range(ad, z[ib], d[ib], wb, nd[ib], h, c.stick)
+            win = window_step(win, c.t_win, c.dt, t_new, h, lo, hi, stuck, ttop, dt2, dw, de2,
                               y[n - 1])
-            cy = cycle_step(cy, h, wb, stuck, dt2, dw, de2)
+            cy = cycle_step(cy, h, lo, hi, stuck, dt2, dw, de2)
             if z[ib] < c.w_ref <= wb:
                 sec, cy, win, e2, t_new, skipped = crossing(
                     c, sec, cy, win, z, d, y, nd, q, pc, t, h, t_new, de2, dt2, dw, e2, n,
@@ -552,8 +625,7 @@ def _entry(batch, job, z0, tol, out, status, rec, idx, lo, hi, buf, work, stop):
             z, y = y, z
             d, nd = nd, d
             t = t_new
-            if c.rec_every > 0 and steps % c.rec_every == 0:
-                record(rec[j], steps // c.rec_every, z, n, ttop, wob, tb)
+            k_rec = sample(c, ad, t, steps, k_rec, rec[j], z, n, ttop, wob, tb)
             if can_settle:
                 done, t_settled, dev = settle_check(cp, z, n, t, t_settled, rel, settle_tol,
                                                     settle_hold)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from ...parts.base import Part, default, interface
+from ...parts.base import Part, default, flag, interface
 
 #: SimSettings.integrator / the CLI's --integrator
 INTEGRATORS = ("auto", "rk4", "implicit", "imex")
@@ -24,6 +24,23 @@ N_SUB = 32
 def step(self, lp, z, d, h, y, nd, wp):
     """One step (module docstring) of the loop ``lp`` (by reference), its work arrays
     ``wp`` (by reference); returns (e2 increment, T_top, W, T_bit)."""
+
+
+@flag
+def adaptive(self):
+    """Whether the stepper chooses its own step (error control; at most the ``h`` it is
+    given): then :func:`taken` is the step it took, and the kernel interpolates the bit's
+    speed within a step for the window's extremes and stick time."""
+
+
+@interface
+def taken(self, h, wp):
+    """The length of the step just taken, asked for ``h`` [s]."""
+
+
+@default(taken)
+def _as_asked(self, h, wp):
+    return h
 
 
 @interface
@@ -42,3 +59,5 @@ class StepperPart(Part):
     role: ClassVar[str] = "stepper"
     #: its name for ``SimSettings.integrator``
     method: ClassVar[str] = ""
+    #: it chooses its own step (:func:`adaptive`)
+    adaptive: ClassVar[bool] = False

@@ -52,6 +52,7 @@ error-controlled substeps; one across a switch of the weight-on-bit clip in N_SU
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
 import numpy as np
@@ -76,17 +77,24 @@ S3U1, S3U2 = 2.0 + GAMMA * C31, GAMMA * C32
 S4U3 = 1.0 + GAMMA * C43
 FU1, FU2, FU3 = 2.0 - S3U1, -S3U2, 1.0 - S4U3
 assert C41 == C31 and C42 == C32  # what R_4 = S4U3 U_3 takes
-#: local error tolerance of a step, relative to w_ref (see error_estimate)
-LOCAL_TOL = 1e-4
-#: the smallest error-controlled substep, as a fraction of the step (then accepted as is)
+#: the default local error tolerance of a step, relative to w_ref (see error_estimate;
+#: SimSettings.step_tol)
+LOCAL_TOL = 1e-5
+#: the smallest error-controlled step, as a fraction of the case's longest (then accepted
+#: as is)
 MIN_SUBSTEP = 1e-6
+#: a case's first step, as a fraction of its longest; the factors by which the next step
+#: may shrink or grow
+FIRST_STEP, SHRINK, GROW = 1e-3, 0.2, 2.0
+#: the step lengths per octave (:func:`level`)
+LEVELS = 4
 #: the implicit step is IMPLICIT_COURANT / ω_max (ω_max the undamped chain's highest
 #: natural frequency), capped by SimSettings.dt_max (docs/model.md §13.7)
 IMPLICIT_COURANT = 1.5
 #: the scalars of a case's factorisation (Work.sc): the step it is for, A[0, bit], the
 #: middle row, its 1/pivot, its sub- and super-diagonal; 1 while a controller with states
 #: drives the motor below its limit at the step's start (0: saturated)
-SC_KEY, SC_CTOP, SC_MID, SC_PMID, SC_OFFL, SC_OFFR, SC_ON = range(7)
+SC_KEY, SC_CTOP, SC_MID, SC_PMID, SC_OFFL, SC_OFFR, SC_ON, SC_NEXT, SC_TAKEN = range(9)
 #: a controller with states (its tangent Record.G): its columns of the loop's state are
 #: node 0's and node 1's angles and speeds, then its own states
 TOP_COLS = 4
@@ -820,7 +828,7 @@ def cost(lp, n, z, d, y, fy, h):
 
 @njit(**HOT)
 def error_estimate(lp, n, u4):
-    """RODAS3's embedded estimate (the stage U_4) in units of LOCAL_TOL: max over the
+    """RODAS3's embedded estimate (the stage U_4) in units of its tolerance: max over the
     nodes of |U_4,w| / w_ref and |U_4,φ| wn / w_ref (the settle norm's scaling); an
     observer's estimates alike (its twists as angles; its speeds and its bit torque, in
     rad/s in the engine's scaling, as speeds)."""
@@ -842,7 +850,7 @@ def error_estimate(lp, n, u4):
                 mp = max(mp, a)
             else:
                 mw = max(mw, a)
-    sc = 1.0 / (LOCAL_TOL * sys.case.w_ref)
+    sc = 1.0 / (sys.stepper.tol * sys.case.w_ref)
     return max(mw * sc, mp * sys.case.wn * sc)
 
 
@@ -928,16 +936,53 @@ def clip_substeps(lp, n, z, d, h, y, wp):
 
 
 @njit(**HOT)
-def implicit_step(lp, z, d, h, y, nd, wp):
-    """One step (the steppers' contract); refined where the error or the clip asks."""
+def level(h, cap):
+    """The longest step of the ladder ``cap 2^(-k / LEVELS)`` (k = 0, 1, ...) not above
+    ``h``: steps from a few lengths, so that A0's factors serve many steps."""
+    if h >= cap:
+        return cap
+    k = math.ceil(math.log2(cap / h) * LEVELS - 1e-9)
+    return cap * 2.0 ** (-k / LEVELS)
+
+
+@njit(**HOT)
+def controlled_step(lp, n, z, d, hmax, y, wp):
+    """RODAS3 from z over the step the error control proposes (at most ``hmax``), redone
+    shorter while its estimate is above 1; returns (the step, its estimate) and keeps the
+    next step's proposal, ``h (0.9 / err)^(1/3)`` within [SHRINK, GROW] of it (a step cut
+    short by ``hmax`` leaves a longer proposal as it is)."""
+    w = deref(wp)
+    cap = deref(lp).case.dt
+    floor = MIN_SUBSTEP * cap
+    prop = w.sc[SC_NEXT] if w.sc[SC_NEXT] > 0.0 else FIRST_STEP * cap
+    h = min(hmax, level(prop, cap))
+    limited = h < prop
+    while True:
+        rodas3(lp, n, z, d, h, y, wp)
+        err = error_estimate(lp, n, w.U[3])
+        if not math.isfinite(err):
+            err = 1e10
+        if err <= 1.0 or h <= floor:
+            break
+        h = max(level(h * max(SHRINK, 0.9 * err ** (-1.0 / 3.0)), cap), floor)
+        limited = False
+    nxt = h * max(SHRINK, min(GROW, 0.9 * max(err, 1e-10) ** (-1.0 / 3.0)))
+    w.sc[SC_NEXT] = max(prop, nxt) if limited else nxt
+    w.sc[SC_TAKEN] = h
+    return h, err
+
+
+@njit(**HOT)
+def implicit_step(lp, z, d, hmax, y, nd, wp):
+    """One step (the steppers' contract) of the error control's length (at most ``hmax``;
+    :func:`controlled_step`); refined where the clip or a contact's switch asks."""
     w = deref(wp)
     n = nodes(deref(lp).string)
-    rodas3(lp, n, z, d, h, y, wp)
+    h, err = controlled_step(lp, n, z, d, hmax, y, wp)
     if crosses_clip(lp, z, y):
         de2 = clip_substeps(lp, n, z, d, h, y, wp)
         copy(w.dd, nd)   # f at the last substep's end
     else:
-        err = error_estimate(lp, n, w.U[3])
         sw = contact_switch(lp, n, z, y) if in_contact(deref(lp).string) else 1.0
         if not (err <= 1.0) or sw < 1.0:
             de2 = substeps(lp, n, z, d, h, err, sw, y, wp)
@@ -990,15 +1035,19 @@ def observer_array(system) -> np.ndarray:
     return ob.diagonals(a, o.B, o.L, o.model.C / s[None, :], system.nodes)
 
 
+@dataclass(frozen=True)
 class Rodas3(StepperPart):
-    """RODAS3 on the chain at the case's fixed step (refined where needed)."""
+    """RODAS3 on the chain, its steps from its error estimate (``tol``, relative to w_ref)
+    up to the case's longest step (``step_sizes``)."""
 
     name: ClassVar[str] = "rodas3"
     method: ClassVar[str] = "implicit"
+    adaptive: ClassVar[bool] = True
+    tol: float = LOCAL_TOL
 
     def values(self, cases, lin=None, **context):
         out = {"G": np.zeros((cases, 1)), "x0": 0, "p": 0,
-               "od": Shared(np.zeros((ob.OD_ROWS, 2))), "xo": 0}
+               "od": Shared(np.zeros((ob.OD_ROWS, 2))), "xo": 0, "tol": self.tol}
         if lin is None:   # (the linearisation's own loop)
             return out
         system = lin.system
@@ -1013,6 +1062,10 @@ class Rodas3(StepperPart):
         return out
 
     def step_sizes(self, lin, settings):
+        """Each case's longest step: dt_max, or (``resolve_waves``) at most
+        IMPLICIT_COURANT / ω_max, ω_max the chain's highest natural frequency."""
+        if not settings.resolve_waves:
+            return np.full(lin.cases, settings.dt_max)
         from ...models.modes import frequencies_by_index
         chain = lin.system.string.chains[0]
         top = "fixed" if lin.system.held() else "free"
@@ -1026,7 +1079,7 @@ class Rodas3(StepperPart):
         n = nodes
         p = m - 2 * n
         return Work(np.zeros((7, n)), np.zeros((4, m)), np.zeros(m), np.zeros(m),
-                    np.zeros(m), np.zeros(m), np.zeros(7), np.zeros(3 * p * p + 6 * p + 8),
+                    np.zeros(m), np.zeros(m), np.zeros(9), np.zeros(3 * p * p + 6 * p + 8),
                     np.zeros((5, m)), np.zeros((ob.F_ROWS, n)), np.zeros(K_SIZE),
                     np.zeros((4, n)))
 
@@ -1036,9 +1089,15 @@ class Rodas3(StepperPart):
         p: int          # its states
         od: np.ndarray  # an observer's model (observer_block.diagonals); else unused
         xo: int         # its first state's row
+        tol: float      # the local error tolerance (error_estimate)
 
         def step(self, lp, z, d, h, y, nd, wp):
             return implicit_step(lp, z, d, h, y, nd, wp)
 
         def begin(self, wp):
-            deref(wp).sc[SC_KEY] = 0.0  # a new case: its own factors
+            sc = deref(wp).sc
+            sc[SC_KEY] = 0.0  # a new case: its own factors and steps
+            sc[SC_NEXT] = 0.0
+
+        def taken(self, h, wp):
+            return deref(wp).sc[SC_TAKEN]

@@ -1,0 +1,191 @@
+"""Benchmark: the cost of a run against the string's length, this tree beside a baseline
+tree in one process (targets: time per run ∝ N within 15 % from 100 to 1000 elements,
+log-log slope <= 1.15; 334 elements <= 20 ms per 200 s run; 1000 elements <= 60 ms).
+
+string      3,337 m: 3,137 m of 5" pipe (ID 4.276") over 200 m of 6 1/2" collars (ID 2
+            13/16"), steel, modal damping 0.05, top-drive 2900 kg·m², cut into --elements
+            elements (max_element_length = 3337 m / N).
+case        imposed top-drive speed 60 RPM, 245 kN, from rest, 200 s, SSS over the second
+            half, early exits off (every run integrates the whole horizon).
+timing      per N and tree: the cases prepared as run_batch prepares them (set-up, not
+            timed), then ``run_cases(cases, settings, workers=1)`` in CPU time
+            (``time.process_time``, one thread), --rounds rounds, the trees' order
+            alternating; medians, the median of the rounds' baseline/new ratios, per
+            element, the real-time factor (200 s / run), the log-log slope of the median
+            time from the first N to each other.
+baseline    --baseline REV (default: the engine before error-controlled steps): its
+            ``src/stickslip`` from ``git archive`` into --workdir, imported beside this
+            tree's as another package (bench_trees.copy_tree). Both compile (or load their
+            kernel cache) in a warm-up run first.
+accuracy    --reference: each N's SSS against scipy Radau at rtol 1e-9, atol 1e-12 on the
+            same chain (tests/reference_chain.py, exact sparse Jacobian; slow: ~1 min at 100
+            elements, ~3 min at 334, longer above), cached in --workdir.
+
+    python benchmarks/bench_scaling.py                          # 100, 334, 1000, 3000
+    python benchmarks/bench_scaling.py --elements 100 334 --rounds 3 --reference
+"""
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse
+import gc
+import importlib
+import json
+import math
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bench_trees import copy_tree
+
+ROOT = Path(__file__).resolve().parents[1]
+WORKDIR = Path(tempfile.gettempdir()) / "stickslip_bench_scaling"
+#: the engine before error-controlled implicit steps (its step 1.5 / ω_max)
+BASELINE = "85b81b3"
+LENGTH = 3337.0
+RPM_60, WOB, DURATION = 60.0, 245.0, 200.0
+STRING = """
+[string]
+top_drive_inertia = 2900.0
+max_element_length = {el!r}
+[string.damping]
+modal_ratio = 0.05
+[[string.section]]
+length = 3137.0
+od = 5.0
+id = 4.276
+diameter_unit = "in"
+[[string.section]]
+length = 200.0
+od = 6.5
+id = 2.8125
+diameter_unit = "in"
+"""
+
+
+def config(elements: int, workdir: Path) -> Path:
+    path = workdir / f"string_{elements}.toml"
+    path.write_text(STRING.format(el=LENGTH / elements))
+    return path
+
+
+class Tree:
+    """One tree's run of the case, prepared outside the timing."""
+
+    def __init__(self, package: str):
+        self.S = importlib.import_module(f"{package}.core.simulation")
+        self.P = importlib.import_module(f"{package}.models.parameters").Parameters
+        self.settings = self.S.SimSettings(duration=DURATION, integrator="implicit",
+                                           early_exit=False)
+
+    def prepared(self, path: Path):
+        p = self.P.from_toml(path)
+        cases = self.S.prepare([RPM_60], [WOB], params=p, settings=self.settings,
+                               lazy_settle=True)
+        for _, prep in cases.groups:
+            prep.loop()
+        return p, cases
+
+    def timed(self, path: Path) -> tuple[float, dict]:
+        _, cases = self.prepared(path)
+        gc.collect()
+        c = time.process_time()
+        out, status, metrics = self.S.run_cases(cases, self.settings, workers=1)
+        return time.process_time() - c, {"sss": float(metrics["sss"][0]),
+                                         "steps": int(out["steps"][0]),
+                                         "elements": cases.groups[0][1].system.nodes - 1}
+
+
+def baseline_package(rev: str, workdir: Path) -> str:
+    """The baseline's package, copied into ``workdir`` as ``tree_base``."""
+    dest = workdir / f"src_{rev}"
+    if not (dest / "stickslip").is_dir():
+        dest.mkdir(parents=True, exist_ok=True)
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src/stickslip"],
+                                 check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "--strip-components=1", "-C", str(dest)], input=archive,
+                       check=True)
+    return copy_tree(dest, "tree_base", workdir)
+
+
+def reference_sss(elements: int, path: Path, workdir: Path) -> float:
+    """SSS of scipy Radau (rtol 1e-9) on the same chain, cached in ``workdir``."""
+    cache = workdir / f"reference_{elements}.json"
+    if cache.is_file():
+        return json.loads(cache.read_text())["sss"]
+    sys.path.insert(0, str(ROOT / "tests"))
+    import reference_chain as rc
+    from stickslip.models.parameters import Parameters
+    t = time.perf_counter()
+    sol = rc.solve(rc.model_from(Parameters.from_toml(path)), RPM_60, WOB, duration=DURATION,
+                   method="Radau", rtol=1e-9, atol=1e-12)
+    sss = float(sol.sss(step=2e-4))
+    cache.write_text(json.dumps({"sss": sss, "seconds": time.perf_counter() - t}))
+    return sss
+
+
+def slope(ns, ts):
+    return math.log(ts[-1] / ts[0]) / math.log(ns[-1] / ns[0])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--elements", type=int, nargs="+", default=[100, 334, 1000, 3000])
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--baseline", default=BASELINE, help="git revision of the baseline")
+    ap.add_argument("--workdir", type=Path, default=WORKDIR)
+    ap.add_argument("--reference", action="store_true",
+                    help="SSS against scipy Radau at rtol 1e-9 (slow)")
+    a = ap.parse_args(argv)
+    a.workdir.mkdir(parents=True, exist_ok=True)
+    sys.path.insert(0, str(a.workdir))
+    new = Tree(copy_tree(ROOT / "src", "tree_new", a.workdir))
+    old = Tree(baseline_package(a.baseline, a.workdir))
+    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}; baseline {a.baseline}; load "
+          f"{os.getloadavg()[0]:.2f}")
+    rows = []
+    for n in a.elements:
+        path = config(n, a.workdir)
+        t_new, r_new = new.timed(path)   # warm-up: compile or load the kernel cache
+        t_old, r_old = old.timed(path)
+        tn, to, ratio = [], [], []
+        for k in range(a.rounds):
+            first, second = (old, new) if k % 2 == 0 else (new, old)
+            t1, _ = first.timed(path)
+            t2, _ = second.timed(path)
+            x_old, x_new = (t1, t2) if first is old else (t2, t1)
+            to.append(x_old)
+            tn.append(x_new)
+            ratio.append(x_old / x_new)
+        ref = reference_sss(n, path, a.workdir) if a.reference else math.nan
+        rows.append((r_new["elements"], np.median(tn), np.median(to), np.median(ratio),
+                     r_new, r_old, ref))
+        print(f"  N = {r_new['elements']}: new {np.median(tn) * 1e3:.1f} ms, baseline "
+              f"{np.median(to) * 1e3:.1f} ms", flush=True)
+    print("\n| elements | per run | per element | real-time factor | steps | SSS | SSS − Radau "
+          "| baseline per run | baseline steps | baseline SSS − Radau | baseline / new |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for n, tn, to, ratio, rn, ro, ref in rows:
+        print(f"| {n} | {tn * 1e3:.1f} ms | {tn / n * 1e6:.1f} µs | {DURATION / tn:,.0f}× "
+              f"| {rn['steps']} | {rn['sss']:.6f} | {rn['sss'] - ref:+.1e} | {to * 1e3:.1f} ms "
+              f"| {ro['steps']} | {ro['sss'] - ref:+.1e} | {ratio:.2f}× |")
+    ns = [r[0] for r in rows]
+    for i in range(1, len(rows)):
+        print(f"log-log slope {ns[0]} -> {ns[i]}: new "
+              f"{slope([ns[0], ns[i]], [rows[0][1], rows[i][1]]):.2f}, baseline "
+              f"{slope([ns[0], ns[i]], [rows[0][2], rows[i][2]]):.2f}")
+    print(f"load {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
