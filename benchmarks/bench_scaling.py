@@ -19,7 +19,8 @@ baseline    --baseline REV (default: the engine before error-controlled steps): 
             kernel cache) in a warm-up run first.
 accuracy    --reference: each N's SSS against scipy Radau at rtol 1e-9, atol 1e-12 on the
             same chain (tests/reference_chain.py, exact sparse Jacobian; slow: ~1 min at 100
-            elements, ~3 min at 334, longer above), cached in --workdir.
+            elements, ~3 min at 334, ~1 h at 1000), cached in --workdir by --elements
+            (without --reference, the cached ones are shown).
 
     python benchmarks/bench_scaling.py                          # 100, 334, 1000, 3000
     python benchmarks/bench_scaling.py --elements 100 334 --rounds 3 --reference
@@ -117,11 +118,14 @@ def baseline_package(rev: str, workdir: Path) -> str:
     return copy_tree(dest, "tree_base", workdir)
 
 
-def reference_sss(elements: int, path: Path, workdir: Path) -> float:
-    """SSS of scipy Radau (rtol 1e-9) on the same chain, cached in ``workdir``."""
+def reference_sss(elements: int, path: Path, workdir: Path, compute: bool) -> float:
+    """SSS of scipy Radau (rtol 1e-9) on the same chain, cached in ``workdir`` (NaN if not
+    cached and not ``compute``)."""
     cache = workdir / f"reference_{elements}.json"
     if cache.is_file():
         return json.loads(cache.read_text())["sss"]
+    if not compute:
+        return math.nan
     sys.path.insert(0, str(ROOT / "tests"))
     import reference_chain as rc
     from stickslip.models.parameters import Parameters
@@ -167,11 +171,11 @@ def main(argv=None):
             to.append(x_old)
             tn.append(x_new)
             ratio.append(x_old / x_new)
-        ref = reference_sss(n, path, a.workdir) if a.reference else math.nan
+        print(f"  {r_new['elements']} elements: new {np.median(tn) * 1e3:.1f} ms, baseline "
+              f"{np.median(to) * 1e3:.1f} ms", flush=True)
+        ref = reference_sss(n, path, a.workdir, a.reference)
         rows.append((r_new["elements"], np.median(tn), np.median(to), np.median(ratio),
                      r_new, r_old, ref))
-        print(f"  N = {r_new['elements']}: new {np.median(tn) * 1e3:.1f} ms, baseline "
-              f"{np.median(to) * 1e3:.1f} ms", flush=True)
     print("\n| elements | per run | per element | real-time factor | steps | SSS | SSS − Radau "
           "| baseline per run | baseline steps | baseline SSS − Radau | baseline / new |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")

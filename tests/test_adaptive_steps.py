@@ -42,9 +42,9 @@ def test_the_ladder_takes_the_longest_length_not_above_the_step(h):
 
 
 def test_the_step_count_does_not_grow_with_the_string(tmp_path):
-    """60 s of stick-slip from rest on the 3,337 m string: 100 and 334 elements take
-    within 2 % the same steps (measured 14,164 and 14,159 over 200 s), where the step from
-    the highest mode took 3.5 times as many at 334."""
+    """60 s of stick-slip from rest on the 3,337 m string: 101 and 335 elements take
+    within 2 % the same steps (measured 14,164 and 14,160 over 200 s), where the step from
+    the highest mode took 3.5 times as many at 335."""
     st = SimSettings(duration=60.0, early_exit=False)
     runs = [simulate_batch([60.0], [245.0], params=string(n, tmp_path), settings=st,
                            workers=1) for n in (100, 334)]

@@ -23,7 +23,7 @@ import bench_chain  # noqa: E402
 DURATION = 200.0
 #: (strategy, gains, rpm, wob [kN], dt_max [s]) -> (Radau's SSS, tolerance); measured engine
 #: errors: 3.3e-5 (stick-slip), 8.1e-10 (cured), 3.6e-5 (S4's bit terms on the estimates,
-#: a limit cycle), 3.0e-5 (the strong weight-on-bit loop below, at a 2 ms step)
+#: a limit cycle), 2.0e-5 (the strong weight-on-bit loop below)
 REFERENCE = {
     ("s3-observed", (("kP", 1e4), ("kD", 500.0), ("kW", 200.0)), 60.0, 245.0, None):
         (1.6572833, 1e-4),
@@ -31,9 +31,9 @@ REFERENCE = {
         (1.7911185e-4, 3e-9),
     ("s4-observed", (("kP1", 3e4), ("kP2", 3e3), ("kD1", 900.0), ("kD2", 300.0),
                      ("kW", 50.0)), 100.0, 150.0, None): (0.2222908, 1e-4),
-    # kW = 600 kN·s/rad swings the weight-on-bit across its band (0.2) in ~20 ms: at the
-    # default step (11.8 ms) the error is 1.4e-3 (docs/model.md §14.9); 2 ms resolves it
-    ("s3-observed", (("kP", 3e4), ("kD", 900.0), ("kW", 600.0)), 100.0, 150.0, 0.002):
+    # kW = 600 kN·s/rad swings the weight-on-bit across its band (0.2) in ~20 ms: the
+    # error control follows it (measured 2.0e-5; a fixed 11.8 ms step left 1.4e-3)
+    ("s3-observed", (("kP", 3e4), ("kD", 900.0), ("kW", 600.0)), 100.0, 150.0, None):
         (0.1832868, 1e-4),
 }
 #: the cured case's Radau solve takes ~13 s: recomputed by the slow test
