@@ -104,3 +104,29 @@ def test_stick_slip_on_the_long_string_matches_radau(tmp_path):
     assert want > 1.0
     assert abs(run.sss - want) < 5e-5, (run.sss, want)
     assert abs(run.metrics["stick_fraction"] - ref.stick_fraction(step=2e-4)) < 1e-3
+
+
+def test_the_window_starts_at_its_start(tmp_path):
+    """A window of the last 0.1 s: the step ending where it starts gives it its end point
+    alone, so the extremes are the bit's over the window (Radau's, within the error
+    control's tolerance), not over the 20 ms before it."""
+    p = string(100, tmp_path)
+    st = SimSettings(duration=30.0, window_start=29.9, early_exit=False)
+    run = simulate(60.0, 245.0, params=p, settings=st, record=False)
+    ref = rc.solve(rc.model_from(p), 60.0, 245.0, duration=30.0, method="Radau", rtol=1e-9,
+                   atol=1e-12)
+    want = ref.sss(window_start=29.9, step=1e-5)
+    assert abs(run.sss - want) < 1e-3 * want, (run.sss, want)
+
+
+@pytest.mark.parametrize("duration,ok", [(1e-6, True), (1e-9, False)])
+def test_a_horizon_shorter_than_the_smallest_step_is_refused(tmp_path, duration, ok):
+    from stickslip.validation import InputError
+    p = string(100, tmp_path)
+    st = SimSettings(duration=duration)
+    if ok:
+        run = simulate(60.0, 245.0, params=p, settings=st, record=True, sample_interval=1.0)
+        assert np.isfinite(run.sss) and run.t[-1] == pytest.approx(duration)
+    else:
+        with pytest.raises(InputError, match="duration .* must be at least one integration step"):
+            simulate(60.0, 245.0, params=p, settings=st, record=False)

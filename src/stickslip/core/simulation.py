@@ -16,6 +16,7 @@ from .. import validation as v
 from ..control.controllers import FieldLaw, LawBatch
 from ..engine import kernel as K
 from ..engine.steppers import INTEGRATORS
+from ..engine.steppers.rodas3 import MIN_SUBSTEP
 from ..models.linear import is_chain
 from ..models.systems import RPM, ImposedSpeed, TwoDOF
 from ..models.parameters import Parameters
@@ -292,12 +293,13 @@ def _check_steps(cases: Cases, settings):
     steps = settings.duration / dt
     rpm, wob = cases.w_ref / RPM, cases.wob
     # no whole fixed step: the window would hold no sample (SSS undefined); an adaptive
-    # stepper's steps end where the horizon and the window start
-    short = np.nonzero((steps < 1.0) & ~cases.adaptive)[0]
+    # stepper's steps end where the horizon and the window start, down to its smallest
+    short = np.nonzero(np.where(cases.adaptive, steps / MIN_SUBSTEP, steps) < 1.0)[0]
     if short.size:
         i = short[0]
+        least = dt[i] * (MIN_SUBSTEP if cases.adaptive[i] else 1.0)
         raise v.InputError(f"duration ({settings.duration:g} s) must be at least one integration "
-                           f"step ({dt[i]:.3g} s for case rpm={rpm[i]:g}, wob={wob[i]:g} kN)")
+                           f"step ({least:.3g} s for case rpm={rpm[i]:g}, wob={wob[i]:g} kN)")
     bad = np.nonzero(~(steps <= MAX_STEPS))[0]
     if bad.size:
         i = bad[0]

@@ -230,6 +230,17 @@ def window_step(win, t_win, dt, t_new, h, lo, hi, stuck, ttop, dt2, dw, de2, bit
 
 
 @njit(**HOT)
+def window_after(ad, t, win, c, t_new, h, lo, hi, stuck, wb, ttop, dt2, dw, de2, angle):
+    """:func:`window_step` after the step from ``t``; an adaptive stepper's step that ends
+    where the window starts (they end there: :func:`longest_step`) lies before it, and
+    gives the window its end point alone."""
+    if ad and t < c.t_win:
+        return window_step(win, c.t_win, c.dt, t_new, 0.0, wb, wb, 0.0, ttop, 0.0, 0.0, 0.0,
+                           angle)
+    return window_step(win, c.t_win, c.dt, t_new, h, lo, hi, stuck, ttop, dt2, dw, de2, angle)
+
+
+@njit(**HOT)
 def cycle_step(cy, h, lo, hi, stuck, dt2, dw, de2):
     return Cycle(cy.e2 + de2, cy.stick + stuck, cy.t + h,
                  min(cy.lo, lo), max(cy.hi, hi), cy.t2 + dt2, cy.w + dw, cy.e2w + de2)
@@ -613,9 +624,9 @@ def _entry(batch, job, z0, tol, out, status, rec, idx, lo, hi, buf, work, stop):
             wexc = max(wexc, excursion(sys.wob, signals(lp, y)))
             wb = y[ib]
             lo, hi, stuck = step_range(ad, z[ib], d[ib], wb, nd[ib], h, c.stick)
-            win = window_step(win, c.t_win, c.dt, t_new, h, lo, hi, stuck, ttop, dt2, dw, de2,
-                              y[n - 1])
             cy = cycle_step(cy, h, lo, hi, stuck, dt2, dw, de2)
+            win = window_after(ad, t, win, c, t_new, h, lo, hi, stuck, wb, ttop, dt2, dw, de2,
+                               y[n - 1])
             if z[ib] < c.w_ref <= wb:
                 sec, cy, win, e2, t_new, skipped = crossing(
                     c, sec, cy, win, z, d, y, nd, q, pc, t, h, t_new, de2, dt2, dw, e2, n,

@@ -83,7 +83,7 @@ class Prepared:
     def recording(self, duration, sample_interval):
         """``(prepared, t)``: a copy whose steps divide a common sample grid, recording
         every ``rec_every``-th step, and that grid."""
-        ns = int(np.ceil(duration / sample_interval - 1e-9))
+        ns = max(1, int(np.ceil(duration / sample_interval - 1e-9)))
         dt_sample = duration / ns
         m = np.maximum(1, np.ceil(dt_sample / self.dt - 1e-9)).astype(np.int64)
         return (self.with_case(dt=dt_sample / m, rec_every=m),
@@ -180,7 +180,8 @@ def _run(prep, tol, idx, n_record, workers):
         K.run_cases(loop, prep.z0, tol, out, status, rec, idx, lo, hi, buf,
                     prep.stepper.workspace(m, prep.system.nodes), stop)
 
-    if threads == 1 and _seconds(prep, idx) < WATCH_SECONDS:
+    # (an adaptive stepper's run time is not known before it runs: always watched)
+    if threads == 1 and not prep.stepper.adaptive and _seconds(prep, idx) < WATCH_SECONDS:
         chunk(0, k)
         return out, status, rec
     size = max(1, min(64, k // (threads * 8)))
