@@ -523,7 +523,8 @@ def _computing_seconds(req: _Request, points: int, workers) -> tuple[float, int]
     r, w = req.rpm[[0, -1, 0, -1]], req.wob[[0, 0, -1, -1]]
     cases = prepare(r, w, control=req.control, params=req.params, init=req.init,
                     settings=req.settings)
-    steps = float(np.mean(req.settings.duration / cases.dt))
+    per_dt = np.where(cases.adaptive, budget.ADAPTIVE_STEPS, 1.0)
+    steps = float(np.mean(req.settings.duration / cases.dt * per_dt))
     t = threads(workers)
     return budget.run_seconds(points, steps, t, 2 * req.params.chain().inertia.size), t
 
