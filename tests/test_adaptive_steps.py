@@ -2,6 +2,7 @@
 the loop's dynamics, not by the chain's length; its ladder of step lengths; the longest
 step with and without ``resolve_waves``; a recorded run's samples on its grid; the
 accuracy against scipy Radau on the same chain at stick-slip."""
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -24,6 +25,16 @@ def string(elements, tmp_path):
     path = tmp_path / f"s{elements}.toml"
     path.write_text(STRING.format(el=LENGTH / elements))
     return Parameters.from_toml(path)
+
+
+@pytest.fixture(scope="module")
+def radau_60s(tmp_path_factory):
+    """Radau at rtol 1e-9 on the 100-element string, imposed 60 RPM, 245 kN, 60 s from
+    rest (one solve for the tests below; ``over(T)`` its first T seconds)."""
+    p = string(100, tmp_path_factory.mktemp("radau"))
+    sol = rc.solve(rc.model_from(p), 60.0, 245.0, duration=60.0, method="Radau", rtol=1e-9,
+                   atol=1e-12)
+    return p, lambda duration: dataclasses.replace(sol, duration=duration)
 
 
 @njit
@@ -69,15 +80,14 @@ def test_resolve_waves_caps_the_step_at_the_highest_mode(tmp_path):
     assert r.steps[0] >= 10.0 / (rodas3.IMPLICIT_COURANT / w_max) - 1
 
 
-def test_a_recorded_run_samples_its_grid_and_its_metrics_stay(tmp_path):
+def test_a_recorded_run_samples_its_grid_and_its_metrics_stay(radau_60s):
     """Recorded at 50 ms (longer than most steps) and at 5 ms (shorter): the samples are
     the states at the grid's times (equal to the reference's there), and the metrics agree
     with the unrecorded run's to the error control's tolerance."""
-    p = string(100, tmp_path)
+    p, over = radau_60s
     st = SimSettings(duration=30.0, early_exit=False)
     free = simulate(60.0, 245.0, params=p, settings=st, record=False)
-    ref = rc.solve(rc.model_from(p), 60.0, 245.0, duration=30.0, method="Radau", rtol=1e-9,
-                   atol=1e-12)
+    ref = over(30.0)
     for si in (0.05, 0.005):
         run = simulate(60.0, 245.0, params=p, settings=st, record=True, sample_interval=si)
         assert run.t[1] - run.t[0] == pytest.approx(si)
@@ -89,14 +99,13 @@ def test_a_recorded_run_samples_its_grid_and_its_metrics_stay(tmp_path):
 
 
 @pytest.mark.slow
-def test_stick_slip_on_the_long_string_matches_radau(tmp_path):
+def test_stick_slip_on_the_long_string_matches_radau(radau_60s):
     """The 100-element 3,337 m string, imposed 60 RPM, 245 kN, 60 s from rest: SSS,
     period and stick fraction against Radau at rtol 1e-9 on the same chain (measured over
     200 s: SSS -1.5e-5, period -6e-5 s, stick fraction 7e-5; over 60 s: stick fraction
     -3.3e-4, the breakaways' timing, ~3 ms each, over a 30 s window)."""
-    p = string(100, tmp_path)
-    ref = rc.solve(rc.model_from(p), 60.0, 245.0, duration=60.0, method="Radau", rtol=1e-9,
-                   atol=1e-12)
+    p, over = radau_60s
+    ref = over(60.0)
     run = simulate(60.0, 245.0, params=p, settings=SimSettings(duration=60.0,
                                                                 early_exit=False),
                    record=False)
@@ -106,15 +115,14 @@ def test_stick_slip_on_the_long_string_matches_radau(tmp_path):
     assert abs(run.metrics["stick_fraction"] - ref.stick_fraction(step=2e-4)) < 1e-3
 
 
-def test_the_window_starts_at_its_start(tmp_path):
+def test_the_window_starts_at_its_start(radau_60s):
     """A window of the last 0.1 s: the step ending where it starts gives it its end point
     alone, so the extremes are the bit's over the window (Radau's, within the error
     control's tolerance), not over the 20 ms before it."""
-    p = string(100, tmp_path)
+    p, over = radau_60s
     st = SimSettings(duration=30.0, window_start=29.9, early_exit=False)
     run = simulate(60.0, 245.0, params=p, settings=st, record=False)
-    ref = rc.solve(rc.model_from(p), 60.0, 245.0, duration=30.0, method="Radau", rtol=1e-9,
-                   atol=1e-12)
+    ref = over(30.0)
     want = ref.sss(window_start=29.9, step=1e-5)
     assert abs(run.sss - want) < 1e-3 * want, (run.sss, want)
 
