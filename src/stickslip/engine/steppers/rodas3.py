@@ -46,8 +46,12 @@ couplings to the string are five rank-1 terms (the section "the bit-speed observ
 states" below).
 
 **The cost quadrature**: ``∫ (w_ref − θ0')² dt`` over a step by the corrected trapezoid
-(fourth order). A step whose embedded error estimate exceeds ``LOCAL_TOL`` is redone in
-error-controlled substeps; one across a switch of the weight-on-bit clip in N_SUB.
+(fourth order).
+
+**The step's length** is the error control's (:func:`controlled_step`): the embedded
+estimate against the case's tolerance (``Record.tol``, SimSettings.step_tol), lengths from
+a ladder (:func:`level`), at most the case's longest step; a step across a switch of the
+weight-on-bit clip is redone in N_SUB substeps.
 """
 from __future__ import annotations
 
@@ -881,7 +885,7 @@ PAST_SWITCH = 0.01
 @njit(**HOT)
 def substeps(lp, n, z, d, h, err, sw, y, wp):
     """Integrate from z over h in substeps: error-controlled (the step's estimate ``err``
-    was above 1: the bit law's bend), h_new = h (0.9 / err)^(1/3), factors in [0.2, 2],
+    was above 1 at the smallest step), h_new = h (0.9 / err)^(1/3), factors in [0.2, 2],
     and in a well ending just past each contact's switch (``sw``: the step's first, as a
     fraction of it), so that no substep holds a kink of the friction law; ending exactly at
     h. Returns the cost integral."""
