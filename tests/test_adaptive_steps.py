@@ -138,3 +138,19 @@ def test_a_horizon_shorter_than_the_smallest_step_is_refused(tmp_path, duration,
     else:
         with pytest.raises(InputError, match="duration .* must be at least one integration step"):
             simulate(60.0, 245.0, params=p, settings=st, record=False)
+
+
+@pytest.mark.slow
+def test_the_reduced_string_matches_radau_on_the_full_chain(radau_60s):
+    """The same 100-element string reduced (SimSettings.reduce: 42 interior modes below
+    100 ω_1, 44 nodes for 101): SSS against Radau on the full chain (measured over 200 s:
+    +3.1e-6; the reduction's own error, +5e-5 at 334 elements, in test_reduction.py)."""
+    p, over = radau_60s
+    ref = over(60.0)
+    run = simulate(60.0, 245.0, params=p, settings=SimSettings(duration=60.0,
+                                                                early_exit=False,
+                                                                reduce=True),
+                   record=False)
+    want = ref.sss(step=2e-4)
+    assert abs(run.sss - want) < 5e-5, (run.sss, want)
+    assert abs(run.metrics["stick_fraction"] - ref.stick_fraction(step=2e-4)) < 1e-3

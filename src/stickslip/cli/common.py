@@ -147,12 +147,13 @@ def off_bottom_option(p):
 
 
 def sim_settings(a):
-    """The SimSettings of --duration, --window-start, --integrator, --step-tol and
-    --resolve-waves."""
+    """The SimSettings of --duration, --window-start, --integrator, --step-tol,
+    --resolve-waves, --reduce and --reduce-band."""
     from ..core.simulation import SimSettings
     return SimSettings(duration=a.duration, window_start=a.window_start,
                        integrator=a.integrator, step_tol=a.step_tol,
-                       resolve_waves=a.resolve_waves)
+                       resolve_waves=a.resolve_waves, reduce=a.reduce,
+                       reduce_band=a.reduce_band)
 
 
 def apply_bit_speed(a) -> str:
@@ -287,6 +288,14 @@ def run_options(p, *, init=True):
     p.add_argument("--resolve-waves", action="store_true",
                    help="the implicit step also at most 1.5 / (the string's highest natural "
                         "frequency [rad/s]): wave fronts resolved element by element")
+    p.add_argument("--reduce", action="store_true",
+                   help="under imposed top-drive speed, run a string from geometry as a short "
+                        "chain with the bit's dynamics below --reduce-band times its first "
+                        "natural frequency (docs/model.md §13.8; cost independent of the "
+                        "string's elements; the top and the bit reported alone)")
+    p.add_argument("--reduce-band", type=float, default=100.0,
+                   help="the reduction's band, in units of the string's first fixed-top "
+                        "natural frequency (default 100)")
 
 
 def bit_speed_option(p):

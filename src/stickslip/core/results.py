@@ -115,7 +115,8 @@ class BatchResult:
             r = self.rec[i]
             series = {name: r[:, j] for j, name in enumerate(E.CHANNELS)}
             series["wob"] = series["wob"] / 1e3
-            if r.shape[1] > E.NCH:  # the chain kernel records every node's speed and angle
+            reduced = getattr(self.settings, "reduce", False)
+            if r.shape[1] > E.NCH and not reduced:  # every node's speed and angle follow
                 n = (self.params.chain().inertia.size if self.params is not None
                      else (r.shape[1] - E.NCH) // 2)
                 node_speed = r[:, E.NCH:E.NCH + n].T
@@ -128,6 +129,8 @@ class BatchResult:
                 twist = series["twist"][None, :]
             if self.params is not None:
                 depth = self.params.chain().depth
+                if reduced:  # the reduction's nodes are not places: the top and the bit
+                    depth = depth[[0, -1]]
         return SimulationResult(rpm=float(self.rpm[i]), wob=float(self.wob[i]),
                                 metrics={k: a[i] for k, a in self.metrics.items()},
                                 t=self.t, series=series, init=self.init,

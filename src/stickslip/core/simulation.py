@@ -44,6 +44,13 @@ class SimSettings:
     resolve_waves   the implicit step also at most 1.5 / (the chain's highest natural
                     frequency), so that torsional wave fronts are resolved element by
                     element (default false: the step follows the error tolerance)
+    reduce          under imposed top-drive speed, run a string from geometry as its
+                    reduction (stickslip.models.reduction, docs/model.md §13.8): a short
+                    chain with the bit's dynamics below ``reduce_band`` times the first
+                    natural frequency; the run then reports the top and the bit alone
+                    (default false)
+    reduce_band     the reduction's band, in units of the chain's first fixed-top natural
+                    frequency (default 100)
     early_exit      end cases that have provably settled or become periodic (see engine)
     settle_tol, settle_hold, cycle_tol  the early-exit criteria (relative; s; relative)
 
@@ -66,6 +73,8 @@ class SimSettings:
     integrator: str = "auto"
     step_tol: float = 1e-5
     resolve_waves: bool = False
+    reduce: bool = False
+    reduce_band: float = 100.0
 
     def __post_init__(self):
         d = v.positive("duration", self.duration, unit="s")
@@ -87,6 +96,12 @@ class SimSettings:
         v.in_range("step_tol", self.step_tol, 1e-12, 1e-1)
         if not isinstance(self.resolve_waves, bool):
             raise v.InputError(f"resolve_waves must be true or false, got {self.resolve_waves!r}")
+        if not isinstance(self.reduce, bool):
+            raise v.InputError(f"reduce must be true or false, got {self.reduce!r}")
+        v.in_range("reduce_band", self.reduce_band, 1.0, 1e6)
+        if self.reduce and self.resolve_waves:
+            raise v.InputError("reduce: a reduced string has no elements to resolve waves on; "
+                               "use reduce or resolve_waves, not both")
 
     @property
     def window(self) -> float:
@@ -95,7 +110,8 @@ class SimSettings:
     def to_dict(self) -> dict:
         d = asdict(self)
         # the defaults: files and fingerprints as before these existed
-        for key, default in (("integrator", "auto"), ("step_tol", 1e-5), ("resolve_waves", False)):
+        for key, default in (("integrator", "auto"), ("step_tol", 1e-5), ("resolve_waves", False),
+                             ("reduce", False), ("reduce_band", 100.0)):
             if d[key] == default:
                 del d[key]
         return d

@@ -28,13 +28,32 @@ def prepare_group(control, params, w_ref, wob, init, settings, lazy):
     entry per stepper used."""
     from ..models.linear import settle_frequency
     wn = settle_frequency(params)
-    system = system_for(control, params)
+    system = system_for(control, params, reduce_band=_reduce_band(control, params, settings))
     integrator = settings.integrator
     if getattr(system.top, "angle_free", False) and not system.held():
         return _field_group(control, params, system, w_ref, wob, init, settings, wn, lazy)
     system.stepper = _general_stepper(system, integrator, settings)
     return [(np.arange(w_ref.size), prepare(system, w_ref, wob, settings, wn=wn, init=init,
                                             lazy=lazy))]
+
+
+def _reduce_band(control, params, settings):
+    """``settings.reduce_band`` where ``settings.reduce`` asks for the reduction and it
+    applies (imposed speed on a string from geometry in a vertical well), else None."""
+    if not settings.reduce:
+        return None
+    from ..models.parameters import DrillString
+    ps = params if isinstance(params, (list, tuple)) else [params]
+    if control is not None:
+        raise v.InputError("reduce: the reduction applies under imposed top-drive speed; a "
+                           "controlled top-drive runs on the full string")
+    if any(isinstance(p.string, DrillString) for p in ps):
+        raise v.InputError("reduce: the reduction applies to a string from geometry; the "
+                           "lumped [string] has nothing to reduce")
+    if any(p.well is not None for p in ps):
+        raise v.InputError("reduce: a string in a deviated [well] has contacts on every node "
+                           "and is not reduced; run it without reduce")
+    return settings.reduce_band
 
 
 def _general_stepper(system, integrator, settings):

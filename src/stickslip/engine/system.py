@@ -80,16 +80,17 @@ class System:
         return self.top.held
 
 
-def system_for(control, params, stepper=None) -> System:
+def system_for(control, params, stepper=None, reduce_band=None) -> System:
     """The loop of cases under ``control`` (None: imposed speed; a ControlLaw or LawBatch:
-    the general law; a FieldLaw: a field controller) on ``params``' string and bit law."""
+    the general law; a FieldLaw: a field controller) on ``params``' string and bit law;
+    ``reduce_band``: the string reduced (imposed speed; :mod:`stickslip.models.reduction`)."""
     from ..control.controllers import FieldLaw
     from ..parts.controllers.imposed import Imposed
     from ..parts.controllers.pd import PDLaw
     from ..parts.estimators.measured import Measured
     from ..parts.wob import WobActuator
 
-    string = string_part(params)
+    string = string_part(params, reduce_band)
     if control is None:
         return System(string, params.bit_rock, WobActuator(), Imposed(), Measured(),
                       stepper).check()
@@ -109,9 +110,10 @@ def system_for(control, params, stepper=None) -> System:
                   stepper).check()
 
 
-def string_part(params):
+def string_part(params, reduce_band=None):
     """The string part of ``params`` (one Parameters, or a sequence of them with strings of
-    one size: one string per case)."""
+    one size: one string per case); with ``reduce_band``, their chains reduced to one size
+    (the most modes any of them keeps in that band)."""
     from ..models.parameters import DrillString
     from ..parts.strings.chain import Chain
     from ..parts.strings.lumped import Lumped
@@ -121,6 +123,10 @@ def string_part(params):
     if all(isinstance(p.string, DrillString) for p in ps):
         return Lumped(chains)
     wells = {id(p.well) for p in ps}
+    if wells == {id(None)} and reduce_band is not None:
+        from ..models.reduction import reduce_chain, reduced_size
+        k = max(reduced_size(c, reduce_band) for c in {id(c): c for c in chains}.values())
+        return Chain([reduce_chain(c, reduce_band, modes=k) for c in chains])
     if wells == {id(None)}:
         return Chain(chains)
     if len(wells) > 1 or len({id(p.string) for p in ps}) > 1:
