@@ -1,6 +1,7 @@
 """Benchmark: the cost of a run against the string's length, this tree beside a baseline
 tree in one process (targets: time per run ∝ N within 15 % from 100 to 1000 elements,
-log-log slope <= 1.15; 334 elements <= 20 ms per 200 s run; 1000 elements <= 60 ms).
+log-log slope <= 1.15; 334 elements <= 20 ms per 200 s run; 1000 elements <= 60 ms), the
+full chain and its reduction (``SimSettings(reduce=True)``, docs/model.md §13.8).
 
 string      3,337 m: 3,137 m of 5" pipe (ID 4.276") over 200 m of 6 1/2" collars (ID 2
             13/16"), steel, modal damping 0.05, top-drive 2900 kg·m², cut into --elements
@@ -9,10 +10,10 @@ case        imposed top-drive speed 60 RPM, 245 kN, from rest, 200 s, SSS over t
             half, early exits off (every run integrates the whole horizon).
 timing      per N and tree: the cases prepared as run_batch prepares them (set-up, not
             timed), then ``run_cases(cases, settings, workers=1)`` in CPU time
-            (``time.process_time``, one thread), --rounds rounds, the trees' order
-            alternating; medians, the median of the rounds' baseline/new ratios, per
+            (``time.process_time``, one thread), --rounds rounds, the runs' order
+            rotating; medians, the median of the rounds' baseline/new ratios, per
             element, the real-time factor (200 s / run), the log-log slope of the median
-            time from the first N to each other.
+            time from the first N to each other; this tree's full chain and reduced.
 baseline    --baseline REV (default: the engine before error-controlled steps): its
             ``src/stickslip`` from ``git archive`` into --workdir, imported beside this
             tree's as another package (bench_trees.copy_tree). Both compile (or load their
@@ -82,11 +83,11 @@ def config(elements: int, workdir: Path) -> Path:
 class Tree:
     """One tree's run of the case, prepared outside the timing."""
 
-    def __init__(self, package: str):
+    def __init__(self, package: str, **settings):
         self.S = importlib.import_module(f"{package}.core.simulation")
         self.P = importlib.import_module(f"{package}.models.parameters").Parameters
         self.settings = self.S.SimSettings(duration=DURATION, integrator="implicit",
-                                           early_exit=False)
+                                           early_exit=False, **settings)
 
     def prepared(self, path: Path):
         p = self.P.from_toml(path)
@@ -97,13 +98,14 @@ class Tree:
         return p, cases
 
     def timed(self, path: Path) -> tuple[float, dict]:
-        _, cases = self.prepared(path)
+        p, cases = self.prepared(path)
         gc.collect()
         c = time.process_time()
         out, status, metrics = self.S.run_cases(cases, self.settings, workers=1)
         return time.process_time() - c, {"sss": float(metrics["sss"][0]),
                                          "steps": int(out["steps"][0]),
-                                         "elements": cases.groups[0][1].system.nodes - 1}
+                                         "nodes": cases.groups[0][1].system.nodes,
+                                         "elements": p.chain().elements}
 
 
 def baseline_package(rev: str, workdir: Path) -> str:
@@ -152,42 +154,42 @@ def main(argv=None):
     a = ap.parse_args(argv)
     a.workdir.mkdir(parents=True, exist_ok=True)
     sys.path.insert(0, str(a.workdir))
-    new = Tree(copy_tree(ROOT / "src", "tree_new", a.workdir))
+    package = copy_tree(ROOT / "src", "tree_new", a.workdir)
+    new, red = Tree(package), Tree(package, reduce=True)
     old = Tree(baseline_package(a.baseline, a.workdir))
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}; baseline {a.baseline}; load "
           f"{os.getloadavg()[0]:.2f}")
     rows = []
+    trees = {"baseline": old, "full": new, "reduced": red}
     for n in a.elements:
         path = config(n, a.workdir)
-        t_new, r_new = new.timed(path)   # warm-up: compile or load the kernel cache
-        t_old, r_old = old.timed(path)
-        tn, to, ratio = [], [], []
+        first = {k: tree.timed(path)[1] for k, tree in trees.items()}  # warm-up: compile
+        times = {k: [] for k in trees}
+        order = list(trees)
         for k in range(a.rounds):
-            first, second = (old, new) if k % 2 == 0 else (new, old)
-            t1, _ = first.timed(path)
-            t2, _ = second.timed(path)
-            x_old, x_new = (t1, t2) if first is old else (t2, t1)
-            to.append(x_old)
-            tn.append(x_new)
-            ratio.append(x_old / x_new)
-        print(f"  {r_new['elements']} elements: new {np.median(tn) * 1e3:.1f} ms, baseline "
-              f"{np.median(to) * 1e3:.1f} ms", flush=True)
+            for name in order[k % 3:] + order[:k % 3]:
+                times[name].append(trees[name].timed(path)[0])
+        med = {k: float(np.median(t)) for k, t in times.items()}
+        ratio = {k: float(np.median(np.array(times["baseline"]) / np.array(t)))
+                 for k, t in times.items()}
+        print(f"  {first['full']['elements']} elements: " + ", ".join(
+            f"{k} {t * 1e3:.1f} ms" for k, t in med.items()), flush=True)
         ref = reference_sss(n, path, a.workdir, a.reference)
-        rows.append((r_new["elements"], np.median(tn), np.median(to), np.median(ratio),
-                     r_new, r_old, ref))
-    print("\n| elements | per run | per element | real-time factor | steps | SSS | SSS − Radau "
-          "| baseline per run | baseline steps | baseline SSS − Radau | baseline / new |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for n, tn, to, ratio, rn, ro, ref in rows:
-        print(f"| {n} | {tn * 1e3:.1f} ms | {tn / n * 1e6:.1f} µs | {DURATION / tn:,.0f}× "
-              f"| {rn['steps']} | {rn['sss']:.6f} | {rn['sss'] - ref:+.1e} | {to * 1e3:.1f} ms "
-              f"| {ro['steps']} | {ro['sss'] - ref:+.1e} | {ratio:.2f}× |")
+        rows.append((first["full"]["elements"], med, ratio, first, ref))
+    print("\n| elements | run | nodes | per run | per element | real-time factor | steps | SSS "
+          "| SSS − Radau | baseline / run |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for n, med, ratio, first, ref in rows:
+        for k in trees:
+            r = first[k]
+            print(f"| {n} | {k} | {r['nodes']} | {med[k] * 1e3:.1f} ms | "
+                  f"{med[k] / n * 1e6:.2f} µs | {DURATION / med[k]:,.0f}× | {r['steps']} | "
+                  f"{r['sss']:.6f} | {r['sss'] - ref:+.1e} | {ratio[k]:.2f}× |")
     ns = [r[0] for r in rows]
     for i in range(1, len(rows)):
-        print(f"log-log slope {ns[0]} -> {ns[i]}: new "
-              f"{slope([ns[0], ns[i]], [rows[0][1], rows[i][1]]):.2f}, baseline "
-              f"{slope([ns[0], ns[i]], [rows[0][2], rows[i][2]]):.2f}")
+        print(f"log-log slope {ns[0]} -> {ns[i]}: " + ", ".join(
+            f"{k} {slope([ns[0], ns[i]], [rows[0][1][k], rows[i][1][k]]):.2f}" for k in trees))
     print(f"load {os.getloadavg()[0]:.2f}")
 
 
