@@ -960,7 +960,7 @@ def controlled_step(lp, n, z, d, hmax, y, wp):
     floor = MIN_SUBSTEP * cap
     prop = w.sc[SC_NEXT] if w.sc[SC_NEXT] > 0.0 else FIRST_STEP * cap
     h = min(hmax, level(prop, cap))
-    limited = h < prop
+    limited = hmax < level(prop, cap)
     while True:
         rodas3(lp, n, z, d, h, y, wp)
         err = error_estimate(lp, n, w.U[3])
