@@ -58,15 +58,15 @@ def test_every_format_and_naming_style_reads_back(tmp_path, noisy_log, suffix, k
 
 
 def test_tokens_and_units_from_names():
-    assert tokens("BitSpeed_rpm") == {"bit", "speed", "rpm"}
-    assert tokens("RPMBit") == {"rpm", "bit"}
+    assert tokens("BitSpeed_rpm") == {"bit", "speed", "rpm", "bitspeed"}
+    assert tokens("RPMBit") == {"rpm", "bit", "rpmbit"}
     assert unit_from_name("bit_torque", "TOB [kN.m]") == "kN.m"
     assert unit_from_name("bit_speed", "w_bit_rad_s") == "rad/s"
     assert unit_from_name("wob", "Weight on Bit (klbf)") == "klbf"
     assert unit_from_name("time", "Time") is None
     m = detect(["Time", "BitSpeed_rpm", "TOB", "Surface_RPM", "wob_kN", "Torque", "Depth"])
     assert m == {"time": "Time", "bit_speed": "BitSpeed_rpm", "top_speed": "Surface_RPM",
-                 "bit_torque": "TOB", "top_torque": "Torque", "wob": "wob_kN"}
+                 "bit_torque": "TOB", "top_torque": "Torque", "wob": "wob_kN", "depth": "Depth"}
 
 
 def test_ambiguous_names_are_refused_with_candidates_and_override_wins():

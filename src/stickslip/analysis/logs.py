@@ -29,44 +29,81 @@ import numpy as np
 
 from ..validation import InputError, one_line
 
-CHANNELS = ("time", "bit_speed", "top_speed", "bit_torque", "top_torque", "wob")
+CHANNELS = ("time", "bit_speed", "top_speed", "bit_torque", "top_torque", "wob", "depth",
+            "hole_depth", "rop", "bit_speed_pp")
 KIND = {"time": "time", "bit_speed": "speed", "top_speed": "speed", "bit_torque": "torque",
-        "top_torque": "torque", "wob": "force"}
-#: factor to SI (s, rad/s, N·m, N) of every accepted unit, by kind
+        "top_torque": "torque", "wob": "force", "depth": "length", "hole_depth": "length",
+        "rop": "rate", "bit_speed_pp": "speed"}
+#: what each channel is, for help texts and the mapping's report
+MEANING = {"time": "time", "bit_speed": "bit speed", "top_speed": "top-drive (surface) speed",
+           "bit_torque": "torque on bit", "top_torque": "surface torque",
+           "wob": "weight on bit", "depth": "bit depth", "hole_depth": "hole depth",
+           "rop": "rate of penetration",
+           "bit_speed_pp": "downhole peak-to-peak bit speed (an MWD stick-slip summary)"}
+_LBF = 4.4482216152605      # N per lbf
+_FT = 0.3048                # m per ft
+#: factor to SI (s, rad/s, N·m, N, m, m/s) of every accepted unit, by kind
 UNITS = {"time": {"s": 1.0, "ms": 1e-3},
          "speed": {"rpm": math.pi / 30.0, "rad/s": 1.0},
-         "torque": {"N.m": 1.0, "kN.m": 1e3},
-         "force": {"kN": 1e3, "N": 1.0, "klbf": 4448.2216152605}}
-DEFAULT_UNITS = {"time": "s", "speed": "rpm", "torque": "N.m", "force": "kN"}
+         "torque": {"N.m": 1.0, "kN.m": 1e3, "ft.lbf": _FT * _LBF, "kft.lbf": 1e3 * _FT * _LBF},
+         "force": {"kN": 1e3, "N": 1.0, "klbf": 1e3 * _LBF, "lbf": _LBF,
+                   "kkgf": 9.80665e3},
+         "length": {"m": 1.0, "ft": _FT},
+         "rate": {"m/h": 1.0 / 3600.0, "ft/h": _FT / 3600.0, "m/s": 1.0}}
+DEFAULT_UNITS = {"time": "s", "speed": "rpm", "torque": "N.m", "force": "kN", "length": "m",
+                 "rate": "m/h"}
 _ALIASES = {"time": {"s": "s", "sec": "s", "secs": "s", "second": "s", "seconds": "s",
                      "ms": "ms", "msec": "ms", "millisecond": "ms", "milliseconds": "ms"},
             "speed": {"rpm": "rpm", "r/min": "rpm", "rev/min": "rpm", "1/min": "rpm",
-                      "rad/s": "rad/s", "rad/sec": "rad/s", "rad.s-1": "rad/s", "rads": "rad/s",
-                      "rad.s^-1": "rad/s"},
+                      "c/min": "rpm", "rad/s": "rad/s", "rad/sec": "rad/s",
+                      "rad.s-1": "rad/s", "rads": "rad/s", "rad.s^-1": "rad/s"},
             "torque": {"n.m": "N.m", "nm": "N.m", "n-m": "N.m", "kn.m": "kN.m", "knm": "kN.m",
-                       "kn-m": "kN.m"},
-            "force": {"kn": "kN", "n": "N", "klbf": "klbf", "klb": "klbf", "kips": "klbf"}}
+                       "kn-m": "kN.m", "ft.lbf": "ft.lbf", "ft-lbf": "ft.lbf",
+                       "lbf.ft": "ft.lbf", "ftlbf": "ft.lbf", "ft.lb": "ft.lbf",
+                       "kft.lbf": "kft.lbf", "kft-lbf": "kft.lbf", "klbf.ft": "kft.lbf",
+                       "kftlbf": "kft.lbf", "kft.lb": "kft.lbf"},
+            "force": {"kn": "kN", "n": "N", "klbf": "klbf", "klb": "klbf", "kips": "klbf",
+                      "lbf": "lbf", "kkgf": "kkgf", "tonf": "kkgf"},
+            "length": {"m": "m", "metre": "m", "metres": "m", "meter": "m", "meters": "m",
+                       "ft": "ft", "feet": "ft"},
+            "rate": {"m/h": "m/h", "m/hr": "m/h", "ft/h": "ft/h", "ft/hr": "ft/h",
+                     "m/s": "m/s"}}
 
 # --- channel detection by name tokens ------------------------------------------------------
-SPEED = {"speed", "rpm", "velocity", "omega", "rps", "rot"}
-TORQUE = {"torque", "tq", "trq", "tor"}
-AT_BIT = {"bit", "downhole", "dh", "bha"}
+SPEED = {"speed", "rpm", "velocity", "omega", "rps", "rot", "rpma"}
+TORQUE = {"torque", "tq", "trq", "tor", "tqa"}
+AT_BIT = {"bit", "downhole", "dh", "bha", "mwd"}
 AT_TOP = {"top", "surface", "surf", "td", "topdrive", "table"}
-WEIGHT = {"wob", "weight", "dwob", "swob"}
+WEIGHT = {"wob", "weight", "dwob", "swob", "woba"}
+DEPTH = {"depth", "dbtm", "dmea", "md"}
 #: a set-point (the operator's or the controller's reference), not a measurement: never a
 #: channel (``simulate --csv`` writes ``rpm_ref`` and ``wob_ref_kN`` beside the measured ones)
 SETPOINT = {"ref", "reference", "setpoint", "target", "cmd", "command", "demand"}
+#: a summary of a channel over some window (a downhole tool's peak-to-peak, a maximum), not
+#: the channel: never a speed, torque or weight channel
+PEAK_TO_PEAK = {"pktopk", "p2p", "pp", "ptp", "peaktopeak", "pk"}
+SUMMARY = PEAK_TO_PEAK | {"stick", "slip", "sss", "severity", "std", "stdev", "amplitude",
+                          "max", "min", "maximum", "minimum", "variation"}
+#: a column preferred among several that match: the channel's own place, an average
+PLACE = {"bit_speed": AT_BIT, "top_speed": AT_TOP, "bit_torque": AT_BIT, "top_torque": AT_TOP,
+         "wob": {"bit", "downhole", "surface"}, "depth": {"bit", "dbtm"},
+         "hole_depth": {"hole", "dmea"}}
+AVERAGE = {"avg", "average", "averaged", "mean"}
 
 
 def _match(ch: str, tok: set) -> bool:
     """Does a column whose name has tokens ``tok`` look like channel ``ch``?"""
     speed, torque, bit, top = tok & SPEED, tok & TORQUE, tok & AT_BIT, tok & AT_TOP
-    weight = tok & WEIGHT
+    weight, summary = tok & WEIGHT, tok & SUMMARY
     if tok & SETPOINT:
         return False
     if ch == "time":
         return bool(tok & {"time", "t", "timestamp", "elapsed", "datetime"}) and not (
-            speed or torque or bit or top or weight)
+            speed or torque or bit or top or weight or tok & DEPTH)
+    if ch == "bit_speed_pp":  # a downhole tool's peak-to-peak speed (stick-slip summary)
+        return bool(speed) and bool(tok & PEAK_TO_PEAK or {"stick", "slip"} <= tok)
+    if summary:
+        return False
     if ch == "bit_speed":  # a speed at the bit
         return (bool(speed and bit) or bool(tok & {"bitspeed", "bitrpm", "dhrpm"})) and not (
             top or torque or weight)
@@ -78,17 +115,32 @@ def _match(ch: str, tok: set) -> bool:
     if ch == "top_torque":  # a torque at the surface; a bare "Torque" is the surface torque
         return (bool(torque) or "stor" in tok) and not (bit or "tob" in tok or speed or weight)
     if ch == "wob":
-        return bool("wob" in tok or "dwob" in tok or "swob" in tok
+        return bool("wob" in tok or "dwob" in tok or "swob" in tok or "woba" in tok
                     or ("weight" in tok and "bit" in tok)) and not (speed or torque)
+    if ch == "depth":  # the bit's depth; a bare "Depth" too
+        return bool(tok & DEPTH) and not (speed or torque or weight or "hole" in tok
+                                          or "dmea" in tok or "tvd" in tok)
+    if ch == "hole_depth":
+        return ("hole" in tok and "depth" in tok) or "dmea" in tok
+    if ch == "rop":
+        return bool(tok & {"rop", "ropa", "penetration"}) and not (speed or torque or weight)
     raise KeyError(ch)
+
+
+def _rank(ch: str, tok: set) -> int:
+    """Among several columns that match ``ch``: its place named (2), an average (1)."""
+    return 2 * bool(tok & PLACE.get(ch, set())) + bool(tok & AVERAGE)
 
 
 def tokens(name: str) -> set[str]:
     """Lower-case tokens of a column name: split at ``_ - . space / [ ] ( )`` and camelCase
-    (``BitSpeed_rpm`` -> bit, speed, rpm; ``TOB`` -> tob; ``RPMBit`` -> rpm, bit)."""
+    (``BitSpeed_rpm`` -> bit, speed, rpm; ``TOB`` -> tob; ``RPMBit`` -> rpm, bit), and
+    each piece whole (``PKtoPK`` -> pktopk)."""
     out = set()
     for piece in re.split(r"[\s_\-.\[\](){}/,:;|]+", str(name)):
         out.update(p.lower() for p in re.findall(r"[A-Z]+(?![a-z])|[A-Z][a-z]*|[a-z]+|\d+", piece))
+        if piece:
+            out.add(piece.lower())
     return out
 
 
@@ -122,11 +174,13 @@ class _Table:
     """Columns of one file: ``names``, ``file_units[name]``, ``read(names) -> {name:
     array}``."""
 
-    def __init__(self, names, reader, file_units=None, times=None):
+    def __init__(self, names, reader, file_units=None, starts=None):
         self.names = list(names)
         self._reader = reader
         self.file_units = file_units or {}
-        self.times = times or {}  # name -> "datetime" for date/time columns
+        #: name -> the datetime64 its seconds count from, for date-time columns (filled as
+        #: they are read)
+        self.starts = {} if starts is None else starts
 
     def read(self, names):
         return self._reader(list(names))
@@ -204,6 +258,8 @@ def _csv_table(path: Path, encoding: str | None = None) -> _Table:
         if len(rows) == 1:
             _fail(path, "has a header and a row of units but no data rows")
 
+    starts = {}
+
     def read(cols):
         try:
             df = pd.read_csv(path, sep=sep, decimal=decimal, usecols=cols, skiprows=skip,
@@ -217,10 +273,10 @@ def _csv_table(path: Path, encoding: str | None = None) -> _Table:
             if s.dtype.kind in "fiu":
                 out[c] = s.to_numpy(dtype=np.float64, copy=False)
             else:
-                out[c] = _non_numeric(path, c, s)
+                out[c] = _non_numeric(path, c, s, starts)
         return out
 
-    return _Table(names, read, file_units)
+    return _Table(names, read, file_units, starts)
 
 
 def _is_number(text, decimal):
@@ -231,22 +287,44 @@ def _is_number(text, decimal):
         return not text.strip()  # an empty cell is data, not a unit
 
 
-def _non_numeric(path, col, s):
-    """A text column: date-times become seconds from the first one; numbers with stray text
-    (e.g. a truncated last line) become NaN where they do not parse; otherwise refused."""
+def _non_numeric(path, col, s, starts):
+    """A text column: date-times (ISO 8601, or any form pandas reads) become seconds from
+    the earliest one, kept in ``starts[col]``; numbers with stray text (e.g. a truncated last
+    line) become NaN where they do not parse; otherwise refused."""
     import pandas as pd
 
     num = pd.to_numeric(s, errors="coerce")
     if num.notna().sum() >= 0.5 * max(1, s.notna().sum()) and num.notna().any():
         return num.to_numpy(dtype=np.float64)
+    dt = _datetimes(s)
+    if dt.notna().sum() >= 0.5 * max(1, s.notna().sum()) and dt.notna().any():
+        return _seconds(dt.to_numpy(dtype="datetime64[ns]"), col, starts)
+    _fail(path, f"column {col!r} is not numeric")
+
+
+def _datetimes(s):
+    """``s`` as UTC date-times (NaT where a cell is none): ISO 8601 at once, else cell by
+    cell."""
+    import pandas as pd
+    try:
+        return pd.to_datetime(s, errors="coerce", utc=True, format="ISO8601")
+    except ValueError:
+        pass
     with warnings.catch_warnings():  # "could not infer format": each cell parsed alone, fine
         warnings.simplefilter("ignore", UserWarning)
-        dt = pd.to_datetime(s, errors="coerce", utc=True)
-    if dt.notna().sum() >= 0.5 * max(1, s.notna().sum()) and dt.notna().any():
-        ns = dt.to_numpy(dtype="datetime64[ns]").astype("int64").astype(np.float64)
-        ns[dt.isna().to_numpy()] = np.nan
-        return (ns - np.nanmin(ns)) * 1e-9
-    _fail(path, f"column {col!r} is not numeric")
+        return pd.to_datetime(s, errors="coerce", utc=True)
+
+
+def _seconds(stamps, col, starts):
+    """Seconds from the earliest of the datetime64 ``stamps`` (NaN where NaT), the earliest
+    kept in ``starts[col]``."""
+    stamps = stamps.astype("datetime64[ns]")
+    nat = np.isnat(stamps)
+    first = stamps[~nat].min()
+    starts[col] = first
+    out = (stamps - first).astype("int64") / 1e9   # from integers: whole seconds exact
+    out[nat] = np.nan
+    return out
 
 
 def _flatten(prefix, obj, out):
@@ -322,6 +400,7 @@ def _xarray_table(path: Path) -> _Table:
     names = [str(n) for n in list(ds.coords) + list(ds.data_vars)
              if ds[n].ndim == 1 and ds[n].dtype.kind in "fiuM" and ds[n].size > 1]
     units = {n: ds[n].attrs["units"] for n in names if isinstance(ds[n].attrs.get("units"), str)}
+    starts = {}
 
     def read(cols):
         out = {}
@@ -329,8 +408,7 @@ def _xarray_table(path: Path) -> _Table:
             for c in cols:
                 a = ds[c].values
                 if a.dtype.kind == "M":
-                    ns = a.astype("datetime64[ns]").astype("int64").astype(np.float64)
-                    out[c] = (ns - ns[0]) * 1e-9
+                    out[c] = _seconds(a, c, starts)
                 else:
                     out[c] = a.astype(np.float64, copy=False)
         except Exception as e:
@@ -339,7 +417,7 @@ def _xarray_table(path: Path) -> _Table:
             ds.close()
         return out
 
-    return _Table(names, read, units)
+    return _Table(names, read, units, starts)
 
 
 _CSV = {".csv", ".tsv", ".txt", ".dat", ".tab"}
@@ -419,6 +497,8 @@ class Log:
     units: dict = field(default_factory=dict)
     unit_from: dict = field(default_factory=dict)
     path: str | None = None
+    #: the date-time of t = 0 (UTC, numpy datetime64[ns]) when the log's time is date-times
+    start: np.datetime64 | None = None
 
     def __post_init__(self):
         self.t = np.asarray(self.t, dtype=np.float64)
@@ -478,7 +558,7 @@ class Log:
         if t.size < 2:
             raise InputError(f"log: {path}: fewer than 2 samples with a finite time")
         return cls(t=t, data=data, columns=mapping, units=used, unit_from=source,
-                   path=str(path))
+                   path=str(path), start=table.starts.get(mapping["time"]))
 
     @classmethod
     def from_arrays(cls, t, **channels) -> "Log":
@@ -519,7 +599,15 @@ class Log:
             raise InputError(f"window {a:g}:{b:g} s holds fewer than 2 samples")
         return Log(t=self.t[i:j], data={k: x[i:j] for k, x in self.data.items()},
                    columns=self.columns, units=self.units, unit_from=self.unit_from,
-                   path=self.path)
+                   path=self.path, start=self.start)
+
+    def iso(self, seconds) -> str | None:
+        """The date-time (ISO 8601, UTC, to the millisecond) ``seconds`` after t = 0, or
+        None when the log's time is not date-times."""
+        if self.start is None:
+            return None
+        ns = self.start + np.timedelta64(int(round(float(seconds) * 1e9)), "ns")
+        return np.datetime_as_string(ns, unit="ms", timezone="UTC")
 
     def channels_dict(self) -> dict:
         """For JSON: channel -> {"column", "unit", "unit_from"}."""
@@ -532,7 +620,8 @@ class Log:
                 for ch, d in self.channels_dict().items()]
 
 
-_SI = {"time": "s", "speed": "rad/s", "torque": "N.m", "force": "N"}
+_SI = {"time": "s", "speed": "rad/s", "torque": "N.m", "force": "N", "length": "m",
+       "rate": "m/s"}
 
 
 def _scale(a, s):
@@ -590,6 +679,9 @@ def detect(names, overrides: dict | None = None) -> dict:
         if ch in mapping:
             continue
         hits = [n for n, tk in toks.items() if _match(ch, tk)]
+        if len(hits) > 1:   # the best ranked, if one is
+            best = max(_rank(ch, toks[n]) for n in hits)
+            hits = [n for n in hits if _rank(ch, toks[n]) == best]
         if len(hits) > 1:
             raise InputError(f"channel {ch}: ambiguous, the columns {_list(hits)} all match; "
                              f"choose one with --channel {ch}=COLUMN")

@@ -348,13 +348,18 @@ def log_options(p):
                    help="time window [s] of the log (either end may be empty; default all)")
     p.add_argument("--channel", action="append", default=[], metavar="CHANNEL=COLUMN",
                    help="use COLUMN for CHANNEL (time, bit_speed, top_speed, bit_torque, "
-                        "top_torque, wob); repeatable. Default: found by name")
+                        "top_torque, wob, depth (the bit's), hole_depth, rop, bit_speed_pp "
+                        "(a downhole tool's peak-to-peak speed)); repeatable. Default: found "
+                        "by name, the best ranked (the channel's place named, then an "
+                        "average) where several match")
     p.add_argument("--encoding", default="auto", metavar="NAME",
                    help="text encoding of a CSV log (e.g. utf-8, latin-1, cp1252; default "
                         "auto: UTF-8, else Latin-1)")
     p.add_argument("--unit", action="append", default=[], metavar="CHANNEL=UNIT",
-                   help="unit of a channel: speeds rpm|rad/s, torques N.m|kN.m, wob kN|N|klbf, "
-                        "time s|ms; repeatable. Default: from the name, else rpm, N.m, kN, s")
+                   help="unit of a channel: speeds rpm|rad/s, torques N.m|kN.m|ft.lbf|kft.lbf, "
+                        "wob kN|N|klbf|lbf|kkgf, depths m|ft, rop m/h|ft/h|m/s, time s|ms "
+                        "(or date-times, ISO 8601); repeatable. Default: from the name, else "
+                        "rpm, N.m, kN, m, m/h, s")
     p.add_argument("--despike", default="hampel",
                    help="spike removal: hampel (default: 7-sample running median, outliers "
                         "only), median (every sample) or none")
