@@ -607,7 +607,7 @@ class Log:
         if self.start is None:
             return None
         ns = self.start + np.timedelta64(int(round(float(seconds) * 1e9)), "ns")
-        return np.datetime_as_string(ns, unit="ms", timezone="UTC")
+        return str(np.datetime_as_string(ns, unit="ms", timezone="UTC"))
 
     def channels_dict(self) -> dict:
         """For JSON: channel -> {"column", "unit", "unit_from"}."""

@@ -233,6 +233,12 @@ class AnalysisResult:
     log: Log | None = None
     clean: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
+    #: stick-slip episodes from the surface channels (stickslip.analysis.episodes), the
+    #: summary per hour or stand, the drilling mask and what it was found from
+    episodes: list | None = None
+    by: list = field(default_factory=list)
+    drilling: np.ndarray | None = None
+    on_bottom_from: list = field(default_factory=list)
 
     def __getattr__(self, name):
         s = self.__dict__.get("summary", {})
@@ -246,12 +252,19 @@ class AnalysisResult:
         d.update(self.settings)
         if self.windows:
             d["windows"] = self.windows
+        if self.episodes is not None:
+            d["episodes"] = self.episodes
+            d["on_bottom_from"] = self.on_bottom_from
+            d[f"per_{self.settings['summary']}"] = self.by
         return d
 
     def plot(self, path=None):
-        """The log's speeds, despiked, with the window analysed; the figure (matplotlib),
+        """The log's speeds, despiked, with the window analysed (or, for a log of the
+        surface alone, the whole log with its episodes shaded); the figure (matplotlib),
         also written to ``path`` (PNG, PDF or SVG by its extension) if given."""
-        from ..plotting.logs import plot_analysis
+        from ..plotting.logs import plot_analysis, plot_episodes
+        if "bit_speed" not in self.clean:
+            return plot_episodes(self, path=path)
         return plot_analysis(self, path=path)
 
     def write_csv(self, path):
@@ -281,15 +294,23 @@ def parse_window(text):
 
 
 def analyze(log: Log, window=None, every=None, *, despike_method="hampel",
-            stick_threshold=STICK_THRESHOLD, stable_tol=STABLE_TOL) -> AnalysisResult:
+            stick_threshold=STICK_THRESHOLD, stable_tol=STABLE_TOL,
+            episode_window=None, episode_threshold=None, summary="hour") -> AnalysisResult:
     """Severity of ``log`` over ``window`` (``(A, B)`` [s] or ``"A:B"``; default the whole
     record) and, with ``every`` [s], on consecutive windows of that length (the last one
-    may be shorter; one shorter than ``every / 2`` is dropped). Needs ``bit_speed``; uses
-    ``top_speed``, ``wob``, ``bit_torque`` when present."""
+    may be shorter; one shorter than ``every / 2`` is dropped), from ``bit_speed`` (with
+    ``top_speed``, ``wob``, ``bit_torque`` when present). With ``top_speed`` and
+    ``top_torque``, also the stick-slip episodes of the surface channels
+    (:mod:`stickslip.analysis.episodes`: ``episode_window`` [s], ``episode_threshold``,
+    a ``summary`` per ``"hour"`` or ``"stand"``); a log of the surface alone gives those."""
+    from . import episodes as ep
     if not isinstance(log, Log):
         raise InputError(f"log must be a Log, got {type(log).__name__}")
-    log.require("bit_speed", what="analyze")
+    surface = log.has("top_speed") and log.has("top_torque")
+    if not surface:
+        log.require("bit_speed", what="analyze (or top_speed and top_torque, for episodes)")
     choice("despike", despike_method, DESPIKE)
+    choice("summary", summary, ep.SUMMARIES)
     fraction("stick_threshold", stick_threshold, open_low=True, open_high=True)
     positive("stable_tol", stable_tol)
     a, b = parse_window(window) if isinstance(window, (str, type(None))) else window
@@ -298,9 +319,30 @@ def analyze(log: Log, window=None, every=None, *, despike_method="hampel",
     for ch in ("bit_speed", "top_speed"):
         if w.has(ch):
             clean[ch], removed[ch] = despike(w.data[ch], despike_method)
+    settings = {"despike": despike_method, "spikes_removed": removed,
+                "stick_threshold": stick_threshold, "stable_tol": stable_tol,
+                "summary": summary}
+    extra = {}
+    ew = ep.WINDOW_S if episode_window is None else positive("episode_window", episode_window,
+                                                             unit="s")
+    # episodes beside a bit-speed log's severity only where the log holds one window
+    if surface and (not w.has("bit_speed") or w.t[-1] - w.t[0] >= ew):
+        found, mask, used = ep.find_episodes(
+            w, ew, ep.THRESHOLD if episode_threshold is None else episode_threshold)
+        extra = dict(episodes=found, by=ep.summary(w, found, mask, summary), drilling=mask,
+                     on_bottom_from=used)
+        settings["episode_window_s"] = ew
+        settings["episode_threshold"] = (ep.THRESHOLD if episode_threshold is None
+                                         else episode_threshold)
+    if not w.has("bit_speed"):
+        if every is not None:
+            raise InputError("every: windowed severity needs a bit_speed channel; a log of "
+                             "the surface alone gives episodes")
+        return AnalysisResult(summary=surface_summary(w, extra), log=w, clean=clean,
+                              settings=settings, **extra)
     args = dict(w0=clean.get("top_speed"), wob=w.data.get("wob"), tb=w.data.get("bit_torque"),
                 stick_threshold=stick_threshold, stable_tol=stable_tol)
-    summary = window_metrics(w.t, clean["bit_speed"], **args)
+    summary_ = window_metrics(w.t, clean["bit_speed"], **args)
     windows = []
     if every is not None:
         step = positive("every", every, unit="s")
@@ -325,7 +367,25 @@ def analyze(log: Log, window=None, every=None, *, despike_method="hampel",
                                               stable_tol=stable_tol))
             except InputError:  # e.g. a window with a zero mean speed: no severity there
                 continue
-    settings = {"despike": despike_method, "spikes_removed": removed,
-                "stick_threshold": stick_threshold, "stable_tol": stable_tol}
-    return AnalysisResult(summary=summary, windows=windows, log=w, clean=clean,
-                          settings=settings)
+    return AnalysisResult(summary=summary_, windows=windows, log=w, clean=clean,
+                          settings=settings, **extra)
+
+
+def surface_summary(w: Log, extra: dict) -> dict:
+    """The whole window's numbers of a log of the surface alone: its span and the time
+    drilling and in episodes."""
+    segs = segments(w.t)
+    dt = np.diff(w.t, append=w.t[-1])
+    mask = extra["drilling"]
+    drill = float(dt[mask].sum())
+    slip = sum(e["end_s"] - e["start_s"] for e in extra["episodes"])
+    d = {"sss": None, "samples": int(w.t.size), "t_start": float(w.t[0]),
+         "t_end": float(w.t[-1]), "start": w.iso(w.t[0]), "duration_s": float(w.t[-1] - w.t[0]),
+         "gap_s": float(sum(w.t[i] - w.t[i - 1] for i, _ in segs[1:])),
+         "top_rpm_mean": time_mean(w.t, w.data["top_speed"], segs) / RPM,
+         "drilling_s": drill, "stick_slip_s": float(slip),
+         "stick_slip_share": slip / drill if drill > 0 else None,
+         "episode_count": len(extra["episodes"])}
+    if w.has("wob"):
+        d["wob_kn_mean"] = time_mean(w.t, w.data["wob"], segs) / 1e3
+    return d

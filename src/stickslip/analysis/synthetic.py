@@ -142,3 +142,90 @@ def _write_mat73(path, arrays):
     header = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: stickslip HDF5 schema 1.00 ."
     with open(path, "r+b") as f:
         f.write(header.ljust(116) + b"\x00" * 8 + b"\x00\x02IM")
+
+
+#: a public surface export's columns (the channel, its unit, its name); time is ISO 8601
+RIG_EXPORT = (("depth", "m", "Bit Depth m"), ("top_speed", "rpm", "Averaged RPM rpm"),
+              ("top_torque", "kN.m", "Average Surface Torque kN.m"),
+              ("wob", "kkgf", "Averaged WOB kkgf"), ("rop", "m/h", "Rate of Penetration m/h"),
+              ("bit_speed_pp", "rpm", "MWD Stick-Slip PKtoPK RPM rpm"))
+#: a stand's phases around its drilling [s]: off bottom turning before and after, the
+#: connection (slips: nothing turns); the bit lifted this far off bottom [m]; the MWD
+#: summary's interval [s]
+OFF_BOTTOM_S, CONNECTION_S, LIFT_M, MWD_S = 60.0, 180.0, 2.0, 30.0
+
+
+def rig_log(stands, params: Parameters | None = None, control=None, *, sample_rate=1.0,
+            depth=2000.0, noise_rpm=0.3, noise_torque=50.0, seed=0):
+    """A surface log as a rig exports it, from the model, and its truth.
+
+    ``stands``: ``[(rpm, wob [kN], drilling [s], rop [m/h]), ...]``. Each stand: off
+    bottom turning at its speed (OFF_BOTTOM_S), drilling from the steady rotation
+    (perturbed, ``init="steady"``) for its time at its rate of penetration, off bottom again,
+    then a connection (CONNECTION_S, nothing turns). Sampled at ``sample_rate`` [Hz]: the
+    surface speed and torque (Gaussian noise ``noise_rpm``, ``noise_torque`` [N·m]), the
+    weight-on-bit, the bit's depth (LIFT_M off bottom) and the rate of penetration; a
+    downhole peak-to-peak bit speed every MWD_S while drilling. Returns ``(columns, truth)``:
+    SI arrays by channel (``time`` in s from the start) and per stand its drilling interval
+    [s], the bit's SSS over its second half and its speed series."""
+    from ..core.simulation import SimSettings, simulate
+
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / sample_rate
+    parts, truth, t0, hole = [], [], 0.0, float(depth)
+
+    def phase(duration, rpm, torque, wob, bit, rop, pp=None):
+        n = int(round(duration * sample_rate))
+        tt = t0 + dt * np.arange(n)
+        parts.append({"time": tt, "top_speed": np.broadcast_to(rpm, (n,)) * RPM,
+                      "top_torque": np.broadcast_to(torque, (n,)),
+                      "wob": np.full(n, wob * 1e3), "depth": bit, "rop": np.full(n, rop / 3600.0),
+                      "bit_speed_pp": np.full(n, np.nan) if pp is None else pp})
+        return t0 + n * dt
+
+    for rpm, wob, dur, rop in stands:
+        run = simulate(rpm, wob, params=params, control=control, init="steady",
+                       settings=SimSettings(duration=dur), sample_interval=dt)
+        s = run.series
+        off_torque = 0.0
+        t0 = phase(OFF_BOTTOM_S, rpm, off_torque, 0.0, np.full(int(OFF_BOTTOM_S * sample_rate),
+                                                                 hole - LIFT_M), 0.0)
+        n = run.t.size - 1
+        bit = hole + rop / 3600.0 * run.t[:n]
+        k = int(MWD_S * sample_rate)
+        pp = np.full(n, np.nan)
+        w = s["bit_speed"][:n] / RPM
+        pp[k::k] = [np.ptp(w[i - k:i]) for i in range(k, n, k)]
+        start = t0
+        t0 = phase(n * dt, s["top_speed"][:n] / RPM, s["top_torque"][:n], wob, bit, rop, pp)
+        half = run.t >= dur / 2
+        truth.append({"start_s": start, "end_s": t0 - dt, "sss": float(run.sss),
+                      "sss_second_half": float(np.ptp(s["bit_speed"][half]) / (2 * rpm * RPM)),
+                      "bit_speed": s["bit_speed"][:n], "t": start + run.t[:n]})
+        hole = float(bit[-1] + rop / 3600.0 * dt)
+        t0 = phase(OFF_BOTTOM_S, rpm, off_torque, 0.0, np.full(int(OFF_BOTTOM_S * sample_rate),
+                                                                 hole - LIFT_M), 0.0)
+        t0 = phase(CONNECTION_S, 0.0, 0.0, 0.0, np.full(int(CONNECTION_S * sample_rate),
+                                                        hole - LIFT_M), 0.0)
+    cols = {k: np.concatenate([p[k] for p in parts]).astype(float) for k in parts[0]}
+    cols["top_speed"] = cols["top_speed"] + noise_rpm * RPM * rng.standard_normal(cols["time"].size)
+    cols["top_torque"] = cols["top_torque"] + noise_torque * rng.standard_normal(cols["time"].size)
+    return cols, truth
+
+
+def write_rig_export(cols, path, start="2026-03-04T05:00:00"):
+    """Write ``rig_log``'s columns as a rig's CSV export (RIG_EXPORT's names and units, ISO
+    8601 UTC time stamps from ``start``, the MWD column empty between its samples)."""
+    import pandas as pd
+    from pathlib import Path
+
+    from ..files import atomic_path
+
+    stamps = np.datetime64(start, "ms") + (cols["time"] * 1e3).round().astype("timedelta64[ms]")
+    frame = {"Time": np.datetime_as_string(stamps, unit="s", timezone="UTC")}
+    for ch, unit, name in RIG_EXPORT:
+        frame[name] = cols[ch] / UNITS[KIND[ch]][unit]
+    p = Path(path)
+    with atomic_path(p, "log") as tmp:
+        pd.DataFrame(frame).to_csv(tmp, index=False, float_format="%.6g", na_rep="")
+    return p

@@ -8,15 +8,28 @@ def add(sub):
     an = sub.add_parser("analyze", help="stick-slip severity of a measured log",
                         description="Measure the stick-slip of a log: SSS, stick fraction, "
                                     "period (crossings and spectrum), mean speeds, WOB and "
-                                    "torque. Needs a time and a bit_speed channel; uses "
-                                    "top_speed (the SSS reference), wob and bit_torque when "
-                                    "present. " + c.UNITS)
+                                    "torque from a bit_speed channel (top_speed the SSS "
+                                    "reference, wob and bit_torque when present); and, from "
+                                    "top_speed and top_torque, the stick-slip episodes of "
+                                    "the surface channels (connections and off-bottom time "
+                                    "excluded, by wob, rop and depth where the log has them) "
+                                    "with a summary per hour or stand. " + c.UNITS)
     c.log_options(an)
     an.add_argument("--every", type=float, default=None, metavar="SECONDS",
                     help="also report the metrics on consecutive windows of SECONDS")
+    an.add_argument("--episode-window", type=float, default=60.0, metavar="SECONDS",
+                    help="the episode search's window [s]: the surface torque oscillates in "
+                         "it (default 60; at least two stick-slip periods)")
+    an.add_argument("--episode-threshold", type=float, default=0.15, metavar="FRACTION",
+                    help="an episode's surface torque peak-to-peak, at least this share of "
+                         "its mean (default 0.15)")
+    an.add_argument("--summary", default="hour", metavar="BY",
+                    help="the episodes' summary per hour (default) or per stand (between "
+                         "connections)")
     an.add_argument("--json", action="store_true", help="print the metrics as JSON")
     an.add_argument("--plot", default=None, metavar="FILE.png",
-                    help="write time series, severity over time and torque vs bit speed")
+                    help="write time series, severity over time and torque vs bit speed; for "
+                         "a log of the surface alone, the whole log with its episodes shaded")
     an.add_argument("--csv", default=None, metavar="FILE.csv",
                     help="write the metrics (per window with --every) as CSV")
     an.set_defaults(func=run)
@@ -27,7 +40,9 @@ def run(a) -> int:
 
     c.check_outputs((a.plot, "--plot"), (a.csv, "--csv"), inputs=[(a.file, "FILE")])
     log = c.load_log(a)
-    r = analyze(log, a.window, every=a.every, despike_method=a.despike)
+    r = analyze(log, a.window, every=a.every, despike_method=a.despike,
+                episode_window=a.episode_window, episode_threshold=a.episode_threshold,
+                summary=a.summary)
     c.print_mapping(log, a)
     if a.json:
         c.print_json(r.to_dict())
@@ -49,6 +64,9 @@ def _print_text(r):
     print(f"window {d['t_start']:g} to {d['t_end']:g} s ({d['samples']} samples, "
           f"gaps {d['gap_s']:.3g} s); despike {d['despike']}: "
           + ", ".join(f"{k} {n}" for k, n in d["spikes_removed"].items()) + " replaced")
+    if d["sss"] is None:
+        _print_episodes(r, d)
+        return
     print(f"SSS = {d['sss']:.4f} (reference {d['reference_rpm']:.2f} RPM, "
           f"{d['sss_reference']}), stick fraction {d['stick_fraction']:.3f}")
     print(f"period {_num(d['period_s'], '.3f')} s (crossings), "
@@ -60,3 +78,24 @@ def _print_text(r):
             if w["period_s"] is None and w["sss"] >= d["stable_tol"] else ""
         print(f"  {w['t_start']:9.2f}-{w['t_end']:9.2f} s  SSS {w['sss']:.4f}  stick "
               f"{w['stick_fraction']:.3f}  period {_num(w['period_s'], '.3f')} s{short}")
+    if r.episodes is not None:
+        _print_episodes(r, d)
+
+
+def _print_episodes(r, d):
+    drill = sum(x["drilling_s"] for x in r.by)
+    slip = sum(x["stick_slip_s"] for x in r.by)
+    print(f"episodes: {len(r.episodes)} from the surface torque, {slip / 3600:.2f} h of "
+          f"{drill / 3600:.2f} h drilling (on bottom: {'; '.join(r.on_bottom_from)})")
+    for e in r.episodes:
+        when = e["start"] or f"{e['start_s']:.0f} s"
+        print(f"  {when}  {e['end_s'] - e['start_s']:7.0f} s  period "
+              f"{_num(e['period_s'], '.2f')} s  torque pp {e['torque_pp_knm']:.2f} kN·m  "
+              f"{e['rpm']:.0f} RPM  WOB {_num(e['wob_kn'], '.0f')} kN  depth "
+              f"{_num(e['depth_m'], '.1f')} m")
+    by = r.settings["summary"]
+    for x in r.by:
+        share = _num(None if x["stick_slip_share"] is None else 100 * x["stick_slip_share"],
+                     '.0f')
+        print(f"  {by} {x[by]}: drilling {x['drilling_s'] / 60:.0f} min, stick-slip "
+              f"{share} %, {x['episodes']} episode(s)")

@@ -105,3 +105,46 @@ def plot_calibration(result, path=None, cycles=4):
 def _first_up(t, w, level):
     i = np.flatnonzero((w[:-1] < level) & (w[1:] >= level))
     return float(t[i[0]]) if i.size else float("nan")
+
+
+def _spans(ax, t, mask, **kw):
+    """Shade the stretches of ``t`` where ``mask`` holds."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):
+        ax.axvspan(t[a], t[min(b, t.size) - 1], lw=0, **kw)
+
+
+def plot_episodes(result, path=None):
+    """The whole log of the surface: speed, torque, weight-on-bit and depth against time
+    (hours from its start, or clock time), the stick-slip episodes shaded, the time not
+    drilling (connections, off bottom) in grey."""
+    log = result.log
+    rows = [("top_speed", "surface speed [RPM]", 1 / RPM),
+            ("top_torque", "surface torque [kN·m]", 1e-3),
+            ("wob", "weight-on-bit [kN]", 1e-3), ("depth", "bit depth [m]", 1.0)]
+    rows = [r for r in rows if log.has(r[0])]
+    k = max(1, log.t.size // 200_000)   # what a figure can show
+    if log.start is not None:
+        x = (log.start + (log.t * 1e9).astype("timedelta64[ns]")).astype("datetime64[ms]")
+        xlabel = "time (UTC)"
+    else:
+        x, xlabel = log.t / 3600.0, "time [h]"
+    from ..analysis.episodes import in_episodes
+    ep = in_episodes(log.t, result.episodes)
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(len(rows), 1, figsize=(11, 1.9 * len(rows) + 0.6),
+                                 sharex=True, squeeze=False)
+        for ax, (ch, label, scale) in zip(axes[:, 0], rows):
+            _spans(ax, x, ~result.drilling, color="0.88")
+            _spans(ax, x, ep, color="tab:red", alpha=0.25)
+            ax.plot(x[::k], log.data[ch][::k] * scale, lw=0.5, color="tab:blue")
+            ax.set_ylabel(label)
+            if ch == "depth":
+                ax.invert_yaxis()
+        axes[-1, 0].set_xlabel(xlabel)
+        s = result.summary
+        share = "-" if s["stick_slip_share"] is None else f"{100 * s['stick_slip_share']:.0f} %"
+        axes[0, 0].set_title(f"{len(result.episodes)} stick-slip episodes (red), {share} of "
+                             f"the drilling time; not drilling in grey")
+        fig.tight_layout()
+    return _save(fig, path)

@@ -1,0 +1,236 @@
+"""Stick-slip episodes of a long log from the surface channels alone (docs/model.md §12.4).
+
+Field logs hold the surface torque and speed at 1 Hz or slower, for hours or days, with a
+connection every stand. An episode is a stretch of drilling in which the surface torque
+oscillates periodically and strongly:
+
+* **drilling**: the top-drive turning (``top_speed`` above ``ROTATING_RPM``) and the bit on
+  bottom, from every indicator the log has: weight-on-bit above ``ON_BOTTOM_WOB`` of its
+  95th percentile, rate of penetration above ``ON_BOTTOM_ROP``, the bit within
+  ``ON_BOTTOM_DEPTH`` of the hole's depth (``hole_depth``, else the deepest the bit has
+  been). Connections and off-bottom time are thereby never part of an episode;
+* **oscillating**: windows of ``window`` seconds (half overlapping) wholly within
+  drilling, whose surface torque has a peak-to-peak of at least ``threshold`` times its
+  mean, and is periodic: the autocorrelation of the detrended torque has a peak of at
+  least ``PERIODIC`` at a lag from 3 samples to half the window (two cycles at the least).
+  Overlapping flagged windows make one episode, from its first window's start to its last
+  one's end.
+
+The torque is not despiked: at 1 Hz a stick-slip cycle is a few samples, and a running
+median takes its peaks for spikes. An episode's peak-to-peak is the median of its windows'
+(a lone bad sample moves one or two of them); its period the lag of the autocorrelation
+peak over the whole episode, refined by a parabola through its neighbours.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..models.systems import RPM
+from ..validation import InputError, choice, positive
+from .logs import Log
+from .severity import segments
+
+#: the top-drive turns above this speed [RPM] (a connection's slips hold it at 0)
+ROTATING_RPM = 5.0
+#: on bottom: weight-on-bit above this share of its 95th percentile
+ON_BOTTOM_WOB = 0.2
+#: on bottom: rate of penetration above this [m/h]
+ON_BOTTOM_ROP = 0.1
+#: on bottom: the bit within this of the hole's depth [m]
+ON_BOTTOM_DEPTH = 0.3
+#: a window's torque is periodic when its autocorrelation peaks at least this high
+PERIODIC = 0.5
+#: an interval without rotation at least this long is a connection (stands are between
+#: them) [s]
+CONNECTION_S = 60.0
+#: defaults of the episode search: window [s], peak-to-peak over the mean torque
+WINDOW_S, THRESHOLD = 60.0, 0.15
+SUMMARIES = ("hour", "stand")
+
+
+def drilling(log: Log) -> tuple[np.ndarray, list[str]]:
+    """``(mask, indicators)``: the samples at which the log is drilling (module
+    docstring), and the indicators used, as text."""
+    log.require("top_speed", what="the episode search")
+    speed = log.data["top_speed"]
+    mask = np.nan_to_num(speed, nan=0.0) > ROTATING_RPM * RPM
+    used = [f"top_speed > {ROTATING_RPM:g} RPM"]
+    if log.has("wob"):
+        w = log.data["wob"]
+        top = np.nanpercentile(w, 95)
+        if top > 0:
+            mask &= np.nan_to_num(w, nan=0.0) > ON_BOTTOM_WOB * top
+            used.append(f"wob > {ON_BOTTOM_WOB:g} x its 95th percentile ({top / 1e3:.4g} kN)")
+    if log.has("rop"):
+        mask &= np.nan_to_num(log.data["rop"], nan=0.0) > ON_BOTTOM_ROP / 3600.0
+        used.append(f"rop > {ON_BOTTOM_ROP:g} m/h")
+    if log.has("depth"):
+        d = log.data["depth"]
+        if log.has("hole_depth"):
+            bottom, what = log.data["hole_depth"], "hole_depth"
+        else:
+            bottom, what = np.fmax.accumulate(np.nan_to_num(d, nan=-np.inf)), "the deepest so far"
+        mask &= np.nan_to_num(d, nan=-np.inf) >= bottom - ON_BOTTOM_DEPTH
+        used.append(f"depth within {ON_BOTTOM_DEPTH:g} m of {what}")
+    return mask, used
+
+
+def _autocorrelation(x: np.ndarray) -> np.ndarray:
+    """The normalised autocorrelation of ``x`` (mean removed) at lags 0..n-1 (FFT)."""
+    x = x - x.mean()
+    n = x.size
+    f = np.fft.rfft(x, 2 * n)
+    r = np.fft.irfft(f * np.conj(f))[:n]
+    return r / r[0] if r[0] > 0 else np.zeros(n)
+
+
+def _detrended(t, x):
+    a = np.polyfit(t - t[0], x, 1)
+    return x - np.polyval(a, t - t[0])
+
+
+def _periodicity(t, x) -> tuple[float, float]:
+    """``(peak, lag [s])``: the autocorrelation's highest peak of the detrended ``x`` at
+    lags from 3 samples to half the record, the lag refined by a parabola (uniform
+    sampling assumed: the median interval)."""
+    r = _autocorrelation(_detrended(t, x))
+    lo, hi = 3, x.size // 2
+    if hi <= lo + 1:
+        return 0.0, float("nan")
+    k = lo + int(np.argmax(r[lo:hi]))
+    if k in (lo, hi - 1) or not (r[k] >= r[k - 1] and r[k] >= r[k + 1]):
+        return 0.0, float("nan")
+    den = r[k - 1] - 2 * r[k] + r[k + 1]
+    shift = 0.5 * (r[k - 1] - r[k + 1]) / den if den < 0 else 0.0
+    return float(r[k]), float((k + shift) * np.median(np.diff(t)))
+
+
+def _flagged(t, torque, active, window, threshold):
+    """``[(i, j, peak-to-peak), ...]``: the half-overlapping windows ``t[i:j]`` that
+    oscillate."""
+    out = []
+    for s in np.arange(t[0], t[-1] - window + 1e-9, window / 2):
+        i, j = np.searchsorted(t, s), np.searchsorted(t, s + window)
+        if j - i < 8 or not active[i:j].all():
+            continue
+        x = torque[i:j]
+        m, pp = abs(float(np.mean(x))), float(np.ptp(x))
+        if m > 0 and pp >= threshold * m and _periodicity(t[i:j], x)[0] >= PERIODIC:
+            out.append((i, j, pp))
+    return out
+
+
+def _merge(windows):
+    """``[(i, j, [peak-to-peaks]), ...]``: overlapping windows joined."""
+    merged = []
+    for i, j, pp in windows:
+        if merged and i < merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], j), merged[-1][2] + [pp])
+        else:
+            merged.append((i, j, [pp]))
+    return merged
+
+
+def _mean(x):
+    return float(np.nanmean(x)) if x is not None and np.isfinite(x).any() else None
+
+
+def _record(log, torque, i, j, pps):
+    t = log.t[i:j]
+    _, period = _periodicity(t, torque[i:j])
+    wob = _mean(log.data["wob"][i:j]) if log.has("wob") else None
+    depth = _mean(log.data["depth"][i:j]) if log.has("depth") else None
+    end = float(log.t[j]) if j < log.t.size else float(t[-1])
+    return {"start_s": float(t[0]), "end_s": end,
+            "start": log.iso(t[0]), "end": log.iso(end),
+            "period_s": period if np.isfinite(period) else None,
+            "torque_pp_knm": float(np.median(pps)) / 1e3,
+            "rpm": _mean(log.data["top_speed"][i:j]) / RPM,
+            "wob_kn": None if wob is None else wob / 1e3,
+            "depth_m": depth}
+
+
+def find_episodes(log: Log, window: float = WINDOW_S, threshold: float = THRESHOLD):
+    """``(episodes, drilling mask, indicators)``: the stick-slip episodes of ``log``
+    (module docstring) as dicts (seconds from t = 0, ISO date-times when the log has
+    them, torque in kN·m, speed in RPM, weight in kN, depth in m)."""
+    log.require("top_speed", "top_torque", what="the episode search")
+    window = positive("episode_window", window, unit="s")
+    threshold = positive("episode_threshold", threshold)
+    if window > log.t[-1] - log.t[0]:
+        raise InputError(f"episode_window must be at most the log's duration "
+                         f"({log.t[-1] - log.t[0]:g} s), got {window:g} s")
+    active, used = drilling(log)
+    torque = log.data["top_torque"]
+    active &= np.isfinite(torque)
+    for a, b in segments(log.t)[1:]:    # no window across a gap
+        active[a - 1:a + 1] = False
+    found = _merge(_flagged(log.t, torque, active, window, threshold))
+    return [_record(log, torque, i, j, pps) for i, j, pps in found], active, used
+
+
+def in_episodes(t, episodes) -> np.ndarray:
+    """The samples of ``t`` within an episode (from its start, up to its end)."""
+    flag = np.zeros(t.size, bool)
+    for e in episodes:
+        flag[np.searchsorted(t, e["start_s"]):np.searchsorted(t, e["end_s"])] = True
+    return flag
+
+
+def _bins(log, by, active):
+    """``[(label, i, j), ...]``: the log's clock hours (from its start's hour, or from
+    t = 0) or its stands (between connections)."""
+    t = log.t
+    if by == "hour":
+        off = 0.0
+        if log.start is not None:
+            s = log.start.astype("datetime64[s]")
+            off = float((s - s.astype("datetime64[h]")).astype(int))
+        k = np.floor((t + off) / 3600.0).astype(int)
+        edges = np.flatnonzero(np.diff(k)) + 1
+        bounds = np.concatenate([[0], edges, [t.size]])
+        return [(int(k[a]), int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+    still = np.nan_to_num(log.data["top_speed"], nan=0.0) <= ROTATING_RPM * RPM
+    cuts, a = [], None
+    for i, s in enumerate(np.append(still, False)):
+        if s and a is None:
+            a = i
+        elif not s and a is not None:
+            if t[min(i, t.size - 1)] - t[a] >= CONNECTION_S:
+                cuts.append((a, i))
+            a = None
+    bounds, start = [], 0
+    for a, b in cuts:
+        if a > start:
+            bounds.append((start, a))
+        start = b
+    if start < t.size:
+        bounds.append((start, t.size))
+    return [(n + 1, a, b) for n, (a, b) in enumerate(bounds)]
+
+
+def summary(log: Log, episodes: list, active: np.ndarray, by: str = "hour") -> list[dict]:
+    """Per clock hour or per stand: the time drilling and in episodes [s], their share, the
+    episodes that start in it, the mean surface speed [RPM], weight [kN] and the depth at
+    its end [m]."""
+    choice("summary", by, SUMMARIES)
+    t = log.t
+    dt = np.diff(t, append=t[-1])
+    flag = in_episodes(t, episodes)
+    out = []
+    for label, i, j in _bins(log, by, active):
+        drill = float(dt[i:j][active[i:j]].sum())
+        slip = float(dt[i:j][flag[i:j] & active[i:j]].sum())
+        row = {by: label, "start_s": float(t[i]), "end_s": float(t[j - 1]),
+               "start": log.iso(t[i]), "drilling_s": drill, "stick_slip_s": slip,
+               "stick_slip_share": slip / drill if drill > 0 else None,
+               "episodes": int(sum(t[i] <= e["start_s"] <= t[j - 1] for e in episodes))}
+        on = active[i:j]
+        row["rpm"] = _mean(log.data["top_speed"][i:j][on]) / RPM if on.any() else None
+        row["wob_kn"] = (_mean(log.data["wob"][i:j][on]) / 1e3
+                         if log.has("wob") and on.any() else None)
+        row["depth_m"] = (float(np.nanmax(log.data["depth"][i:j]))
+                          if log.has("depth") and np.isfinite(log.data["depth"][i:j]).any()
+                          else None)
+        out.append(row)
+    return out
