@@ -150,3 +150,15 @@ def test_bad_episode_options_are_one_line(export, capsys, args, message):
     assert main(["analyze", str(path)] + args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
+
+
+def test_the_period_is_the_first_peak_not_a_multiple():
+    """An 8 s oscillation beside a slower 32 s one, 1 Hz: the autocorrelation peaks
+    higher at 32 s than at 8 s (measured 0.866 against 0.778); the period is the first
+    peak within FIRST_PEAK of the highest (the parabola through 1 Hz samples: 7.92 s)."""
+    t = np.arange(0.0, 240.0)
+    x = np.sin(2 * np.pi * t / 8.0) + 0.5 * np.sin(2 * np.pi * t / 32.0)
+    r = ep._autocorrelation(ep._detrended(t, x))
+    assert r[32] > r[8] > ep.FIRST_PEAK * r[32]
+    peak, lag = ep._periodicity(t, x)
+    assert lag == pytest.approx(8.0, abs=0.15) and peak == pytest.approx(r[8], abs=0.01)

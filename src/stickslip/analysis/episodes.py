@@ -38,8 +38,9 @@ ON_BOTTOM_WOB = 0.2
 ON_BOTTOM_ROP = 0.1
 #: on bottom: the bit within this of the hole's depth [m]
 ON_BOTTOM_DEPTH = 0.3
-#: a window's torque is periodic when its autocorrelation peaks at least this high
-PERIODIC = 0.5
+#: a window's torque is periodic when its autocorrelation peaks at least this high; the
+#: period is the first peak within this share of the highest
+PERIODIC, FIRST_PEAK = 0.5, 0.8
 #: an interval without rotation at least this long is a connection (stands are between
 #: them) [s]
 CONNECTION_S = 60.0
@@ -90,16 +91,19 @@ def _detrended(t, x):
 
 
 def _periodicity(t, x) -> tuple[float, float]:
-    """``(peak, lag [s])``: the autocorrelation's highest peak of the detrended ``x`` at
-    lags from 3 samples to half the record, the lag refined by a parabola (uniform
+    """``(peak, lag [s])``: the autocorrelation of the detrended ``x`` at its first peak
+    within FIRST_PEAK of the highest, at lags from 3 samples to half the record (a
+    multiple of the period peaks about as high), the lag refined by a parabola (uniform
     sampling assumed: the median interval)."""
     r = _autocorrelation(_detrended(t, x))
     lo, hi = 3, x.size // 2
     if hi <= lo + 1:
         return 0.0, float("nan")
-    k = lo + int(np.argmax(r[lo:hi]))
-    if k in (lo, hi - 1) or not (r[k] >= r[k - 1] and r[k] >= r[k + 1]):
+    k = np.arange(lo, hi - 1)
+    peaks = k[(r[k] >= r[k - 1]) & (r[k] >= r[k + 1])]
+    if peaks.size == 0:
         return 0.0, float("nan")
+    k = int(peaks[np.argmax(r[peaks] >= FIRST_PEAK * r[peaks].max())])
     den = r[k - 1] - 2 * r[k] + r[k + 1]
     shift = 0.5 * (r[k - 1] - r[k + 1]) / den if den < 0 else 0.0
     return float(r[k]), float((k + shift) * np.median(np.diff(t)))
