@@ -158,7 +158,7 @@ def test_the_period_is_the_first_peak_not_a_multiple():
     peak within FIRST_PEAK of the highest (the parabola through 1 Hz samples: 7.92 s)."""
     t = np.arange(0.0, 240.0)
     x = np.sin(2 * np.pi * t / 8.0) + 0.5 * np.sin(2 * np.pi * t / 32.0)
-    r = ep._autocorrelation(ep._detrended(t, x))
+    r = ep._autocorrelations(ep._detrended(x[None, :]))[0]
     assert r[32] > r[8] > ep.FIRST_PEAK * r[32]
-    peak, lag = ep._periodicity(t, x)
+    peak, lag = ep._periodicity(x, 1.0)
     assert lag == pytest.approx(8.0, abs=0.15) and peak == pytest.approx(r[8], abs=0.01)

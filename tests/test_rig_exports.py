@@ -79,3 +79,120 @@ def test_several_matches_are_ranked_and_a_tie_is_refused():
     with pytest.raises(InputError, match=r"^channel top_speed: ambiguous, the columns "
                                          r"'Surface RPM', 'TD RPM' all match"):
         detect(["time", "Surface RPM", "TD RPM"])
+
+
+# --- WITSML 1.4.1 and folders of daily files ---------------------------------------------
+from stickslip.analysis import analyze  # noqa: E402
+from stickslip.analysis.synthetic import rig_log, write_rig_export, write_witsml  # noqa: E402
+
+STANDS = [(60, 245, 900, 20), (100, 245, 600, 25)]
+
+
+@pytest.fixture(scope="module")
+def stands():
+    return rig_log(STANDS)[0]
+
+
+def test_a_witsml_time_log_reads_as_its_csv_export(tmp_path, stands):
+    xml = Log.load(write_witsml(stands, tmp_path / "rig.xml"))
+    csv = Log.load(write_rig_export(stands, tmp_path / "rig.csv", start="2026-03-04T00:00:00"))
+    assert xml.columns == {"time": "TIME", "depth": "DBTM", "top_speed": "RPMA",
+                           "top_torque": "TQA", "wob": "WOBA", "rop": "ROPA",
+                           "bit_speed_pp": "RPM_PKPK"}
+    assert xml.unit_from["top_torque"] == "file" and xml.units["wob"] == "kkgf"
+    assert xml.iso(0) == csv.iso(0) == "2026-03-04T00:00:00.000Z"
+    np.testing.assert_array_equal(xml.t, csv.t)
+    for ch in csv.data:   # the same 6 significant digits written
+        np.testing.assert_allclose(xml.data[ch], csv.data[ch], rtol=1e-15, equal_nan=True)
+    pp = xml.data["bit_speed_pp"]     # nullValue -999.25 read as missing
+    assert np.isnan(pp).mean() > 0.9 and np.nanmin(pp) >= 0
+    assert len(analyze(xml).episodes) == 1
+
+
+BOMB = """<?xml version="1.0"?>
+<!DOCTYPE lolz [<!ENTITY lol "lol"><!ENTITY lol2 "&lol;&lol;&lol;&lol;&lol;&lol;&lol;">]>
+<logs xmlns="http://www.witsml.org/schemas/1series"><log><name>&lol2;</name></log></logs>
+"""
+EXTERNAL = """<?xml version="1.0"?>
+<!DOCTYPE logs [<!ENTITY x SYSTEM "file:///etc/passwd">]>
+<logs xmlns="http://www.witsml.org/schemas/1series"><log><name>&x;</name></log></logs>
+"""
+
+
+@pytest.mark.parametrize("text", [BOMB, EXTERNAL])
+def test_entities_in_a_witsml_file_are_refused_not_expanded(tmp_path, text):
+    path = tmp_path / "evil.xml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=r"is not a well-formed WITSML document \(a document "
+                                         r"type or entities are refused\)"):
+        Log.load(path)
+
+
+def test_witsml_that_is_not_a_time_log_is_refused(tmp_path):
+    path = tmp_path / "depth.xml"
+    path.write_text('<logs xmlns="http://www.witsml.org/schemas/1series"><log>'
+                    '<indexType>measured depth</indexType></log></logs>')
+    with pytest.raises(InputError, match="is a WITSML log indexed by 'measured depth'"):
+        Log.load(path)
+
+
+def test_a_folder_of_daily_files_is_one_log(tmp_path, stands):
+    """The same stands cut into three files (CSV, WITSML, CSV) named out of order: read
+    as the one log they were cut from."""
+    whole = Log.load(write_rig_export(stands, tmp_path / "whole.csv"))
+    n = stands["time"].size
+    cuts = [(0, n // 3), (n // 3, 2 * n // 3), (2 * n // 3, n)]
+    day = tmp_path / "days"
+    day.mkdir()
+    start = np.datetime64("2026-03-04T05:00:00")
+    for k, ((a, b), name) in enumerate(zip(cuts, ["c.csv", "a.xml", "b.csv"])):
+        part = {c: v[a:b] for c, v in stands.items()}
+        begin = str(start + np.timedelta64(int(stands["time"][a]), "s"))
+        part["time"] = part["time"] - stands["time"][a]
+        writer = write_witsml if name.endswith(".xml") else write_rig_export
+        writer(part, day / name, start=begin)
+    (day / ".hidden.csv").write_text("not,a,log\n")
+    log = Log.load(day)
+    np.testing.assert_array_equal(log.t, whole.t)
+    for ch in whole.data:
+        np.testing.assert_allclose(log.data[ch], whole.data[ch], rtol=1e-15, equal_nan=True)
+    assert log.iso(0) == whole.iso(0) and log.path == str(day)
+    # overlapping files are refused, naming them
+    part = {c: v[:100] for c, v in stands.items()}
+    write_rig_export(part, day / "d.csv", start="2026-03-04T05:00:05")
+    with pytest.raises(InputError, match=r"d.csv starts at 2026-03-04T05:00:05.000Z, before "
+                                         r"c.csv ends"):
+        Log.load(day)
+
+
+def test_a_folder_needs_time_stamps_and_one_set_of_channels(tmp_path):
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "a.csv").write_text("time,rpm,torque\n0,60,1\n1,60,2\n")
+    with pytest.raises(InputError, match="its time is not date-times; the files of a folder "
+                                         "are joined by their time stamps"):
+        Log.load(d)
+    (d / "a.csv").write_text("time,rpm,torque\n2026-01-01T00:00:00Z,60,1\n"
+                             "2026-01-01T00:00:01Z,60,2\n")
+    (d / "b.csv").write_text("time,rpm\n2026-01-02T00:00:00Z,60\n2026-01-02T00:00:01Z,60\n")
+    with pytest.raises(InputError, match="b.csv has the channels top_speed, a.csv top_speed, "
+                                         "top_torque"):
+        Log.load(d)
+    e = tmp_path / "e"
+    e.mkdir()
+    with pytest.raises(InputError, match="holds no log file"):
+        Log.load(e)
+
+
+def test_pyarrow_and_pandas_read_a_log_alike(tmp_path, stands, monkeypatch):
+    """The fast reader (the logs extra) and pandas' own give the same log."""
+    from stickslip.analysis import logs
+    path = write_rig_export(stands, tmp_path / "rig.csv")
+    assert logs._fast_csv(path, ",", ["Time"], "utf-8")["Time"].dtype.kind == "M"
+    fast = Log.load(path)
+    monkeypatch.setattr(logs, "_fast_csv", lambda *a: None)   # as without pyarrow
+    slow = Log.load(path)
+    assert fast.columns == slow.columns and fast.start == slow.start
+    np.testing.assert_array_equal(fast.t, slow.t)
+    for ch in fast.data:
+        np.testing.assert_array_equal(fast.data[ch], slow.data[ch])

@@ -54,74 +54,106 @@ def drilling(log: Log) -> tuple[np.ndarray, list[str]]:
     docstring), and the indicators used, as text."""
     log.require("top_speed", what="the episode search")
     speed = log.data["top_speed"]
-    mask = np.nan_to_num(speed, nan=0.0) > ROTATING_RPM * RPM
+    mask = speed > ROTATING_RPM * RPM   # (NaN compares False: not drilling)
     used = [f"top_speed > {ROTATING_RPM:g} RPM"]
     if log.has("wob"):
         w = log.data["wob"]
         top = np.nanpercentile(w, 95)
         if top > 0:
-            mask &= np.nan_to_num(w, nan=0.0) > ON_BOTTOM_WOB * top
+            mask &= w > ON_BOTTOM_WOB * top
             used.append(f"wob > {ON_BOTTOM_WOB:g} x its 95th percentile ({top / 1e3:.4g} kN)")
     if log.has("rop"):
-        mask &= np.nan_to_num(log.data["rop"], nan=0.0) > ON_BOTTOM_ROP / 3600.0
+        mask &= log.data["rop"] > ON_BOTTOM_ROP / 3600.0
         used.append(f"rop > {ON_BOTTOM_ROP:g} m/h")
     if log.has("depth"):
         d = log.data["depth"]
         if log.has("hole_depth"):
             bottom, what = log.data["hole_depth"], "hole_depth"
         else:
-            bottom, what = np.fmax.accumulate(np.nan_to_num(d, nan=-np.inf)), "the deepest so far"
-        mask &= np.nan_to_num(d, nan=-np.inf) >= bottom - ON_BOTTOM_DEPTH
+            bottom, what = np.fmax.accumulate(d), "the deepest so far"
+        mask &= d >= bottom - ON_BOTTOM_DEPTH
         used.append(f"depth within {ON_BOTTOM_DEPTH:g} m of {what}")
     return mask, used
 
 
-def _autocorrelation(x: np.ndarray) -> np.ndarray:
-    """The normalised autocorrelation of ``x`` (mean removed) at lags 0..n-1 (FFT)."""
-    x = x - x.mean()
-    n = x.size
-    f = np.fft.rfft(x, 2 * n)
-    r = np.fft.irfft(f * np.conj(f))[:n]
-    return r / r[0] if r[0] > 0 else np.zeros(n)
+def _autocorrelations(x: np.ndarray) -> np.ndarray:
+    """The normalised autocorrelation of each row of ``x`` (mean removed) at lags
+    0..n-1 (FFT; a constant row gives zeros)."""
+    x = x - x.mean(axis=1, keepdims=True)
+    n = x.shape[1]
+    f = np.fft.rfft(x, 2 * n, axis=1)
+    r = np.fft.irfft(f * np.conj(f), axis=1)[:, :n]
+    r0 = r[:, :1]
+    return np.divide(r, r0, out=np.zeros_like(r), where=r0 > 0)
 
 
-def _detrended(t, x):
-    a = np.polyfit(t - t[0], x, 1)
-    return x - np.polyval(a, t - t[0])
+def _detrended(x: np.ndarray) -> np.ndarray:
+    """Each row of ``x`` less its least-squares line (uniform samples)."""
+    n = x.shape[1]
+    u = np.arange(n) - (n - 1) / 2.0
+    slope = (x @ u) / (u @ u)
+    return x - x.mean(axis=1, keepdims=True) - slope[:, None] * u
 
 
-def _periodicity(t, x) -> tuple[float, float]:
-    """``(peak, lag [s])``: the autocorrelation of the detrended ``x`` at its first peak
-    within FIRST_PEAK of the highest, at lags from 3 samples to half the record (a
-    multiple of the period peaks about as high), the lag refined by a parabola (uniform
-    sampling assumed: the median interval)."""
-    r = _autocorrelation(_detrended(t, x))
-    lo, hi = 3, x.size // 2
+def _periodicities(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(peak, lag [s])`` per row of ``x`` (uniform samples ``dt`` apart): the
+    autocorrelation of the detrended row at its first local peak within FIRST_PEAK of the
+    highest, at lags from 3 samples to half the row (a multiple of the period peaks about
+    as high), the lag refined by a parabola through the peak and its neighbours; (0, NaN)
+    without a peak."""
+    r = _autocorrelations(_detrended(x))
+    lo, hi = 3, x.shape[1] // 2
+    rows = np.arange(x.shape[0])
     if hi <= lo + 1:
-        return 0.0, float("nan")
-    k = np.arange(lo, hi - 1)
-    peaks = k[(r[k] >= r[k - 1]) & (r[k] >= r[k + 1])]
-    if peaks.size == 0:
-        return 0.0, float("nan")
-    k = int(peaks[np.argmax(r[peaks] >= FIRST_PEAK * r[peaks].max())])
-    den = r[k - 1] - 2 * r[k] + r[k + 1]
-    shift = 0.5 * (r[k - 1] - r[k + 1]) / den if den < 0 else 0.0
-    return float(r[k]), float((k + shift) * np.median(np.diff(t)))
+        return np.zeros(rows.size), np.full(rows.size, np.nan)
+    mid = r[:, lo:hi - 1]
+    peak = (mid >= r[:, lo - 1:hi - 2]) & (mid >= r[:, lo + 1:hi])
+    top = np.where(peak, mid, -np.inf).max(axis=1)
+    first = np.argmax(peak & (mid >= FIRST_PEAK * top[:, None]), axis=1)
+    k = lo + first
+    found = np.isfinite(top)
+    a, c, e = r[rows, k - 1], r[rows, k], r[rows, k + 1]
+    den = a - 2 * c + e
+    shift = np.where(den < 0, 0.5 * (a - e) / np.where(den < 0, den, -1.0), 0.0)
+    return np.where(found, c, 0.0), np.where(found, (k + shift) * dt, np.nan)
 
 
-def _flagged(t, torque, active, window, threshold):
+def _periodicity(x, dt) -> tuple[float, float]:
+    """:func:`_periodicities` of one series."""
+    peak, lag = _periodicities(np.asarray(x, float)[None, :], dt)
+    return float(peak[0]), float(lag[0])
+
+
+def _flagged(t, torque, active, window, threshold, dt):
     """``[(i, j, peak-to-peak), ...]``: the half-overlapping windows ``t[i:j]`` that
-    oscillate."""
-    out = []
-    for s in np.arange(t[0], t[-1] - window + 1e-9, window / 2):
-        i, j = np.searchsorted(t, s), np.searchsorted(t, s + window)
-        if j - i < 8 or not active[i:j].all():
-            continue
-        x = torque[i:j]
-        m, pp = abs(float(np.mean(x))), float(np.ptp(x))
-        if m > 0 and pp >= threshold * m and _periodicity(t[i:j], x)[0] >= PERIODIC:
-            out.append((i, j, pp))
-    return out
+    oscillate. Each window is two consecutive half-windows (blocks), so its extremes are
+    those of two blocks' and its sums two blocks' (cumulative sums); the periodicity is
+    tested, in one batch per window length, on the windows that pass the rest."""
+    count = int(np.floor((t[-1] - t[0]) / (window / 2) + 1e-9)) + 1
+    edges = np.searchsorted(t, t[0] + window / 2 * np.arange(count))
+    if edges.size < 3:
+        return []
+    i, j = edges[:-2], edges[2:]
+    n = j - i
+    ok = n >= 8
+    bad = np.concatenate([[0], np.cumsum(~active)])
+    ok &= bad[j] == bad[i]
+    x = np.where(np.isfinite(torque), torque, 0.0)
+    sums = np.concatenate([[0.0], np.cumsum(x)])
+    mean = np.abs((sums[j] - sums[i]) / np.maximum(n, 1))
+    # block k is [edges[k], edges[k + 1]); reduceat's last entry (to the array's end) dropped
+    nonempty = edges[1:] > edges[:-1]
+    hi = np.maximum.reduceat(x, edges)[:-1]
+    lo = np.minimum.reduceat(x, edges)[:-1]
+    hi, lo = np.where(nonempty, hi, -np.inf), np.where(nonempty, lo, np.inf)
+    pp = np.maximum(hi[:-1], hi[1:]) - np.minimum(lo[:-1], lo[1:])
+    ok &= (mean > 0) & (pp >= threshold * mean)
+    keep = np.zeros(i.size, bool)
+    for size in np.unique(n[ok]):
+        w = np.flatnonzero(ok & (n == size))
+        rows = torque[i[w, None] + np.arange(size)]
+        keep[w] = _periodicities(rows, dt)[0] >= PERIODIC
+    return [(int(a), int(b), float(c)) for a, b, c in zip(i[keep], j[keep], pp[keep])]
 
 
 def _merge(windows):
@@ -139,9 +171,9 @@ def _mean(x):
     return float(np.nanmean(x)) if x is not None and np.isfinite(x).any() else None
 
 
-def _record(log, torque, i, j, pps):
+def _record(log, torque, i, j, pps, dt):
     t = log.t[i:j]
-    _, period = _periodicity(t, torque[i:j])
+    _, period = _periodicity(torque[i:j], dt)
     wob = _mean(log.data["wob"][i:j]) if log.has("wob") else None
     depth = _mean(log.data["depth"][i:j]) if log.has("depth") else None
     end = float(log.t[j]) if j < log.t.size else float(t[-1])
@@ -169,8 +201,9 @@ def find_episodes(log: Log, window: float = WINDOW_S, threshold: float = THRESHO
     active &= np.isfinite(torque)
     for a, b in segments(log.t)[1:]:    # no window across a gap
         active[a - 1:a + 1] = False
-    found = _merge(_flagged(log.t, torque, active, window, threshold))
-    return [_record(log, torque, i, j, pps) for i, j, pps in found], active, used
+    dt = float(np.median(np.diff(log.t)))   # (uniform sampling assumed within windows)
+    found = _merge(_flagged(log.t, torque, active, window, threshold, dt))
+    return [_record(log, torque, i, j, pps, dt) for i, j, pps in found], active, used
 
 
 def in_episodes(t, episodes) -> np.ndarray:
@@ -221,6 +254,7 @@ def summary(log: Log, episodes: list, active: np.ndarray, by: str = "hour") -> l
     t = log.t
     dt = np.diff(t, append=t[-1])
     flag = in_episodes(t, episodes)
+    starts = np.array([e["start_s"] for e in episodes])
     out = []
     for label, i, j in _bins(log, by, active):
         drill = float(dt[i:j][active[i:j]].sum())
@@ -228,7 +262,8 @@ def summary(log: Log, episodes: list, active: np.ndarray, by: str = "hour") -> l
         row = {by: label, "start_s": float(t[i]), "end_s": float(t[j - 1]),
                "start": log.iso(t[i]), "drilling_s": drill, "stick_slip_s": slip,
                "stick_slip_share": slip / drill if drill > 0 else None,
-               "episodes": int(sum(t[i] <= e["start_s"] <= t[j - 1] for e in episodes))}
+               "episodes": int(np.searchsorted(starts, t[j - 1], "right")
+                               - np.searchsorted(starts, t[i]))}
         on = active[i:j]
         row["rpm"] = _mean(log.data["top_speed"][i:j][on]) / RPM if on.any() else None
         row["wob_kn"] = (_mean(log.data["wob"][i:j][on]) / 1e3

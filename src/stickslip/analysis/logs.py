@@ -81,7 +81,7 @@ DEPTH = {"depth", "dbtm", "dmea", "md"}
 SETPOINT = {"ref", "reference", "setpoint", "target", "cmd", "command", "demand"}
 #: a summary of a channel over some window (a downhole tool's peak-to-peak, a maximum), not
 #: the channel: never a speed, torque or weight channel
-PEAK_TO_PEAK = {"pktopk", "p2p", "pp", "ptp", "peaktopeak", "pk"}
+PEAK_TO_PEAK = {"pktopk", "pkpk", "p2p", "pp", "ptp", "peaktopeak", "pk"}
 SUMMARY = PEAK_TO_PEAK | {"stick", "slip", "sss", "severity", "std", "stdev", "amplitude",
                           "max", "min", "maximum", "minimum", "variation"}
 #: a column preferred among several that match: the channel's own place, an average
@@ -200,6 +200,15 @@ SNIFF_ROWS = 200
 AUTO_ENCODINGS = ("utf-8-sig", "latin-1")
 
 
+def _ascii(path: Path) -> bool:
+    """No byte of the file above 127 (a scan at memory speed, in 64 MB blocks)."""
+    with open(path, "rb") as f:
+        while block := f.read(1 << 26):
+            if (np.frombuffer(block, np.uint8) >= 128).any():
+                return False
+    return True
+
+
 def _csv_encoding(path: Path, encoding: str | None) -> str:
     """``encoding``, or the first of AUTO_ENCODINGS that decodes the whole file."""
     if encoding not in (None, "auto"):
@@ -210,6 +219,8 @@ def _csv_encoding(path: Path, encoding: str | None) -> str:
             raise InputError(f"encoding: unknown text encoding {encoding!r} (e.g. utf-8, "
                              "latin-1, cp1252)") from None
         return encoding
+    if _ascii(path):   # every encoding tried reads it alike
+        return AUTO_ENCODINGS[0]
     for enc in AUTO_ENCODINGS:
         try:
             with open(path, "r", encoding=enc, newline="") as f:
@@ -261,22 +272,58 @@ def _csv_table(path: Path, encoding: str | None = None) -> _Table:
     starts = {}
 
     def read(cols):
-        try:
-            df = pd.read_csv(path, sep=sep, decimal=decimal, usecols=cols, skiprows=skip,
-                             engine="c", skipinitialspace=True, low_memory=False,
-                             on_bad_lines="error", encoding=enc)
-        except (ValueError, pd.errors.ParserError, UnicodeDecodeError) as e:
-            _fail(path, "cannot be read as CSV", e)
+        df = _fast_csv(path, sep, cols, enc) if decimal == "." and not skip else None
+        if df is None:
+            try:
+                df = pd.read_csv(path, sep=sep, decimal=decimal, usecols=cols, skiprows=skip,
+                                 engine="c", skipinitialspace=True, low_memory=False,
+                                 on_bad_lines="error", encoding=enc)
+            except (ValueError, pd.errors.ParserError, UnicodeDecodeError) as e:
+                _fail(path, "cannot be read as CSV", e)
         out = {}
         for c in cols:
             s = df[c]
             if s.dtype.kind in "fiu":
-                out[c] = s.to_numpy(dtype=np.float64, copy=False)
+                out[c] = np.asarray(s, dtype=np.float64)
+            elif s.dtype.kind == "M":   # date-times the parser recognised
+                out[c] = _seconds(np.asarray(s, dtype="datetime64[ns]"), c, starts)
+            elif pd.isna(s).all():
+                out[c] = np.full(len(s), np.nan)
             else:
-                out[c] = _non_numeric(path, c, s, starts)
+                out[c] = _non_numeric(path, c, pd.Series(s), starts)
         return out
 
     return _Table(names, read, file_units, starts)
+
+
+def _fast_csv(path, sep, cols, encoding):
+    """The columns ``cols`` by pyarrow's multithreaded CSV reader (the ``logs`` extra:
+    ~3x pandas' own on a large log, ISO 8601 time stamps parsed as it reads), or None
+    without pyarrow or where it cannot read the file as given (then pandas' parser reads
+    it, and says what is wrong)."""
+    try:
+        import pyarrow as pa
+        import pyarrow.csv as pcsv
+    except ImportError:
+        return None
+    try:
+        table = pcsv.read_csv(path, read_options=pcsv.ReadOptions(encoding=encoding),
+                              parse_options=pcsv.ParseOptions(delimiter=sep),
+                              convert_options=pcsv.ConvertOptions(include_columns=list(cols)))
+    except (pa.ArrowException, ValueError):  # pandas' parser then says what is wrong
+        return None
+    out = {}
+    for c in cols:
+        col = table.column(c)
+        if pa.types.is_integer(col.type) or pa.types.is_floating(col.type):
+            out[c] = col.cast(pa.float64()).to_numpy()   # nulls as NaN
+        elif pa.types.is_timestamp(col.type):
+            out[c] = col.cast(pa.timestamp("ns", col.type.tz)).to_numpy()
+        elif pa.types.is_null(col.type):
+            out[c] = np.full(len(col), np.nan)
+        else:
+            out[c] = col.to_pandas()
+    return out
 
 
 def _is_number(text, decimal):
@@ -420,8 +467,81 @@ def _xarray_table(path: Path) -> _Table:
     return _Table(names, read, units, starts)
 
 
+def _xml_text(el, tag, ns):
+    x = el.find(f"w:{tag}", ns)
+    return None if x is None or x.text is None else x.text.strip()
+
+
+def _witsml_table(path: Path) -> _Table:
+    """A WITSML 1.4.1 time log: one ``log`` whose ``logData`` rows (``data``, comma
+    separated in the order of ``mnemonicList``) are the columns, named by their mnemonics,
+    with ``unitList`` (else each ``logCurveInfo``'s ``unit``) as the file's units and
+    ``nullValue`` as NaN. Parsed by defusedxml: a document type, an entity or an external
+    reference is refused, not expanded."""
+    import io
+
+    import pandas as pd
+    from defusedxml import DefusedXmlException
+    from defusedxml.ElementTree import ParseError, parse
+
+    try:
+        root = parse(str(path), forbid_dtd=True).getroot()
+    except (ParseError, DefusedXmlException) as e:
+        _fail(path, "is not a well-formed WITSML document (a document type or entities are "
+                    "refused)", e)
+    uri = root.tag[1:].split("}")[0] if root.tag.startswith("{") else ""
+    ns = {"w": uri}
+    logs = root.findall("w:log", ns) if root.tag.endswith("logs") else [root]
+    if len(logs) != 1 or not logs[0].tag.endswith("log"):
+        _fail(path, f"holds {len(logs)} WITSML log objects; one per file is read")
+    log = logs[0]
+    kind = (_xml_text(log, "indexType", ns) or "").lower()
+    if kind and kind not in ("date time", "elapsed time"):
+        _fail(path, f"is a WITSML log indexed by {kind!r}; a time log (indexType 'date time' "
+                    "or 'elapsed time') is read")
+    data = log.find("w:logData", ns)
+    names = (_xml_text(data, "mnemonicList", ns) or "").split(",") if data is not None else []
+    names = [n.strip() for n in names]
+    if not names or not names[0]:
+        _fail(path, "has no logData with a mnemonicList")
+    units = (_xml_text(data, "unitList", ns) or "").split(",")
+    curves = {_xml_text(c, "mnemonic", ns): c for c in log.findall("w:logCurveInfo", ns)}
+    file_units, nulls = {}, {}
+    for i, n in enumerate(names):
+        u = units[i].strip() if i < len(units) else ""
+        c = curves.get(n)
+        u = u or (_xml_text(c, "unit", ns) if c is not None else "") or ""
+        if u:
+            file_units[n] = u
+        null = (_xml_text(c, "nullValue", ns) if c is not None else None) or \
+            _xml_text(log, "nullValue", ns)
+        if null:
+            nulls[n] = null
+    rows = "\n".join(d.text.strip() for d in data.findall("w:data", ns) if d.text)
+    if not rows:
+        _fail(path, "has a logData without data rows")
+    try:
+        frame = pd.read_csv(io.StringIO(rows), header=None, names=names, dtype=str,
+                            keep_default_na=False, engine="c")
+    except (ValueError, pd.errors.ParserError) as e:
+        _fail(path, "has logData rows that do not match its mnemonicList", e)
+    starts = {}
+
+    def read(cols):
+        out = {}
+        for c in cols:
+            col = frame[c].str.strip()
+            col = col.mask((col == "") | (col == nulls.get(c, "")))
+            out[c] = (np.full(col.size, np.nan) if col.isna().all()
+                      else _non_numeric(path, c, col, starts))
+        return out
+
+    return _Table(names, read, file_units, starts)
+
+
 _CSV = {".csv", ".tsv", ".txt", ".dat", ".tab"}
 _NC = {".nc", ".nc4", ".cdf", ".h5", ".hdf5", ".hdf", ".he5"}
+_XML = {".xml", ".witsml"}
 
 
 def open_table(path, encoding: str | None = None) -> _Table:
@@ -450,11 +570,13 @@ def open_table(path, encoding: str | None = None) -> _Table:
         return _h5_table(p) if is_h5 else _mat5_table(p)
     if suffix in _NC or is_h5 or magic.startswith(b"CDF"):
         return _xarray_table(p)
+    if suffix in _XML or magic.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"<"):
+        return _witsml_table(p)
     if suffix in _CSV or not suffix:
         _check_text_log(p)
         return _csv_table(p, encoding)
     raise InputError(f"log: {p}: unknown file type {suffix!r}; expected .csv/.tsv/.txt, .mat, "
-                     ".nc or .h5")
+                     ".nc, .h5 or .xml (WITSML)")
 
 
 #: the memory a text log's parse may take, in bytes per byte of file (pandas' buffers and
@@ -525,6 +647,8 @@ class Log:
         overrides; ``units``: channel -> unit (e.g. ``{"bit_speed": "rad/s"}``);
         ``encoding``: a text log's (default "auto": UTF-8, else Latin-1)."""
         units = _check_units(units)
+        if isinstance(path, (str, os.PathLike)) and str(path) and Path(path).is_dir():
+            return cls._folder(Path(path), channels, units, encoding)
         table = open_table(path, encoding)
         if not table.names:
             raise InputError(f"log: {path} holds no numeric vector (one variable or column per "
@@ -559,6 +683,44 @@ class Log:
             raise InputError(f"log: {path}: fewer than 2 samples with a finite time")
         return cls(t=t, data=data, columns=mapping, units=used, unit_from=source,
                    path=str(path), start=table.starts.get(mapping["time"]))
+
+    @classmethod
+    def _folder(cls, folder: Path, channels, units, encoding) -> "Log":
+        """The log files of ``folder`` (every readable suffix; hidden files left out) as
+        one log: each read as by :meth:`load`, joined in the order of their first time
+        stamp (their times must be date-times; they may not overlap)."""
+        suffixes = _CSV | _NC | _XML | {".mat"}
+        files = sorted(f for f in folder.iterdir() if f.is_file()
+                       and not f.name.startswith(".") and f.suffix.lower() in suffixes)
+        if not files:
+            raise InputError(f"log: the folder {folder} holds no log file ("
+                             f"{', '.join(sorted(suffixes))})")
+        logs = [cls.load(f, channels, units, encoding) for f in files]
+        for f, lg in zip(files, logs):
+            if lg.start is None:
+                raise InputError(f"log: {f}: its time is not date-times; the files of a "
+                                 "folder are joined by their time stamps")
+            if set(lg.data) != set(logs[0].data):
+                raise InputError(f"log: {f} has the channels {', '.join(sorted(lg.data))}, "
+                                 f"{files[0].name} {', '.join(sorted(logs[0].data))}; the "
+                                 "files of a folder are one log with one set of channels")
+        order = sorted(range(len(logs)), key=lambda i: logs[i].start)
+        start = logs[order[0]].start
+        ts, last = [], None
+        for i in order:
+            t = logs[i].t + (logs[i].start - start) / np.timedelta64(1, "s")
+            if last is not None and t[0] <= last[1]:
+                raise InputError(f"log: {files[i].name} starts at {logs[i].iso(0)}, before "
+                                 f"{files[last[0]].name} ends; the files of a folder may not "
+                                 "overlap")
+            ts.append(t)
+            last = (i, t[-1])
+        first = logs[order[0]]
+        return cls(t=np.concatenate(ts),
+                   data={ch: np.concatenate([logs[i].data[ch] for i in order])
+                         for ch in first.data},
+                   columns=first.columns, units=first.units, unit_from=first.unit_from,
+                   path=str(folder), start=start)
 
     @classmethod
     def from_arrays(cls, t, **channels) -> "Log":

@@ -316,8 +316,8 @@ def analyze(log: Log, window=None, every=None, *, despike_method="hampel",
     a, b = parse_window(window) if isinstance(window, (str, type(None))) else window
     w = log.window(a, b)
     clean, removed = {}, {}
-    for ch in ("bit_speed", "top_speed"):
-        if w.has(ch):
+    for ch in ("bit_speed", "top_speed") if w.has("bit_speed") else ():
+        if w.has(ch):  # (a surface log's episodes read the torque and the raw speed)
             clean[ch], removed[ch] = despike(w.data[ch], despike_method)
     settings = {"despike": despike_method, "spikes_removed": removed,
                 "stick_threshold": stick_threshold, "stable_tol": stable_tol,

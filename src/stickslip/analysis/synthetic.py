@@ -229,3 +229,51 @@ def write_rig_export(cols, path, start="2026-03-04T05:00:00"):
     with atomic_path(p, "log") as tmp:
         pd.DataFrame(frame).to_csv(tmp, index=False, float_format="%.6g", na_rep="")
     return p
+
+
+#: WITSML 1.4.1 mnemonics of RIG_EXPORT's channels (the WITS names most rigs use) and the
+#: null value written for a missing sample
+WITSML_MNEMONICS = {"depth": "DBTM", "top_speed": "RPMA", "top_torque": "TQA", "wob": "WOBA",
+                    "rop": "ROPA", "bit_speed_pp": "RPM_PKPK"}
+WITSML_NULL = "-999.25"
+WITSML_NS = "http://www.witsml.org/schemas/1series"
+
+
+def write_witsml(cols, path, start="2026-03-04T00:00:00", well="Well-1"):
+    """Write ``rig_log``'s columns as a WITSML 1.4.1 time log (one ``log`` object in a
+    ``logs`` document: ``logCurveInfo`` per curve, ``logData`` rows, ``nullValue``)."""
+    import xml.etree.ElementTree as ET
+    from pathlib import Path
+
+    from ..files import atomic_path
+
+    stamps = np.datetime64(start, "ms") + (cols["time"] * 1e3).round().astype("timedelta64[ms]")
+    iso = np.datetime_as_string(stamps, unit="ms", timezone="UTC")
+    root = ET.Element("logs", {"xmlns": WITSML_NS, "version": "1.4.1.1"})
+    log = ET.SubElement(root, "log", {"uidWell": "W1", "uidWellbore": "B1", "uid": "L1"})
+    for tag, text in (("nameWell", well), ("nameWellbore", well), ("name", "Time log"),
+                      ("indexType", "date time"), ("startDateTimeIndex", iso[0]),
+                      ("endDateTimeIndex", iso[-1]), ("direction", "increasing"),
+                      ("indexCurve", "TIME"), ("nullValue", WITSML_NULL)):
+        ET.SubElement(log, tag).text = text
+    units = {ch: unit for ch, unit, _ in RIG_EXPORT}
+    names = ["TIME"] + [WITSML_MNEMONICS[ch] for ch, _, _ in RIG_EXPORT]
+    unit_list = [""] + [units[ch] for ch, _, _ in RIG_EXPORT]
+    for name, unit in zip(names, unit_list):
+        c = ET.SubElement(log, "logCurveInfo", {"uid": name})
+        ET.SubElement(c, "mnemonic").text = name
+        if unit:
+            ET.SubElement(c, "unit").text = unit
+        ET.SubElement(c, "typeLogData").text = "date time" if name == "TIME" else "double"
+    data = ET.SubElement(log, "logData")
+    ET.SubElement(data, "mnemonicList").text = ",".join(names)
+    ET.SubElement(data, "unitList").text = ",".join(unit_list)
+    values = [cols[ch] / UNITS[KIND[ch]][units[ch]] for ch, _, _ in RIG_EXPORT]
+    for i in range(iso.size):
+        row = [iso[i]] + [WITSML_NULL if not np.isfinite(v[i]) else f"{v[i]:.6g}"
+                          for v in values]
+        ET.SubElement(data, "data").text = ",".join(row)
+    p = Path(path)
+    with atomic_path(p, "log") as tmp:
+        ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
+    return p

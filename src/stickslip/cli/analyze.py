@@ -61,9 +61,11 @@ def _num(x, fmt) -> str:
 
 def _print_text(r):
     d = r.to_dict()
+    spikes = (f"; despike {d['despike']}: " + ", ".join(
+        f"{k} {n}" for k, n in d["spikes_removed"].items()) + " replaced"
+        if d["spikes_removed"] else "")
     print(f"window {d['t_start']:g} to {d['t_end']:g} s ({d['samples']} samples, "
-          f"gaps {d['gap_s']:.3g} s); despike {d['despike']}: "
-          + ", ".join(f"{k} {n}" for k, n in d["spikes_removed"].items()) + " replaced")
+          f"gaps {d['gap_s']:.3g} s){spikes}")
     if d["sss"] is None:
         _print_episodes(r, d)
         return

@@ -343,7 +343,9 @@ def cluster_options(p):
 def log_options(p):
     """FILE and the options every log-reading command shares."""
     p.add_argument("file", metavar="FILE",
-                   help="log: .csv/.tsv/.txt (header row), .mat (v5 or v7.3) or .nc/.h5")
+                   help="log: .csv/.tsv/.txt (header row), .mat (v5 or v7.3), .nc/.h5 or .xml "
+                        "(a WITSML 1.4.1 time log); or a folder of such files, one log "
+                        "joined by their time stamps (daily files)")
     p.add_argument("--window", default=None, metavar="A:B",
                    help="time window [s] of the log (either end may be empty; default all)")
     p.add_argument("--channel", action="append", default=[], metavar="CHANNEL=COLUMN",
