@@ -306,8 +306,11 @@ def _fast_csv(path, sep, cols, encoding):
         import pyarrow.csv as pcsv
     except ImportError:
         return None
+    # UTF-8 (a BOM skipped) is pyarrow's own; another encoding is transcoded as it reads
+    utf8 = encoding.lower().replace("_", "-") in ("utf-8", "utf-8-sig", "utf8")
     try:
-        table = pcsv.read_csv(path, read_options=pcsv.ReadOptions(encoding=encoding),
+        table = pcsv.read_csv(path, read_options=pcsv.ReadOptions(
+                                  encoding="utf8" if utf8 else encoding),
                               parse_options=pcsv.ParseOptions(delimiter=sep),
                               convert_options=pcsv.ConvertOptions(include_columns=list(cols)))
     except (pa.ArrowException, ValueError):  # pandas' parser then says what is wrong
