@@ -54,7 +54,7 @@ def test_the_ladder_takes_the_longest_length_not_above_the_step(h):
 
 def test_the_step_count_does_not_grow_with_the_string(tmp_path):
     """60 s of stick-slip from rest on the 3,337 m string: 101 and 335 elements take
-    within 2 % the same steps (measured 14,164 and 14,160 over 200 s), where the step from
+    within 2 % the same steps (measured 14,314 and 14,335 over 200 s), where the step from
     the highest mode took 3.5 times as many at 335."""
     st = SimSettings(duration=60.0, early_exit=False)
     runs = [simulate_batch([60.0], [245.0], params=string(n, tmp_path), settings=st,
@@ -144,7 +144,7 @@ def test_a_horizon_shorter_than_the_smallest_step_is_refused(tmp_path, duration,
 def test_the_reduced_string_matches_radau_on_the_full_chain(radau_60s):
     """The same 100-element string reduced (SimSettings.reduce: 42 interior modes below
     100 ω_1, 44 nodes for 101): SSS against Radau on the full chain (measured over 200 s:
-    +3.1e-6; the reduction's own error, +5e-5 at 334 elements, in test_reduction.py)."""
+    +1.8e-6; the reduction's own error, +5.8e-5 at 334 elements, in test_reduction.py)."""
     p, over = radau_60s
     ref = over(60.0)
     run = simulate(60.0, 245.0, params=p, settings=SimSettings(duration=60.0,

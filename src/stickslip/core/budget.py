@@ -43,8 +43,8 @@ MEMORY_SHARE = 0.5
 LINEAR_BYTES_PER_STATE2 = 600
 #: measured 2.0-2.2 ms per 10^4-step run (docs/performance.md), rounded up
 SECONDS_PER_STEP = 0.25e-6
-#: an error-controlled stepper's steps per longest step (dt_max) of the horizon: 1.42
-#: measured at stick-slip on the 3,337 m string (14,164 steps over 200 s at 20 ms), rounded
+#: an error-controlled stepper's steps per longest step (dt_max) of the horizon: 1.43
+#: measured at stick-slip on the 3,337 m string (14,314 steps over 200 s at 20 ms), rounded
 #: up
 ADAPTIVE_STEPS = 2.0
 #: a step's cost per state [s] on a long string (2.3 us a step of the 210-state 5 km chain
