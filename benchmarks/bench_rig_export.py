@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench_trees import revision_src
+
 ROOT = Path(__file__).resolve().parents[1]
 WORKDIR = Path(tempfile.gettempdir()) / "stickslip_bench_rig_export"
 #: the tree before logs were read as rigs export them
@@ -61,17 +63,6 @@ def export(rows: int, workdir: Path) -> Path:
     return path
 
 
-def baseline_src(rev: str, workdir: Path) -> Path:
-    dest = workdir / f"src_{rev}"
-    if not (dest / "stickslip").is_dir():
-        dest.mkdir(parents=True, exist_ok=True)
-        tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src/stickslip"],
-                             check=True, capture_output=True).stdout
-        subprocess.run(["tar", "-x", "--strip-components=1", "-C", str(dest)], input=tar,
-                       check=True)
-    return dest
-
-
 def wall(code: str, path: Path, pythonpath: Path | None = None) -> float:
     env = dict(os.environ)
     if pythonpath is not None:
@@ -91,7 +82,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     a.workdir.mkdir(parents=True, exist_ok=True)
     path = export(a.rows, a.workdir)
-    base = baseline_src(a.baseline, a.workdir)
+    base = revision_src(a.baseline, a.workdir)
     runs = {"analyze (pyarrow)": (ANALYZE, None), "analyze (pandas)": (SLOW, None),
             f"baseline {a.baseline} Log.load": (BASE, base)}
     times = {k: [] for k in runs}

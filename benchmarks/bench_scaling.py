@@ -39,7 +39,6 @@ import importlib
 import json
 import math
 import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -47,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench_trees import copy_tree
+from bench_trees import copy_tree, revision_src
 
 ROOT = Path(__file__).resolve().parents[1]
 WORKDIR = Path(tempfile.gettempdir()) / "stickslip_bench_scaling"
@@ -110,14 +109,7 @@ class Tree:
 
 def baseline_package(rev: str, workdir: Path) -> str:
     """The baseline's package, copied into ``workdir`` as ``tree_base``."""
-    dest = workdir / f"src_{rev}"
-    if not (dest / "stickslip").is_dir():
-        dest.mkdir(parents=True, exist_ok=True)
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src/stickslip"],
-                                 check=True, capture_output=True).stdout
-        subprocess.run(["tar", "-x", "--strip-components=1", "-C", str(dest)], input=archive,
-                       check=True)
-    return copy_tree(dest, "tree_base", workdir)
+    return copy_tree(revision_src(rev, workdir), "tree_base", workdir)
 
 
 def reference_sss(elements: int, path: Path, workdir: Path, compute: bool) -> float:

@@ -85,6 +85,21 @@ def tree_problem(src: Path) -> str | None:
     return None
 
 
+def revision_src(rev: str, workdir: Path) -> Path:
+    """``src`` of the git revision ``rev`` of this repository, extracted once into
+    ``workdir/src_REV`` (a directory holding ``stickslip/``)."""
+    import subprocess
+    root = Path(__file__).resolve().parents[1]
+    dest = workdir / f"src_{rev}"
+    if not (dest / "stickslip").is_dir():
+        dest.mkdir(parents=True, exist_ok=True)
+        archive = subprocess.run(["git", "-C", str(root), "archive", rev, "src/stickslip"],
+                                 check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "--strip-components=1", "-C", str(dest)], input=archive,
+                       check=True)
+    return dest
+
+
 def copy_tree(src: Path, name: str, workdir: Path) -> str:
     """``src/stickslip`` as the package ``name`` in ``workdir`` (kept while unchanged)."""
     pkg = src / "stickslip"

@@ -4,8 +4,6 @@ step with and without ``resolve_waves``; a recorded run's samples on its grid; t
 accuracy against scipy Radau on the same chain at stick-slip."""
 import dataclasses
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,17 +12,8 @@ from numba import njit
 import reference_chain as rc
 from stickslip.core.simulation import SimSettings, prepare, simulate, simulate_batch
 from stickslip.engine.steppers import rodas3
-from stickslip.models.parameters import Parameters
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_scaling import STRING, LENGTH  # noqa: E402  (the benchmark's 3,337 m string)
-
-
-def string(elements, tmp_path):
-    path = tmp_path / f"s{elements}.toml"
-    path.write_text(STRING.format(el=LENGTH / elements))
-    return Parameters.from_toml(path)
+from long_string import string  # the benchmark's 3,337 m string
 
 
 @pytest.fixture(scope="module")

@@ -18,14 +18,7 @@ from stickslip.models.strings import Chain
 from stickslip.validation import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_scaling import STRING, LENGTH  # noqa: E402  (the benchmark's 3,337 m string)
-
-
-def string(elements, tmp_path):
-    path = tmp_path / f"s{elements}.toml"
-    path.write_text(STRING.format(el=LENGTH / elements))
-    return Parameters.from_toml(path)
+from long_string import LENGTH, string  # the benchmark's 3,337 m string
 
 
 def receptance(chain, w):
