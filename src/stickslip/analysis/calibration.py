@@ -62,30 +62,49 @@ def _tanh_jac(p, w):
                             b0 * w / u, -b0 * b2 * w ** 3 / u ** 2])
 
 
+#: the tanh's rise and the rational term's peak are determined by the slip samples only
+#: above the slowest of them, w_lo: b1 at most SATURATED / w_lo (tanh(3) = 0.995: the tanh has
+#: risen below every sample) and b3 at most (SATURATED / w_lo)² (the peak 1/sqrt(b3) at least
+#: w_lo / 3); a fit at such a bound is reported, not refused
+SATURATED = 3.0
+
+
+def tanh_bounds(w) -> np.ndarray:
+    """The upper bounds of (b0, b1, b2, b3) the slip speeds ``w`` [rad/s] determine."""
+    w_lo = max(float(np.min(w)), 1e-12)
+    return np.array([np.inf, SATURATED / w_lo, np.inf, (SATURATED / w_lo) ** 2])
+
+
 def _fit_tanh(w, y):
     """Robust fit of ``y = b0 (tanh(b1 w) + b2 w / (1 + b3 w²))`` (all b > 0, fitted in
-    log space), from 9 starts; returns the best parameters."""
+    log space, b1 and b3 within :func:`tanh_bounds`), from 9 starts; returns the best
+    parameters and the loss scale."""
     from scipy.optimize import least_squares
 
+    upper = np.log(tanh_bounds(w))
+    lower = np.full(4, -np.inf)
+
+    def fit(q0, scale, nfev):
+        return least_squares(lambda q: _tanh_f(np.exp(q), w) - y, np.minimum(q0, upper - 1e-9),
+                             jac=lambda q: _tanh_jac(np.exp(q), w) * np.exp(q),
+                             bounds=(lower, upper), loss="soft_l1", f_scale=scale,
+                             method="trf", max_nfev=nfev)
+
     best = None
-    for b1 in (0.2, 0.5, 1.5):
+    # the starts, and one near b1's bound: a rise faster than the slowest sample
+    for b1 in (0.2, 0.5, 1.5) + ((0.9 * np.exp(upper[1]),) if np.exp(upper[1]) > 3.0 else ()):
         for b3 in (1.0, 5.0, 20.0):
-            p0 = np.array([1.0, b1, 2.0 * b3, b3])
+            p0 = np.minimum(np.array([1.0, b1, 2.0 * b3, b3]), np.exp(upper) * 0.5)
             g = _tanh_f(p0, w)
             p0[0] = max(float(g @ y / (g @ g)), 1e-6)  # b0 is linear: its exact optimum
             scale = 1.4826 * float(np.median(np.abs(y - _tanh_f(p0, w)))) + 1e-12
-            r = least_squares(lambda q: _tanh_f(np.exp(q), w) - y, np.log(p0),
-                              jac=lambda q: _tanh_jac(np.exp(q), w) * np.exp(q),
-                              loss="soft_l1", f_scale=scale, method="trf", max_nfev=200)
+            r = fit(np.log(p0), scale, 200)
             if best is None or r.cost < best.cost:
                 best = r
     # second pass with the loss scale of the best fit's own residuals
     p = np.exp(best.x)
     scale = 1.4826 * float(np.median(np.abs(_tanh_f(p, w) - y))) + 1e-12
-    r = least_squares(lambda q: _tanh_f(np.exp(q), w) - y, best.x,
-                      jac=lambda q: _tanh_jac(np.exp(q), w) * np.exp(q),
-                      loss="soft_l1", f_scale=scale, method="trf", max_nfev=400)
-    return np.exp(r.x), scale
+    return np.exp(fit(best.x, scale, 400).x), scale
 
 
 def _stderr(jac, res, scale):
@@ -110,8 +129,11 @@ def fit_law(w, torque, wob_kn, law="tanh_rational"):
     ws, ys = w[::stride], y[::stride]
     if law == "tanh_rational":
         p, scale = _fit_tanh(ws, ys)
-        se = _stderr(_tanh_jac(p, ws), _tanh_f(p, ws) - ys, scale)
         names = ("b0", "b1", "b2", "b3")
+        at_bound = p >= tanh_bounds(ws) * (1 - 1e-6)
+        # a parameter at its bound is fixed there: the others' errors without it
+        se = np.full(4, np.nan)
+        se[~at_bound] = _stderr(_tanh_jac(p, ws)[:, ~at_bound], _tanh_f(p, ws) - ys, scale)
         obj = TanhRationalLaw(*p, wob_calibration=wob_kn)
         pred = _tanh_f(p, w)
     else:  # viscous: y = cb w, robust via the same loss
@@ -186,12 +208,35 @@ def regress_string(t, wb, w0, tb, tau):
 
 
 # --- 3. the string by simulation matching -----------------------------------------------------
-def _simulate_candidates(cands, law, rpm, wob, inertia_top, settings):
+def _simulate_candidates(cands, law, rpm, wob, inertia_top, settings, notes=None):
     """SSS, period, stick fraction of candidates ``[(I, wn, xi), ...]`` in one engine
-    call."""
-    return _simulate_params([Parameters(string=DrillString.from_modal(inertia, inertia_top,
-                                                                      wn, xi), bit_rock=law)
-                             for inertia, wn, xi in cands], rpm, wob, settings)
+    call; where some are too stiff to run (the engine refuses a step that small), the
+    others one by one, those NaN (and a note)."""
+    params = [Parameters(string=DrillString.from_modal(inertia, inertia_top, wn, xi),
+                         bit_rock=law) for inertia, wn, xi in cands]
+    try:
+        return _simulate_params(params, rpm, wob, settings)
+    except InputError:
+        pass
+    rows, refused = [], None
+    for p in params:
+        try:
+            rows.append(_simulate_params([p], rpm, wob, settings))
+        except InputError as e:
+            rows.append(None)
+            refused = refused or str(e)
+    if all(r is None for r in rows):
+        raise InputError(f"calibrate: no candidate string around the regression's estimate "
+                         f"can be simulated ({refused}); the log does not determine the bit's "
+                         "inertia and stiffness (inertia_bit, natural_frequency)")
+    keys = next(r for r in rows if r is not None).keys()
+    out = {k: np.array([np.nan if r is None else float(np.asarray(r[k]).ravel()[0])
+                        for r in rows]) for k in keys if k in ("sss", "period_s",
+                                                                "stick_fraction")}
+    if notes is not None:
+        notes.append(f"{sum(r is None for r in rows)} of {len(rows)} candidate strings were "
+                     f"too stiff to simulate and were skipped ({refused})")
+    return out
 
 
 def _simulate_params(cands, rpm, wob, settings):
@@ -283,7 +328,7 @@ class CalibrationResult:
     def to_dict(self) -> dict:
         law = self.params.bit_rock
         return {"bit_rock": {"law": law.name,
-                             **{k: {"value": v, "stderr": self.law_fit["stderr"][k]}
+                             **{k: {"value": v, "stderr": _finite(self.law_fit["stderr"][k])}
                                 for k, v in self.law_fit["values"].items()}},
                 "string": self._string_dict(),
                 "wob_calibration_kn": law.wob_calibration, "rpm": self.rpm,
@@ -402,6 +447,13 @@ def calibrate(log: Log, window=None, *, law="tanh_rational", wob=None, params=No
     torque = sign * tb
     law_obj, values, se, rmse, r2 = fit_law(wb[slip], torque[slip], wob_kn, law_name)
     _check_determined(values, se, r2, wb[slip])
+    bounded = [k for k in values if np.isnan(se[k])]
+    if bounded:
+        w_lo = float(np.min(wb[slip]))
+        notes.append(f"{', '.join(bounded)} at {'its' if len(bounded) == 1 else 'their'} "
+                     f"bound (the law's rise is below the slowest slip sample, "
+                     f"{w_lo / RPM:.3g} RPM: the log does not determine "
+                     f"{'it' if len(bounded) == 1 else 'them'}; a steeper law fits alike)")
     law_fit = {"values": values, "stderr": se, "rmse": rmse, "r2": r2,
                "samples": int(slip.sum()), "excluded": int(ok.sum() - slip.sum()),
                "torque_sign": "positive magnitude (T_bit = -TOB)" if sign < 0
@@ -450,7 +502,7 @@ def calibrate(log: Log, window=None, *, law="tanh_rational", wob=None, params=No
         extra = {"start_modal_ratio": xi0, "fitted": "modal_ratio"}
     else:
         string, candidates = _match_lumped(start, sigma, base, law_obj, rpm, wob_kn, target,
-                                           settings, refine)
+                                           settings, refine, notes)
     params = Parameters(string=string, bit_rock=law_obj)
     mm = _simulate_params([params], rpm, wob_kn, settings)
     f = lambda x: None if not np.isfinite(x) else float(x)  # noqa: E731
@@ -478,18 +530,22 @@ SSS_MISMATCH = 0.25
 PERIOD_MISMATCH = 0.20
 
 
+def _finite(x):
+    """A number for JSON: None where it is not finite (a parameter fixed at its bound)."""
+    return float(x) if np.isfinite(x) else None
+
+
 def _check_determined(values, stderr, r2, w_slip):
     """Refuse a law the log cannot determine (an infinite standard error or R²), naming
     why. (A log without stick-slip is refused before the fit.)"""
-    bad = [k for k in values if not np.isfinite(stderr[k])]
+    bad = [k for k in values if np.isinf(stderr[k])]   # (NaN: fixed at a bound, reported)
     if not bad and np.isfinite(r2):
         return
     spread = float(np.ptp(w_slip)) / RPM
-    raise InputError(f"calibrate: the log cannot determine the bit-rock law: its bit speed "
-                     f"spans only {spread:.3g} RPM over the slip samples, so "
-                     f"{', '.join(bad) or 'its fit'} {'is' if len(bad) == 1 else 'are'} not "
-                     "determined (infinite standard error); calibrate needs a record whose "
-                     "bit speed varies, e.g. stick-slip")
+    raise InputError(f"calibrate: the log cannot determine the bit-rock law's "
+                     f"{', '.join(bad) or 'fit'} (infinite standard error over the "
+                     f"{w_slip.size} slip samples, whose bit speed spans {spread:.3g} RPM); "
+                     "calibrate needs a record whose bit speed varies, e.g. stick-slip")
 
 
 def _fit_warnings(r2, match) -> list[str]:
@@ -510,7 +566,8 @@ def _fit_warnings(r2, match) -> list[str]:
     return out
 
 
-def _match_lumped(start, sigma, base, law_obj, rpm, wob_kn, target, settings, refine):
+def _match_lumped(start, sigma, base, law_obj, rpm, wob_kn, target, settings, refine,
+                  notes):
     """The two-inertia string ``(I, wn, xi)`` best matching the log (module docstring, 3):
     (the string, candidates simulated)."""
     best, candidates = start, 0
@@ -523,7 +580,7 @@ def _match_lumped(start, sigma, base, law_obj, rpm, wob_kn, target, settings, re
                              for a in f for b in f for c in fx])
             prior = np.sum((np.log(grid / start) / sigma) ** 2, axis=1)
             m = _simulate_candidates(grid, law_obj, rpm, wob_kn, base.string.inertia_top,
-                                     settings)
+                                     settings, notes)
             cost = _match_cost(m, target, prior)
             best = grid[int(np.argmin(cost))]
             candidates += len(grid)

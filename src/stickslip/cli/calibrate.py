@@ -58,7 +58,8 @@ def _print_text(d):
           f"{d['fit']['samples']} slip samples, {d['fit']['excluded']} stuck excluded):")
     for k, x in d["bit_rock"].items():
         if k != "law":
-            print(f"  {k} = {x['value']:.6g} ± {x['stderr']:.2g}")
+            err = "at its bound" if x["stderr"] is None else f"± {x['stderr']:.2g}"
+            print(f"  {k} = {x['value']:.6g} {err}")
     s = d["string"]
     if s.get("geometry"):
         print(f"string from geometry ({s['elements']} elements): first mode (top held) "

@@ -1,0 +1,99 @@
+"""Calibration at lab-rig scale (inertia ~6e-3 kg·m², stiffness ~2.5 N·m/rad, weight
+~0.55 kN, 1 kHz): a rig whose friction rises steeply at zero speed, so that the log's slip
+samples cannot determine how steeply (the tanh has risen below the slowest of them). The
+fit keeps that parameter at its bound and says so, and the calibrated model runs and
+reproduces the log."""
+import json
+
+import numpy as np
+import pytest
+
+from stickslip.analysis import calibrate
+from stickslip.analysis.calibration import SATURATED, fit_law, tanh_bounds
+from stickslip.analysis.synthetic import synthetic_log
+from stickslip.cli import main
+from stickslip.core.simulation import SimSettings, simulate
+from stickslip.models.parameters import DrillString, Parameters
+from stickslip.parts.bitlaws.tanh_rational import TanhRationalLaw
+
+#: the rig: I = 6e-3 kg·m², wn = 20.4 rad/s (k = 2.50 N·m/rad), 2 % damping; friction
+#: 0.5 N·m at 0.55 kN rising over 0.01 rad/s (b1 = 100 s), weakening by b2 = 0.5, b3 = 0.2
+RIG = Parameters(string=DrillString.from_modal(6e-3, 0.05, 20.4, 0.02),
+                 bit_rock=TanhRationalLaw(0.5, 100.0, 0.5, 0.2, wob_calibration=0.55))
+RPM, WOB = 83.4, 0.53
+
+
+@pytest.fixture(scope="module")
+def lab_log():
+    """10 s at 1 kHz after a 10 s start-up, 0.2 RPM and 5 mN·m of noise."""
+    return synthetic_log(RPM, WOB, params=RIG, duration=10.0, transient=10.0,
+                         sample_rate=1000.0, noise_rpm=0.2, noise_torque=0.005, seed=1)
+
+
+def test_the_law_is_fitted_within_what_the_slip_samples_determine():
+    """Slip samples from 0.44 rad/s of the rig's law: tanh(100 w) has risen below all of
+    them, so b1 is bounded by SATURATED / 0.44; the fit stays within it and reproduces the
+    torque over the samples (unbounded, a start ran b1 off to where the fit is singular and
+    the calibration was refused)."""
+    w = np.linspace(0.44, 12.0, 2000)
+    law = TanhRationalLaw(0.5, 100.0, 0.5, 0.2, wob_calibration=0.55)
+    fitted, values, se, rmse, r2 = fit_law(w, law.torque(w, 0.55), 0.55)
+    assert tanh_bounds(w)[1] == pytest.approx(SATURATED / 0.44)
+    assert values["b1"] <= SATURATED / 0.44 * (1 + 1e-9)
+    assert values["b3"] <= (SATURATED / 0.44) ** 2 * (1 + 1e-9)
+    # the bound's tanh(3) = 0.995 at the slowest sample: measured 0.40 % there
+    np.testing.assert_allclose(fitted.torque(w, 0.55), law.torque(w, 0.55), rtol=5e-3)
+    assert all(np.isfinite(x) or np.isnan(x) for x in se.values())
+
+
+def test_a_lab_log_calibrates_to_a_model_that_runs_and_reproduces_it(lab_log):
+    c = calibrate(lab_log)
+    d = c.to_dict()
+    run = simulate(c.rpm, c.wob_kn, params=c.params, settings=SimSettings(duration=60.0),
+                   record=False)
+    m = d["match"]
+    # the issue's bars: period within 20 %, SSS within 25 % (measured 0.3 % and 3.4 %)
+    assert run.metrics["period_s"] == pytest.approx(m["period_measured_s"], rel=0.05)
+    assert run.sss == pytest.approx(m["sss_measured"], rel=0.10)
+    # the string recovered to the rig's scale (measured I 5.3e-3, k 2.22)
+    s = d["string"]
+    assert 3e-3 < s["inertia_bit"] < 1.2e-2 and 1.0 < s["stiffness"] < 5.0
+
+
+def test_the_cli_calibrates_a_lab_mat_file_with_wob_in_newtons(lab_log, tmp_path, capsys):
+    """A MATLAB file as a lab writes it: speeds in RPM, torque in N·m, the weight in N
+    without a unit in its name (``--unit wob=N``)."""
+    from scipy.io import savemat
+    d = lab_log.data
+    path = tmp_path / "rig.mat"
+    savemat(path, {"time_s": lab_log.t[:, None], "bit_speed_rpm": d["bit_speed"][:, None] * 30 / np.pi,
+                   "top_speed_rpm": d["top_speed"][:, None] * 30 / np.pi,
+                   "bit_torque_Nm": d["bit_torque"][:, None], "wob": d["wob"][:, None]})
+    out = tmp_path / "cal.toml"
+    assert main(["calibrate", str(path), "--unit", "wob=N", "--window", "1:10", "--out",
+                 str(out), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert out.is_file() and d["wob_kn"] == pytest.approx(WOB, rel=1e-3)
+    p = Parameters.from_toml(out)
+    run = simulate(d["rpm"], d["wob_kn"], params=p, settings=SimSettings(duration=60.0),
+                   record=False)
+    assert run.metrics["period_s"] == pytest.approx(d["match"]["period_measured_s"], rel=0.2)
+
+
+def test_candidates_too_stiff_to_simulate_are_skipped_not_fatal(lab_log, monkeypatch):
+    """With the engine's step budget cut so that the stiffer of the matching's candidates
+    are refused (at 1e5 steps: 50 of the first round's 125), the calibration skips them,
+    says so, and ends where it ends with all of them; with none runnable, one line says
+    what the log does not determine."""
+    import stickslip.core.simulation as sim
+    whole = calibrate(lab_log)
+    monkeypatch.setattr(sim, "MAX_STEPS", 10 ** 5)
+    c = calibrate(lab_log)
+    skipped = [n for n in c.notes if "too stiff to simulate and were skipped" in n]
+    assert skipped and skipped[0].startswith("50 of 125 candidate strings")
+    assert c.match["sss_model"] == pytest.approx(whole.match["sss_model"], rel=1e-9)
+    monkeypatch.setattr(sim, "MAX_STEPS", 3 * 10 ** 4)
+    from stickslip.validation import InputError
+    with pytest.raises(InputError, match=r"^calibrate: no candidate string around the "
+                                         r"regression's estimate can be simulated"):
+        calibrate(lab_log)
