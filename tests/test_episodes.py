@@ -162,3 +162,55 @@ def test_the_period_is_the_first_peak_not_a_multiple():
     assert r[32] > r[8] > ep.FIRST_PEAK * r[32]
     peak, lag = ep._periodicity(x, 1.0)
     assert lag == pytest.approx(8.0, abs=0.15) and peak == pytest.approx(r[8], abs=0.01)
+
+
+def _episodes_of(cols, **changes):
+    cols = {k: v.copy() for k, v in cols.items()}
+    for k, f in changes.items():
+        cols[k] = f(cols[k])
+    log = Log.from_arrays(cols["time"], top_speed=cols["top_speed"],
+                          top_torque=cols["top_torque"], wob=cols["wob"], depth=cols["depth"],
+                          rop=cols["rop"])
+    return [(e["start_s"], e["end_s"]) for e in analyze(log).episodes]
+
+
+def _spike(i, value):
+    def f(x):
+        x[i] = value
+        return x
+    return f
+
+
+def test_faults_of_a_field_log_do_not_change_the_episodes(export):
+    """A lone bad depth sample (a spike, inf), a dropout of the torque (NaN, inf), the
+    speed's other sign, a torque in absurd units: the same episodes as the clean log's."""
+    _, cols, _ = export
+    want = _episodes_of(cols)
+    assert len(want) == 2
+    assert _episodes_of(cols, depth=_spike(5, 99999.0)) == want
+    assert _episodes_of(cols, depth=_spike(5, np.inf)) == want
+    assert _episodes_of(cols, top_torque=_spike(300, np.nan)) == want
+    assert _episodes_of(cols, top_torque=_spike(300, np.inf)) == want
+    assert _episodes_of(cols, top_speed=lambda x: -x) == want
+    assert _episodes_of(cols, top_torque=lambda x: x * 1e300) == want
+
+
+def test_a_surface_logs_csv_is_its_episodes(export, tmp_path):
+    path, _, _ = export
+    out = tmp_path / "episodes.csv"
+    assert main(["analyze", str(path), "--csv", str(out)]) == 0
+    lines = out.read_text().splitlines()
+    assert lines[0] == ",".join(["start_s", "end_s", "start", "end", "period_s",
+                                 "torque_pp_knm", "rpm", "wob_kn", "depth_m"])
+    assert len(lines) == 3 and lines[1].startswith("60,960,2026-03-04T05:01:00.000Z,")
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--episode-window", "2"], "episode_window must be at least 8 sample intervals (8 s"),
+    (["--episode-threshold", "0"], "episode_threshold must be > 0, got 0"),
+    (["--episode-threshold", "1e308"], "episode_threshold must be in [0, 100], got 1e+308")])
+def test_episode_options_out_of_range_are_refused(export, capsys, args, message):
+    path, _, _ = export
+    assert main(["analyze", str(path)] + args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]

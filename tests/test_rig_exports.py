@@ -1,6 +1,8 @@
 """Logs as rigs export them: channel names that carry their units, ISO 8601 time stamps, a
 downhole tool's sparse summary beside the surface channels, and the ranking that picks one
 column where several match."""
+import re
+
 import numpy as np
 import pytest
 
@@ -123,8 +125,8 @@ EXTERNAL = """<?xml version="1.0"?>
 def test_entities_in_a_witsml_file_are_refused_not_expanded(tmp_path, text):
     path = tmp_path / "evil.xml"
     path.write_text(text)
-    with pytest.raises(InputError, match=r"is not a well-formed WITSML document \(a document "
-                                         r"type or entities are refused\)"):
+    with pytest.raises(InputError, match=r"declares a document type or entities, which a "
+                                         r"WITSML log does not need and which are refused"):
         Log.load(path)
 
 
@@ -196,3 +198,45 @@ def test_pyarrow_and_pandas_read_a_log_alike(tmp_path, stands, monkeypatch):
     np.testing.assert_array_equal(fast.t, slow.t)
     for ch in fast.data:
         np.testing.assert_array_equal(fast.data[ch], slow.data[ch])
+
+
+def _witsml_text(path):
+    return path.read_text()
+
+
+@pytest.mark.parametrize("edit,message", [
+    (lambda t: t.replace("<mnemonicList>TIME,DBTM,", "<mnemonicList>TIME,"),
+     "has logData rows of 7 values for the 6 mnemonics of its mnemonicList"),
+    (lambda t: t.replace("<mnemonicList>TIME,DBTM,", "<mnemonicList>TIME,DBTM,DBTM,"),
+     "names the mnemonic 'DBTM' twice in its mnemonicList"),
+    (lambda t: t.replace("<unitList>,m,rpm,kN.m,", "<unitList>,m,rpm,N.m,"),
+     "gives curve 'TQA' the unit 'N.m' in unitList and 'kN.m' in its logCurveInfo"),
+    (lambda t: t[:len(t) // 2], "is not a well-formed XML document")])
+def test_a_damaged_witsml_file_is_refused_naming_what_is_wrong(tmp_path, stands, edit, message):
+    good = write_witsml({c: v[:200] for c, v in stands.items()}, tmp_path / "good.xml")
+    bad = tmp_path / "bad.xml"
+    bad.write_text(edit(good.read_text()))
+    with pytest.raises(InputError, match=re.escape(message)):
+        Log.load(bad)
+
+
+def test_an_empty_optional_column_is_left_out_and_a_folder_joins_without_it(tmp_path, stands):
+    part = {c: v[:300] for c, v in stands.items()}
+    blank = dict(part, bit_speed_pp=np.full(300, np.nan), rop=np.full(300, np.nan))
+    log = Log.load(write_rig_export(blank, tmp_path / "blank.csv"))
+    assert "bit_speed_pp" not in log.data and "rop" not in log.data and log.has("top_torque")
+    d = tmp_path / "days"
+    d.mkdir()
+    write_rig_export(blank, d / "a.csv", start="2026-03-04T00:00:00")
+    write_rig_export(part, d / "b.csv", start="2026-03-04T01:00:00")
+    joined = Log.load(d)
+    pp = joined.data["bit_speed_pp"]
+    assert np.isnan(pp[:300]).all() and np.isfinite(pp[300:]).any()
+    assert joined.columns["bit_speed_pp"] == "MWD Stick-Slip PKtoPK RPM rpm"
+
+
+def test_a_time_unit_is_refused_for_date_times(tmp_path, stands):
+    path = write_rig_export({c: v[:50] for c, v in stands.items()}, tmp_path / "r.csv")
+    with pytest.raises(InputError, match=r"^unit of time: the time column 'Time' holds "
+                                         r"date-times"):
+        Log.load(path, units={"time": "ms"})

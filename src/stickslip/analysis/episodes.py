@@ -26,9 +26,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..models.systems import RPM
-from ..validation import InputError, choice, positive
+from ..validation import InputError, choice, in_range, positive
 from .logs import Log
-from .severity import segments
+from .severity import despike, segments
 
 #: the top-drive turns above this speed [RPM] (a connection's slips hold it at 0)
 ROTATING_RPM = 5.0
@@ -46,6 +46,9 @@ PERIODIC, FIRST_PEAK = 0.5, 0.8
 CONNECTION_S = 60.0
 #: defaults of the episode search: window [s], peak-to-peak over the mean torque
 WINDOW_S, THRESHOLD = 60.0, 0.15
+#: a window holds at least this many samples; the threshold at most this (a peak-to-peak
+#: of 100 times the mean torque)
+MIN_WINDOW_SAMPLES, MAX_THRESHOLD = 8, 100.0
 SUMMARIES = ("hour", "stand")
 
 
@@ -54,8 +57,8 @@ def drilling(log: Log) -> tuple[np.ndarray, list[str]]:
     docstring), and the indicators used, as text."""
     log.require("top_speed", what="the episode search")
     speed = log.data["top_speed"]
-    mask = speed > ROTATING_RPM * RPM   # (NaN compares False: not drilling)
-    used = [f"top_speed > {ROTATING_RPM:g} RPM"]
+    mask = np.abs(speed) > ROTATING_RPM * RPM   # either sense; NaN compares False
+    used = [f"|top_speed| > {ROTATING_RPM:g} RPM"]
     if log.has("wob"):
         w = log.data["wob"]
         top = np.nanpercentile(w, 95)
@@ -70,7 +73,9 @@ def drilling(log: Log) -> tuple[np.ndarray, list[str]]:
         if log.has("hole_depth"):
             bottom, what = log.data["hole_depth"], "hole_depth"
         else:
-            bottom, what = np.fmax.accumulate(d), "the deepest so far"
+            # the deepest the bit has been, a lone bad sample (a spike, inf) left out
+            bottom = np.fmax.accumulate(despike(np.where(np.isfinite(d), d, np.nan))[0])
+            what = "the deepest so far"
         mask &= d >= bottom - ON_BOTTOM_DEPTH
         used.append(f"depth within {ON_BOTTOM_DEPTH:g} m of {what}")
     return mask, used
@@ -80,6 +85,8 @@ def _autocorrelations(x: np.ndarray) -> np.ndarray:
     """The normalised autocorrelation of each row of ``x`` (mean removed) at lags
     0..n-1 (FFT; a constant row gives zeros)."""
     x = x - x.mean(axis=1, keepdims=True)
+    peak = np.abs(x).max(axis=1, keepdims=True)
+    x = np.divide(x, peak, out=np.zeros_like(x), where=peak > 0)   # no overflow below
     n = x.shape[1]
     f = np.fft.rfft(x, 2 * n, axis=1)
     r = np.fft.irfft(f * np.conj(f), axis=1)[:, :n]
@@ -192,18 +199,42 @@ def find_episodes(log: Log, window: float = WINDOW_S, threshold: float = THRESHO
     them, torque in kN·m, speed in RPM, weight in kN, depth in m)."""
     log.require("top_speed", "top_torque", what="the episode search")
     window = positive("episode_window", window, unit="s")
-    threshold = positive("episode_threshold", threshold)
+    threshold = in_range("episode_threshold", threshold, 0.0, MAX_THRESHOLD)
+    if not threshold > 0:
+        raise InputError(f"episode_threshold must be > 0, got {threshold:g}")
     if window > log.t[-1] - log.t[0]:
         raise InputError(f"episode_window must be at most the log's duration "
                          f"({log.t[-1] - log.t[0]:g} s), got {window:g} s")
+    least = MIN_WINDOW_SAMPLES * float(np.median(np.diff(log.t)))
+    if window < least:
+        raise InputError(f"episode_window must be at least {MIN_WINDOW_SAMPLES} sample "
+                         f"intervals ({least:g} s; and two stick-slip periods), got {window:g} s")
     active, used = drilling(log)
-    torque = log.data["top_torque"]
+    torque = _bridged(log.data["top_torque"])
     active &= np.isfinite(torque)
     for a, b in segments(log.t)[1:]:    # no window across a gap
         active[a - 1:a + 1] = False
     dt = float(np.median(np.diff(log.t)))   # (uniform sampling assumed within windows)
     found = _merge(_flagged(log.t, torque, active, window, threshold, dt))
     return [_record(log, torque, i, j, pps, dt) for i, j, pps in found], active, used
+
+
+def _bridged(x, longest=3):
+    """``x`` with runs of at most ``longest`` missing samples (NaN, inf: a dropout)
+    interpolated linearly between their neighbours; longer runs stay missing."""
+    bad = ~np.isfinite(x)
+    if not bad.any():
+        return x
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(int), [0]])))
+    out = np.where(bad, np.nan, x)
+    good = np.flatnonzero(~bad)
+    if good.size < 2:
+        return out
+    fill = np.interp(np.arange(x.size), good, out[good])
+    for a, b in zip(edges[::2], edges[1::2]):
+        if b - a <= longest and a > 0 and b < x.size:
+            out[a:b] = fill[a:b]
+    return out
 
 
 def in_episodes(t, episodes) -> np.ndarray:

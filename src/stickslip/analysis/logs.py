@@ -489,9 +489,11 @@ def _witsml_table(path: Path) -> _Table:
 
     try:
         root = parse(str(path), forbid_dtd=True).getroot()
-    except (ParseError, DefusedXmlException) as e:
-        _fail(path, "is not a well-formed WITSML document (a document type or entities are "
-                    "refused)", e)
+    except DefusedXmlException as e:
+        _fail(path, "declares a document type or entities, which a WITSML log does not need "
+                    "and which are refused", e)
+    except ParseError as e:
+        _fail(path, "is not a well-formed XML document", e)
     uri = root.tag[1:].split("}")[0] if root.tag.startswith("{") else ""
     ns = {"w": uri}
     logs = root.findall("w:log", ns) if root.tag.endswith("logs") else [root]
@@ -507,6 +509,16 @@ def _witsml_table(path: Path) -> _Table:
     names = [n.strip() for n in names]
     if not names or not names[0]:
         _fail(path, "has no logData with a mnemonicList")
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        _fail(path, f"names the mnemonic {dup!r} twice in its mnemonicList")
+    rows = "\n".join(d.text.strip() for d in data.findall("w:data", ns) if d.text)
+    if not rows:
+        _fail(path, "has a logData without data rows")
+    fields = rows.split("\n", 1)[0].count(",") + 1
+    if fields != len(names):
+        _fail(path, f"has logData rows of {fields} values for the {len(names)} mnemonics of "
+                    "its mnemonicList")
     units = (_xml_text(data, "unitList", ns) or "").split(",")
     curves = {_xml_text(c, "mnemonic", ns): c for c in log.findall("w:logCurveInfo", ns)}
     file_units, nulls = {}, {}
@@ -514,15 +526,17 @@ def _witsml_table(path: Path) -> _Table:
         u = units[i].strip() if i < len(units) else ""
         c = curves.get(n)
         u = u or (_xml_text(c, "unit", ns) if c is not None else "") or ""
+        listed = _xml_text(c, "unit", ns) if c is not None else None
+        if u and listed and listed != u:
+            _fail(path, f"gives curve {n!r} the unit {u!r} in unitList and {listed!r} in its "
+                        "logCurveInfo")
         if u:
             file_units[n] = u
         null = (_xml_text(c, "nullValue", ns) if c is not None else None) or \
             _xml_text(log, "nullValue", ns)
         if null:
             nulls[n] = null
-    rows = "\n".join(d.text.strip() for d in data.findall("w:data", ns) if d.text)
-    if not rows:
-        _fail(path, "has a logData without data rows")
+
     try:
         frame = pd.read_csv(io.StringIO(rows), header=None, names=names, dtype=str,
                             keep_default_na=False, engine="c")
@@ -667,8 +681,15 @@ class Log:
             raise InputError(f"log: {path}: the time channel {mapping['time']!r} is empty")
         data, used, source = {}, {}, {}
         n = t.size   # the rows read (the time's NaN rows go below, from every channel)
-        for ch, col in mapping.items():
+        start = table.starts.get(mapping["time"])
+        if start is not None and "time" in units:
+            raise InputError(f"unit of time: the time column {mapping['time']!r} holds "
+                             "date-times, read as such; --unit time applies to numbers")
+        for ch, col in list(mapping.items()):
             a = arrays[col]
+            if ch in OPTIONAL and ch not in (channels or {}) and not np.isfinite(a).any():
+                del mapping[ch]   # found by name but empty (no such tool this run): left out
+                continue
             if a.size != n:
                 raise InputError(f"log: {path}: channel {ch} ({col!r}) has {a.size} samples, "
                                  f"time has {n}")
@@ -685,7 +706,7 @@ class Log:
         if t.size < 2:
             raise InputError(f"log: {path}: fewer than 2 samples with a finite time")
         return cls(t=t, data=data, columns=mapping, units=used, unit_from=source,
-                   path=str(path), start=table.starts.get(mapping["time"]))
+                   path=str(path), start=start)
 
     @classmethod
     def _folder(cls, folder: Path, channels, units, encoding) -> "Log":
@@ -703,7 +724,8 @@ class Log:
             if lg.start is None:
                 raise InputError(f"log: {f}: its time is not date-times; the files of a "
                                  "folder are joined by their time stamps")
-            if set(lg.data) != set(logs[0].data):
+            core = set(lg.data) - set(OPTIONAL)
+            if core != set(logs[0].data) - set(OPTIONAL):
                 raise InputError(f"log: {f} has the channels {', '.join(sorted(lg.data))}, "
                                  f"{files[0].name} {', '.join(sorted(logs[0].data))}; the "
                                  "files of a folder are one log with one set of channels")
@@ -718,11 +740,17 @@ class Log:
                                  "overlap")
             ts.append(t)
             last = (i, t[-1])
-        first = logs[order[0]]
+        # an optional channel some days lack (no such tool then) is missing there
+        chans = [ch for ch in CHANNELS[1:] if any(ch in lg.data for lg in logs)]
+        meta = {"time": logs[order[0]],
+                **{ch: next(lg for lg in logs if ch in lg.data) for ch in chans}}
         return cls(t=np.concatenate(ts),
-                   data={ch: np.concatenate([logs[i].data[ch] for i in order])
-                         for ch in first.data},
-                   columns=first.columns, units=first.units, unit_from=first.unit_from,
+                   data={ch: np.concatenate([logs[i].data.get(ch, np.full(logs[i].t.size,
+                                                                          np.nan))
+                                             for i in order]) for ch in chans},
+                   columns={ch: meta[ch].columns[ch] for ch in meta},
+                   units={ch: meta[ch].units[ch] for ch in meta},
+                   unit_from={ch: meta[ch].unit_from[ch] for ch in meta},
                    path=str(folder), start=start)
 
     @classmethod
@@ -785,6 +813,8 @@ class Log:
                 for ch, d in self.channels_dict().items()]
 
 
+#: channels a log may hold empty when found by name (a tool not run): left out, not refused
+OPTIONAL = ("depth", "hole_depth", "rop", "bit_speed_pp")
 _SI = {"time": "s", "speed": "rad/s", "torque": "N.m", "force": "N", "length": "m",
        "rate": "m/s"}
 

@@ -268,14 +268,30 @@ class AnalysisResult:
         return plot_analysis(self, path=path)
 
     def write_csv(self, path):
-        """The windows (or the summary alone) as a table, units in the column names."""
+        """The windows (or the summary alone; a log of the surface alone: its episodes) as
+        a table, units in the column names."""
         from ..files import atomic_write_text
-        rows = self.windows or [self.summary]
+        if "bit_speed" not in self.clean:
+            rows = self.episodes or [{k: None for k in EPISODE_KEYS}]
+        else:
+            rows = self.windows or [self.summary]
         keys = [k for k in rows[0] if k not in ("sss_reference", "period_note")]  # numbers
         lines = [",".join(keys)]
         for r in rows:
-            lines.append(",".join("" if r.get(k) is None else f"{r[k]:.9g}" for k in keys))
+            lines.append(",".join(_cell(r.get(k)) for k in keys))
         atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+#: an episode's fields, in order (stickslip.analysis.episodes)
+EPISODE_KEYS = ("start_s", "end_s", "start", "end", "period_s", "torque_pp_knm", "rpm",
+                "wob_kn", "depth_m")
+
+
+def _cell(x) -> str:
+    """A CSV cell: empty for None, a date-time as written, a number to 9 digits."""
+    if x is None:
+        return ""
+    return x if isinstance(x, str) else f"{x:.9g}"
 
 
 def parse_window(text):
