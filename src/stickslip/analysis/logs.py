@@ -1,19 +1,23 @@
 """Drilling logs: a time vector and named channels, SI inside, read from the usual formats.
 
-A :class:`Log` holds ``t`` [s] and up to five channels (``CHANNELS`` after ``time``):
-speeds in rad/s, torques in N·m, weight-on-bit in N. ``Log.load(path)`` reads
+A :class:`Log` holds ``t`` [s] and the channels of ``CHANNELS`` after ``time``: speeds in
+rad/s, torques in N·m, weight-on-bit in N, depths in m, the rate of penetration in m/s.
+``Log.load(path)`` reads
 
 * CSV / TSV / text with a header row (comma, semicolon or tab, found from the header; an
-  optional second row of units; a decimal comma with semicolons),
+  optional second row of units; a decimal comma with semicolons; pyarrow's parser where it
+  is installed), date-time columns as seconds from their earliest (``Log.start``),
 * MATLAB ``.mat`` v5 (scipy.io.loadmat) and v7.3 (HDF5, h5py), one variable per channel
   (row or column vectors; struct fields are read as ``struct.field``),
-* NetCDF / HDF5 written by xarray (any 1-D variable or coordinate), or plain HDF5.
+* NetCDF / HDF5 written by xarray (any 1-D variable or coordinate), or plain HDF5,
+* WITSML 1.4.1 time logs (:mod:`stickslip.analysis.witsml`),
+* a folder of such files, joined as one log by their time stamps.
 
-Channels are found by the tokens of the column names (see :func:`tokens` and ``RULES``);
-``channels={"bit_speed": "COLUMN"}`` overrides, an ambiguous match is refused with the
-candidates. Units come from ``units={"bit_speed": "rad/s"}``, else from the column name
-(``_rpm``, ``[kN]``) or the file's ``units`` attribute, else the defaults of
-``DEFAULT_UNITS``. ``Log.mapping_lines()`` says what was used.
+Channels are found by the tokens of the column names (:func:`tokens`, :func:`_match`), the
+best ranked where several match (:func:`_rank`); ``channels={"bit_speed": "COLUMN"}``
+overrides, a tie is refused with the candidates. Units come from ``units={"bit_speed":
+"rad/s"}``, else from the column name (``_rpm``, ``[kN]``, ``kN.m``) or the file's units,
+else the defaults of ``DEFAULT_UNITS``. ``Log.mapping_lines()`` says what was used.
 """
 from __future__ import annotations
 
