@@ -13,8 +13,8 @@ rad/s, torques in N·m, weight-on-bit in N, depths in m, the rate of penetration
 * WITSML 1.4.1 time logs (:mod:`stickslip.analysis.witsml`),
 * a folder of such files, joined as one log by their time stamps.
 
-Channels are found by the tokens of the column names (:func:`tokens`, :func:`_match`), the
-best ranked where several match (:func:`_rank`); ``channels={"bit_speed": "COLUMN"}``
+Channels are found by the tokens of the column names (:func:`tokens`, ``_match``), the
+best ranked where several match (``_rank``); ``channels={"bit_speed": "COLUMN"}``
 overrides, a tie is refused with the candidates. Units come from ``units={"bit_speed":
 "rad/s"}``, else from the column name (``_rpm``, ``[kN]``, ``kN.m``) or the file's units,
 else the defaults of ``DEFAULT_UNITS``. ``Log.mapping_lines()`` says what was used.
