@@ -144,7 +144,10 @@ def test_the_cli_lists_episodes_plots_them_and_reports_its_channels(export, tmp_
     (["--episode-window", "0"], "episode_window must be > 0 s, got 0"),
     (["--episode-window", "1e6"], "episode_window must be at most the log's duration"),
     (["--summary", "day"], "summary must be one of hour, stand"),
-    (["--every", "60"], "every: windowed severity needs a bit_speed channel")])
+    (["--every", "60"], "every: windowed severity needs a bit_speed channel"),
+    (["--episode-window", "2"], "episode_window must be at least 8 sample intervals (8 s"),
+    (["--episode-threshold", "0"], "episode_threshold must be > 0, got 0"),
+    (["--episode-threshold", "1e308"], "episode_threshold must be in [0, 100], got 1e+308")])
 def test_bad_episode_options_are_one_line(export, capsys, args, message):
     path, _, _ = export
     assert main(["analyze", str(path)] + args) == 2
@@ -203,14 +206,3 @@ def test_a_surface_logs_csv_is_its_episodes(export, tmp_path):
     assert lines[0] == ",".join(["start_s", "end_s", "start", "end", "period_s",
                                  "torque_pp_knm", "rpm", "wob_kn", "depth_m"])
     assert len(lines) == 3 and lines[1].startswith("60,960,2026-03-04T05:01:00.000Z,")
-
-
-@pytest.mark.parametrize("args,message", [
-    (["--episode-window", "2"], "episode_window must be at least 8 sample intervals (8 s"),
-    (["--episode-threshold", "0"], "episode_threshold must be > 0, got 0"),
-    (["--episode-threshold", "1e308"], "episode_threshold must be in [0, 100], got 1e+308")])
-def test_episode_options_out_of_range_are_refused(export, capsys, args, message):
-    path, _, _ = export
-    assert main(["analyze", str(path)] + args) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and message in err[0]

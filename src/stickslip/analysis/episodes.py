@@ -50,6 +50,9 @@ WINDOW_S, THRESHOLD = 60.0, 0.15
 #: of 100 times the mean torque)
 MIN_WINDOW_SAMPLES, MAX_THRESHOLD = 8, 100.0
 SUMMARIES = ("hour", "stand")
+#: an episode's fields, in order
+FIELDS = ("start_s", "end_s", "start", "end", "period_s", "torque_pp_knm", "rpm", "wob_kn",
+          "depth_m")
 
 
 def drilling(log: Log) -> tuple[np.ndarray, list[str]]:

@@ -272,7 +272,8 @@ class AnalysisResult:
         a table, units in the column names."""
         from ..files import atomic_write_text
         if "bit_speed" not in self.clean:
-            rows = self.episodes or [{k: None for k in EPISODE_KEYS}]
+            from .episodes import FIELDS
+            rows = self.episodes or [dict.fromkeys(FIELDS)]
         else:
             rows = self.windows or [self.summary]
         keys = [k for k in rows[0] if k not in ("sss_reference", "period_note")]  # numbers
@@ -280,11 +281,6 @@ class AnalysisResult:
         for r in rows:
             lines.append(",".join(_cell(r.get(k)) for k in keys))
         atomic_write_text(path, "\n".join(lines) + "\n")
-
-
-#: an episode's fields, in order (stickslip.analysis.episodes)
-EPISODE_KEYS = ("start_s", "end_s", "start", "end", "period_s", "torque_pp_knm", "rpm",
-                "wob_kn", "depth_m")
 
 
 def _cell(x) -> str:
@@ -341,15 +337,13 @@ def analyze(log: Log, window=None, every=None, *, despike_method="hampel",
     extra = {}
     ew = ep.WINDOW_S if episode_window is None else positive("episode_window", episode_window,
                                                              unit="s")
+    et = ep.THRESHOLD if episode_threshold is None else episode_threshold
     # episodes beside a bit-speed log's severity only where the log holds one window
     if surface and (not w.has("bit_speed") or w.t[-1] - w.t[0] >= ew):
-        found, mask, used = ep.find_episodes(
-            w, ew, ep.THRESHOLD if episode_threshold is None else episode_threshold)
+        found, mask, used = ep.find_episodes(w, ew, et)
         extra = dict(episodes=found, by=ep.summary(w, found, mask, summary), drilling=mask,
                      on_bottom_from=used)
-        settings["episode_window_s"] = ew
-        settings["episode_threshold"] = (ep.THRESHOLD if episode_threshold is None
-                                         else episode_threshold)
+        settings.update(episode_window_s=ew, episode_threshold=et)
     if not w.has("bit_speed"):
         if every is not None:
             raise InputError("every: windowed severity needs a bit_speed channel; a log of "
